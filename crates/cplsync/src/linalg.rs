@@ -1,0 +1,3 @@
+//! Small linear-algebra building blocks shared by the numerical modules.
+
+pub use faer::c64;
