@@ -3,11 +3,28 @@
 //! An implementation of CPL-Sync (Fan, Wang, Rubenstein, Murphey): planar PGO in the complex
 //! number representation, relaxed to a complex SDP, solved by the Riemannian staircase on the
 //! complex oblique manifold, and certified globally optimal through $S = Q - \Lambda \succeq 0$.
+//!
+//! The modules follow the algorithm:
+//! [`io`] (g2o / TORO) → [`graph`] (poses, measurements, weights) → [`problem`] (the data
+//! matrix $\tilde Q$, Eq. 13/16) → [`init`] (chordal initialization) → [`manifold`]
+//! ($\mathrm{OB}(r,n)$) + [`cost`] → [`optimizer`] (Riemannian trust regions) → [`staircase`]
+//! (Algorithm 1) → [`verify`] (Lemmas 1-3) → [`rounding`] (Algorithm 2, Eq. 12) → [`solver`]
+//! (Algorithm 3, options, report).
 
+pub mod cost;
 pub mod error;
 pub mod graph;
+pub mod init;
 pub mod io;
 pub mod linalg;
+pub mod manifold;
+pub mod optimizer;
+pub mod problem;
+pub mod rounding;
+pub mod solver;
+pub mod staircase;
+pub mod verify;
 
 pub use error::{Error, Result};
 pub use graph::{Edge, Pose, PoseGraph, Weights};
+pub use solver::{solve, Options, Report, Solution, Timings};

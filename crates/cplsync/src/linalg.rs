@@ -1,3 +1,422 @@
-//! Small linear-algebra building blocks shared by the numerical modules.
+//! Small linear-algebra building blocks shared by the numerical modules: a row-major complex
+//! block $Y \in \mathbb{C}^{n\times r}$ and a compressed-sparse-row complex matrix acting on it.
+//!
+//! The inner product on $\mathbb{C}^{n\times r}$ is the real one of the paper,
+//! $\langle A, B\rangle = \Re\operatorname{tr}(A^H B)$.
 
 pub use faer::c64;
+
+/// A dense complex $n\times r$ matrix stored row by row (row $i$ is pose $i$'s $y_i \in \mathbb{C}^r$).
+#[derive(Clone, Debug, PartialEq)]
+pub struct CMat {
+    n: usize,
+    r: usize,
+    data: Vec<c64>,
+}
+
+impl CMat {
+    /// The zero matrix.
+    pub fn zeros(n: usize, r: usize) -> Self {
+        CMat { n, r, data: vec![c64::new(0.0, 0.0); n * r] }
+    }
+
+    /// Wraps row-major data; `data.len()` must be `n * r`.
+    pub fn from_rows(n: usize, r: usize, data: Vec<c64>) -> Self {
+        assert_eq!(data.len(), n * r, "CMat::from_rows: wrong length");
+        CMat { n, r, data }
+    }
+
+    /// A single column (r = 1) from a vector.
+    pub fn from_column(v: Vec<c64>) -> Self {
+        let n = v.len();
+        CMat { n, r: 1, data: v }
+    }
+
+    /// Number of rows $n$.
+    #[inline]
+    pub fn nrows(&self) -> usize {
+        self.n
+    }
+
+    /// Number of columns $r$.
+    #[inline]
+    pub fn ncols(&self) -> usize {
+        self.r
+    }
+
+    /// Row $i$.
+    #[inline]
+    pub fn row(&self, i: usize) -> &[c64] {
+        &self.data[i * self.r..(i + 1) * self.r]
+    }
+
+    /// Row $i$, mutable.
+    #[inline]
+    pub fn row_mut(&mut self, i: usize) -> &mut [c64] {
+        &mut self.data[i * self.r..(i + 1) * self.r]
+    }
+
+    /// All entries, row-major.
+    #[inline]
+    pub fn as_slice(&self) -> &[c64] {
+        &self.data
+    }
+
+    /// All entries, row-major, mutable.
+    #[inline]
+    pub fn as_mut_slice(&mut self) -> &mut [c64] {
+        &mut self.data
+    }
+
+    /// Entry $(i, k)$.
+    #[inline]
+    pub fn get(&self, i: usize, k: usize) -> c64 {
+        self.data[i * self.r + k]
+    }
+
+    /// Column $k$ as a vector.
+    pub fn column(&self, k: usize) -> Vec<c64> {
+        (0..self.n).map(|i| self.get(i, k)).collect()
+    }
+
+    /// Real inner product $\Re\operatorname{tr}(A^H B)$.
+    pub fn inner(&self, other: &CMat) -> f64 {
+        debug_assert_eq!(self.data.len(), other.data.len());
+        self.data.iter().zip(&other.data).map(|(a, b)| a.re * b.re + a.im * b.im).sum()
+    }
+
+    /// Frobenius norm.
+    pub fn norm(&self) -> f64 {
+        self.inner(self).sqrt()
+    }
+
+    /// $A \leftarrow A + \alpha B$.
+    pub fn axpy(&mut self, alpha: f64, b: &CMat) {
+        debug_assert_eq!(self.data.len(), b.data.len());
+        for (a, b) in self.data.iter_mut().zip(&b.data) {
+            *a += b * alpha;
+        }
+    }
+
+    /// $A \leftarrow \alpha A$.
+    pub fn scale(&mut self, alpha: f64) {
+        for a in &mut self.data {
+            *a *= alpha;
+        }
+    }
+
+    /// Sets every entry to zero.
+    pub fn fill_zero(&mut self) {
+        self.data.fill(c64::new(0.0, 0.0));
+    }
+
+    /// Copies `other` into `self` (same shape).
+    pub fn copy_from(&mut self, other: &CMat) {
+        self.data.copy_from_slice(&other.data);
+    }
+
+    /// `[self, 0]`: the same rows with `extra` zero columns appended.
+    pub fn pad_columns(&self, extra: usize) -> CMat {
+        let r2 = self.r + extra;
+        let mut out = CMat::zeros(self.n, r2);
+        for i in 0..self.n {
+            out.row_mut(i)[..self.r].copy_from_slice(self.row(i));
+        }
+        out
+    }
+
+    /// The Gram matrix $A^H A \in \mathbb{C}^{r\times r}$, row-major.
+    pub fn gram(&self) -> Vec<c64> {
+        let r = self.r;
+        let mut g = vec![c64::new(0.0, 0.0); r * r];
+        for i in 0..self.n {
+            let y = self.row(i);
+            for a in 0..r {
+                let ya = y[a].conj();
+                for b in 0..r {
+                    g[a * r + b] += ya * y[b];
+                }
+            }
+        }
+        g
+    }
+}
+
+/// Real part of $\bar a b$, i.e. the real inner product of two complex scalars.
+#[inline]
+pub fn re_dot(a: &[c64], b: &[c64]) -> f64 {
+    a.iter().zip(b).map(|(a, b)| a.re * b.re + a.im * b.im).sum()
+}
+
+/// A square complex sparse matrix in compressed-sparse-row form.
+#[derive(Clone, Debug)]
+pub struct Csr {
+    n: usize,
+    row_ptr: Vec<usize>,
+    col: Vec<usize>,
+    val: Vec<c64>,
+}
+
+impl Csr {
+    /// Builds an $n\times n$ matrix from `(row, col, value)` triplets; duplicates are summed.
+    pub fn from_triplets(n: usize, mut triplets: Vec<(usize, usize, c64)>) -> Self {
+        triplets.sort_unstable_by_key(|&(i, j, _)| (i, j));
+        let mut row_ptr = vec![0usize; n + 1];
+        let mut col = Vec::with_capacity(triplets.len());
+        let mut val: Vec<c64> = Vec::with_capacity(triplets.len());
+        let mut last: Option<(usize, usize)> = None;
+        for (i, j, v) in triplets {
+            if last == Some((i, j)) {
+                *val.last_mut().expect("nonempty") += v;
+            } else {
+                col.push(j);
+                val.push(v);
+                row_ptr[i + 1] += 1;
+                last = Some((i, j));
+            }
+        }
+        for i in 0..n {
+            row_ptr[i + 1] += row_ptr[i];
+        }
+        Csr { n, row_ptr, col, val }
+    }
+
+    /// Dimension $n$.
+    pub fn n(&self) -> usize {
+        self.n
+    }
+
+    /// Number of stored entries.
+    pub fn nnz(&self) -> usize {
+        self.val.len()
+    }
+
+    /// Row $i$ as (column indices, values).
+    #[inline]
+    pub fn row(&self, i: usize) -> (&[usize], &[c64]) {
+        let (a, b) = (self.row_ptr[i], self.row_ptr[i + 1]);
+        (&self.col[a..b], &self.val[a..b])
+    }
+
+    /// The conjugate transpose $A^H$.
+    pub fn adjoint(&self) -> Csr {
+        let mut t = Vec::with_capacity(self.nnz());
+        for i in 0..self.n {
+            let (cols, vals) = self.row(i);
+            for (&j, &v) in cols.iter().zip(vals) {
+                t.push((j, i, v.conj()));
+            }
+        }
+        Csr::from_triplets(self.n, t)
+    }
+
+    /// $Y \leftarrow A X$ for row-major blocks $X, Y \in \mathbb{C}^{n\times r}$.
+    pub fn mul_into(&self, x: &CMat, y: &mut CMat) {
+        let r = x.ncols();
+        debug_assert_eq!(y.ncols(), r);
+        for i in 0..self.n {
+            let (cols, vals) = self.row(i);
+            let out = y.row_mut(i);
+            out.fill(c64::new(0.0, 0.0));
+            for (&j, &a) in cols.iter().zip(vals) {
+                for (o, &xv) in out.iter_mut().zip(x.row(j)) {
+                    *o += a * xv;
+                }
+            }
+        }
+    }
+
+    /// $Y \leftarrow Y - A X$.
+    pub fn mul_sub_into(&self, x: &CMat, y: &mut CMat) {
+        for i in 0..self.n {
+            let (cols, vals) = self.row(i);
+            let out = y.row_mut(i);
+            for (&j, &a) in cols.iter().zip(vals) {
+                for (o, &xv) in out.iter_mut().zip(x.row(j)) {
+                    *o -= a * xv;
+                }
+            }
+        }
+    }
+
+    /// Dense copy (tests only: $O(n^2)$ memory).
+    pub fn to_dense(&self) -> Vec<Vec<c64>> {
+        let mut d = vec![vec![c64::new(0.0, 0.0); self.n]; self.n];
+        for i in 0..self.n {
+            let (cols, vals) = self.row(i);
+            for (&j, &v) in cols.iter().zip(vals) {
+                d[i][j] += v;
+            }
+        }
+        d
+    }
+}
+
+/// The lower triangle of a square sparse matrix in compressed-sparse-column form, the input
+/// faer's sparse Cholesky reads (`Side::Lower`).
+#[derive(Clone, Debug)]
+pub struct LowerCsc<T> {
+    n: usize,
+    col_ptr: Vec<usize>,
+    row_idx: Vec<usize>,
+    /// Values, aligned with the row indices.
+    pub val: Vec<T>,
+}
+
+impl<T: Copy + std::ops::AddAssign> LowerCsc<T> {
+    /// Builds from `(row, col, value)` triplets with `row >= col` (others are a bug); duplicates
+    /// are summed, so the pattern depends only on the positions, never on the values.
+    pub fn from_triplets(n: usize, mut triplets: Vec<(usize, usize, T)>) -> Self {
+        debug_assert!(triplets.iter().all(|&(i, j, _)| i >= j && i < n));
+        triplets.sort_unstable_by_key(|&(i, j, _)| (j, i));
+        let mut col_ptr = vec![0usize; n + 1];
+        let mut row_idx = Vec::with_capacity(triplets.len());
+        let mut val: Vec<T> = Vec::with_capacity(triplets.len());
+        let mut last = None;
+        for (i, j, v) in triplets {
+            if last == Some((i, j)) {
+                *val.last_mut().expect("nonempty") += v;
+            } else {
+                row_idx.push(i);
+                val.push(v);
+                col_ptr[j + 1] += 1;
+                last = Some((i, j));
+            }
+        }
+        for j in 0..n {
+            col_ptr[j + 1] += col_ptr[j];
+        }
+        LowerCsc { n, col_ptr, row_idx, val }
+    }
+
+    /// Dimension.
+    pub fn n(&self) -> usize {
+        self.n
+    }
+
+    /// Position in `val` of entry $(i, j)$, if stored.
+    pub fn position(&self, i: usize, j: usize) -> Option<usize> {
+        let (a, b) = (self.col_ptr[j], self.col_ptr[j + 1]);
+        self.row_idx[a..b].binary_search(&i).ok().map(|k| a + k)
+    }
+
+    /// The matrix as faer sees it.
+    pub fn as_faer(&self) -> faer::sparse::SparseColMatRef<'_, usize, T> {
+        let symbolic = faer::sparse::SymbolicSparseColMatRef::new_checked(
+            self.n,
+            self.n,
+            &self.col_ptr,
+            None,
+            &self.row_idx,
+        );
+        faer::sparse::SparseColMatRef::new(symbolic, &self.val)
+    }
+}
+
+/// The matrix is not numerically positive definite (a Cholesky pivot was not positive).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct NotPositiveDefinite;
+
+/// A sparse Cholesky factorization $A = L L^H$ (fill-reducing AMD ordering, supernodal) whose
+/// symbolic analysis is done once and shared by every matrix of the same pattern.
+pub struct SparseLlt<T> {
+    symbolic: std::sync::Arc<faer::sparse::linalg::cholesky::SymbolicCholesky<usize>>,
+    l_values: Vec<T>,
+    buffer: faer::dyn_stack::MemBuffer,
+    factored: bool,
+}
+
+impl<T: faer::traits::ComplexField + Copy> SparseLlt<T> {
+    /// Symbolic analysis of the pattern of `a` (lower triangle).
+    pub fn analyze<U: Copy + std::ops::AddAssign>(
+        a: &LowerCsc<U>,
+    ) -> Result<std::sync::Arc<faer::sparse::linalg::cholesky::SymbolicCholesky<usize>>, String>
+    {
+        use faer::sparse::linalg::cholesky::{
+            factorize_symbolic_cholesky, CholeskySymbolicParams, SymmetricOrdering,
+        };
+        let pattern = faer::sparse::SymbolicSparseColMatRef::new_checked(
+            a.n,
+            a.n,
+            &a.col_ptr,
+            None,
+            &a.row_idx,
+        );
+        let params = CholeskySymbolicParams {
+            supernodal_flop_ratio_threshold:
+                faer::sparse::linalg::SupernodalThreshold::FORCE_SUPERNODAL,
+            ..Default::default()
+        };
+        factorize_symbolic_cholesky(pattern, faer::Side::Lower, SymmetricOrdering::Amd, params)
+            .map(std::sync::Arc::new)
+            .map_err(|e| format!("symbolic Cholesky analysis failed: {e:?}"))
+    }
+
+    /// A factorization object for matrices with the analysed pattern (not yet factored).
+    pub fn with_symbolic(
+        symbolic: std::sync::Arc<faer::sparse::linalg::cholesky::SymbolicCholesky<usize>>,
+    ) -> Self {
+        let par = faer::Par::Seq;
+        let req = symbolic
+            .factorize_numeric_llt_scratch::<T>(par, Default::default())
+            .or(symbolic.solve_in_place_scratch::<T>(8, par));
+        SparseLlt {
+            l_values: vec![T::zero_impl(); symbolic.len_val()],
+            symbolic,
+            buffer: faer::dyn_stack::MemBuffer::new(req),
+            factored: false,
+        }
+    }
+
+    /// Numeric factorization of `a` (same pattern as analysed). Fails, without regularizing
+    /// anything, when a pivot is not positive.
+    pub fn factor(&mut self, a: &LowerCsc<T>) -> Result<(), NotPositiveDefinite> {
+        use faer::linalg::cholesky::llt::factor::LltRegularization;
+        self.factored = false;
+        let stack = faer::dyn_stack::MemStack::new(&mut self.buffer);
+        let result = self.symbolic.factorize_numeric_llt::<T>(
+            &mut self.l_values,
+            a.as_faer(),
+            faer::Side::Lower,
+            LltRegularization::default(),
+            faer::Par::Seq,
+            stack,
+            Default::default(),
+        );
+        match result {
+            Ok(_) => {
+                self.factored = true;
+                Ok(())
+            }
+            Err(_) => Err(NotPositiveDefinite),
+        }
+    }
+
+    /// Solves $A X = B$ in place. Panics if called before a successful [`Self::factor`]
+    /// (a programming error, never a user-input error).
+    pub fn solve_in_place(&mut self, rhs: faer::MatMut<'_, T>) {
+        assert!(self.factored, "SparseLlt::solve_in_place before a successful factor");
+        let par = faer::Par::Seq;
+        let need = self.symbolic.solve_in_place_scratch::<T>(rhs.ncols(), par);
+        if need.size_bytes() > self.buffer.len() {
+            self.buffer = faer::dyn_stack::MemBuffer::new(need);
+        }
+        let stack = faer::dyn_stack::MemStack::new(&mut self.buffer);
+        faer::sparse::linalg::cholesky::LltRef::new(&self.symbolic, &self.l_values)
+            .solve_in_place_with_conj(faer::Conj::No, rhs, par, stack);
+    }
+
+    /// Number of nonzeros of the factor $L$.
+    pub fn factor_nnz(&self) -> usize {
+        self.symbolic.len_val()
+    }
+}
+
+impl<T> SparseLlt<T> {
+    /// The shared symbolic analysis.
+    pub fn symbolic_arc(
+        &self,
+    ) -> std::sync::Arc<faer::sparse::linalg::cholesky::SymbolicCholesky<usize>> {
+        self.symbolic.clone()
+    }
+}

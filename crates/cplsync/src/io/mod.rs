@@ -1,1 +1,61 @@
 //! Reading and writing pose graphs (g2o and TORO 2D).
+//!
+//! # Input formats
+//! Two line-oriented text formats are read; which one a file uses is detected from its first
+//! record (mixing them in one file is an error):
+//!
+//! | format | records |
+//! |--------|---------|
+//! | g2o    | `VERTEX_SE2 id x y theta`, `EDGE_SE2 i j dx dy dtheta I11 I12 I13 I22 I23 I33`, `FIX id` |
+//! | TORO   | `VERTEX2 id x y theta`, `EDGE2 i j dx dy dtheta I11 I12 I22 I33 I13 I23` |
+//!
+//! The information matrix is given by its upper triangle in the order of the variables
+//! `(x, y, theta)`; note that TORO lists the entries in a different order than g2o. Internally
+//! (in [`crate::Weights::Information`] and [`crate::Edge::information`]) the g2o order
+//! `[I11, I12, I13, I22, I23, I33]` is always used.
+//!
+//! Lexical rules:
+//! * fields are separated by any whitespace (spaces, tabs); LF and CRLF line endings are accepted;
+//!   a UTF-8 byte-order mark at the start of the file is ignored;
+//! * empty lines, whitespace-only lines and lines whose first non-blank character is `#` are
+//!   ignored. Only *full-line* comments are supported: a `#` after the fields of a record is an
+//!   extra field and therefore an error;
+//! * every record must have exactly the documented number of fields;
+//! * ids are non-negative integers that fit in a `u64`; they need not be contiguous or sorted, and
+//!   ids used by edges need no `VERTEX` line. Internal indices are assigned in order of first
+//!   appearance;
+//! * numbers are anything Rust's `f64` parser accepts except NaN and infinities;
+//! * a line may be at most [`MAX_LINE_BYTES`] bytes long (longer lines are rejected without being
+//!   read into memory).
+//!
+//! Every problem with the content is reported as [`crate::Error::Parse`] naming the source and
+//! the 1-based line; problems with the graph as a whole (no records, no edges, disconnected) as
+//! [`crate::Error::InvalidGraph`]. Readers stream the input line by line.
+//!
+//! # Output
+//! [`write_g2o`] writes a graph with a set of poses as g2o with round-trip exact numbers, and
+//! [`write_atomic`] / [`check_writable`] make writing result files safe.
+
+mod read;
+mod write;
+
+pub use read::{parse_graph, parse_poses, parse_str, read_graph, read_poses, MAX_LINE_BYTES};
+pub use write::{check_writable, write_atomic, write_g2o};
+
+/// The text format of a pose-graph file.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Format {
+    /// g2o 2D: `VERTEX_SE2`, `EDGE_SE2`, `FIX`.
+    G2o,
+    /// TORO 2D: `VERTEX2`, `EDGE2`.
+    Toro,
+}
+
+impl std::fmt::Display for Format {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Format::G2o => "g2o",
+            Format::Toro => "TORO",
+        })
+    }
+}

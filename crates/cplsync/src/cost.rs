@@ -1,0 +1,75 @@
+//! The cost of (r-SDP), $F(Y) = \operatorname{tr}(\tilde Q Y Y^H)$ on $\mathrm{OB}(r, n)$, with its
+//! Riemannian gradient and Hessian (paper, Appendix B.1):
+//! $$\operatorname{grad} F(Y) = 2(\tilde Q - \Lambda)Y,\qquad
+//!   \operatorname{Hess} F(Y)[\dot Y] = \operatorname{proj}_Y\big(2(\tilde Q - \Lambda)\dot Y\big),\qquad
+//!   \Lambda = \Re\operatorname{ddiag}(\tilde Q Y Y^H).$$
+//! The preconditioner is $P = \tfrac12\operatorname{proj}_Y(\tilde Q + \delta I)^{-1}$, applied through
+//! one Cholesky factorization of the sparse augmented matrix (so it captures the translational
+//! part of $\tilde Q$, not only the rotational Laplacian), computed once for all ranks.
+
+use std::cell::RefCell;
+
+use crate::linalg::{re_dot, CMat};
+use crate::manifold::Oblique;
+use crate::optimizer::{Objective, Point};
+use crate::problem::{Augmented, DataMatrix};
+
+/// $F(Y) = \operatorname{tr}(\tilde Q YY^H)$ at a fixed rank.
+pub struct PgoCost<'a> {
+    q: &'a DataMatrix,
+    manifold: Oblique,
+    preconditioner: &'a RefCell<Augmented>,
+}
+
+impl<'a> PgoCost<'a> {
+    /// The cost on $\mathrm{OB}(r, n)$; `preconditioner` must hold a factorization of
+    /// $K(\delta\mathbf 1)$, i.e. of $\tilde Q + \delta I$.
+    pub fn new(q: &'a DataMatrix, r: usize, preconditioner: &'a RefCell<Augmented>) -> Self {
+        PgoCost { q, manifold: Oblique::new(q.n(), r), preconditioner }
+    }
+
+    /// The manifold.
+    pub fn manifold(&self) -> &Oblique {
+        &self.manifold
+    }
+}
+
+/// Cost, multipliers and gradient from $Y$, $F(Y)$ and $\tilde Q Y$.
+pub fn point_from(y: CMat, cost: f64, mut qy: CMat) -> Point {
+    let n = y.nrows();
+    let lambda: Vec<f64> = (0..n).map(|i| re_dot(y.row(i), qy.row(i))).collect();
+    // grad = 2 (QY - Lambda Y)
+    for (i, &l) in lambda.iter().enumerate() {
+        let yi = y.row(i).to_vec();
+        for (g, yk) in qy.row_mut(i).iter_mut().zip(yi) {
+            *g = (*g - yk * l) * 2.0;
+        }
+    }
+    Point { y, cost, grad: qy, lambda }
+}
+
+impl Objective for PgoCost<'_> {
+    fn evaluate(&self, y: CMat) -> Point {
+        let mut qy = CMat::zeros(y.nrows(), y.ncols());
+        let cost = self.q.evaluate(&y, &mut qy);
+        point_from(y, cost, qy)
+    }
+
+    fn hessian(&self, at: &Point, v: &CMat, out: &mut CMat) {
+        self.q.apply(v, out);
+        for (i, &l) in at.lambda.iter().enumerate() {
+            let vi = v.row(i).to_vec();
+            for (o, vk) in out.row_mut(i).iter_mut().zip(vi) {
+                *o = (*o - vk * l) * 2.0;
+            }
+        }
+        self.manifold.project(&at.y, out);
+    }
+
+    fn precondition(&self, at: &Point, v: &CMat, out: &mut CMat) {
+        out.copy_from(v);
+        self.preconditioner.borrow_mut().solve(out);
+        out.scale(0.5);
+        self.manifold.project(&at.y, out);
+    }
+}

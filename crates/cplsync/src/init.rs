@@ -1,0 +1,55 @@
+//! Chordal initialization (Carlone et al. 2015, used by the paper): relax $|x_i| = 1$ and solve
+//! the linear least-squares problem
+//! $\min_x \sum_e \kappa_e |x_i\tilde x_{ij} - x_j|^2 = x^H L(\tilde G^x) x$ with $x_{n-1} = 1$,
+//! i.e. $L_\circ(\tilde G^x)\, x_\circ = -L(\tilde G^x)_{\circ, n-1}$, then normalize each entry.
+//! The rotational Laplacian has the pattern of the translational one, so the symbolic Cholesky
+//! analysis is shared.
+
+use crate::error::{Error, Result};
+use crate::graph::PoseGraph;
+use crate::linalg::{c64, LowerCsc, SparseLlt};
+use crate::problem::DataMatrix;
+
+/// Chordal estimate of the rotations, as unit complex numbers by internal index.
+pub fn chordal_rotations(graph: &PoseGraph, data: &DataMatrix) -> Result<Vec<c64>> {
+    let n = graph.n();
+    let anchor = n - 1;
+    let mut trip: Vec<(usize, usize, c64)> = Vec::with_capacity(n + graph.m() * 3);
+    let mut rhs = vec![c64::new(0.0, 0.0); n - 1];
+    for e in graph.edges() {
+        let (i, j, k, x) = (e.i, e.j, e.kappa, e.rotation());
+        if i != anchor {
+            trip.push((i, i, c64::new(k, 0.0)));
+        }
+        if j != anchor {
+            trip.push((j, j, c64::new(k, 0.0)));
+        }
+        // Hermitian entries: L[i, j] = -k conj(x), L[j, i] = -k x.
+        match (i == anchor, j == anchor) {
+            (false, false) => {
+                if i > j {
+                    trip.push((i, j, -x.conj() * k));
+                } else {
+                    trip.push((j, i, -x * k));
+                }
+            }
+            (false, true) => rhs[i] += x.conj() * k,
+            (true, false) => rhs[j] += x * k,
+            (true, true) => unreachable!("self-loops are rejected when the graph is built"),
+        }
+    }
+    let lap = LowerCsc::from_triplets(n - 1, trip);
+    let mut llt = SparseLlt::<c64>::with_symbolic(data.laplacian_symbolic());
+    llt.factor(&lap).map_err(|_| {
+        Error::Numerical("the rotational Laplacian of the chordal initialization is not positive definite".into())
+    })?;
+    let mut b = faer::Mat::<c64>::from_fn(n - 1, 1, |i, _| rhs[i]);
+    llt.solve_in_place(b.as_mut());
+    let mut x: Vec<c64> = (0..n - 1).map(|i| b[(i, 0)]).collect();
+    x.push(c64::new(1.0, 0.0));
+    for z in &mut x {
+        let a = z.norm();
+        *z = if a > 0.0 && a.is_finite() { *z / a } else { c64::new(1.0, 0.0) };
+    }
+    Ok(x)
+}

@@ -1,0 +1,286 @@
+//! The Riemannian trust-region method (Absil, Baker, Gallivan 2007) with a truncated,
+//! preconditioned conjugate-gradient inner solver (Steihaug-Toint), on $\mathrm{OB}(r, n)$.
+//!
+//! At iterate $Y$ with gradient $g$ and Hessian $H$, the model
+//! $m(\eta) = F(Y) + \langle g, \eta\rangle + \tfrac12\langle\eta, H\eta\rangle$ is minimized
+//! approximately over $\|\eta\|_{P^{-1}} \le \Delta$ by tCG; the step is accepted when
+//! $\rho = \frac{F(Y) - F(R_Y(\eta))}{m(0) - m(\eta)} > \rho'$, and $\Delta$ is adapted to $\rho$.
+
+use std::time::Instant;
+
+use crate::linalg::CMat;
+use crate::manifold::Oblique;
+
+/// A point with everything the optimizer needs: cost, Riemannian gradient, and the Lagrange
+/// multipliers $\Lambda = \Re\operatorname{ddiag}(\tilde Q Y Y^H)$ on which the Hessian depends.
+#[derive(Clone, Debug)]
+pub struct Point {
+    /// The iterate $Y \in \mathrm{OB}(r, n)$.
+    pub y: CMat,
+    /// $F(Y)$.
+    pub cost: f64,
+    /// $\operatorname{grad} F(Y)$.
+    pub grad: CMat,
+    /// Diagonal of $\Lambda(Y)$.
+    pub lambda: Vec<f64>,
+}
+
+/// A smooth cost on $\mathrm{OB}(r, n)$ as the trust-region method sees it.
+pub trait Objective {
+    /// Evaluates cost, gradient and multipliers at `y` (on the manifold).
+    fn evaluate(&self, y: CMat) -> Point;
+    /// $\mathrm{out} \leftarrow \operatorname{Hess} F(Y)[v]$ for tangent `v`.
+    fn hessian(&self, at: &Point, v: &CMat, out: &mut CMat);
+    /// $\mathrm{out} \leftarrow P v$: a symmetric positive-definite approximation of the inverse
+    /// Hessian on the tangent space (the result must be tangent).
+    fn precondition(&self, at: &Point, v: &CMat, out: &mut CMat);
+}
+
+/// Parameters of the trust-region method.
+#[derive(Clone, Debug)]
+pub struct TrustRegionOptions {
+    /// Stop when $\|\operatorname{grad} F\|_F$ is at most this (absolute; the staircase sets it
+    /// relative to the problem's scale).
+    pub gradient_tolerance: f64,
+    /// Stop when an accepted step decreases the cost by less than this fraction of $|F|$.
+    /// Default `1e-14`.
+    pub relative_decrease_tolerance: f64,
+    /// Maximum outer iterations. Default 500.
+    pub max_iterations: usize,
+    /// Maximum tCG iterations per outer iteration. Default 1000.
+    pub max_inner_iterations: usize,
+    /// Initial trust-region radius (in the preconditioned norm). Default: $\sqrt{n}/8$.
+    pub initial_radius: Option<f64>,
+    /// Accept a step when $\rho$ exceeds this. Default 0.05.
+    pub acceptance_ratio: f64,
+    /// tCG stops when $\|r\| \le \|r_0\|\min(\kappa, \|r_0\|^\theta / g_{\text{ref}}^\theta)$; this is $\kappa$. Default 0.1.
+    pub inner_kappa: f64,
+    /// The $\theta$ above (superlinear convergence for $\theta > 0$). Default 1.
+    pub inner_theta: f64,
+}
+
+impl Default for TrustRegionOptions {
+    fn default() -> Self {
+        TrustRegionOptions {
+            gradient_tolerance: 1e-8,
+            relative_decrease_tolerance: 1e-14,
+            max_iterations: 500,
+            max_inner_iterations: 1000,
+            initial_radius: None,
+            acceptance_ratio: 0.05,
+            inner_kappa: 0.1,
+            inner_theta: 1.0,
+        }
+    }
+}
+
+/// Why the trust-region method stopped.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StopReason {
+    /// The gradient norm reached the tolerance.
+    GradientTolerance,
+    /// Accepted steps no longer decrease the cost measurably.
+    RelativeDecrease,
+    /// The trust region collapsed: no step can be taken in double precision.
+    RadiusCollapsed,
+    /// The iteration limit was reached.
+    MaxIterations,
+}
+
+/// Why tCG stopped.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum InnerStop {
+    /// Residual small enough.
+    Converged,
+    /// Negative curvature found; step to the boundary.
+    NegativeCurvature,
+    /// The step reached the trust-region boundary.
+    Boundary,
+    /// Inner iteration limit.
+    MaxIterations,
+}
+
+/// One outer iteration, for the trace.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct IterationRecord {
+    /// Cost after the iteration.
+    pub cost: f64,
+    /// Gradient norm after the iteration.
+    pub gradient_norm: f64,
+    /// Trust-region radius used.
+    pub radius: f64,
+    /// tCG iterations.
+    pub inner_iterations: usize,
+    /// Why tCG stopped.
+    pub inner_stop: InnerStop,
+    /// Actual over predicted decrease.
+    pub rho: f64,
+    /// Whether the step was accepted.
+    pub accepted: bool,
+    /// Seconds since the start of this run.
+    pub elapsed: f64,
+}
+
+/// Result of one trust-region run.
+#[derive(Clone, Debug)]
+pub struct TrustRegionResult {
+    /// Final point.
+    pub point: Point,
+    /// Outer iterations performed.
+    pub iterations: usize,
+    /// Total tCG iterations.
+    pub inner_iterations: usize,
+    /// Why it stopped.
+    pub stop: StopReason,
+    /// Per-iteration records.
+    pub trace: Vec<IterationRecord>,
+}
+
+struct TcgResult {
+    eta: CMat,
+    h_eta: CMat,
+    iterations: usize,
+    stop: InnerStop,
+}
+
+/// Truncated preconditioned conjugate gradients for the trust-region subproblem.
+fn truncated_cg(
+    f: &dyn Objective,
+    manifold: &Oblique,
+    at: &Point,
+    radius: f64,
+    opts: &TrustRegionOptions,
+    grad_ref: f64,
+) -> TcgResult {
+    let (n, r) = (manifold.n, manifold.r);
+    let mut eta = CMat::zeros(n, r);
+    let mut h_eta = CMat::zeros(n, r);
+    let mut residual = at.grad.clone();
+    let mut z = CMat::zeros(n, r);
+    f.precondition(at, &residual, &mut z);
+    let mut z_r = z.inner(&residual);
+    let mut delta = z.clone();
+    delta.scale(-1.0);
+    let mut hd = CMat::zeros(n, r);
+    let (mut e_pe, mut e_pd, mut d_pd) = (0.0f64, 0.0f64, z_r);
+    let r0 = residual.norm();
+    let target = r0 * opts.inner_kappa.min((r0 / grad_ref.max(f64::MIN_POSITIVE)).powf(opts.inner_theta));
+    let radius2 = radius * radius;
+    let mut stop = InnerStop::MaxIterations;
+    let mut iterations = 0;
+    for _ in 0..opts.max_inner_iterations {
+        iterations += 1;
+        f.hessian(at, &delta, &mut hd);
+        let d_hd = delta.inner(&hd);
+        let alpha = z_r / d_hd;
+        let e_pe_new = e_pe + 2.0 * alpha * e_pd + alpha * alpha * d_pd;
+        if d_hd <= 0.0 || !alpha.is_finite() || e_pe_new >= radius2 {
+            // Go to the boundary along delta: ||eta + tau delta||_P = radius.
+            let disc = (e_pd * e_pd + d_pd * (radius2 - e_pe)).max(0.0);
+            let tau = (-e_pd + disc.sqrt()) / d_pd;
+            if tau.is_finite() {
+                eta.axpy(tau, &delta);
+                h_eta.axpy(tau, &hd);
+            }
+            stop = if d_hd <= 0.0 { InnerStop::NegativeCurvature } else { InnerStop::Boundary };
+            break;
+        }
+        e_pe = e_pe_new;
+        eta.axpy(alpha, &delta);
+        h_eta.axpy(alpha, &hd);
+        residual.axpy(alpha, &hd);
+        manifold.project(&at.y, &mut residual);
+        if residual.norm() <= target {
+            stop = InnerStop::Converged;
+            break;
+        }
+        f.precondition(at, &residual, &mut z);
+        let z_r_old = z_r;
+        z_r = z.inner(&residual);
+        let beta = z_r / z_r_old;
+        delta.scale(beta);
+        delta.axpy(-1.0, &z);
+        manifold.project(&at.y, &mut delta);
+        e_pd = beta * (e_pd + alpha * d_pd);
+        d_pd = z_r + beta * beta * d_pd;
+    }
+    TcgResult { eta, h_eta, iterations, stop }
+}
+
+/// Minimizes `f` on `manifold` from `start` with the Riemannian trust-region method.
+pub fn trust_region(
+    f: &dyn Objective,
+    manifold: &Oblique,
+    start: Point,
+    opts: &TrustRegionOptions,
+) -> TrustRegionResult {
+    let clock = Instant::now();
+    let mut x = start;
+    let mut radius = opts.initial_radius.unwrap_or((manifold.n as f64).sqrt() / 8.0);
+    let max_radius = 16.0 * (manifold.n as f64).sqrt();
+    let mut trace = Vec::new();
+    let mut inner_total = 0;
+    let mut grad_norm = x.grad.norm();
+    let grad_ref = grad_norm;
+    let mut stop = StopReason::MaxIterations;
+    let mut iterations = 0;
+    let mut small_decreases = 0;
+    while iterations < opts.max_iterations {
+        if grad_norm <= opts.gradient_tolerance {
+            stop = StopReason::GradientTolerance;
+            break;
+        }
+        iterations += 1;
+        let tcg = truncated_cg(f, manifold, &x, radius, opts, grad_ref);
+        inner_total += tcg.iterations;
+        let model_decrease = -(x.grad.inner(&tcg.eta) + 0.5 * tcg.eta.inner(&tcg.h_eta));
+        let candidate = f.evaluate(manifold.retract(&x.y, &tcg.eta));
+        // Regularized ratio (guards against round-off when both decreases are tiny).
+        let reg = 1e3 * f64::EPSILON * x.cost.abs().max(1.0);
+        let actual = x.cost - candidate.cost;
+        let rho = (actual + reg) / (model_decrease + reg);
+        let step_norm = tcg.eta.norm();
+        if !(rho >= 0.25) || !candidate.cost.is_finite() {
+            radius *= 0.25;
+        } else if rho > 0.75
+            && matches!(tcg.stop, InnerStop::Boundary | InnerStop::NegativeCurvature)
+        {
+            radius = (2.0 * radius).min(max_radius);
+        }
+        let accepted = rho > opts.acceptance_ratio && candidate.cost.is_finite() && model_decrease > 0.0;
+        if accepted {
+            let relative = actual / x.cost.abs().max(f64::MIN_POSITIVE);
+            x = candidate;
+            grad_norm = x.grad.norm();
+            if relative < opts.relative_decrease_tolerance {
+                small_decreases += 1;
+            } else {
+                small_decreases = 0;
+            }
+        }
+        trace.push(IterationRecord {
+            cost: x.cost,
+            gradient_norm: grad_norm,
+            radius,
+            inner_iterations: tcg.iterations,
+            inner_stop: tcg.stop,
+            rho,
+            accepted,
+            elapsed: clock.elapsed().as_secs_f64(),
+        });
+        if small_decreases >= 3 {
+            stop = StopReason::RelativeDecrease;
+            break;
+        }
+        if radius < 1e-14 * (manifold.n as f64).sqrt() || step_norm == 0.0 && !accepted {
+            stop = StopReason::RadiusCollapsed;
+            break;
+        }
+    }
+    if iterations >= opts.max_iterations && grad_norm <= opts.gradient_tolerance {
+        stop = StopReason::GradientTolerance;
+    }
+    TrustRegionResult { point: x, iterations, inner_iterations: inner_total, stop, trace }
+}

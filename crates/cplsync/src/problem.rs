@@ -1,0 +1,471 @@
+//! The data matrix $\tilde Q$ of (QP), applied implicitly (Eq. 13/16), and the sparse
+//! "augmented" matrix whose Schur complement is $\tilde Q - \Lambda + \sigma I$.
+//!
+//! With translations $\rho$ and rotations $x$ stacked, the MLE is the quadratic form (P)
+//! $$\begin{bmatrix}\rho\\x\end{bmatrix}^H
+//!   \begin{bmatrix} L(W^\rho) & \tilde V \\ \tilde V^H & L(\tilde G^x) + \tilde\Sigma\end{bmatrix}
+//!   \begin{bmatrix}\rho\\x\end{bmatrix}.$$
+//! Eliminating $\rho$ (Eq. 12) gives $\tilde Q = L(\tilde G^x) + \tilde\Sigma - \tilde V^H L(W^\rho)^\dagger \tilde V$
+//! (Eq. 13). Since $\mathbf 1^H \tilde V = 0$, the pseudo-inverse may be replaced by the inverse of
+//! the *reduced* Laplacian $L_\circ$ (the last pose's row and column removed, which anchors that
+//! pose's translation at 0): $\tilde V^H L^\dagger \tilde V = \tilde V_\circ^H L_\circ^{-1} \tilde V_\circ$.
+//! So $\tilde Q X$ costs two sparse products and one solve with the Cholesky factor of $L_\circ$,
+//! computed once. No dense $n\times n$ matrix is ever formed.
+
+use std::cell::RefCell;
+use std::sync::Arc;
+
+use faer::sparse::linalg::cholesky::SymbolicCholesky;
+
+use crate::error::{Error, Result};
+use crate::graph::PoseGraph;
+use crate::linalg::{c64, CMat, Csr, LowerCsc, SparseLlt};
+
+const ZERO: c64 = c64 { re: 0.0, im: 0.0 };
+
+/// The data matrix $\tilde Q$ of (QP) for one pose graph.
+pub struct DataMatrix {
+    n: usize,
+    /// $M = L(\tilde G^x) + \tilde\Sigma$, the rotation block of (P).
+    m_rot: Csr,
+    /// $\tilde V$ (n x n), the coupling block of (P).
+    v: Csr,
+    /// $\tilde V^H$.
+    vh: Csr,
+    /// Cholesky factor of the reduced translational Laplacian $L_\circ$ ((n-1) x (n-1)).
+    laplacian: RefCell<SparseLlt<f64>>,
+    /// Pattern (and values) of $L_\circ$; the rotational Laplacian has the same pattern.
+    laplacian_csc: LowerCsc<f64>,
+    laplacian_symbolic: Arc<SymbolicCholesky<usize>>,
+    scratch: RefCell<Scratch>,
+    max_diag: f64,
+    edges: Vec<EdgeTerm>,
+}
+
+/// One measurement in the form the residuals need.
+#[derive(Clone, Copy, Debug)]
+struct EdgeTerm {
+    i: usize,
+    j: usize,
+    x: c64,
+    t: c64,
+    kappa: f64,
+    tau: f64,
+}
+
+struct Scratch {
+    vx: CMat,
+    real: faer::Mat<f64>,
+}
+
+impl DataMatrix {
+    /// Assembles $M$, $\tilde V$ and factors $L_\circ$. The graph must have passed
+    /// [`PoseGraph::validate`] (connected, at least one edge).
+    pub fn new(graph: &PoseGraph) -> Result<Self> {
+        graph.validate()?;
+        let n = graph.n();
+        let mut m_trip = Vec::with_capacity(n + 4 * graph.m());
+        let mut v_trip = Vec::with_capacity(2 * graph.m());
+        let mut l_trip = Vec::with_capacity(n + graph.m());
+        for e in graph.edges() {
+            let (i, j) = (e.i, e.j);
+            let (xe, te) = (e.rotation(), e.translation());
+            // L(G^x): kappa on both diagonals, -kappa conj(x_ij) at (i, j), -kappa x_ij at (j, i).
+            m_trip.push((i, i, c64::new(e.kappa + e.tau * te.norm_sqr(), 0.0))); // + Sigma_i
+            m_trip.push((j, j, c64::new(e.kappa, 0.0)));
+            m_trip.push((i, j, -xe.conj() * e.kappa));
+            m_trip.push((j, i, -xe * e.kappa));
+            // V: +tau t_ij at (i, i), -tau t_ij at (j, i)  (V = A Omega T, Eq. 14-15, 19b).
+            v_trip.push((i, i, te * e.tau));
+            v_trip.push((j, i, -te * e.tau));
+            laplacian_push(&mut l_trip, n, i, j, e.tau);
+        }
+        let m_rot = Csr::from_triplets(n, m_trip);
+        let v = Csr::from_triplets(n, v_trip);
+        let vh = v.adjoint();
+        let laplacian_csc = LowerCsc::from_triplets(n - 1, l_trip);
+        let laplacian_symbolic =
+            SparseLlt::<f64>::analyze(&laplacian_csc).map_err(Error::Numerical)?;
+        let mut laplacian = SparseLlt::<f64>::with_symbolic(laplacian_symbolic.clone());
+        laplacian.factor(&laplacian_csc).map_err(|_| {
+            Error::Numerical(
+                "the reduced translational Laplacian is not positive definite \
+                 (weights too extreme for double precision?)"
+                    .into(),
+            )
+        })?;
+        let max_diag = (0..n)
+            .map(|i| {
+                let (cols, vals) = m_rot.row(i);
+                cols.iter().zip(vals).find(|(&c, _)| c == i).map_or(0.0, |(_, v)| v.re)
+            })
+            .fold(0.0, f64::max);
+        Ok(DataMatrix {
+            n,
+            m_rot,
+            v,
+            vh,
+            laplacian: RefCell::new(laplacian),
+            laplacian_csc,
+            laplacian_symbolic,
+            scratch: RefCell::new(Scratch { vx: CMat::zeros(n, 1), real: faer::Mat::zeros(0, 0) }),
+            max_diag,
+            edges: graph
+                .edges()
+                .iter()
+                .map(|e| EdgeTerm {
+                    i: e.i,
+                    j: e.j,
+                    x: e.rotation(),
+                    t: e.translation(),
+                    kappa: e.kappa,
+                    tau: e.tau,
+                })
+                .collect(),
+        })
+    }
+
+    /// Number of poses $n$.
+    pub fn n(&self) -> usize {
+        self.n
+    }
+
+    /// Largest diagonal entry of $M = L(\tilde G^x) + \tilde\Sigma$: the scale of the data, used
+    /// to make tolerances relative.
+    pub fn scale(&self) -> f64 {
+        self.max_diag
+    }
+
+    /// The rotation block $M = L(\tilde G^x) + \tilde\Sigma$.
+    pub fn rotation_block(&self) -> &Csr {
+        &self.m_rot
+    }
+
+    /// The coupling block $\tilde V$.
+    pub fn coupling(&self) -> &Csr {
+        &self.v
+    }
+
+    /// Symbolic Cholesky analysis of the reduced Laplacian pattern (shared with the rotational
+    /// Laplacian of the chordal initialization).
+    pub fn laplacian_symbolic(&self) -> Arc<SymbolicCholesky<usize>> {
+        self.laplacian_symbolic.clone()
+    }
+
+    /// Solves $L_\circ Z = B_\circ$ for the first $n-1$ rows of `b` in place; the last row is set
+    /// to zero (the anchored pose).
+    fn solve_laplacian(&self, b: &mut CMat) {
+        let n = self.n;
+        let r = b.ncols();
+        let mut scratch = self.scratch.borrow_mut();
+        if scratch.real.nrows() != n - 1 || scratch.real.ncols() != 2 * r {
+            scratch.real = faer::Mat::zeros(n - 1, 2 * r);
+        }
+        let real = &mut scratch.real;
+        for i in 0..n - 1 {
+            for (k, z) in b.row(i).iter().enumerate() {
+                real[(i, 2 * k)] = z.re;
+                real[(i, 2 * k + 1)] = z.im;
+            }
+        }
+        self.laplacian.borrow_mut().solve_in_place(real.as_mut());
+        for i in 0..n - 1 {
+            for (k, z) in b.row_mut(i).iter_mut().enumerate() {
+                *z = c64::new(real[(i, 2 * k)], real[(i, 2 * k + 1)]);
+            }
+        }
+        b.row_mut(n - 1).fill(ZERO);
+    }
+
+    /// $\mathrm{out} \leftarrow \tilde Q X$ (Eq. 13): $M X - \tilde V^H L_\circ^{-1} \tilde V X$.
+    pub fn apply(&self, x: &CMat, out: &mut CMat) {
+        let r = x.ncols();
+        let mut vx = {
+            let mut s = self.scratch.borrow_mut();
+            if s.vx.ncols() != r {
+                s.vx = CMat::zeros(self.n, r);
+            }
+            std::mem::replace(&mut s.vx, CMat::zeros(0, 0))
+        };
+        self.v.mul_into(x, &mut vx);
+        self.solve_laplacian(&mut vx);
+        self.m_rot.mul_into(x, out);
+        self.vh.mul_sub_into(&vx, out);
+        self.scratch.borrow_mut().vx = vx;
+    }
+
+    /// $F(Y) = \operatorname{tr}(\tilde Q YY^H)$ and $\tilde QY$, computed from the edge residuals
+    /// rather than from the matrix products: with the optimal translations
+    /// $P = -L_\circ^{-1}\tilde V_\circ Y$ (rows $p_i \in \mathbb C^r$, Eq. 12),
+    /// $$F(Y) = \sum_e \kappa_e\|y_i\tilde x_{ij} - y_j\|^2 + \tau_e\|p_j - p_i - \tilde\rho_{ij} y_i\|^2,$$
+    /// a sum of non-negative terms that is accurate to relative round-off even when the weights
+    /// are large (the matrix form cancels terms of size $\max_i \tilde Q_{ii}$). By the envelope
+    /// theorem $\tilde QY$ is the $Y$-block of the gradient of the same sum at fixed $P$:
+    /// $(\tilde QY)_i = \sum_{e=(i,j)} \kappa_e\bar{\tilde x}_{ij}a_e - \tau_e\bar{\tilde\rho}_{ij}b_e
+    ///   - \sum_{e=(j,i)}\kappa_e a_e$ with $a_e = y_i\tilde x_{ij} - y_j$, $b_e = p_j - p_i - \tilde\rho_{ij}y_i$.
+    /// An error $\delta P$ in the solve changes $F$ only at second order.
+    pub fn evaluate(&self, y: &CMat, qy: &mut CMat) -> f64 {
+        let r = y.ncols();
+        let mut p = {
+            let mut s = self.scratch.borrow_mut();
+            if s.vx.ncols() != r {
+                s.vx = CMat::zeros(self.n, r);
+            }
+            std::mem::replace(&mut s.vx, CMat::zeros(0, 0))
+        };
+        self.v.mul_into(y, &mut p);
+        self.solve_laplacian(&mut p); // p = -P
+        qy.fill_zero();
+        let mut cost = 0.0;
+        let mut a = vec![ZERO; r];
+        let mut b = vec![ZERO; r];
+        for e in &self.edges {
+            let (yi, yj) = (y.row(e.i), y.row(e.j));
+            let (pi, pj) = (p.row(e.i), p.row(e.j));
+            for k in 0..r {
+                a[k] = yi[k] * e.x - yj[k];
+                // b = P_j - P_i - t y_i with P = -p
+                b[k] = pi[k] - pj[k] - e.t * yi[k];
+            }
+            let (xc, tc) = (e.x.conj() * e.kappa, e.t.conj() * e.tau);
+            let mut ca = 0.0;
+            let mut cb = 0.0;
+            {
+                let gi = qy.row_mut(e.i);
+                for k in 0..r {
+                    ca += a[k].norm_sqr();
+                    cb += b[k].norm_sqr();
+                    gi[k] += xc * a[k] - tc * b[k];
+                }
+            }
+            let gj = qy.row_mut(e.j);
+            for k in 0..r {
+                gj[k] -= a[k] * e.kappa;
+            }
+            cost += e.kappa * ca + e.tau * cb;
+        }
+        self.scratch.borrow_mut().vx = p;
+        cost
+    }
+
+    /// Optimal translations for rotations `x` (Eq. 12): $\rho = -L(W^\rho)^\dagger \tilde V x$,
+    /// in the gauge where the last pose's translation is 0.
+    pub fn translations(&self, x: &[c64]) -> Vec<c64> {
+        let xm = CMat::from_column(x.to_vec());
+        let mut vx = CMat::zeros(self.n, 1);
+        self.v.mul_into(&xm, &mut vx);
+        self.solve_laplacian(&mut vx);
+        vx.as_slice().iter().map(|z| -z).collect()
+    }
+
+    /// The reduced translational Laplacian $L_\circ$ (lower triangle).
+    pub fn reduced_laplacian(&self) -> &LowerCsc<f64> {
+        &self.laplacian_csc
+    }
+
+    /// Dense $\tilde Q$ formed explicitly from Eq. 13 with a dense pseudo-inverse:
+    /// $L(\tilde G^x) + \tilde\Sigma - \tilde V^H L(W^\rho)^\dagger \tilde V$. For tests on small
+    /// graphs only ($O(n^3)$).
+    pub fn dense_reference(graph: &PoseGraph) -> faer::Mat<c64> {
+        let n = graph.n();
+        let mut lw = faer::Mat::<f64>::zeros(n, n);
+        let mut v = faer::Mat::<c64>::zeros(n, n);
+        let mut m = faer::Mat::<c64>::zeros(n, n);
+        for e in graph.edges() {
+            let (i, j) = (e.i, e.j);
+            let (xe, te) = (e.rotation(), e.translation());
+            lw[(i, i)] += e.tau;
+            lw[(j, j)] += e.tau;
+            lw[(i, j)] -= e.tau;
+            lw[(j, i)] -= e.tau;
+            v[(i, i)] += te * e.tau;
+            v[(j, i)] -= te * e.tau;
+            m[(i, i)] += c64::new(e.kappa + e.tau * te.norm_sqr(), 0.0);
+            m[(j, j)] += c64::new(e.kappa, 0.0);
+            m[(i, j)] -= xe.conj() * e.kappa;
+            m[(j, i)] -= xe * e.kappa;
+        }
+        // Pseudo-inverse of the Laplacian: (L + 11^T/n)^{-1} - 11^T/n for a connected graph.
+        let mut shifted = lw.clone();
+        for a in 0..n {
+            for b in 0..n {
+                shifted[(a, b)] += 1.0 / n as f64;
+            }
+        }
+        use faer::linalg::solvers::DenseSolveCore;
+        let mut pinv = shifted.partial_piv_lu().inverse();
+        for a in 0..n {
+            for b in 0..n {
+                pinv[(a, b)] -= 1.0 / n as f64;
+            }
+        }
+        let pinv_c = faer::Mat::<c64>::from_fn(n, n, |a, b| c64::new(pinv[(a, b)], 0.0));
+        let vh = v.adjoint().to_owned();
+        &m - &vh * &pinv_c * &v
+    }
+}
+
+/// Pushes one edge's entries of the reduced Laplacian (pose `n - 1` removed) as lower-triangle
+/// triplets.
+pub(crate) fn laplacian_push<T: Copy>(
+    trip: &mut Vec<(usize, usize, T)>,
+    n: usize,
+    i: usize,
+    j: usize,
+    w: T,
+) where
+    T: std::ops::Neg<Output = T>,
+{
+    let anchor = n - 1;
+    if i != anchor {
+        trip.push((i, i, w));
+    }
+    if j != anchor {
+        trip.push((j, j, w));
+    }
+    if i != anchor && j != anchor {
+        let (a, b) = if i > j { (i, j) } else { (j, i) };
+        trip.push((a, b, -w));
+    }
+}
+
+/// The sparse Hermitian matrix of (P) with the anchored pose's translation removed and a
+/// diagonal shift on the rotation block,
+/// $$K(d) = \begin{bmatrix} L_\circ & \tilde V_\circ \\ \tilde V_\circ^H & M + \operatorname{diag}(d)\end{bmatrix},$$
+/// of size $2n-1$. Because $L_\circ \succ 0$, its Schur complement is exactly
+/// $\tilde Q + \operatorname{diag}(d)$, and (Haynsworth inertia) $K(d) \succ 0 \iff
+/// \tilde Q + \operatorname{diag}(d) \succ 0$. With $d = \sigma\mathbf 1 - \operatorname{diag}(\Lambda)$
+/// one Cholesky factorization therefore decides $S + \sigma I \succ 0$ for $S = \tilde Q - \Lambda$,
+/// and its solves apply $(S + \sigma I)^{-1}$: the rotation part of $K^{-1}[0; b]$.
+/// Note that only the rotation block is shifted; shifting the translation block too (as SE-Sync
+/// does) only proves a weaker statement about $\tilde Q - \Lambda$.
+pub struct Augmented {
+    n: usize,
+    base: Vec<c64>,
+    matrix: LowerCsc<c64>,
+    rot_diag: Vec<usize>,
+    llt: SparseLlt<c64>,
+    rhs: faer::Mat<c64>,
+}
+
+impl Augmented {
+    /// Assembles the pattern of $K$ and its symbolic analysis (shared by every shift).
+    pub fn new(graph: &PoseGraph, data: &DataMatrix) -> Result<Self> {
+        let symbolic_source = Self::assemble(graph, data);
+        let symbolic = SparseLlt::<c64>::analyze(&symbolic_source.0).map_err(Error::Numerical)?;
+        Ok(Self::with_symbolic(symbolic_source, symbolic, data.n()))
+    }
+
+    /// A second factorization object sharing this one's symbolic analysis.
+    pub fn sibling(&self) -> Self {
+        let matrix = self.matrix.clone();
+        let mut me = Augmented {
+            n: self.n,
+            base: self.base.clone(),
+            matrix,
+            rot_diag: self.rot_diag.clone(),
+            llt: SparseLlt::with_symbolic(self.llt_symbolic()),
+            rhs: faer::Mat::zeros(0, 0),
+        };
+        me.matrix.val.copy_from_slice(&self.base);
+        me
+    }
+
+    fn llt_symbolic(&self) -> Arc<SymbolicCholesky<usize>> {
+        self.llt.symbolic_arc()
+    }
+
+    fn with_symbolic(
+        (matrix, rot_diag): (LowerCsc<c64>, Vec<usize>),
+        symbolic: Arc<SymbolicCholesky<usize>>,
+        n: usize,
+    ) -> Self {
+        Augmented {
+            n,
+            base: matrix.val.clone(),
+            matrix,
+            rot_diag,
+            llt: SparseLlt::with_symbolic(symbolic),
+            rhs: faer::Mat::zeros(0, 0),
+        }
+    }
+
+    fn assemble(graph: &PoseGraph, data: &DataMatrix) -> (LowerCsc<c64>, Vec<usize>) {
+        let n = graph.n();
+        let off = n - 1; // rotation block offset
+        let mut trip: Vec<(usize, usize, c64)> = Vec::new();
+        let lap = data.reduced_laplacian();
+        let lf = lap.as_faer();
+        for j in 0..n - 1 {
+            for (i, v) in lf.row_idx_of_col(j).zip(lf.val_of_col(j)) {
+                trip.push((i, j, c64::new(*v, 0.0)));
+            }
+        }
+        // Coupling: entry (rot i, trans k) = conj(V[k, i]) for k < n - 1.
+        let v = data.coupling();
+        for k in 0..n - 1 {
+            let (cols, vals) = v.row(k);
+            for (&i, &val) in cols.iter().zip(vals) {
+                trip.push((off + i, k, val.conj()));
+            }
+        }
+        // Rotation block (lower triangle of M), with every diagonal entry present.
+        let m = data.rotation_block();
+        for i in 0..n {
+            trip.push((off + i, off + i, ZERO));
+            let (cols, vals) = m.row(i);
+            for (&j, &val) in cols.iter().zip(vals) {
+                if j <= i {
+                    trip.push((off + i, off + j, val));
+                }
+            }
+        }
+        let matrix = LowerCsc::from_triplets(2 * n - 1, trip);
+        let rot_diag = (0..n)
+            .map(|i| matrix.position(off + i, off + i).expect("diagonal is stored"))
+            .collect();
+        (matrix, rot_diag)
+    }
+
+    /// Factors $K(d)$ with $d_i$ = `shift[i]`. `Err` means $\tilde Q + \operatorname{diag}(d)$ is
+    /// not (numerically) positive definite.
+    pub fn factor(&mut self, shift: &[f64]) -> std::result::Result<(), crate::linalg::NotPositiveDefinite> {
+        debug_assert_eq!(shift.len(), self.n);
+        self.matrix.val.copy_from_slice(&self.base);
+        for (&p, &d) in self.rot_diag.iter().zip(shift) {
+            self.matrix.val[p].re += d;
+        }
+        self.llt.factor(&self.matrix)
+    }
+
+    /// $B \leftarrow (\tilde Q + \operatorname{diag}(d))^{-1} B$ with the last factored $d$.
+    pub fn solve(&mut self, b: &mut CMat) {
+        let n = self.n;
+        let r = b.ncols();
+        if self.rhs.nrows() != 2 * n - 1 || self.rhs.ncols() != r {
+            self.rhs = faer::Mat::zeros(2 * n - 1, r);
+        }
+        let rhs = &mut self.rhs;
+        for i in 0..n - 1 {
+            for k in 0..r {
+                rhs[(i, k)] = ZERO;
+            }
+        }
+        for i in 0..n {
+            for (k, z) in b.row(i).iter().enumerate() {
+                rhs[(n - 1 + i, k)] = *z;
+            }
+        }
+        self.llt.solve_in_place(rhs.as_mut());
+        for i in 0..n {
+            for (k, z) in b.row_mut(i).iter_mut().enumerate() {
+                *z = rhs[(n - 1 + i, k)];
+            }
+        }
+    }
+
+    /// Nonzeros of the Cholesky factor.
+    pub fn factor_nnz(&self) -> usize {
+        self.llt.factor_nnz()
+    }
+}

@@ -1,0 +1,267 @@
+//! Algorithm 3 (CPL-Sync) end to end: data matrix, chordal initialization, staircase,
+//! verification, rounding and translations, with the certificate and a report.
+
+use std::cell::RefCell;
+use std::time::Instant;
+
+use crate::error::{Error, Result};
+use crate::graph::{Pose, PoseGraph};
+use crate::init::chordal_rotations;
+use crate::optimizer::TrustRegionOptions;
+use crate::problem::{Augmented, DataMatrix};
+use crate::rounding;
+use crate::staircase::{staircase, Level, StaircaseOptions};
+
+/// Solver options. Every tolerance is relative to the problem's scale, so that scaling all
+/// weights by a constant changes nothing.
+#[derive(Clone, Debug)]
+pub struct Options {
+    /// First rank of the staircase, $r_0$; the paper uses 2. Default 2.
+    pub initial_rank: usize,
+    /// Highest rank tried before giving up on a certificate. Default 10.
+    pub max_rank: usize,
+    /// Relative gradient tolerance $\epsilon_g$ of each trust-region solve: stop when
+    /// $\|\operatorname{grad}F(Y)\|_F \le \epsilon_g\, F(Y)/\sqrt n$ (about the relative residual
+    /// of the first-order condition $SY = 0$). Default `1e-7`.
+    pub gradient_tolerance: f64,
+    /// Relative certificate tolerance $\epsilon_\eta$: the solution is certified when
+    /// $\lambda_{\min}(S) \ge -\eta$ with $\eta = \max(\epsilon_\eta F/n,\ \epsilon_{\text{floor}}\, s)$,
+    /// $s$ the largest diagonal entry of the data. Then the relative suboptimality bound is
+    /// about $\epsilon_\eta$. Default `1e-7`.
+    pub eta_relative: f64,
+    /// $\epsilon_{\text{floor}}$ above, so that noise-free problems ($F = 0$) can be certified
+    /// above round-off. Default `1e-13`.
+    pub eta_floor: f64,
+    /// The rounded solution counts as the relaxation's optimum when
+    /// $f(\hat x) - f_{\text{SDP}} \le \epsilon_{\text{gap}} f(\hat x) + n\eta$. Default `1e-6`
+    /// (the paper's exact-recovery criterion).
+    pub gap_tolerance: f64,
+    /// Shift $\delta$ of the preconditioner $(\tilde Q + \delta I)^{-1}$, relative to the mean
+    /// diagonal of the data. Default `1e-4`.
+    pub preconditioner_shift: f64,
+    /// Maximum trust-region iterations per rank. Default 500.
+    pub max_iterations: usize,
+    /// Maximum tCG iterations per trust-region iteration. Default 1000.
+    pub max_inner_iterations: usize,
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        Options {
+            initial_rank: 2,
+            max_rank: 10,
+            gradient_tolerance: 1e-7,
+            eta_relative: 1e-7,
+            eta_floor: 1e-13,
+            gap_tolerance: 1e-6,
+            preconditioner_shift: 1e-4,
+            max_iterations: 500,
+            max_inner_iterations: 1000,
+        }
+    }
+}
+
+impl Options {
+    fn check(&self) -> Result<()> {
+        let bad = |what: &str| Err(Error::InvalidOptions(what.to_string()));
+        if self.initial_rank < 1 {
+            return bad("initial_rank must be at least 1");
+        }
+        if self.max_rank < self.initial_rank {
+            return bad("max_rank must be at least initial_rank");
+        }
+        for (name, v) in [
+            ("gradient_tolerance", self.gradient_tolerance),
+            ("eta_relative", self.eta_relative),
+            ("eta_floor", self.eta_floor),
+            ("gap_tolerance", self.gap_tolerance),
+            ("preconditioner_shift", self.preconditioner_shift),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(Error::InvalidOptions(format!("{name} must be finite and positive (got {v})")));
+            }
+        }
+        if self.max_iterations == 0 || self.max_inner_iterations == 0 {
+            return bad("iteration limits must be positive");
+        }
+        Ok(())
+    }
+}
+
+/// Seconds spent per phase.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct Timings {
+    /// Reading and parsing the input (filled by the caller that read it; 0 otherwise).
+    pub read: f64,
+    /// Assembling the data matrix and the factorizations.
+    pub build: f64,
+    /// Chordal initialization.
+    pub init: f64,
+    /// Trust-region solves and saddle escapes.
+    pub optimize: f64,
+    /// Certificate checks.
+    pub verify: f64,
+    /// Rounding and translations.
+    pub round: f64,
+    /// Everything (including `read`).
+    pub total: f64,
+}
+
+/// The certificate and bounds of a solution. All objective values use the convention of
+/// REFERENCE.tsv (module [`crate::graph`]).
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Report {
+    /// Poses $n$.
+    pub n: usize,
+    /// Measurements $m$.
+    pub m: usize,
+    /// $f(\hat x, \hat\rho)$ of the returned poses.
+    pub objective: f64,
+    /// $f_{\text{SDP}} = \operatorname{tr}(\tilde Q YY^H)$ of the final staircase iterate: the
+    /// optimum's lower bound once certified.
+    pub lower_bound: f64,
+    /// $\operatorname{tr}(\Lambda) + n\min(\underline\lambda, 0)$ with $\underline\lambda$ the
+    /// proven lower bound on $\lambda_{\min}(S)$: a lower bound on the optimum that holds for
+    /// any iterate, certified or not.
+    pub dual_bound: f64,
+    /// `objective - dual_bound` $\ge f(\hat x) - f^*$.
+    pub suboptimality_bound: f64,
+    /// `suboptimality_bound / objective`.
+    pub relative_suboptimality_bound: f64,
+    /// $\lambda_{\min}(S)$ (estimate: Rayleigh quotient of the computed eigenvector).
+    pub lambda_min: f64,
+    /// Proven lower bound on $\lambda_{\min}(S)$ (from a successful Cholesky factorization).
+    pub lambda_min_lower_bound: f64,
+    /// Residual $\|Sv - \lambda v\|$ of the eigenpair.
+    pub lambda_min_residual: f64,
+    /// The tolerance $\eta$.
+    pub eta: f64,
+    /// True iff $S \succeq -\eta I$ was proven and the rounded solution attains the relaxation's
+    /// value (within `gap_tolerance`): the returned poses are globally optimal up to
+    /// `suboptimality_bound`.
+    pub certified: bool,
+    /// Final rank of the staircase.
+    pub rank: usize,
+    /// Trust-region iterations, all levels.
+    pub iterations: usize,
+    /// tCG iterations, all levels.
+    pub inner_iterations: usize,
+    /// Norm of the Riemannian gradient at the final iterate.
+    pub gradient_norm: f64,
+    /// Cholesky factorizations in verification.
+    pub verify_factorizations: usize,
+    /// Nonzeros of the augmented Cholesky factor.
+    pub factor_nnz: usize,
+    /// Seconds per phase.
+    pub timings: Timings,
+    /// One record per staircase level, with per-iteration traces.
+    pub levels: Vec<Level>,
+}
+
+/// A solved pose graph.
+#[derive(Clone, Debug)]
+pub struct Solution {
+    /// Pose ids (as given), aligned with `poses`.
+    pub ids: Vec<u64>,
+    /// Optimized poses, by internal index (the order of `ids`).
+    pub poses: Vec<Pose>,
+    /// Certificate, bounds, timings.
+    pub report: Report,
+}
+
+impl Solution {
+    /// The pose of a user id.
+    pub fn pose(&self, id: u64) -> Option<Pose> {
+        self.ids.iter().position(|&k| k == id).map(|k| self.poses[k])
+    }
+}
+
+/// Solves `graph` to global optimality when the relaxation is tight, and says how far from
+/// optimal the returned poses can be in any case.
+pub fn solve(graph: &PoseGraph, options: &Options) -> Result<Solution> {
+    options.check()?;
+    let clock = Instant::now();
+    let mut timings = Timings::default();
+
+    let t = Instant::now();
+    let q = DataMatrix::new(graph)?;
+    let n = q.n();
+    let mut preconditioner = Augmented::new(graph, &q)?;
+    let mean_diag = mean_rotation_diagonal(&q);
+    let delta = options.preconditioner_shift * mean_diag;
+    preconditioner
+        .factor(&vec![delta; n])
+        .map_err(|_| Error::Numerical("Q + delta I is not positive definite".into()))?;
+    let mut verifier = preconditioner.sibling();
+    let preconditioner = RefCell::new(preconditioner);
+    timings.build = t.elapsed().as_secs_f64();
+
+    let t = Instant::now();
+    let x0 = chordal_rotations(graph, &q)?;
+    timings.init = t.elapsed().as_secs_f64();
+
+    let opts = StaircaseOptions {
+        initial_rank: options.initial_rank,
+        max_rank: options.max_rank,
+        gradient_tolerance: options.gradient_tolerance,
+        eta_relative: options.eta_relative,
+        eta_floor: options.eta_floor,
+        trust_region: TrustRegionOptions {
+            max_iterations: options.max_iterations,
+            max_inner_iterations: options.max_inner_iterations,
+            ..Default::default()
+        },
+    };
+    let result = staircase(&q, &x0, &preconditioner, &mut verifier, &opts);
+    timings.optimize = result.optimize_seconds;
+    timings.verify = result.verify_seconds;
+
+    let t = Instant::now();
+    let x = rounding::round_rotations(&result.point.y);
+    let (rho, x) = rounding::poses(graph, &q, &x);
+    let objective = rounding::objective(graph, &rho, &x);
+    let poses = rounding::to_poses(&rho, &x);
+    timings.round = t.elapsed().as_secs_f64();
+
+    let ver = &result.verification;
+    let f_sdp = result.point.cost;
+    let dual_bound = f_sdp + n as f64 * ver.lambda_min_lower_bound.min(0.0);
+    let suboptimality_bound = (objective - dual_bound).max(0.0);
+    let tight = objective - f_sdp <= options.gap_tolerance * objective.abs() + n as f64 * ver.eta;
+    let certified = ver.psd && tight;
+    timings.total = clock.elapsed().as_secs_f64();
+    let report = Report {
+        n,
+        m: graph.m(),
+        objective,
+        lower_bound: f_sdp,
+        dual_bound,
+        suboptimality_bound,
+        relative_suboptimality_bound: if objective > 0.0 { suboptimality_bound / objective } else { 0.0 },
+        lambda_min: ver.lambda_min,
+        lambda_min_lower_bound: ver.lambda_min_lower_bound,
+        lambda_min_residual: ver.residual,
+        eta: ver.eta,
+        certified,
+        rank: result.point.y.ncols(),
+        iterations: result.levels.iter().map(|l| l.iterations).sum(),
+        inner_iterations: result.levels.iter().map(|l| l.inner_iterations).sum(),
+        gradient_norm: result.point.grad.norm(),
+        verify_factorizations: result.levels.len() + ver.factorizations - 1,
+        factor_nnz: verifier.factor_nnz(),
+        timings,
+        levels: result.levels,
+    };
+    Ok(Solution { ids: graph.ids().to_vec(), poses, report })
+}
+
+fn mean_rotation_diagonal(q: &DataMatrix) -> f64 {
+    let m = q.rotation_block();
+    let total: f64 = (0..q.n())
+        .map(|i| {
+            let (cols, vals) = m.row(i);
+            cols.iter().zip(vals).find(|(&c, _)| c == i).map_or(0.0, |(_, v)| v.re)
+        })
+        .sum();
+    total / q.n() as f64
+}

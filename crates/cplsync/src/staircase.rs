@@ -1,0 +1,187 @@
+//! The Riemannian staircase (Algorithm 1): solve (r-SDP) by trust regions at rank $r$, verify
+//! $S = \tilde Q - \Lambda \succeq -\eta I$, and when it fails escape the saddle along the
+//! eigenvector $v$ of $\lambda_{\min}(S) < 0$ into rank $r + 1$: from $[Y, 0]$, the direction
+//! $[0, v]$ is tangent with curvature $2\lambda_{\min} < 0$, so $R_{[Y,0]}(\alpha[0, v])$ decreases
+//! the cost for small $\alpha$ (backtracking from $\alpha = \sqrt n$).
+
+use std::cell::RefCell;
+use std::time::Instant;
+
+use crate::cost::PgoCost;
+use crate::linalg::{c64, CMat};
+use crate::manifold::Oblique;
+use crate::optimizer::{trust_region, IterationRecord, Objective, Point, StopReason, TrustRegionOptions};
+use crate::problem::{Augmented, DataMatrix};
+use crate::rounding::round_rotations;
+use crate::verify::{verify, Verification, VerifyOptions};
+
+/// Tolerances of the staircase, all relative to the problem's scale.
+#[derive(Clone, Debug)]
+pub struct StaircaseOptions {
+    /// First rank $r_0$.
+    pub initial_rank: usize,
+    /// Last rank tried.
+    pub max_rank: usize,
+    /// Relative gradient tolerance: stop a level when
+    /// $\|\operatorname{grad}F\|_F \le \epsilon_g \max(F/\sqrt n, 10^{-12}\,s\sqrt n)$, $s$ = [`DataMatrix::scale`].
+    pub gradient_tolerance: f64,
+    /// Relative certificate tolerance $\epsilon_\eta$: $\eta = \max(\epsilon_\eta F/n,\ \epsilon_{\text{floor}} s)$.
+    pub eta_relative: f64,
+    /// Absolute floor of $\eta$ relative to $s$.
+    pub eta_floor: f64,
+    /// Trust-region parameters (the gradient tolerance is overwritten per level).
+    pub trust_region: TrustRegionOptions,
+}
+
+/// What happened at one rank.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Level {
+    /// The rank $r$.
+    pub rank: usize,
+    /// Cost at the end of the level.
+    pub cost: f64,
+    /// Gradient norm at the end.
+    pub gradient_norm: f64,
+    /// The gradient tolerance used.
+    pub gradient_tolerance: f64,
+    /// Trust-region iterations.
+    pub iterations: usize,
+    /// tCG iterations.
+    pub inner_iterations: usize,
+    /// Why the trust region stopped.
+    pub stop: StopReason,
+    /// $\lambda_{\min}(S)$ estimate.
+    pub lambda_min: f64,
+    /// Whether $S \succeq -\eta I$ was proven.
+    pub psd: bool,
+    /// Seconds in the trust-region method.
+    pub optimize_seconds: f64,
+    /// Seconds in verification.
+    pub verify_seconds: f64,
+    /// Per-iteration trace.
+    pub trace: Vec<IterationRecord>,
+}
+
+/// Result of the staircase.
+pub struct StaircaseResult {
+    /// Final iterate and its data.
+    pub point: Point,
+    /// Verification of the final iterate.
+    pub verification: Verification,
+    /// Per-level records.
+    pub levels: Vec<Level>,
+    /// Total seconds optimizing (trust regions, saddle escapes).
+    pub optimize_seconds: f64,
+    /// Total seconds verifying.
+    pub verify_seconds: f64,
+}
+
+/// Runs Algorithm 1 from rotations `x0`. `preconditioner` holds $K(\delta\mathbf 1)$ factored;
+/// `verifier` is a sibling used for the shifted factorizations.
+pub fn staircase(
+    q: &DataMatrix,
+    x0: &[c64],
+    preconditioner: &RefCell<Augmented>,
+    verifier: &mut Augmented,
+    opts: &StaircaseOptions,
+) -> StaircaseResult {
+    let n = q.n();
+    let mut r = opts.initial_rank.max(1);
+    let mut y = CMat::from_column(x0.to_vec()).pad_columns(r - 1);
+    let mut levels = Vec::new();
+    let (mut t_opt, mut t_ver) = (0.0, 0.0);
+    loop {
+        let cost = PgoCost::new(q, r, preconditioner);
+        let start = cost.evaluate(y);
+        let t0 = Instant::now();
+        let mut tr_opts = opts.trust_region.clone();
+        tr_opts.gradient_tolerance = gradient_tolerance(q, start.cost, opts);
+        let result = trust_region(&cost, cost.manifold(), start, &tr_opts);
+        let optimize_seconds = t0.elapsed().as_secs_f64();
+        let point = result.point;
+        let t1 = Instant::now();
+        let eta = eta(q, point.cost, opts);
+        let mut seed = round_rotations(&point.y);
+        let s = (n as f64).sqrt();
+        for z in &mut seed {
+            *z /= s;
+        }
+        let ver = verify(q, verifier, &point.lambda, &seed, &VerifyOptions::with_eta(eta));
+        let verify_seconds = t1.elapsed().as_secs_f64();
+        t_opt += optimize_seconds;
+        t_ver += verify_seconds;
+        levels.push(Level {
+            rank: r,
+            cost: point.cost,
+            gradient_norm: point.grad.norm(),
+            gradient_tolerance: tr_opts.gradient_tolerance,
+            iterations: result.iterations,
+            inner_iterations: result.inner_iterations,
+            stop: result.stop,
+            lambda_min: ver.lambda_min,
+            psd: ver.psd,
+            optimize_seconds,
+            verify_seconds,
+            trace: result.trace,
+        });
+        if ver.psd || r >= opts.max_rank || ver.lambda_min >= 0.0 {
+            return StaircaseResult { point, verification: ver, levels, optimize_seconds: t_opt, verify_seconds: t_ver };
+        }
+        let t2 = Instant::now();
+        let next = escape_saddle(q, preconditioner, &point, &ver, r, opts);
+        t_opt += t2.elapsed().as_secs_f64();
+        match next {
+            Some(y_next) => {
+                y = y_next;
+                r += 1;
+            }
+            None => {
+                return StaircaseResult { point, verification: ver, levels, optimize_seconds: t_opt, verify_seconds: t_ver };
+            }
+        }
+    }
+}
+
+/// Absolute gradient tolerance for a level starting at cost `f`.
+pub fn gradient_tolerance(q: &DataMatrix, f: f64, opts: &StaircaseOptions) -> f64 {
+    let n = q.n() as f64;
+    opts.gradient_tolerance * (f.abs() / n.sqrt()).max(1e-12 * q.scale() * n.sqrt())
+}
+
+/// The certificate tolerance $\eta$ for cost `f`.
+pub fn eta(q: &DataMatrix, f: f64, opts: &StaircaseOptions) -> f64 {
+    let n = q.n() as f64;
+    (opts.eta_relative * f.abs() / n).max(opts.eta_floor * q.scale())
+}
+
+/// Moves from the saddle `at` of rank `r` to a point of rank `r + 1` with lower cost.
+fn escape_saddle(
+    q: &DataMatrix,
+    preconditioner: &RefCell<Augmented>,
+    at: &Point,
+    ver: &Verification,
+    r: usize,
+    opts: &StaircaseOptions,
+) -> Option<CMat> {
+    let n = q.n();
+    let manifold = Oblique::new(n, r + 1);
+    let cost = PgoCost::new(q, r + 1, preconditioner);
+    let lifted = manifold.lift(&at.y, 1);
+    let mut direction = CMat::zeros(n, r + 1);
+    for (i, v) in ver.eigenvector.iter().enumerate() {
+        direction.row_mut(i)[r] = *v;
+    }
+    let tol = gradient_tolerance(q, at.cost, opts);
+    let mut alpha = (n as f64).sqrt();
+    for _ in 0..60 {
+        let mut step = direction.clone();
+        step.scale(alpha);
+        let candidate = manifold.retract(&lifted, &step);
+        let p = cost.evaluate(candidate);
+        if p.cost < at.cost && p.grad.norm() > tol {
+            return Some(p.y);
+        }
+        alpha *= 0.5;
+    }
+    None
+}

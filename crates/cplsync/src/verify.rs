@@ -1,0 +1,285 @@
+//! Verification (Lemmas 1-3): is $S = \tilde Q - \Lambda \succeq 0$ for
+//! $\Lambda = \Re\operatorname{ddiag}(\tilde Q Y Y^H)$?
+//!
+//! # How the certificate is decided
+//! $S$ is dense, but it is the Schur complement of the sparse augmented matrix $K(d)$ of
+//! [`crate::problem::Augmented`] with $d = \sigma\mathbf 1 - \operatorname{diag}\Lambda$. Because the
+//! translational block $L_\circ$ is positive definite, $K(d) \succ 0 \iff S + \sigma I \succ 0$
+//! exactly (no loss from tiny translational eigenvalues, since the translational block is not
+//! shifted). So a successful sparse Cholesky factorization of $K(d)$ at $\sigma = \eta$ **proves**
+//! $\lambda_{\min}(S) > -\eta$, up to the backward error of Cholesky (a perturbation of relative
+//! size $O(\varepsilon)$ of the entries, far below the default $\eta$). A failed factorization
+//! means $S + \eta I$ is not numerically positive definite: no certificate.
+//!
+//! # How $\lambda_{\min}$ and its eigenvector are computed
+//! With a factorization at a shift $\sigma$ where $S + \sigma I \succ 0$ (found by geometric
+//! bisection when $\eta$ fails, starting from $\sigma = \max_i\Lambda_{ii} + \eta$ for which
+//! $S + \sigma I \succeq \tilde Q + \eta I \succ 0$), Lanczos on $(S + \sigma I)^{-1}$ (shift-invert)
+//! converges in a few steps to the eigenvalue of $S$ nearest $-\sigma$, which is $\lambda_{\min}$.
+//! The reported value is the Rayleigh quotient of the Ritz vector, with its residual
+//! $\|Sv - \lambda v\|$.
+
+use crate::linalg::{c64, CMat};
+use crate::problem::{Augmented, DataMatrix};
+
+/// Outcome of verifying one iterate.
+#[derive(Clone, Debug)]
+pub struct Verification {
+    /// True iff the Cholesky factorization proved $S + \eta I \succ 0$.
+    pub psd: bool,
+    /// The tolerance $\eta$ used.
+    pub eta: f64,
+    /// Estimate of $\lambda_{\min}(S)$ (Rayleigh quotient of the computed eigenvector).
+    pub lambda_min: f64,
+    /// A proven lower bound on $\lambda_{\min}(S)$: $-\sigma$ for the smallest shift $\sigma$ at
+    /// which the factorization succeeded.
+    pub lambda_min_lower_bound: f64,
+    /// Residual $\|S v - \lambda v\|$ of the eigenpair (unit $v$).
+    pub residual: f64,
+    /// The (unit) eigenvector of $\lambda_{\min}$.
+    pub eigenvector: Vec<c64>,
+    /// Numeric factorizations performed.
+    pub factorizations: usize,
+    /// Lanczos iterations performed.
+    pub lanczos_iterations: usize,
+}
+
+/// Parameters of the verification.
+#[derive(Clone, Debug)]
+pub struct VerifyOptions {
+    /// $\eta$: certify iff $\lambda_{\min}(S) \ge -\eta$ (absolute; the solver derives it from
+    /// the problem's scale).
+    pub eta: f64,
+    /// Relative accuracy for the eigenvalue of the shift-inverted operator. Default 1e-10.
+    pub lanczos_tolerance: f64,
+    /// Maximum Lanczos basis size before a restart. Default 40.
+    pub lanczos_max_basis: usize,
+    /// Maximum restarts. Default 20.
+    pub lanczos_max_restarts: usize,
+}
+
+impl VerifyOptions {
+    /// Defaults with the given $\eta$.
+    pub fn with_eta(eta: f64) -> Self {
+        VerifyOptions { eta, lanczos_tolerance: 1e-10, lanczos_max_basis: 40, lanczos_max_restarts: 20 }
+    }
+}
+
+/// $\mathrm{out} = S v = \tilde Q v - \Lambda v$.
+pub fn apply_s(q: &DataMatrix, lambda: &[f64], v: &CMat, out: &mut CMat) {
+    q.apply(v, out);
+    for (i, &l) in lambda.iter().enumerate() {
+        let vi = v.row(i).to_vec();
+        for (o, x) in out.row_mut(i).iter_mut().zip(vi) {
+            *o -= x * l;
+        }
+    }
+}
+
+fn shifts(lambda: &[f64], sigma: f64) -> Vec<f64> {
+    lambda.iter().map(|l| sigma - l).collect()
+}
+
+/// Verifies $S = \tilde Q - \Lambda$ for the multipliers `lambda` of an iterate $Y$.
+/// `start` seeds the eigenvector search (e.g. a column of $Y$); `aug` is reused for every shift.
+pub fn verify(
+    q: &DataMatrix,
+    aug: &mut Augmented,
+    lambda: &[f64],
+    start: &[c64],
+    opts: &VerifyOptions,
+) -> Verification {
+    let eta = opts.eta;
+    let mut factorizations = 1;
+    let psd = aug.factor(&shifts(lambda, eta)).is_ok();
+    let sigma = if psd {
+        eta
+    } else {
+        // S + hi I = Q + (hi I - Lambda) >= Q + eta I > 0.
+        let mut hi = lambda.iter().cloned().fold(0.0, f64::max) + eta;
+        let mut lo = eta;
+        let mut hi_factored = false;
+        while hi / lo > 1.25 && factorizations < 64 {
+            let mid = (hi * lo).sqrt();
+            factorizations += 1;
+            if aug.factor(&shifts(lambda, mid)).is_ok() {
+                hi = mid;
+                hi_factored = true;
+            } else {
+                lo = mid;
+                hi_factored = false;
+            }
+        }
+        while !hi_factored {
+            factorizations += 1;
+            if aug.factor(&shifts(lambda, hi)).is_ok() {
+                hi_factored = true;
+            } else {
+                // Only reachable through round-off in Q + eta I itself: widen.
+                hi *= 2.0;
+                if factorizations > 200 {
+                    break;
+                }
+            }
+        }
+        hi
+    };
+    let (lambda_min, residual, eigenvector, iters) = shift_invert_lanczos(q, aug, lambda, sigma, start, opts);
+    Verification {
+        psd,
+        eta,
+        lambda_min,
+        lambda_min_lower_bound: -sigma,
+        residual,
+        eigenvector,
+        factorizations,
+        lanczos_iterations: iters,
+    }
+}
+
+/// Lanczos with full reorthogonalization on $T = (S + \sigma I)^{-1}$ (`aug` factored at
+/// $\sigma$), returning $(\lambda, \|Sv - \lambda v\|, v, \text{iterations})$ for the largest
+/// eigenvalue of $T$, i.e. the smallest of $S$.
+fn shift_invert_lanczos(
+    q: &DataMatrix,
+    aug: &mut Augmented,
+    lambda: &[f64],
+    sigma: f64,
+    start: &[c64],
+    opts: &VerifyOptions,
+) -> (f64, f64, Vec<c64>, usize) {
+    let n = q.n();
+    let kmax = opts.lanczos_max_basis.min(n).max(1);
+    // Deterministic start: the given vector plus a small deterministic perturbation so that it
+    // is not orthogonal to the wanted eigenvector.
+    let mut v0: Vec<c64> = start
+        .iter()
+        .enumerate()
+        .map(|(i, z)| {
+            let t = (i as f64 + 1.0) * 0.618_033_988_749_895;
+            *z + c64::new((t * 12.9898).sin(), (t * 78.233).cos()) * 1e-3
+        })
+        .collect();
+    normalize(&mut v0);
+    let mut total = 0;
+    let mut best = (f64::INFINITY, f64::INFINITY, v0.clone());
+    for _restart in 0..=opts.lanczos_max_restarts {
+        let mut basis: Vec<Vec<c64>> = vec![v0.clone()];
+        let mut alpha: Vec<f64> = Vec::new();
+        let mut beta: Vec<f64> = Vec::new();
+        let mut ritz = (0.0, vec![1.0]);
+        for k in 0..kmax {
+            total += 1;
+            let mut w = CMat::from_column(basis[k].clone());
+            aug.solve(&mut w);
+            let mut w = w.as_slice().to_vec();
+            let a = dot(&basis[k], &w).re;
+            alpha.push(a);
+            // full reorthogonalization (twice is enough)
+            for _ in 0..2 {
+                for b in &basis {
+                    let c = dot(b, &w);
+                    for (wi, bi) in w.iter_mut().zip(b) {
+                        *wi -= bi * c;
+                    }
+                }
+            }
+            let bnorm = norm(&w);
+            ritz = top_ritz(&alpha, &beta);
+            let converged = (bnorm * ritz.1.last().copied().unwrap_or(0.0)).abs()
+                <= opts.lanczos_tolerance * ritz.0.abs();
+            if converged || bnorm <= 1e-300 || k + 1 == kmax {
+                break;
+            }
+            beta.push(bnorm);
+            for wi in &mut w {
+                *wi /= bnorm;
+            }
+            basis.push(w);
+        }
+        // Ritz vector
+        let mut v = vec![c64::new(0.0, 0.0); n];
+        for (b, &s) in basis.iter().zip(&ritz.1) {
+            for (vi, bi) in v.iter_mut().zip(b) {
+                *vi += bi * s;
+            }
+        }
+        normalize(&mut v);
+        let (rq, res) = rayleigh(q, lambda, &v);
+        if res < best.1 || rq < best.0 - best.1 {
+            best = (rq, res, v.clone());
+        }
+        // Converged when the residual certifies the eigenvalue to the accuracy the shift-invert
+        // tolerance promises (relative to the distance from the shift).
+        if res <= opts.lanczos_tolerance.sqrt() * (rq + sigma).abs().max(f64::MIN_POSITIVE) * 10.0
+            || res <= 1e-13 * q.scale()
+        {
+            return (rq, res, v, total);
+        }
+        v0 = v;
+    }
+    (best.0, best.1, best.2, total)
+}
+
+/// Rayleigh quotient $v^H S v$ (unit $v$) and residual $\|Sv - (v^HSv) v\|$.
+pub fn rayleigh(q: &DataMatrix, lambda: &[f64], v: &[c64]) -> (f64, f64) {
+    let vm = CMat::from_column(v.to_vec());
+    let mut sv = CMat::zeros(v.len(), 1);
+    apply_s(q, lambda, &vm, &mut sv);
+    let rq = dot(v, sv.as_slice()).re;
+    let res = sv
+        .as_slice()
+        .iter()
+        .zip(v)
+        .map(|(s, x)| (s - x * rq).norm_sqr())
+        .sum::<f64>()
+        .sqrt();
+    (rq, res)
+}
+
+/// Largest eigenpair of the symmetric tridiagonal matrix with diagonal `alpha` and
+/// off-diagonal `beta`: (eigenvalue, eigenvector).
+fn top_ritz(alpha: &[f64], beta: &[f64]) -> (f64, Vec<f64>) {
+    let k = alpha.len();
+    let t = faer::Mat::<f64>::from_fn(k, k, |i, j| {
+        if i == j {
+            alpha[i]
+        } else if i == j + 1 {
+            beta[j]
+        } else if j == i + 1 {
+            beta[i]
+        } else {
+            0.0
+        }
+    });
+    match t.self_adjoint_eigen(faer::Side::Lower) {
+        Ok(evd) => {
+            let s = evd.S().column_vector();
+            let u = evd.U();
+            let top = k - 1;
+            (s[top], (0..k).map(|i| u[(i, top)]).collect())
+        }
+        Err(_) => (alpha[0], {
+            let mut e = vec![0.0; k];
+            e[0] = 1.0;
+            e
+        }),
+    }
+}
+
+fn dot(a: &[c64], b: &[c64]) -> c64 {
+    a.iter().zip(b).map(|(x, y)| x.conj() * y).sum()
+}
+
+fn norm(a: &[c64]) -> f64 {
+    a.iter().map(|z| z.norm_sqr()).sum::<f64>().sqrt()
+}
+
+fn normalize(a: &mut [c64]) {
+    let s = norm(a);
+    if s > 0.0 {
+        for z in a {
+            *z /= s;
+        }
+    }
+}
