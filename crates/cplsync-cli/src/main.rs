@@ -1,1 +1,167 @@
-fn main(){}
+//! `cplsync`: the command-line front end. A thin layer over the library: parse arguments, read,
+//! solve, write atomically, print a summary, map errors to exit codes
+//! (0 solved, 2 bad input or usage, 3 not certified with `--require-certificate`, 1 internal).
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Instant;
+
+use clap::{Args, Parser, Subcommand};
+use cplsync::{io, Error, Options};
+
+#[derive(Parser)]
+#[command(name = "cplsync", version, about = "Certifiably correct planar pose-graph optimization (CPL-Sync)")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Solve a pose graph (g2o or TORO 2D, detected from the content) to certified global optimality.
+    Solve(SolveArgs),
+}
+
+#[derive(Args)]
+struct SolveArgs {
+    /// Input pose graph; `-` reads standard input.
+    input: PathBuf,
+    /// Write the optimized poses (VERTEX_SE2, original ids, full precision) followed by the
+    /// input's edges to this g2o file (atomically).
+    #[arg(short = 'o', long = "output", value_name = "OUT.g2o")]
+    output: Option<PathBuf>,
+    /// Write the full report (bounds, certificate, timings, per-iteration traces) as JSON.
+    #[arg(long, value_name = "REPORT.json")]
+    report: Option<PathBuf>,
+    /// Exit with code 3 (after writing the outputs) when the solution is not certified.
+    #[arg(long)]
+    require_certificate: bool,
+    /// Print the staircase levels and trust-region iterations to stderr.
+    #[arg(short, long)]
+    verbose: bool,
+    /// First rank of the Riemannian staircase.
+    #[arg(long, default_value_t = Options::default().initial_rank)]
+    rank: usize,
+    /// Highest rank of the staircase.
+    #[arg(long, default_value_t = Options::default().max_rank)]
+    max_rank: usize,
+    /// Relative certificate tolerance (eta = max(TOL * f / n, floor)).
+    #[arg(long, default_value_t = Options::default().eta_relative)]
+    tolerance: f64,
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Solve(args) => match run_solve(&args) {
+            Ok(code) => code,
+            Err(e) => {
+                eprintln!("cplsync: error: {e}");
+                ExitCode::from(if e.is_input_error() || matches!(e, Error::Io { .. }) { 2 } else { 1 })
+            }
+        },
+    }
+}
+
+fn run_solve(args: &SolveArgs) -> Result<ExitCode, Error> {
+    let clock = Instant::now();
+    // Fail before minutes of work, not after.
+    for path in [&args.output, &args.report].into_iter().flatten() {
+        io::check_writable(path)?;
+    }
+    let options = Options {
+        initial_rank: args.rank,
+        max_rank: args.max_rank,
+        eta_relative: args.tolerance,
+        ..Options::default()
+    };
+    let t = Instant::now();
+    let (graph, format) = io::read_graph(&args.input)?;
+    let read = t.elapsed().as_secs_f64();
+    let mut solution = cplsync::solve(&graph, &options)?;
+    let report = &mut solution.report;
+    report.timings.read = read;
+    report.timings.total = clock.elapsed().as_secs_f64();
+    if let Some(path) = &args.output {
+        io::write_atomic(path, |w| io::write_g2o(&graph, &solution.poses, w))?;
+    }
+    let report = &solution.report;
+    if let Some(path) = &args.report {
+        // The report's fields at the top level, plus the input's name and format.
+        let mut object = serde_json::to_value(report).map_err(|e| Error::Numerical(e.to_string()))?;
+        if let Some(map) = object.as_object_mut() {
+            map.insert("input".into(), args.input.display().to_string().into());
+            map.insert("format".into(), format.to_string().into());
+        }
+        io::write_atomic(path, |w| {
+            serde_json::to_writer_pretty(&mut *w, &object)
+                .map_err(|e| Error::Io { path: path.clone(), source: e.into() })?;
+            writeln!(w).map_err(|e| Error::Io { path: path.clone(), source: e })
+        })?;
+    }
+    print_summary(&args.input, format, report, args.verbose);
+    if args.require_certificate && !report.certified {
+        eprintln!("cplsync: the solution is NOT certified (--require-certificate): exit 3");
+        return Ok(ExitCode::from(3));
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn print_summary(input: &Path, format: io::Format, r: &cplsync::Report, verbose: bool) {
+    if verbose {
+        for level in &r.levels {
+            eprintln!(
+                "rank {}: cost {:.12e}, |grad| {:.2e} (tol {:.2e}), {} iterations / {} tCG, stop {:?}, lambda_min {:.3e}, {}",
+                level.rank,
+                level.cost,
+                level.gradient_norm,
+                level.gradient_tolerance,
+                level.iterations,
+                level.inner_iterations,
+                level.stop,
+                level.lambda_min,
+                if level.psd { "S >= -eta I proven" } else { "not PSD" }
+            );
+            for (k, it) in level.trace.iter().enumerate() {
+                eprintln!(
+                    "    it {:3}: f {:.12e} |grad| {:.2e} radius {:.2e} tCG {:3} ({:?}) rho {:+.3} {}",
+                    k + 1,
+                    it.cost,
+                    it.gradient_norm,
+                    it.radius,
+                    it.inner_iterations,
+                    it.inner_stop,
+                    it.rho,
+                    if it.accepted { "accepted" } else { "rejected" }
+                );
+            }
+        }
+    }
+    eprintln!(
+        "{}: {} format, n = {}, m = {}",
+        input.display(),
+        format,
+        r.n,
+        r.m
+    );
+    eprintln!(
+        "  objective {:.10}   lower bound {:.10}   dual bound {:.10}",
+        r.objective, r.lower_bound, r.dual_bound
+    );
+    eprintln!(
+        "  suboptimality <= {:.3e} ({:.2e} relative)   lambda_min {:.3e} (proven >= {:.3e}, eta {:.2e})",
+        r.suboptimality_bound, r.relative_suboptimality_bound, r.lambda_min, r.lambda_min_lower_bound, r.eta
+    );
+    eprintln!(
+        "  {}   rank {}, {} iterations ({} tCG)",
+        if r.certified { "CERTIFIED globally optimal" } else { "NOT certified" },
+        r.rank,
+        r.iterations,
+        r.inner_iterations
+    );
+    let t = &r.timings;
+    eprintln!(
+        "  seconds: read {:.4} build {:.4} init {:.4} optimize {:.4} verify {:.4} round {:.4} total {:.4}",
+        t.read, t.build, t.init, t.optimize, t.verify, t.round, t.total
+    );
+}

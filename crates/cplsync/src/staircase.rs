@@ -106,7 +106,8 @@ pub fn staircase(
         for z in &mut seed {
             *z /= s;
         }
-        let ver = verify(q, verifier, &point.lambda, &seed, &VerifyOptions::with_eta(eta));
+        let ver_opts = VerifyOptions { min_shift: opts.eta_floor * q.scale(), ..VerifyOptions::with_eta(eta) };
+        let ver = verify(q, verifier, &point.lambda, &seed, &ver_opts);
         let verify_seconds = t1.elapsed().as_secs_f64();
         t_opt += optimize_seconds;
         t_ver += verify_seconds;

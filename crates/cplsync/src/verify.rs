@@ -32,7 +32,7 @@ pub struct Verification {
     /// Estimate of $\lambda_{\min}(S)$ (Rayleigh quotient of the computed eigenvector).
     pub lambda_min: f64,
     /// A proven lower bound on $\lambda_{\min}(S)$: $-\sigma$ for the smallest shift $\sigma$ at
-    /// which the factorization succeeded.
+    /// which the factorization succeeded (at most $\eta$ when `psd`).
     pub lambda_min_lower_bound: f64,
     /// Residual $\|S v - \lambda v\|$ of the eigenpair (unit $v$).
     pub residual: f64,
@@ -56,12 +56,26 @@ pub struct VerifyOptions {
     pub lanczos_max_basis: usize,
     /// Maximum restarts. Default 20.
     pub lanczos_max_restarts: usize,
+    /// After a successful test at $\eta$, how many times to try a 1000 times smaller shift to
+    /// prove a tighter lower bound on $\lambda_{\min}$ (stops at the first failure, or when
+    /// the shift would fall below `min_shift` or below $10|\lambda_{\min}|$). Default 2.
+    pub tightening_steps: usize,
+    /// Smallest shift worth testing: below it the backward error of the factorization is not
+    /// negligible. Default 0 (the solver sets $\epsilon_{\text{floor}}$ times the data scale).
+    pub min_shift: f64,
 }
 
 impl VerifyOptions {
     /// Defaults with the given $\eta$.
     pub fn with_eta(eta: f64) -> Self {
-        VerifyOptions { eta, lanczos_tolerance: 1e-10, lanczos_max_basis: 40, lanczos_max_restarts: 20 }
+        VerifyOptions {
+            eta,
+            lanczos_tolerance: 1e-10,
+            lanczos_max_basis: 40,
+            lanczos_max_restarts: 20,
+            tightening_steps: 2,
+            min_shift: 0.0,
+        }
     }
 }
 
@@ -125,11 +139,26 @@ pub fn verify(
         hi
     };
     let (lambda_min, residual, eigenvector, iters) = shift_invert_lanczos(q, aug, lambda, sigma, start, opts);
+    // Tighten the proven bound: when lambda_min is far above -sigma, smaller shifts also factor.
+    let mut proven = sigma;
+    if psd {
+        for _ in 0..opts.tightening_steps {
+            let trial = proven * 1e-3;
+            if trial < opts.min_shift || trial < 10.0 * (-lambda_min).max(0.0) {
+                break;
+            }
+            factorizations += 1;
+            if aug.factor(&shifts(lambda, trial)).is_err() {
+                break;
+            }
+            proven = trial;
+        }
+    }
     Verification {
         psd,
         eta,
         lambda_min,
-        lambda_min_lower_bound: -sigma,
+        lambda_min_lower_bound: -proven,
         residual,
         eigenvector,
         factorizations,
