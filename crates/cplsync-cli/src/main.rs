@@ -20,6 +20,24 @@ struct Cli {
 enum Command {
     /// Solve a pose graph (g2o or TORO 2D, detected from the content) to certified global optimality.
     Solve(SolveArgs),
+    /// Decide whether given poses (e.g. from GTSAM, g2o, Ceres) are globally optimal for a graph,
+    /// and if not, bound how far from optimal they are.
+    Certify(CertifyArgs),
+}
+
+#[derive(Args)]
+struct CertifyArgs {
+    /// The pose graph (g2o or TORO).
+    graph: PathBuf,
+    /// The poses to certify: a g2o/TORO file whose VERTEX_SE2 / VERTEX2 lines give a pose for
+    /// every id of GRAPH (edge lines are ignored).
+    solution: PathBuf,
+    /// Write the verdict as JSON.
+    #[arg(long, value_name = "REPORT.json")]
+    report: Option<PathBuf>,
+    /// Exit with code 3 when the poses are not certified.
+    #[arg(long)]
+    require_certificate: bool,
 }
 
 #[derive(Args)]
@@ -53,14 +71,76 @@ struct SolveArgs {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
-        Command::Solve(args) => match run_solve(&args) {
-            Ok(code) => code,
-            Err(e) => {
-                eprintln!("cplsync: error: {e}");
-                ExitCode::from(if e.is_input_error() || matches!(e, Error::Io { .. }) { 2 } else { 1 })
-            }
-        },
+        Command::Solve(args) => run_solve(&args),
+        Command::Certify(args) => run_certify(&args),
     }
+    .unwrap_or_else(|e| {
+        eprintln!("cplsync: error: {e}");
+        ExitCode::from(if e.is_input_error() || matches!(e, Error::Io { .. }) { 2 } else { 1 })
+    })
+}
+
+fn write_json(path: &Path, value: &serde_json::Value) -> Result<(), Error> {
+    io::write_atomic(path, |w| {
+        serde_json::to_writer_pretty(&mut *w, value)
+            .map_err(|e| Error::Io { path: path.to_path_buf(), source: e.into() })?;
+        writeln!(w).map_err(|e| Error::Io { path: path.to_path_buf(), source: e })
+    })
+}
+
+fn run_certify(args: &CertifyArgs) -> Result<ExitCode, Error> {
+    if let Some(path) = &args.report {
+        io::check_writable(path)?;
+    }
+    let (graph, _) = io::read_graph(&args.graph)?;
+    let given = io::read_poses(&args.solution)?;
+    let name = args.solution.display().to_string();
+    let mut poses: Vec<Option<cplsync::Pose>> = vec![None; graph.n()];
+    for (id, pose) in given {
+        match graph.index_of(id) {
+            Some(k) => poses[k] = Some(pose),
+            None => {
+                return Err(Error::InvalidGraph {
+                    source_name: name,
+                    message: format!("pose {id} is not a pose of {}", args.graph.display()),
+                })
+            }
+        }
+    }
+    let poses = poses
+        .iter()
+        .zip(graph.ids())
+        .map(|(p, id)| {
+            p.ok_or_else(|| Error::InvalidGraph {
+                source_name: name.clone(),
+                message: format!("no pose for id {id} of {}", args.graph.display()),
+            })
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let r = cplsync::certify(&graph, &poses, &Options::default())?;
+    if let Some(path) = &args.report {
+        let value = serde_json::to_value(&r).map_err(|e| Error::Numerical(e.to_string()))?;
+        write_json(path, &value)?;
+    }
+    eprintln!("{} with poses from {}: n = {}, m = {}", args.graph.display(), name, r.n, r.m);
+    eprintln!(
+        "  objective {:.10} ({:.10} with optimal translations)   dual bound {:.10}",
+        r.objective, r.objective_optimal_translations, r.dual_bound
+    );
+    eprintln!(
+        "  stationarity |Sx| {:.3e} ({:.2e} relative)   lambda_min {:.3e} (proven >= {:.3e}, eta {:.2e})",
+        r.stationarity, r.relative_stationarity, r.lambda_min, r.lambda_min_lower_bound, r.eta
+    );
+    eprintln!(
+        "  {}   gap <= {:.3e} ({:.2e} relative)",
+        if r.certified { "CERTIFIED globally optimal" } else { "NOT certified" },
+        r.suboptimality_bound,
+        r.relative_suboptimality_bound
+    );
+    if args.require_certificate && !r.certified {
+        return Ok(ExitCode::from(3));
+    }
+    Ok(ExitCode::SUCCESS)
 }
 
 fn run_solve(args: &SolveArgs) -> Result<ExitCode, Error> {
@@ -93,11 +173,7 @@ fn run_solve(args: &SolveArgs) -> Result<ExitCode, Error> {
             map.insert("input".into(), args.input.display().to_string().into());
             map.insert("format".into(), format.to_string().into());
         }
-        io::write_atomic(path, |w| {
-            serde_json::to_writer_pretty(&mut *w, &object)
-                .map_err(|e| Error::Io { path: path.clone(), source: e.into() })?;
-            writeln!(w).map_err(|e| Error::Io { path: path.clone(), source: e })
-        })?;
+        write_json(path, &object)?;
     }
     print_summary(&args.input, format, report, args.verbose);
     if args.require_certificate && !report.certified {

@@ -11,6 +11,7 @@
 //! (Algorithm 1) → [`verify`] (Lemmas 1-3) → [`rounding`] (Algorithm 2, Eq. 12) → [`solver`]
 //! (Algorithm 3, options, report).
 
+pub mod certify;
 pub mod cost;
 pub mod error;
 pub mod graph;
@@ -25,6 +26,7 @@ pub mod solver;
 pub mod staircase;
 pub mod verify;
 
+pub use certify::{certify, CertifyReport};
 pub use error::{Error, Result};
 pub use graph::{Edge, Pose, PoseGraph, Weights};
 pub use solver::{solve, Options, Report, Solution, Timings};

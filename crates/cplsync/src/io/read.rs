@@ -358,9 +358,7 @@ fn add_record(
         Record::EdgeSe2 | Record::Edge2 => {
             let e = parse_edge(record, fields)?;
             let weights = Weights::Information(e.information);
-            graph
-                .add_edge(e.from, e.to, e.dx, e.dy, e.dtheta, weights)
-                .map_err(graph_message)?;
+            graph.add_edge(e.from, e.to, e.dx, e.dy, e.dtheta, weights).map_err(graph_message)?;
         }
         Record::Fix => {
             graph.fix(parse_id(fields[0], "id")?);
@@ -407,7 +405,10 @@ pub fn parse_str(text: &str, source_name: &str) -> Result<(PoseGraph, Format)> {
 
 /// Opens `path` for [`read_graph`] / [`read_poses`]; `-` means standard input.
 /// Calls `parse` with the reader and the source name.
-fn with_input<T>(path: &Path, parse: impl FnOnce(&mut dyn BufRead, &str) -> Result<T>) -> Result<T> {
+fn with_input<T>(
+    path: &Path,
+    parse: impl FnOnce(&mut dyn BufRead, &str) -> Result<T>,
+) -> Result<T> {
     if path == Path::new("-") {
         let stdin = std::io::stdin();
         let mut lock = stdin.lock();

@@ -53,8 +53,10 @@ pub fn write_g2o<W: Write>(graph: &PoseGraph, poses: &[Pose], out: W) -> Result<
         )));
     }
     let ids = graph.ids();
-    if let Some((id, p)) =
-        ids.iter().zip(poses).find(|(_, p)| !(p.x.is_finite() && p.y.is_finite() && p.theta.is_finite()))
+    if let Some((id, p)) = ids
+        .iter()
+        .zip(poses)
+        .find(|(_, p)| !(p.x.is_finite() && p.y.is_finite() && p.theta.is_finite()))
     {
         return Err(invalid(format!(
             "cannot write g2o: pose {id} is not finite ({} {} {})",
@@ -147,13 +149,11 @@ fn sync_directory(dir: &Path) {
 /// # Errors
 /// [`Error::Io`] naming `path` if the directory does not exist, the temporary file cannot be
 /// created or written, or the rename fails; any error returned by `write`.
-pub fn write_atomic(
-    path: &Path,
-    write: impl FnOnce(&mut dyn Write) -> Result<()>,
-) -> Result<()> {
+pub fn write_atomic(path: &Path, write: impl FnOnce(&mut dyn Write) -> Result<()>) -> Result<()> {
     let io_error = |source| Error::Io { path: path.to_path_buf(), source };
     let temp_path = sibling_temp_path(path, "tmp").map_err(io_error)?;
-    let file = OpenOptions::new().write(true).create_new(true).open(&temp_path).map_err(io_error)?;
+    let file =
+        OpenOptions::new().write(true).create_new(true).open(&temp_path).map_err(io_error)?;
     let mut temp = TempFile(Some(temp_path.clone()));
     let mut out = BufWriter::new(file);
     write(&mut out).map_err(|e| match e {
@@ -181,7 +181,8 @@ pub fn check_writable(path: &Path) -> Result<()> {
         return Err(io_error(io::Error::new(io::ErrorKind::IsADirectory, "is a directory")));
     }
     let temp_path = sibling_temp_path(path, "check").map_err(io_error)?;
-    let file = OpenOptions::new().write(true).create_new(true).open(&temp_path).map_err(io_error)?;
+    let file =
+        OpenOptions::new().write(true).create_new(true).open(&temp_path).map_err(io_error)?;
     drop(file);
     fs::remove_file(&temp_path).map_err(io_error)
 }

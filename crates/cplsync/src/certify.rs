@@ -1,0 +1,113 @@
+//! Certifying poses computed elsewhere (GTSAM, g2o, Ceres, a SLAM front end).
+//!
+//! For given poses $(\rho_i, x_i)$ with $x_i = e^{\mathrm i\theta_i}$, take
+//! $\Lambda = \Re\operatorname{ddiag}(\tilde Q xx^H)$ and $S = \tilde Q - \Lambda$. For **any** real
+//! diagonal $\Lambda$ and any feasible $X$ of (SDP),
+//! $\operatorname{tr}(\tilde QX) = \operatorname{tr}(SX) + \operatorname{tr}\Lambda \ge n\lambda_{\min}(S) + \operatorname{tr}\Lambda$,
+//! so `dual_bound` $= \operatorname{tr}\Lambda + n\min(\underline\lambda, 0) \le f_{\text{SDP}} \le f^*$,
+//! whether or not the poses are optimal ($\underline\lambda$ is the proven lower bound on
+//! $\lambda_{\min}(S)$ from a Cholesky factorization). The gap `objective - dual_bound` therefore
+//! bounds how far the given poses are from optimal. When $x$ is optimal, Lemma 1 gives $Sx = 0$
+//! and Lemma 3 $S \succeq 0$, and the gap closes.
+//!
+//! The objective uses the given translations. The certificate concerns the problem with the
+//! translations eliminated (Eq. 12), which is exact: $f^* = \min_x x^H\tilde Qx$; the reported
+//! `objective_optimal_translations` is $x^H\tilde Q x$.
+
+use crate::error::{Error, Result};
+use crate::graph::{Pose, PoseGraph};
+use crate::linalg::{c64, CMat};
+use crate::problem::{Augmented, DataMatrix};
+use crate::rounding;
+use crate::solver::Options;
+use crate::verify::{verify, VerifyOptions};
+
+/// The verdict on a set of poses.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct CertifyReport {
+    /// Poses $n$.
+    pub n: usize,
+    /// Measurements $m$.
+    pub m: usize,
+    /// $f$ at the given poses (translations as given).
+    pub objective: f64,
+    /// $f$ at the given rotations with optimal translations (Eq. 12): $x^H\tilde Qx$.
+    pub objective_optimal_translations: f64,
+    /// First-order residual $\|Sx\|$ (Lemma 1; zero at a critical point).
+    pub stationarity: f64,
+    /// `stationarity` relative to $\|\Lambda x\|$.
+    pub relative_stationarity: f64,
+    /// Estimate of $\lambda_{\min}(S)$.
+    pub lambda_min: f64,
+    /// Proven lower bound on $\lambda_{\min}(S)$.
+    pub lambda_min_lower_bound: f64,
+    /// The certificate tolerance $\eta$ (as in `solve`).
+    pub eta: f64,
+    /// Valid lower bound on the optimum $f^*$: $\operatorname{tr}\Lambda + n\min(\underline\lambda, 0)$.
+    pub dual_bound: f64,
+    /// `objective - dual_bound` $\ge f(\text{poses}) - f^*$: the certified gap.
+    pub suboptimality_bound: f64,
+    /// `suboptimality_bound / objective`.
+    pub relative_suboptimality_bound: f64,
+    /// True iff $S \succeq -\eta I$ was proven and the gap is within tolerance
+    /// ($\le \epsilon_{\text{gap}}\,f + n\eta$): the given poses are globally optimal within
+    /// `suboptimality_bound`.
+    pub certified: bool,
+}
+
+/// Certifies `poses` (by internal index, i.e. in the order of `graph.ids()`).
+pub fn certify(graph: &PoseGraph, poses: &[Pose], options: &Options) -> Result<CertifyReport> {
+    if poses.len() != graph.n() {
+        return Err(Error::InvalidGraph {
+            source_name: graph.name().to_string(),
+            message: format!("{} poses given for a graph of {} poses", poses.len(), graph.n()),
+        });
+    }
+    if let Some(k) = poses.iter().position(|p| !(p.x.is_finite() && p.y.is_finite() && p.theta.is_finite())) {
+        return Err(Error::InvalidGraph {
+            source_name: graph.name().to_string(),
+            message: format!("pose {} is not finite", graph.ids()[k]),
+        });
+    }
+    let q = DataMatrix::new(graph)?;
+    let n = q.n();
+    let x: Vec<c64> = poses.iter().map(|p| p.rotation()).collect();
+    let rho: Vec<c64> = poses.iter().map(|p| p.translation()).collect();
+    let objective = rounding::objective(graph, &rho, &x);
+
+    let y = CMat::from_column(x.clone());
+    let mut qy = CMat::zeros(n, 1);
+    let f_rot = q.evaluate(&y, &mut qy);
+    let lambda: Vec<f64> = (0..n).map(|i| (x[i].conj() * qy.get(i, 0)).re).collect();
+    let (mut s2, mut l2) = (0.0, 0.0);
+    for i in 0..n {
+        s2 += (qy.get(i, 0) - x[i] * lambda[i]).norm_sqr();
+        l2 += lambda[i] * lambda[i];
+    }
+    let stationarity = s2.sqrt();
+
+    let eta = (options.eta_relative * f_rot.abs() / n as f64).max(options.eta_floor * q.scale());
+    let mut aug = Augmented::new(graph, &q)?;
+    let seed: Vec<c64> = x.iter().map(|z| z / (n as f64).sqrt()).collect();
+    let ver_opts = VerifyOptions { min_shift: options.eta_floor * q.scale(), ..VerifyOptions::with_eta(eta) };
+    let ver = verify(&q, &mut aug, &lambda, &seed, &ver_opts);
+    let trace: f64 = lambda.iter().sum();
+    let dual_bound = trace + n as f64 * ver.lambda_min_lower_bound.min(0.0);
+    let suboptimality_bound = (objective - dual_bound).max(0.0);
+    let certified = ver.psd && suboptimality_bound <= options.gap_tolerance * objective.abs() + n as f64 * eta;
+    Ok(CertifyReport {
+        n,
+        m: graph.m(),
+        objective,
+        objective_optimal_translations: f_rot,
+        stationarity,
+        relative_stationarity: if l2 > 0.0 { stationarity / l2.sqrt() } else { stationarity },
+        lambda_min: ver.lambda_min,
+        lambda_min_lower_bound: ver.lambda_min_lower_bound,
+        eta,
+        dual_bound,
+        suboptimality_bound,
+        relative_suboptimality_bound: if objective > 0.0 { suboptimality_bound / objective } else { 0.0 },
+        certified,
+    })
+}
