@@ -23,6 +23,46 @@ enum Command {
     /// Decide whether given poses (e.g. from GTSAM, g2o, Ceres) are globally optimal for a graph,
     /// and if not, bound how far from optimal they are.
     Certify(CertifyArgs),
+    /// Generate synthetic pose graphs.
+    #[command(subcommand)]
+    Simulate(SimulateCommand),
+}
+
+#[derive(Subcommand)]
+enum SimulateCommand {
+    /// The City datasets of the paper (Section VII-B): a rectilinear path on a square grid.
+    City(CityArgs),
+}
+
+#[derive(Args)]
+struct CityArgs {
+    /// Grid nodes per side (1 m apart). Large N on a small grid makes many revisits.
+    #[arg(long, default_value_t = 25)]
+    grid: usize,
+    /// Number of poses.
+    #[arg(long, default_value_t = 3000)]
+    poses: usize,
+    /// Probability of a loop closure to each earlier non-consecutive pose at the same node.
+    #[arg(long = "loop-prob", default_value_t = 0.1)]
+    loop_prob: f64,
+    /// Translational precision tau (per-axis variance 1/tau; 88.89 = 0.15 m RMSE).
+    #[arg(long, default_value_t = 88.89)]
+    tau: f64,
+    /// Rotational concentration kappa (von Mises).
+    #[arg(long, conflicts_with = "angular_rmse")]
+    kappa: Option<f64>,
+    /// Angular RMSE in radians instead of kappa [default: 0.05].
+    #[arg(long)]
+    angular_rmse: Option<f64>,
+    /// Random seed (the output is deterministic per seed).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Output g2o file (vertices: odometry-composed estimates).
+    #[arg(short = 'o', long = "output", value_name = "FILE.g2o")]
+    output: PathBuf,
+    /// Also write the ground-truth poses (with the same edges) to this g2o file.
+    #[arg(long, value_name = "TRUTH.g2o")]
+    truth: Option<PathBuf>,
 }
 
 #[derive(Args)]
@@ -73,6 +113,7 @@ fn main() -> ExitCode {
     match cli.command {
         Command::Solve(args) => run_solve(&args),
         Command::Certify(args) => run_certify(&args),
+        Command::Simulate(SimulateCommand::City(args)) => run_city(&args),
     }
     .unwrap_or_else(|e| {
         eprintln!("cplsync: error: {e}");
@@ -86,6 +127,50 @@ fn write_json(path: &Path, value: &serde_json::Value) -> Result<(), Error> {
             .map_err(|e| Error::Io { path: path.to_path_buf(), source: e.into() })?;
         writeln!(w).map_err(|e| Error::Io { path: path.to_path_buf(), source: e })
     })
+}
+
+fn run_city(args: &CityArgs) -> Result<ExitCode, Error> {
+    for path in [Some(&args.output), args.truth.as_ref()].into_iter().flatten() {
+        io::check_writable(path)?;
+    }
+    let kappa = match (args.kappa, args.angular_rmse) {
+        (Some(k), _) => k,
+        (None, r) => {
+            let r = r.unwrap_or(0.05);
+            if !(r > 0.0 && r < 1.8) {
+                return Err(Error::InvalidOptions(format!("--angular-rmse must be in (0, 1.8) rad (got {r})")));
+            }
+            cplsync::simulate::kappa_from_angular_rmse(r)
+        }
+    };
+    let opts = cplsync::simulate::CityOptions {
+        grid: args.grid,
+        poses: args.poses,
+        loop_probability: args.loop_prob,
+        tau: args.tau,
+        kappa,
+        seed: args.seed,
+    };
+    let sim = cplsync::simulate::simulate_city(&opts)?;
+    let initial: Vec<cplsync::Pose> =
+        sim.graph.initial().iter().map(|p| p.unwrap_or(cplsync::Pose::IDENTITY)).collect();
+    io::write_atomic(&args.output, |w| io::write_g2o(&sim.graph, &initial, w))?;
+    if let Some(path) = &args.truth {
+        io::write_atomic(path, |w| io::write_g2o(&sim.graph, &sim.truth, w))?;
+    }
+    eprintln!(
+        "city: n = {}, m = {} ({} loop closures), grid {}x{}, tau {}, kappa {:.6} ({:.4} rad RMSE), seed {}",
+        sim.graph.n(),
+        sim.graph.m(),
+        sim.graph.m() + 1 - sim.graph.n(),
+        args.grid,
+        args.grid,
+        args.tau,
+        kappa,
+        cplsync::simulate::angular_rmse(kappa),
+        args.seed
+    );
+    Ok(ExitCode::SUCCESS)
 }
 
 fn run_certify(args: &CertifyArgs) -> Result<ExitCode, Error> {

@@ -22,6 +22,7 @@ pub mod manifold;
 pub mod optimizer;
 pub mod problem;
 pub mod rounding;
+pub mod simulate;
 pub mod solver;
 pub mod staircase;
 pub mod verify;

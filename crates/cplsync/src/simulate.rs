@@ -1,0 +1,267 @@
+//! Simulated "City" pose graphs (paper, Section VII-B): a robot drives a rectilinear path on a
+//! square grid, with odometry between consecutive poses and loop closures to earlier poses at
+//! the same grid node, and measurements drawn from the noise model of Eq. 10:
+//! translations with complex normal noise of precision $\tau$ (each axis variance $1/\tau$, so
+//! the translational RMSE is $\sqrt{2/\tau}$; $\tau = 88.89$ gives 0.15 m), rotations with von
+//! Mises noise of concentration $\kappa$ (density $\propto \exp(-\tfrac\kappa2|x - x_0|^2)$).
+//! The file's information matrices are $\operatorname{diag}(\tau, \tau, \kappa/2)$, so that the
+//! solver's weights are exactly $\kappa$ and $\tau$ (module [`crate::graph`]).
+//! Deterministic per seed (ChaCha8).
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::error::{Error, Result};
+use crate::graph::{Pose, PoseGraph, Weights};
+use crate::linalg::c64;
+
+/// Parameters of the city simulator.
+#[derive(Clone, Debug)]
+pub struct CityOptions {
+    /// Grid nodes per side (the grid is `grid x grid` nodes, 1 m apart). Default 25.
+    pub grid: usize,
+    /// Number of poses $n$. Default 3000.
+    pub poses: usize,
+    /// Probability of a loop closure to each earlier non-consecutive pose at the same node.
+    /// Default 0.1.
+    pub loop_probability: f64,
+    /// Translational precision $\tau$. Default 88.89 (0.15 m RMSE).
+    pub tau: f64,
+    /// Rotational concentration $\kappa$. Default: the value giving 0.05 rad angular RMSE.
+    pub kappa: f64,
+    /// Random seed. Default 0.
+    pub seed: u64,
+}
+
+impl Default for CityOptions {
+    fn default() -> Self {
+        CityOptions {
+            grid: 25,
+            poses: 3000,
+            loop_probability: 0.1,
+            tau: 88.89,
+            kappa: kappa_from_angular_rmse(0.05),
+            seed: 0,
+        }
+    }
+}
+
+/// A simulated graph with its ground truth.
+pub struct Simulation {
+    /// The measurements, with odometry-composed initial estimates as vertices.
+    pub graph: PoseGraph,
+    /// The true poses, by internal index (ids are `0..n`).
+    pub truth: Vec<Pose>,
+}
+
+/// Root-mean-square angle $\sqrt{E[\phi^2]}$ of the von Mises distribution with concentration
+/// $\kappa$ (numerical quadrature).
+pub fn angular_rmse(kappa: f64) -> f64 {
+    if kappa > 1e4 {
+        // Asymptotic: E[phi^2] = 1/kappa + 1/(2 kappa^2) + O(kappa^-3).
+        return (1.0 / kappa + 0.5 / (kappa * kappa)).sqrt();
+    }
+    let steps = 20_000;
+    let h = 2.0 * std::f64::consts::PI / steps as f64;
+    let (mut num, mut den) = (0.0, 0.0);
+    for k in 0..=steps {
+        let phi = -std::f64::consts::PI + k as f64 * h;
+        let w = if k == 0 || k == steps { 0.5 } else { 1.0 };
+        let p = (kappa * (phi.cos() - 1.0)).exp() * w;
+        num += phi * phi * p;
+        den += p;
+    }
+    (num / den).sqrt()
+}
+
+/// The concentration $\kappa$ whose von Mises angular RMSE is `rmse` (bisection on
+/// [`angular_rmse`], which decreases in $\kappa$). `rmse` must be in $(0, \pi/\sqrt3)$.
+pub fn kappa_from_angular_rmse(rmse: f64) -> f64 {
+    let (mut lo, mut hi) = (1e-9f64, 1e12f64);
+    for _ in 0..200 {
+        let mid = (lo * hi).sqrt();
+        if angular_rmse(mid) > rmse {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+        if hi / lo < 1.0 + 1e-12 {
+            break;
+        }
+    }
+    (lo * hi).sqrt()
+}
+
+/// A von Mises sample with mean 0 and concentration `kappa` (Best and Fisher, 1979).
+pub fn von_mises(rng: &mut impl Rng, kappa: f64) -> f64 {
+    if kappa < 1e-8 {
+        return rng.gen_range(-std::f64::consts::PI..std::f64::consts::PI);
+    }
+    if kappa > 1e6 {
+        return normal(rng) / kappa.sqrt();
+    }
+    let tau = 1.0 + (1.0 + 4.0 * kappa * kappa).sqrt();
+    let rho = (tau - (2.0 * tau).sqrt()) / (2.0 * kappa);
+    let r = (1.0 + rho * rho) / (2.0 * rho);
+    loop {
+        let u1: f64 = rng.gen();
+        let z = (std::f64::consts::PI * u1).cos();
+        let f = (1.0 + r * z) / (r + z);
+        let c = kappa * (r - f);
+        let u2: f64 = rng.gen();
+        if c * (2.0 - c) - u2 > 0.0 || (c / u2).ln() + 1.0 - c >= 0.0 {
+            let u3: f64 = rng.gen();
+            let phi = f.clamp(-1.0, 1.0).acos();
+            return if u3 > 0.5 { phi } else { -phi };
+        }
+    }
+}
+
+/// A standard normal sample (Box-Muller).
+fn normal(rng: &mut impl Rng) -> f64 {
+    let u1: f64 = rng.gen::<f64>().max(f64::MIN_POSITIVE);
+    let u2: f64 = rng.gen();
+    (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
+}
+
+/// Simulates a city graph.
+pub fn simulate_city(opts: &CityOptions) -> Result<Simulation> {
+    let bad = |m: String| Err(Error::InvalidOptions(m));
+    if opts.grid < 2 {
+        return bad(format!("grid must be at least 2 (got {})", opts.grid));
+    }
+    if opts.poses < 2 {
+        return bad(format!("poses must be at least 2 (got {})", opts.poses));
+    }
+    if !(0.0..=1.0).contains(&opts.loop_probability) {
+        return bad(format!("loop probability must be in [0, 1] (got {})", opts.loop_probability));
+    }
+    if !(opts.tau.is_finite() && opts.tau > 0.0 && opts.kappa.is_finite() && opts.kappa > 0.0) {
+        return bad(format!("tau and kappa must be finite and positive (got {}, {})", opts.tau, opts.kappa));
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
+    let g = opts.grid as i64;
+    // Directions 0..4: +x, +y, -x, -y (heading k * pi/2).
+    const STEP: [(i64, i64); 4] = [(1, 0), (0, 1), (-1, 0), (0, -1)];
+    let (mut px, mut py, mut dir) = (0i64, 0i64, 0usize);
+    let mut cells: Vec<(i64, i64, usize)> = Vec::with_capacity(opts.poses);
+    cells.push((px, py, dir));
+    for _ in 1..opts.poses {
+        // Go straight, left or right (never back), staying on the grid.
+        let mut choices = [dir, (dir + 1) % 4, (dir + 3) % 4];
+        // prefer straight with probability 1/2, else a random turn
+        if rng.gen::<f64>() < 0.5 {
+            choices.swap(0, 1 + rng.gen_range(0..2));
+        }
+        let mut moved = false;
+        for &d in &choices {
+            let (nx, ny) = (px + STEP[d].0, py + STEP[d].1);
+            if (0..g).contains(&nx) && (0..g).contains(&ny) {
+                (px, py, dir) = (nx, ny, d);
+                moved = true;
+                break;
+            }
+        }
+        if !moved {
+            // dead end (corner): turn around
+            dir = (dir + 2) % 4;
+            (px, py) = (px + STEP[dir].0, py + STEP[dir].1);
+        }
+        cells.push((px, py, dir));
+    }
+    let truth: Vec<Pose> = cells
+        .iter()
+        .map(|&(x, y, d)| Pose { x: x as f64, y: y as f64, theta: d as f64 * std::f64::consts::FRAC_PI_2 })
+        .collect();
+
+    let mut graph = PoseGraph::new("<simulated city>");
+    let information = [opts.tau, 0.0, 0.0, opts.tau, 0.0, 0.5 * opts.kappa];
+    let measure = |graph: &mut PoseGraph, rng: &mut ChaCha8Rng, i: usize, j: usize| -> Result<(f64, f64, f64)> {
+        let (a, b) = (truth[i], truth[j]);
+        let t = a.rotation().conj() * (b.translation() - a.translation());
+        let sd = (1.0 / opts.tau).sqrt();
+        let t = t + c64::new(normal(rng) * sd, normal(rng) * sd);
+        let dtheta = wrap(b.theta - a.theta + von_mises(rng, opts.kappa));
+        graph.add_edge(i as u64, j as u64, t.re, t.im, dtheta, Weights::Information(information))?;
+        Ok((t.re, t.im, dtheta))
+    };
+    let mut visits: Vec<Vec<usize>> = vec![Vec::new(); opts.grid * opts.grid];
+    let mut estimate = Pose::IDENTITY;
+    for (i, &(x, y, _)) in cells.iter().enumerate() {
+        if i == 0 {
+            graph.add_vertex(0, estimate)?;
+        } else {
+            let (dx, dy, dth) = measure(&mut graph, &mut rng, i - 1, i)?;
+            let step = estimate.rotation() * c64::new(dx, dy);
+            estimate = Pose { x: estimate.x + step.re, y: estimate.y + step.im, theta: wrap(estimate.theta + dth) };
+            graph.add_vertex(i as u64, estimate)?;
+        }
+        let cell = (y as usize) * opts.grid + x as usize;
+        for k in visits[cell].clone() {
+            if k + 1 < i && rng.gen::<f64>() < opts.loop_probability {
+                measure(&mut graph, &mut rng, k, i)?;
+            }
+        }
+        visits[cell].push(i);
+    }
+    Ok(Simulation { graph, truth })
+}
+
+fn wrap(a: f64) -> f64 {
+    let t = a.rem_euclid(2.0 * std::f64::consts::PI);
+    if t > std::f64::consts::PI {
+        t - 2.0 * std::f64::consts::PI
+    } else {
+        t
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn kappa_and_rmse_are_inverse() {
+        for r in [0.01, 0.05, 0.1, 0.3, 0.5] {
+            let k = kappa_from_angular_rmse(r);
+            assert!((angular_rmse(k) - r).abs() < 1e-6 * r.max(0.1), "{r} -> {k}");
+        }
+        // Small noise: var ~ 1/kappa.
+        assert!((kappa_from_angular_rmse(0.01) * 1e-4 - 1.0).abs() < 0.01);
+    }
+
+    #[test]
+    fn von_mises_samples_have_the_predicted_rmse() {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        for r in [0.05, 0.3] {
+            let k = kappa_from_angular_rmse(r);
+            let n = 40_000;
+            let ms: f64 = (0..n).map(|_| von_mises(&mut rng, k).powi(2)).sum::<f64>() / n as f64;
+            assert!((ms.sqrt() / r - 1.0).abs() < 0.03, "rmse {} vs {r}", ms.sqrt());
+        }
+    }
+
+    #[test]
+    fn city_is_deterministic_connected_and_has_loop_closures() {
+        let opts = CityOptions { poses: 500, seed: 3, ..Default::default() };
+        let a = simulate_city(&opts).unwrap();
+        let b = simulate_city(&opts).unwrap();
+        assert_eq!(a.graph.edges(), b.graph.edges());
+        assert_eq!(a.graph.n(), 500);
+        assert!(a.graph.m() > 499 + 20, "few loop closures: {}", a.graph.m());
+        a.graph.validate().unwrap();
+        let c = simulate_city(&CityOptions { seed: 4, ..opts }).unwrap();
+        assert_ne!(a.graph.edges(), c.graph.edges());
+    }
+
+    #[test]
+    fn noise_free_city_has_zero_cost_at_the_truth() {
+        let opts = CityOptions { poses: 300, tau: 1e12, kappa: 1e12, ..Default::default() };
+        let s = simulate_city(&opts).unwrap();
+        let rho: Vec<_> = s.truth.iter().map(|p| p.translation()).collect();
+        let x: Vec<_> = s.truth.iter().map(|p| p.rotation()).collect();
+        let f = crate::rounding::objective(&s.graph, &rho, &x);
+        // residuals ~ 1e-6, weights 1e12: f ~ m * 1
+        assert!(f < 10.0 * s.graph.m() as f64, "{f}");
+    }
+}
