@@ -6,6 +6,8 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
 
+mod bench;
+
 use clap::{Args, Parser, Subcommand};
 use cplsync::{io, Error, Options};
 
@@ -23,9 +25,27 @@ enum Command {
     /// Decide whether given poses (e.g. from GTSAM, g2o, Ceres) are globally optimal for a graph,
     /// and if not, bound how far from optimal they are.
     Certify(CertifyArgs),
+    /// Benchmark: the paper's Table I for the given graphs (default: the bundled datasets),
+    /// each run a separate process; medians of --runs.
+    Bench(BenchArgs),
     /// Generate synthetic pose graphs.
     #[command(subcommand)]
     Simulate(SimulateCommand),
+}
+
+#[derive(Args)]
+struct BenchArgs {
+    /// Graphs to run (default: every .g2o in the bundled data/ folder).
+    files: Vec<PathBuf>,
+    /// Runs per graph (medians are reported).
+    #[arg(long, default_value_t = 3)]
+    runs: usize,
+    /// Output format.
+    #[arg(long, default_value = "md", value_parser = ["md", "tsv", "json"])]
+    format: String,
+    /// Extra arguments passed to each `cplsync solve` run (e.g. `--solve-arg=--max-rank=4`).
+    #[arg(long = "solve-arg", allow_hyphen_values = true)]
+    solve_args: Vec<String>,
 }
 
 #[derive(Subcommand)]
@@ -114,6 +134,7 @@ fn main() -> ExitCode {
         Command::Solve(args) => run_solve(&args),
         Command::Certify(args) => run_certify(&args),
         Command::Simulate(SimulateCommand::City(args)) => run_city(&args),
+        Command::Bench(args) => run_bench(&args),
     }
     .unwrap_or_else(|e| {
         eprintln!("cplsync: error: {e}");
@@ -127,6 +148,24 @@ fn write_json(path: &Path, value: &serde_json::Value) -> Result<(), Error> {
             .map_err(|e| Error::Io { path: path.to_path_buf(), source: e.into() })?;
         writeln!(w).map_err(|e| Error::Io { path: path.to_path_buf(), source: e })
     })
+}
+
+fn run_bench(args: &BenchArgs) -> Result<ExitCode, Error> {
+    let files = if args.files.is_empty() {
+        let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../data");
+        let mut v: Vec<PathBuf> = std::fs::read_dir(&dir)
+            .map_err(|e| Error::Io { path: dir.clone(), source: e })?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.extension().is_some_and(|x| x == "g2o"))
+            .collect();
+        v.sort();
+        v
+    } else {
+        args.files.clone()
+    };
+    let rows = bench::bench(&files, args.runs, &args.solve_args)?;
+    print!("{}", bench::format(&rows, &args.format));
+    Ok(ExitCode::SUCCESS)
 }
 
 fn run_city(args: &CityArgs) -> Result<ExitCode, Error> {

@@ -344,7 +344,7 @@ impl<T: faer::traits::ComplexField + Copy> SparseLlt<T> {
         );
         let params = CholeskySymbolicParams {
             supernodal_flop_ratio_threshold:
-                faer::sparse::linalg::SupernodalThreshold::FORCE_SUPERNODAL,
+                faer::sparse::linalg::SupernodalThreshold::AUTO,
             ..Default::default()
         };
         factorize_symbolic_cholesky(pattern, faer::Side::Lower, SymmetricOrdering::Amd, params)

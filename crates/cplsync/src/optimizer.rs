@@ -53,7 +53,8 @@ pub struct TrustRegionOptions {
     pub initial_radius: Option<f64>,
     /// Accept a step when $\rho$ exceeds this. Default 0.05.
     pub acceptance_ratio: f64,
-    /// tCG stops when $\|r\| \le \|r_0\|\min(\kappa, \|r_0\|^\theta / g_{\text{ref}}^\theta)$; this is $\kappa$. Default 0.1.
+    /// tCG stops when $\|r\| \le \max(\|r_0\|\min(\kappa, (\|r_0\|/g_0)^\theta),\ g_{\text{tol}}/2)$,
+    /// $g_0$ the gradient norm at the start of the run; this is $\kappa$. Default 0.1.
     pub inner_kappa: f64,
     /// The $\theta$ above (superlinear convergence for $\theta > 0$). Default 1.
     pub inner_theta: f64,
@@ -166,7 +167,10 @@ fn truncated_cg(
     let mut hd = CMat::zeros(n, r);
     let (mut e_pe, mut e_pd, mut d_pd) = (0.0f64, 0.0f64, z_r);
     let r0 = residual.norm();
-    let target = r0 * opts.inner_kappa.min((r0 / grad_ref.max(f64::MIN_POSITIVE)).powf(opts.inner_theta));
+    // Superlinear rule of Absil et al., but never more accurate than the outer tolerance needs:
+    // the gradient at the new point is about the tCG residual.
+    let target = (r0 * opts.inner_kappa.min((r0 / grad_ref.max(f64::MIN_POSITIVE)).powf(opts.inner_theta)))
+        .max(0.5 * opts.gradient_tolerance);
     let radius2 = radius * radius;
     let mut stop = InnerStop::MaxIterations;
     let mut iterations = 0;

@@ -150,6 +150,8 @@ pub struct Report {
     pub gradient_norm: f64,
     /// Cholesky factorizations in verification.
     pub verify_factorizations: usize,
+    /// Shift-invert Lanczos iterations of the final verification.
+    pub lanczos_iterations: usize,
     /// Nonzeros of the augmented Cholesky factor.
     pub factor_nnz: usize,
     /// Seconds per phase.
@@ -248,6 +250,7 @@ pub fn solve(graph: &PoseGraph, options: &Options) -> Result<Solution> {
         inner_iterations: result.levels.iter().map(|l| l.inner_iterations).sum(),
         gradient_norm: result.point.grad.norm(),
         verify_factorizations: result.levels.len() + ver.factorizations - 1,
+        lanczos_iterations: ver.lanczos_iterations,
         factor_nnz: verifier.factor_nnz(),
         timings,
         levels: result.levels,

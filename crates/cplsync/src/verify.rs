@@ -58,7 +58,9 @@ pub struct VerifyOptions {
     pub lanczos_max_restarts: usize,
     /// After a successful test at $\eta$, how many times to try a 1000 times smaller shift to
     /// prove a tighter lower bound on $\lambda_{\min}$ (stops at the first failure, or when
-    /// the shift would fall below `min_shift` or below $10|\lambda_{\min}|$). Default 2.
+    /// the shift would fall below `min_shift` or below $10|\lambda_{\min}|$). Default 0: each step
+    /// costs a factorization, and the bound at $\eta$ already means a relative suboptimality of
+    /// about $\epsilon_\eta$.
     pub tightening_steps: usize,
     /// Smallest shift worth testing: below it the backward error of the factorization is not
     /// negligible. Default 0 (the solver sets $\epsilon_{\text{floor}}$ times the data scale).
@@ -73,7 +75,7 @@ impl VerifyOptions {
             lanczos_tolerance: 1e-10,
             lanczos_max_basis: 40,
             lanczos_max_restarts: 20,
-            tightening_steps: 2,
+            tightening_steps: 0,
             min_shift: 0.0,
         }
     }
@@ -138,7 +140,7 @@ pub fn verify(
         }
         hi
     };
-    let (lambda_min, residual, eigenvector, iters) = shift_invert_lanczos(q, aug, lambda, sigma, start, opts);
+    let (lambda_min, residual, eigenvector, iters) = shift_invert_lanczos(q, aug, lambda, start, opts);
     // Tighten the proven bound: when lambda_min is far above -sigma, smaller shifts also factor.
     let mut proven = sigma;
     if psd {
@@ -166,14 +168,13 @@ pub fn verify(
     }
 }
 
-/// Lanczos with full reorthogonalization on $T = (S + \sigma I)^{-1}$ (`aug` factored at
-/// $\sigma$), returning $(\lambda, \|Sv - \lambda v\|, v, \text{iterations})$ for the largest
+/// Lanczos with full reorthogonalization on $T = (S + \sigma I)^{-1}$ (`aug` holds the
+/// factorization at some $\sigma$ with $S + \sigma I \succ 0$), returning $(\lambda, \|Sv - \lambda v\|, v, \text{iterations})$ for the largest
 /// eigenvalue of $T$, i.e. the smallest of $S$.
 fn shift_invert_lanczos(
     q: &DataMatrix,
     aug: &mut Augmented,
     lambda: &[f64],
-    sigma: f64,
     start: &[c64],
     opts: &VerifyOptions,
 ) -> (f64, f64, Vec<c64>, usize) {
@@ -197,6 +198,7 @@ fn shift_invert_lanczos(
         let mut alpha: Vec<f64> = Vec::new();
         let mut beta: Vec<f64> = Vec::new();
         let mut ritz = (0.0, vec![1.0]);
+        let mut converged = false;
         for k in 0..kmax {
             total += 1;
             let mut w = CMat::from_column(basis[k].clone());
@@ -215,9 +217,12 @@ fn shift_invert_lanczos(
             }
             let bnorm = norm(&w);
             ritz = top_ritz(&alpha, &beta);
-            let converged = (bnorm * ritz.1.last().copied().unwrap_or(0.0)).abs()
-                <= opts.lanczos_tolerance * ritz.0.abs();
-            if converged || bnorm <= 1e-300 || k + 1 == kmax {
+            // Ritz residual of T: |beta_k s_k| relative to the Ritz value; the eigenvalue error
+            // is about its square over the gap, so this is ample for lambda_min.
+            converged = (bnorm * ritz.1.last().copied().unwrap_or(0.0)).abs()
+                <= opts.lanczos_tolerance * ritz.0.abs()
+                || bnorm <= 1e-300;
+            if converged || k + 1 == kmax {
                 break;
             }
             beta.push(bnorm);
@@ -238,11 +243,7 @@ fn shift_invert_lanczos(
         if res < best.1 || rq < best.0 - best.1 {
             best = (rq, res, v.clone());
         }
-        // Converged when the residual certifies the eigenvalue to the accuracy the shift-invert
-        // tolerance promises (relative to the distance from the shift).
-        if res <= opts.lanczos_tolerance.sqrt() * (rq + sigma).abs().max(f64::MIN_POSITIVE) * 10.0
-            || res <= 1e-13 * q.scale()
-        {
+        if converged {
             return (rq, res, v, total);
         }
         v0 = v;
