@@ -9,6 +9,7 @@ use std::time::Instant;
 mod bench;
 
 use clap::{Args, Parser, Subcommand};
+use cplsync::ordering::OrderingChoice;
 use cplsync::{io, Error, Options};
 
 #[derive(Parser)]
@@ -126,6 +127,9 @@ struct SolveArgs {
     /// Relative certificate tolerance (eta = max(TOL * f / n, floor)).
     #[arg(long, default_value_t = Options::default().eta_relative)]
     tolerance: f64,
+    /// Fill-reducing ordering: auto (METIS nested dissection from 50 000 poses), amd, nd.
+    #[arg(long, default_value = "auto", value_parser = ["auto", "amd", "nd"])]
+    ordering: String,
 }
 
 fn main() -> ExitCode {
@@ -277,6 +281,11 @@ fn run_solve(args: &SolveArgs) -> Result<ExitCode, Error> {
         initial_rank: args.rank,
         max_rank: args.max_rank,
         eta_relative: args.tolerance,
+        ordering: match args.ordering.as_str() {
+            "amd" => OrderingChoice::Amd,
+            "nd" => OrderingChoice::NestedDissection,
+            _ => OrderingChoice::Auto,
+        },
         ..Options::default()
     };
     let t = Instant::now();

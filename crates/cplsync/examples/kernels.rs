@@ -6,7 +6,8 @@ fn main() {
         let (g, _) = cplsync::io::read_graph(std::path::Path::new(&path)).unwrap();
         let n = g.n();
         let t = Instant::now();
-        let q = DataMatrix::new(&g).unwrap();
+        let choice = match std::env::var("ORD").as_deref() { Ok("nd") => cplsync::ordering::OrderingChoice::NestedDissection, _ => cplsync::ordering::OrderingChoice::Amd };
+        let q = DataMatrix::with_ordering(&g, choice).unwrap();
         let t_q = t.elapsed().as_secs_f64();
         let t = Instant::now();
         let mut a = Augmented::new(&g, &q).unwrap();

@@ -20,6 +20,7 @@ pub mod io;
 pub mod linalg;
 pub mod manifold;
 pub mod optimizer;
+pub mod ordering;
 pub mod problem;
 pub mod rounding;
 pub mod simulate;

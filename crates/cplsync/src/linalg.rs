@@ -317,7 +317,8 @@ impl<T: Copy + std::ops::AddAssign> LowerCsc<T> {
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct NotPositiveDefinite;
 
-/// A sparse Cholesky factorization $A = L L^H$ (fill-reducing AMD ordering, supernodal) whose
+/// A sparse Cholesky factorization $A = L L^H$ (AMD or a given fill-reducing ordering;
+/// simplicial or supernodal as faer judges best) whose
 /// symbolic analysis is done once and shared by every matrix of the same pattern.
 pub struct SparseLlt<T> {
     symbolic: std::sync::Arc<faer::sparse::linalg::cholesky::SymbolicCholesky<usize>>,
@@ -328,8 +329,10 @@ pub struct SparseLlt<T> {
 
 impl<T: faer::traits::ComplexField + Copy> SparseLlt<T> {
     /// Symbolic analysis of the pattern of `a` (lower triangle).
+    /// `order` is a custom fill-reducing permutation; `None` uses faer's AMD.
     pub fn analyze<U: Copy + std::ops::AddAssign>(
         a: &LowerCsc<U>,
+        order: Option<&crate::ordering::Permutation>,
     ) -> Result<std::sync::Arc<faer::sparse::linalg::cholesky::SymbolicCholesky<usize>>, String>
     {
         use faer::sparse::linalg::cholesky::{
@@ -347,7 +350,16 @@ impl<T: faer::traits::ComplexField + Copy> SparseLlt<T> {
                 faer::sparse::linalg::SupernodalThreshold::AUTO,
             ..Default::default()
         };
-        factorize_symbolic_cholesky(pattern, faer::Side::Lower, SymmetricOrdering::Amd, params)
+        let ordering = match order {
+            Some(p) => {
+                if p.fwd.len() != a.n || p.inv.len() != a.n {
+                    return Err("ordering has the wrong size".into());
+                }
+                SymmetricOrdering::Custom(faer::perm::PermRef::new_checked(&p.fwd, &p.inv, a.n))
+            }
+            None => SymmetricOrdering::Amd,
+        };
+        factorize_symbolic_cholesky(pattern, faer::Side::Lower, ordering, params)
             .map(std::sync::Arc::new)
             .map_err(|e| format!("symbolic Cholesky analysis failed: {e:?}"))
     }

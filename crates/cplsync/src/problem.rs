@@ -20,6 +20,7 @@ use faer::sparse::linalg::cholesky::SymbolicCholesky;
 use crate::error::{Error, Result};
 use crate::graph::PoseGraph;
 use crate::linalg::{c64, CMat, Csr, LowerCsc, SparseLlt};
+use crate::ordering::{orderings, OrderingChoice, Orderings};
 
 const ZERO: c64 = c64 { re: 0.0, im: 0.0 };
 
@@ -40,6 +41,7 @@ pub struct DataMatrix {
     scratch: RefCell<Scratch>,
     max_diag: f64,
     edges: Vec<EdgeTerm>,
+    orderings: Orderings,
 }
 
 /// One measurement in the form the residuals need.
@@ -59,10 +61,17 @@ struct Scratch {
 }
 
 impl DataMatrix {
-    /// Assembles $M$, $\tilde V$ and factors $L_\circ$. The graph must have passed
-    /// [`PoseGraph::validate`] (connected, at least one edge).
+    /// Assembles $M$, $\tilde V$ and factors $L_\circ$, with the ordering chosen automatically
+    /// ([`OrderingChoice::Auto`]). Fails if the graph does not pass [`PoseGraph::validate`].
     pub fn new(graph: &PoseGraph) -> Result<Self> {
+        Self::with_ordering(graph, OrderingChoice::Auto)
+    }
+
+    /// As [`Self::new`] with an explicit choice of fill-reducing ordering (used for $L_\circ$
+    /// here and for the augmented matrix by [`Augmented::new`]).
+    pub fn with_ordering(graph: &PoseGraph, choice: OrderingChoice) -> Result<Self> {
         graph.validate()?;
+        let orderings = orderings(graph, choice);
         let n = graph.n();
         let mut m_trip = Vec::with_capacity(n + 4 * graph.m());
         let mut v_trip = Vec::with_capacity(2 * graph.m());
@@ -85,7 +94,7 @@ impl DataMatrix {
         let vh = v.adjoint();
         let laplacian_csc = LowerCsc::from_triplets(n - 1, l_trip);
         let laplacian_symbolic =
-            SparseLlt::<f64>::analyze(&laplacian_csc).map_err(Error::Numerical)?;
+            SparseLlt::<f64>::analyze(&laplacian_csc, orderings.laplacian.as_ref()).map_err(Error::Numerical)?;
         let mut laplacian = SparseLlt::<f64>::with_symbolic(laplacian_symbolic.clone());
         laplacian.factor(&laplacian_csc).map_err(|_| {
             Error::Numerical(
@@ -110,6 +119,7 @@ impl DataMatrix {
             laplacian_symbolic,
             scratch: RefCell::new(Scratch { vx: CMat::zeros(n, 1), real: faer::Mat::zeros(0, 0) }),
             max_diag,
+            orderings,
             edges: graph
                 .edges()
                 .iter()
@@ -352,7 +362,8 @@ impl Augmented {
     /// Assembles the pattern of $K$ and its symbolic analysis (shared by every shift).
     pub fn new(graph: &PoseGraph, data: &DataMatrix) -> Result<Self> {
         let symbolic_source = Self::assemble(graph, data);
-        let symbolic = SparseLlt::<c64>::analyze(&symbolic_source.0).map_err(Error::Numerical)?;
+        let symbolic = SparseLlt::<c64>::analyze(&symbolic_source.0, data.orderings.augmented.as_ref())
+            .map_err(Error::Numerical)?;
         Ok(Self::with_symbolic(symbolic_source, symbolic, data.n()))
     }
 

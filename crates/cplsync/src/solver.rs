@@ -8,6 +8,7 @@ use crate::error::{Error, Result};
 use crate::graph::{Pose, PoseGraph};
 use crate::init::chordal_rotations;
 use crate::optimizer::TrustRegionOptions;
+use crate::ordering::OrderingChoice;
 use crate::problem::{Augmented, DataMatrix};
 use crate::rounding;
 use crate::staircase::{staircase, Level, StaircaseOptions};
@@ -39,6 +40,9 @@ pub struct Options {
     /// Shift $\delta$ of the preconditioner $(\tilde Q + \delta I)^{-1}$, relative to the mean
     /// diagonal of the data. Default `1e-4`.
     pub preconditioner_shift: f64,
+    /// Fill-reducing ordering of the sparse factorizations. Default
+    /// [`OrderingChoice::Auto`]: METIS nested dissection from 50 000 poses, AMD below.
+    pub ordering: OrderingChoice,
     /// Maximum trust-region iterations per rank. Default 500.
     pub max_iterations: usize,
     /// Maximum tCG iterations per trust-region iteration. Default 1000.
@@ -55,6 +59,7 @@ impl Default for Options {
             eta_floor: 1e-13,
             gap_tolerance: 1e-6,
             preconditioner_shift: 1e-4,
+            ordering: OrderingChoice::Auto,
             max_iterations: 500,
             max_inner_iterations: 1000,
         }
@@ -186,7 +191,7 @@ pub fn solve(graph: &PoseGraph, options: &Options) -> Result<Solution> {
     let mut timings = Timings::default();
 
     let t = Instant::now();
-    let q = DataMatrix::new(graph)?;
+    let q = DataMatrix::with_ordering(graph, options.ordering)?;
     let n = q.n();
     let mut preconditioner = Augmented::new(graph, &q)?;
     let mean_diag = mean_rotation_diagonal(&q);
