@@ -7,7 +7,9 @@ use std::time::Instant;
 use crate::error::{Error, Result};
 use crate::graph::{Pose, PoseGraph};
 use crate::init::chordal_rotations;
-use crate::optimizer::TrustRegionOptions;
+use crate::cost::PgoCost;
+use crate::linalg::CMat;
+use crate::optimizer::{trust_region, Objective, TrustRegionOptions};
 use crate::ordering::OrderingChoice;
 use crate::problem::{Augmented, DataMatrix};
 use crate::rounding;
@@ -106,7 +108,7 @@ pub struct Timings {
     pub optimize: f64,
     /// Certificate checks.
     pub verify: f64,
-    /// Rounding and translations.
+    /// Rounding, refinement of a non-tight rounding, and translations.
     pub round: f64,
     /// Everything (including `read`).
     pub total: f64,
@@ -157,6 +159,9 @@ pub struct Report {
     pub verify_factorizations: usize,
     /// Shift-invert Lanczos iterations of the final verification.
     pub lanczos_iterations: usize,
+    /// Whether the rounded solution was refined at rank 1 (done when the relaxation was not
+    /// tight, so that the returned poses are at least a local optimum).
+    pub polished: bool,
     /// Nonzeros of the augmented Cholesky factor.
     pub factor_nnz: usize,
     /// Seconds per phase.
@@ -224,14 +229,32 @@ pub fn solve(graph: &PoseGraph, options: &Options) -> Result<Solution> {
     timings.verify = result.verify_seconds;
 
     let t = Instant::now();
-    let x = rounding::round_rotations(&result.point.y);
+    let ver = &result.verification;
+    let f_sdp = result.point.cost;
+    let mut x = rounding::round_rotations(&result.point.y);
+    let mut polished = false;
+    if result.point.y.ncols() > 1 {
+        // When the relaxation is not tight, the rounded point is not even a local optimum of
+        // (QP): refine it at rank 1 (the bounds below stay valid; only the upper bound improves).
+        let rounded_cost = x_cost(&q, &x);
+        if rounded_cost - f_sdp > options.gap_tolerance * rounded_cost.abs() + n as f64 * ver.eta {
+            let cost = PgoCost::new(&q, 1, &preconditioner);
+            let start = cost.evaluate(CMat::from_column(x.clone()));
+            let tr = TrustRegionOptions {
+                gradient_tolerance: crate::staircase::gradient_tolerance(&q, start.cost, &opts),
+                ..opts.trust_region.clone()
+            };
+            let refined = trust_region(&cost, cost.manifold(), start, &tr);
+            if refined.point.cost < rounded_cost {
+                x = rounding::round_rotations(&refined.point.y);
+                polished = true;
+            }
+        }
+    }
     let (rho, x) = rounding::poses(graph, &q, &x);
     let objective = rounding::objective(graph, &rho, &x);
     let poses = rounding::to_poses(&rho, &x);
     timings.round = t.elapsed().as_secs_f64();
-
-    let ver = &result.verification;
-    let f_sdp = result.point.cost;
     let dual_bound = f_sdp + n as f64 * ver.lambda_min_lower_bound.min(0.0);
     let suboptimality_bound = (objective - dual_bound).max(0.0);
     let tight = objective - f_sdp <= options.gap_tolerance * objective.abs() + n as f64 * ver.eta;
@@ -256,11 +279,19 @@ pub fn solve(graph: &PoseGraph, options: &Options) -> Result<Solution> {
         gradient_norm: result.point.grad.norm(),
         verify_factorizations: result.levels.len() + ver.factorizations - 1,
         lanczos_iterations: ver.lanczos_iterations,
+        polished,
         factor_nnz: verifier.factor_nnz(),
         timings,
         levels: result.levels,
     };
     Ok(Solution { ids: graph.ids().to_vec(), poses, report })
+}
+
+/// $x^H\tilde Qx$.
+fn x_cost(q: &DataMatrix, x: &[crate::linalg::c64]) -> f64 {
+    let y = CMat::from_column(x.to_vec());
+    let mut qy = CMat::zeros(x.len(), 1);
+    q.evaluate(&y, &mut qy)
 }
 
 fn mean_rotation_diagonal(q: &DataMatrix) -> f64 {
