@@ -49,9 +49,9 @@ pub struct CertifyReport {
     pub suboptimality_bound: f64,
     /// `suboptimality_bound / objective`.
     pub relative_suboptimality_bound: f64,
-    /// True iff $S \succeq -\eta I$ was proven and the gap is within tolerance
-    /// ($\le \epsilon_{\text{gap}}\,f + n\eta$): the given poses are globally optimal within
-    /// `suboptimality_bound`.
+    /// True iff $S \succeq -\eta I$ was proven (the rotations are optimal within $n\eta$) and the
+    /// given translations are optimal for them ($f - x^H\tilde Qx \le \epsilon_{\text{gap}} f + n\eta$):
+    /// the given poses are globally optimal within `suboptimality_bound`.
     pub certified: bool,
 }
 
@@ -91,10 +91,12 @@ pub fn certify(graph: &PoseGraph, poses: &[Pose], options: &Options) -> Result<C
     let seed: Vec<c64> = x.iter().map(|z| z / (n as f64).sqrt()).collect();
     let ver_opts = VerifyOptions { min_shift: options.eta_floor * q.scale(), ..VerifyOptions::with_eta(eta) };
     let ver = verify(&q, &mut aug, &lambda, &seed, &ver_opts);
-    let trace: f64 = lambda.iter().sum();
-    let dual_bound = trace + n as f64 * ver.lambda_min_lower_bound.min(0.0);
+    // tr(Lambda) = x^H Q x = f_rot in exact arithmetic; f_rot (a sum of squared residuals) is the
+    // accurate way to compute it, the sum of the Lambda_ii cancels terms of the data's scale.
+    let dual_bound = f_rot + n as f64 * ver.lambda_min_lower_bound.min(0.0);
     let suboptimality_bound = (objective - dual_bound).max(0.0);
-    let certified = ver.psd && suboptimality_bound <= options.gap_tolerance * objective.abs() + n as f64 * eta;
+    // As in `solve`: S >= -eta I proven, and the given translations optimal for the rotations.
+    let certified = ver.psd && objective - f_rot <= options.gap_tolerance * objective.abs() + n as f64 * eta;
     Ok(CertifyReport {
         n,
         m: graph.m(),

@@ -40,6 +40,7 @@ pub struct DataMatrix {
     laplacian_symbolic: Arc<SymbolicCholesky<usize>>,
     scratch: RefCell<Scratch>,
     max_diag: f64,
+    mean_diag: f64,
     edges: Vec<EdgeTerm>,
     orderings: Orderings,
 }
@@ -103,12 +104,14 @@ impl DataMatrix {
                     .into(),
             )
         })?;
-        let max_diag = (0..n)
+        let diagonal: Vec<f64> = (0..n)
             .map(|i| {
                 let (cols, vals) = m_rot.row(i);
                 cols.iter().zip(vals).find(|(&c, _)| c == i).map_or(0.0, |(_, v)| v.re)
             })
-            .fold(0.0, f64::max);
+            .collect();
+        let max_diag = diagonal.iter().cloned().fold(0.0, f64::max);
+        let mean_diag = diagonal.iter().sum::<f64>() / n as f64;
         Ok(DataMatrix {
             n,
             m_rot,
@@ -119,6 +122,7 @@ impl DataMatrix {
             laplacian_symbolic,
             scratch: RefCell::new(Scratch { vx: CMat::zeros(n, 1), real: faer::Mat::zeros(0, 0) }),
             max_diag,
+            mean_diag,
             orderings,
             edges: graph
                 .edges()
@@ -144,6 +148,11 @@ impl DataMatrix {
     /// to make tolerances relative.
     pub fn scale(&self) -> f64 {
         self.max_diag
+    }
+
+    /// Mean diagonal entry of $M$ (the typical scale; the preconditioner shift is relative to it).
+    pub fn mean_scale(&self) -> f64 {
+        self.mean_diag
     }
 
     /// The rotation block $M = L(\tilde G^x) + \tilde\Sigma$.

@@ -199,8 +199,7 @@ pub fn solve(graph: &PoseGraph, options: &Options) -> Result<Solution> {
     let q = DataMatrix::with_ordering(graph, options.ordering)?;
     let n = q.n();
     let mut preconditioner = Augmented::new(graph, &q)?;
-    let mean_diag = mean_rotation_diagonal(&q);
-    let delta = options.preconditioner_shift * mean_diag;
+    let delta = options.preconditioner_shift * q.mean_scale();
     preconditioner
         .factor(&vec![delta; n])
         .map_err(|_| Error::Numerical("Q + delta I is not positive definite".into()))?;
@@ -292,15 +291,4 @@ fn x_cost(q: &DataMatrix, x: &[crate::linalg::c64]) -> f64 {
     let y = CMat::from_column(x.to_vec());
     let mut qy = CMat::zeros(x.len(), 1);
     q.evaluate(&y, &mut qy)
-}
-
-fn mean_rotation_diagonal(q: &DataMatrix) -> f64 {
-    let m = q.rotation_block();
-    let total: f64 = (0..q.n())
-        .map(|i| {
-            let (cols, vals) = m.row(i);
-            cols.iter().zip(vals).find(|(&c, _)| c == i).map_or(0.0, |(_, v)| v.re)
-        })
-        .sum();
-    total / q.n() as f64
 }

@@ -146,7 +146,9 @@ pub fn verify(
     if psd {
         for _ in 0..opts.tightening_steps {
             let trial = proven * 1e-3;
-            if trial < opts.min_shift || trial < 10.0 * (-lambda_min).max(0.0) {
+            // Never below the scale of the factorization's backward error.
+            let floor = opts.min_shift.max(1e3 * f64::EPSILON * q.scale());
+            if trial < floor || trial < 10.0 * (-lambda_min).max(0.0) {
                 break;
             }
             factorizations += 1;

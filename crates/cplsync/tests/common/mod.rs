@@ -1,0 +1,458 @@
+//! Shared helpers of the numerical integration tests: a deterministic random pose-graph
+//! generator with ground truth, and small dense linear-algebra helpers built directly from the
+//! paper's definitions (independently of `cplsync::problem`).
+
+#![allow(dead_code)]
+
+use std::f64::consts::PI;
+
+use cplsync::linalg::{c64, CMat};
+use cplsync::{Pose, PoseGraph, Weights};
+use faer::Mat;
+use rand::rngs::StdRng;
+use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
+use rand_distr::{Distribution, StandardNormal};
+
+/// How edge weights are given.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum WeightKind {
+    /// Random positive-definite 3x3 information matrices (non-diagonal, incl. I_xy coupling).
+    Information,
+    /// `Weights::KappaTau` with random positive kappa, tau.
+    KappaTau,
+    /// Each edge picks one of the two at random.
+    Mixed,
+}
+
+/// What to generate.
+#[derive(Clone, Debug)]
+pub struct Spec {
+    /// Number of poses.
+    pub n: usize,
+    /// Extra (loop-closure) edges between random distinct poses.
+    pub extra: usize,
+    /// Parallel edges: repeated measurements of an existing pair (sometimes reversed).
+    pub parallel: usize,
+    /// Std of each translation noise component (metres).
+    pub sigma_t: f64,
+    /// Std of the rotation noise (radians).
+    pub sigma_r: f64,
+    /// Weights.
+    pub weights: WeightKind,
+    /// Whether to add `VERTEX`-like initial estimates (the ground truth, perturbed).
+    pub initial: bool,
+    /// Odometry chain (true) or random spanning tree (false) as the connected backbone.
+    pub chain: bool,
+    /// Range of the weight scale: weights are exp(U(ln lo, ln hi)).
+    pub weight_range: (f64, f64),
+}
+
+impl Spec {
+    pub fn new(n: usize) -> Self {
+        Spec {
+            n,
+            extra: n / 2,
+            parallel: 1,
+            sigma_t: 0.0,
+            sigma_r: 0.0,
+            weights: WeightKind::Mixed,
+            initial: false,
+            chain: true,
+            weight_range: (0.5, 100.0),
+        }
+    }
+    pub fn noise(mut self, sigma_t: f64, sigma_r: f64) -> Self {
+        self.sigma_t = sigma_t;
+        self.sigma_r = sigma_r;
+        self
+    }
+    pub fn weights(mut self, w: WeightKind) -> Self {
+        self.weights = w;
+        self
+    }
+    pub fn extra(mut self, extra: usize, parallel: usize) -> Self {
+        self.extra = extra;
+        self.parallel = parallel;
+        self
+    }
+    pub fn initial(mut self, initial: bool) -> Self {
+        self.initial = initial;
+        self
+    }
+    pub fn chain(mut self, chain: bool) -> Self {
+        self.chain = chain;
+        self
+    }
+}
+
+/// A generated problem: the graph and the ground truth by *internal* index.
+pub struct Problem {
+    pub graph: PoseGraph,
+    pub truth: Vec<Pose>,
+    pub spec: Spec,
+    pub seed: u64,
+}
+
+impl Problem {
+    /// True rotations as unit complex numbers, by internal index.
+    pub fn true_rotations(&self) -> Vec<c64> {
+        self.truth.iter().map(|p| p.rotation()).collect()
+    }
+    /// True translations as complex numbers, by internal index.
+    pub fn true_translations(&self) -> Vec<c64> {
+        self.truth.iter().map(|p| p.translation()).collect()
+    }
+    /// Sum of all weights kappa_e + tau_e.
+    pub fn weight_sum(&self) -> f64 {
+        self.graph.edges().iter().map(|e| e.kappa + e.tau).sum()
+    }
+}
+
+pub fn wrap(a: f64) -> f64 {
+    let mut a = a % (2.0 * PI);
+    if a > PI {
+        a -= 2.0 * PI;
+    }
+    if a <= -PI {
+        a += 2.0 * PI;
+    }
+    a
+}
+
+fn normal(rng: &mut StdRng) -> f64 {
+    StandardNormal.sample(rng)
+}
+
+fn log_uniform(rng: &mut StdRng, (lo, hi): (f64, f64)) -> f64 {
+    rng.gen_range(lo.ln()..=hi.ln()).exp()
+}
+
+/// Relative pose of `b` in the frame of `a`: (dx, dy, dtheta).
+pub fn relative(a: &Pose, b: &Pose) -> (f64, f64, f64) {
+    let (c, s) = (a.theta.cos(), a.theta.sin());
+    let (px, py) = (b.x - a.x, b.y - a.y);
+    (c * px + s * py, -s * px + c * py, wrap(b.theta - a.theta))
+}
+
+/// Composes `a` with the relative pose `d` (pose of the result in the world frame).
+pub fn compose(a: &Pose, d: &Pose) -> Pose {
+    let (c, s) = (a.theta.cos(), a.theta.sin());
+    Pose { x: a.x + c * d.x - s * d.y, y: a.y + s * d.x + c * d.y, theta: wrap(a.theta + d.theta) }
+}
+
+/// Inverse of a pose.
+pub fn inverse(a: &Pose) -> Pose {
+    let (c, s) = (a.theta.cos(), a.theta.sin());
+    Pose { x: -(c * a.x + s * a.y), y: -(-s * a.x + c * a.y), theta: wrap(-a.theta) }
+}
+
+fn random_weights(rng: &mut StdRng, kind: WeightKind, range: (f64, f64)) -> Weights {
+    let kind = match kind {
+        WeightKind::Mixed => {
+            if rng.gen_bool(0.5) {
+                WeightKind::Information
+            } else {
+                WeightKind::KappaTau
+            }
+        }
+        k => k,
+    };
+    match kind {
+        WeightKind::Information => {
+            // M = s (A A^T + 0.05 I): positive definite with generic off-diagonal entries.
+            let a: Vec<f64> = (0..9).map(|_| normal(rng)).collect();
+            let s = log_uniform(rng, range) / 3.0;
+            let m = |i: usize, j: usize| {
+                let mut v = (0..3).map(|k| a[3 * i + k] * a[3 * j + k]).sum::<f64>();
+                if i == j {
+                    v += 0.05;
+                }
+                s * v
+            };
+            Weights::Information([m(0, 0), m(0, 1), m(0, 2), m(1, 1), m(1, 2), m(2, 2)])
+        }
+        _ => Weights::KappaTau { kappa: log_uniform(rng, range), tau: log_uniform(rng, range) },
+    }
+}
+
+/// Generates a connected random pose graph with ground truth (deterministic in `seed`).
+pub fn generate(seed: u64, spec: &Spec) -> Problem {
+    let mut rng = StdRng::seed_from_u64(seed);
+    let n = spec.n;
+    assert!(n >= 2);
+    // Ground truth: a random walk with random headings.
+    let mut truth = Vec::with_capacity(n);
+    truth.push(Pose {
+        x: rng.gen_range(-5.0..5.0),
+        y: rng.gen_range(-5.0..5.0),
+        theta: rng.gen_range(-PI..PI),
+    });
+    for k in 1..n {
+        let step = Pose {
+            x: rng.gen_range(0.3..2.0),
+            y: rng.gen_range(-0.5..0.5),
+            theta: rng.gen_range(-PI..PI),
+        };
+        let p = compose(&truth[k - 1], &step);
+        truth.push(p);
+    }
+    // Backbone: chain k-1 -> k, or random tree parent(k) in 0..k; random orientation.
+    let mut pairs: Vec<(usize, usize)> = Vec::new();
+    for k in 1..n {
+        let parent = if spec.chain { k - 1 } else { rng.gen_range(0..k) };
+        if rng.gen_bool(0.8) {
+            pairs.push((parent, k));
+        } else {
+            pairs.push((k, parent));
+        }
+    }
+    for _ in 0..spec.extra {
+        let a = rng.gen_range(0..n);
+        let mut b = rng.gen_range(0..n - 1);
+        if b >= a {
+            b += 1;
+        }
+        pairs.push((a, b));
+    }
+    for _ in 0..spec.parallel {
+        let (a, b) = pairs[rng.gen_range(0..pairs.len())];
+        if rng.gen_bool(0.5) {
+            pairs.push((a, b));
+        } else {
+            pairs.push((b, a));
+        }
+    }
+    pairs.shuffle(&mut rng);
+    // User ids: a random permutation, spread out.
+    let mut perm: Vec<u64> = (0..n as u64).collect();
+    perm.shuffle(&mut rng);
+    let ids: Vec<u64> = perm.iter().map(|p| 7 * p + 3).collect();
+
+    let mut graph = PoseGraph::new(format!("test-{seed}"));
+    if spec.initial {
+        let mut order: Vec<usize> = (0..n).collect();
+        order.shuffle(&mut rng);
+        for k in order {
+            let p = truth[k];
+            let init = Pose {
+                x: p.x + 0.3 * normal(&mut rng),
+                y: p.y + 0.3 * normal(&mut rng),
+                theta: wrap(p.theta + 0.3 * normal(&mut rng)),
+            };
+            graph.add_vertex(ids[k], init).expect("valid vertex");
+        }
+    }
+    for (a, b) in pairs {
+        let (dx, dy, dth) = relative(&truth[a], &truth[b]);
+        let dx = dx + spec.sigma_t * normal(&mut rng);
+        let dy = dy + spec.sigma_t * normal(&mut rng);
+        let dth = wrap(dth + spec.sigma_r * normal(&mut rng));
+        let w = random_weights(&mut rng, spec.weights, spec.weight_range);
+        graph.add_edge(ids[a], ids[b], dx, dy, dth, w).expect("valid edge");
+    }
+    let mut truth_internal = vec![Pose::IDENTITY; n];
+    for k in 0..n {
+        let idx = graph.index_of(ids[k]).expect("every pose has an edge");
+        truth_internal[idx] = truth[k];
+    }
+    Problem { graph, truth: truth_internal, spec: spec.clone(), seed }
+}
+
+/// A random spec with n in `n_range`, for sweeps.
+pub fn random_spec(rng: &mut StdRng, n_range: std::ops::RangeInclusive<usize>, sigma_t: f64, sigma_r: f64) -> Spec {
+    let n = rng.gen_range(n_range);
+    let kind = match rng.gen_range(0..3) {
+        0 => WeightKind::Information,
+        1 => WeightKind::KappaTau,
+        _ => WeightKind::Mixed,
+    };
+    Spec {
+        n,
+        extra: rng.gen_range(0..=2 * n),
+        parallel: rng.gen_range(0..=3),
+        sigma_t,
+        sigma_r,
+        weights: kind,
+        initial: rng.gen_bool(0.5),
+        chain: rng.gen_bool(0.5),
+        weight_range: (0.5, 100.0),
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Dense helpers
+// ---------------------------------------------------------------------------------------------
+
+pub fn cz(re: f64) -> c64 {
+    c64::new(re, 0.0)
+}
+
+/// Random point on OB(r, n).
+pub fn random_point(rng: &mut StdRng, n: usize, r: usize) -> CMat {
+    let data: Vec<c64> = (0..n * r).map(|_| c64::new(normal(rng), normal(rng))).collect();
+    let mut y = CMat::from_rows(n, r, data);
+    cplsync::manifold::Oblique::new(n, r).normalize_rows(&mut y);
+    y
+}
+
+/// Random (ambient) complex block.
+pub fn random_block(rng: &mut StdRng, n: usize, r: usize) -> CMat {
+    let data: Vec<c64> = (0..n * r).map(|_| c64::new(normal(rng), normal(rng))).collect();
+    CMat::from_rows(n, r, data)
+}
+
+/// Random unit complex vector.
+pub fn random_rotations(rng: &mut StdRng, n: usize) -> Vec<c64> {
+    (0..n)
+        .map(|_| {
+            let t: f64 = rng.gen_range(-PI..PI);
+            c64::new(t.cos(), t.sin())
+        })
+        .collect()
+}
+
+pub fn to_mat(y: &CMat) -> Mat<c64> {
+    Mat::from_fn(y.nrows(), y.ncols(), |i, k| y.get(i, k))
+}
+
+pub fn from_mat(m: &Mat<c64>) -> CMat {
+    let (n, r) = (m.nrows(), m.ncols());
+    CMat::from_rows(n, r, (0..n * r).map(|p| m[(p / r, p % r)]).collect())
+}
+
+pub fn fro(m: &Mat<c64>) -> f64 {
+    let mut s = 0.0;
+    for j in 0..m.ncols() {
+        for i in 0..m.nrows() {
+            s += m[(i, j)].norm_sqr();
+        }
+    }
+    s.sqrt()
+}
+
+pub fn fro_diff(a: &Mat<c64>, b: &Mat<c64>) -> f64 {
+    assert_eq!((a.nrows(), a.ncols()), (b.nrows(), b.ncols()));
+    let mut s = 0.0;
+    for j in 0..a.ncols() {
+        for i in 0..a.nrows() {
+            s += (a[(i, j)] - b[(i, j)]).norm_sqr();
+        }
+    }
+    s.sqrt()
+}
+
+pub fn cmat_diff(a: &CMat, b: &CMat) -> f64 {
+    let mut d = a.clone();
+    d.axpy(-1.0, b);
+    d.norm()
+}
+
+/// Re tr(A^H B) for dense matrices.
+pub fn re_inner(a: &Mat<c64>, b: &Mat<c64>) -> f64 {
+    let mut s = 0.0;
+    for j in 0..a.ncols() {
+        for i in 0..a.nrows() {
+            s += (a[(i, j)].conj() * b[(i, j)]).re;
+        }
+    }
+    s
+}
+
+/// x^H Q x for a vector x.
+pub fn quad(q: &Mat<c64>, x: &[c64]) -> f64 {
+    let n = x.len();
+    let mut s = c64::new(0.0, 0.0);
+    for i in 0..n {
+        for j in 0..n {
+            s += x[i].conj() * q[(i, j)] * x[j];
+        }
+    }
+    s.re
+}
+
+/// The data matrix from Eq. 16 (Appendix A), built independently of `cplsync::problem`:
+/// $\tilde Q = B_3^H B_3 + B_2^H \Pi B_2$ with $B_2 = \Omega^{1/2}\tilde T$,
+/// $\Pi = I - U U^H$, $U$ an orthonormal basis of range($B_1$) = range($\Omega^{1/2}A^T$) from an SVD.
+/// Edge e = (i, j) (j measured in the frame of i): $[\tilde T]_{e,i} = -\tilde\rho_e$ (tail),
+/// $[A]_{j,e} = 1$ (head), $[A]_{i,e} = -1$ (tail), $[B_3]_{e,i} = -\sqrt{\kappa_e}\tilde x_e$,
+/// $[B_3]_{e,j} = \sqrt{\kappa_e}$ (Eq. 18c), so that $\|B_3 x\|^2 = \sum_e \kappa_e|x_i\tilde x_e - x_j|^2$.
+pub fn dense_q_eq16(g: &PoseGraph) -> Mat<c64> {
+    let (n, m) = (g.n(), g.m());
+    let mut b1 = Mat::<f64>::zeros(m, n); // Omega^{1/2} A^T
+    let mut b2 = Mat::<c64>::zeros(m, n); // Omega^{1/2} T
+    let mut b3 = Mat::<c64>::zeros(m, n);
+    for (e, edge) in g.edges().iter().enumerate() {
+        let (i, j) = (edge.i, edge.j);
+        let st = edge.tau.sqrt();
+        let sk = edge.kappa.sqrt();
+        let t = c64::new(edge.dx, edge.dy);
+        let x = c64::new(edge.dtheta.cos(), edge.dtheta.sin());
+        // A^T row e: +1 at head j, -1 at tail i.
+        b1[(e, j)] += st;
+        b1[(e, i)] -= st;
+        b2[(e, i)] += -t * st;
+        b3[(e, i)] += -x * sk;
+        b3[(e, j)] += cz(sk);
+    }
+    // Orthonormal basis of range(B1): left singular vectors with nonzero singular values.
+    let svd = b1.thin_svd().expect("svd");
+    let s = svd.S().column_vector();
+    let u = svd.U();
+    let smax = (0..s.nrows()).map(|k| s[k]).fold(0.0, f64::max);
+    let rank: Vec<usize> = (0..s.nrows()).filter(|&k| s[k] > 1e-10 * smax).collect();
+    assert_eq!(rank.len(), n - 1, "a connected graph's incidence matrix has rank n - 1");
+    let mut pi = Mat::<c64>::from_fn(m, m, |a, b| cz(if a == b { 1.0 } else { 0.0 }));
+    for &k in &rank {
+        for a in 0..m {
+            for b in 0..m {
+                pi[(a, b)] -= cz(u[(a, k)] * u[(b, k)]);
+            }
+        }
+    }
+    let b3h = b3.adjoint().to_owned();
+    let b2h = b2.adjoint().to_owned();
+    &b3h * &b3 + &b2h * &pi * &b2
+}
+
+/// Hermitian eigenvalues (ascending) of a dense matrix (lower triangle read).
+pub fn eigenvalues(a: &Mat<c64>) -> Vec<f64> {
+    a.self_adjoint_eigenvalues(faer::Side::Lower).expect("eigenvalues")
+}
+
+/// S = Q - diag(lambda).
+pub fn s_matrix(q: &Mat<c64>, lambda: &[f64]) -> Mat<c64> {
+    let mut s = q.clone();
+    for (i, &l) in lambda.iter().enumerate() {
+        s[(i, i)] -= cz(l);
+    }
+    s
+}
+
+/// Lambda = Re ddiag(Q Y Y^H) computed densely.
+pub fn dense_lambda(q: &Mat<c64>, y: &CMat) -> Vec<f64> {
+    let ym = to_mat(y);
+    let qy = q * &ym;
+    (0..y.nrows())
+        .map(|i| (0..y.ncols()).map(|k| (ym[(i, k)].conj() * qy[(i, k)]).re).sum())
+        .collect()
+}
+
+/// Largest pose error after aligning `est` to `truth` by one rigid motion that maps est[0] to
+/// truth[0]: (max translation error, max rotation error).
+pub fn aligned_error(est: &[Pose], truth: &[Pose]) -> (f64, f64) {
+    let g = compose(&truth[0], &inverse(&est[0]));
+    let mut et: f64 = 0.0;
+    let mut er: f64 = 0.0;
+    for (e, t) in est.iter().zip(truth) {
+        let a = compose(&g, e);
+        et = et.max(((a.x - t.x).powi(2) + (a.y - t.y).powi(2)).sqrt());
+        er = er.max(wrap(a.theta - t.theta).abs());
+    }
+    (et, er)
+}
+
+/// Rotations and translations of a list of poses.
+pub fn complex_poses(p: &[Pose]) -> (Vec<c64>, Vec<c64>) {
+    (p.iter().map(|q| q.translation()).collect(), p.iter().map(|q| q.rotation()).collect())
+}
