@@ -127,6 +127,12 @@ struct SolveArgs {
     /// Relative certificate tolerance (eta = max(TOL * f / n, floor)).
     #[arg(long, default_value_t = Options::default().eta_relative)]
     tolerance: f64,
+    /// Threads for the sparse factorizations (default: all cores).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Relative gradient tolerance of each trust-region solve.
+    #[arg(long, default_value_t = Options::default().gradient_tolerance)]
+    gradient_tolerance: f64,
     /// Fill-reducing ordering: auto (METIS nested dissection from 50 000 poses), amd, nd.
     #[arg(long, default_value = "auto", value_parser = ["auto", "amd", "nd"])]
     ordering: String,
@@ -281,6 +287,8 @@ fn run_solve(args: &SolveArgs) -> Result<ExitCode, Error> {
         initial_rank: args.rank,
         max_rank: args.max_rank,
         eta_relative: args.tolerance,
+        gradient_tolerance: args.gradient_tolerance,
+        threads: args.threads,
         ordering: match args.ordering.as_str() {
             "amd" => OrderingChoice::Amd,
             "nd" => OrderingChoice::NestedDissection,

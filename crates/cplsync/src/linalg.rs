@@ -6,6 +6,27 @@
 
 pub use faer::c64;
 
+thread_local! {
+    static PARALLELISM: std::cell::Cell<usize> = const { std::cell::Cell::new(1) };
+}
+
+/// Runs `f` with the sparse factorizations and solves of this thread using `threads` threads
+/// (of the current rayon pool). Results agree with the sequential ones up to round-off.
+pub fn with_parallelism<R>(threads: usize, f: impl FnOnce() -> R) -> R {
+    let old = PARALLELISM.with(|p| p.replace(threads.max(1)));
+    let result = f();
+    PARALLELISM.with(|p| p.set(old));
+    result
+}
+
+/// The faer parallelism for the calling thread (see [`with_parallelism`]).
+pub fn parallelism() -> faer::Par {
+    match PARALLELISM.with(|p| p.get()) {
+        0 | 1 => faer::Par::Seq,
+        k => faer::Par::rayon(k),
+    }
+}
+
 /// A dense complex $n\times r$ matrix stored row by row (row $i$ is pose $i$'s $y_i \in \mathbb{C}^r$).
 #[derive(Clone, Debug, PartialEq)]
 pub struct CMat {
@@ -368,7 +389,7 @@ impl<T: faer::traits::ComplexField + Copy> SparseLlt<T> {
     pub fn with_symbolic(
         symbolic: std::sync::Arc<faer::sparse::linalg::cholesky::SymbolicCholesky<usize>>,
     ) -> Self {
-        let par = faer::Par::Seq;
+        let par = parallelism();
         let req = symbolic
             .factorize_numeric_llt_scratch::<T>(par, Default::default())
             .or(symbolic.solve_in_place_scratch::<T>(8, par));
@@ -391,7 +412,7 @@ impl<T: faer::traits::ComplexField + Copy> SparseLlt<T> {
             a.as_faer(),
             faer::Side::Lower,
             LltRegularization::default(),
-            faer::Par::Seq,
+            parallelism(),
             stack,
             Default::default(),
         );
@@ -408,7 +429,7 @@ impl<T: faer::traits::ComplexField + Copy> SparseLlt<T> {
     /// (a programming error, never a user-input error).
     pub fn solve_in_place(&mut self, rhs: faer::MatMut<'_, T>) {
         assert!(self.factored, "SparseLlt::solve_in_place before a successful factor");
-        let par = faer::Par::Seq;
+        let par = parallelism();
         let need = self.symbolic.solve_in_place_scratch::<T>(rhs.ncols(), par);
         if need.size_bytes() > self.buffer.len() {
             self.buffer = faer::dyn_stack::MemBuffer::new(need);

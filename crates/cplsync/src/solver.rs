@@ -45,6 +45,10 @@ pub struct Options {
     /// Fill-reducing ordering of the sparse factorizations. Default
     /// [`OrderingChoice::Auto`]: METIS nested dissection from 50 000 poses, AMD below.
     pub ordering: OrderingChoice,
+    /// Threads for the sparse factorizations and solves; `None` = all cores. Results agree
+    /// with one thread up to round-off, and are bitwise reproducible for a fixed count.
+    /// Default `None`.
+    pub threads: Option<usize>,
     /// Maximum trust-region iterations per rank. Default 500.
     pub max_iterations: usize,
     /// Maximum tCG iterations per trust-region iteration. Default 1000.
@@ -62,6 +66,7 @@ impl Default for Options {
             gap_tolerance: 1e-6,
             preconditioner_shift: 1e-4,
             ordering: OrderingChoice::Auto,
+            threads: None,
             max_iterations: 500,
             max_inner_iterations: 1000,
         }
@@ -90,6 +95,9 @@ impl Options {
         }
         if self.max_iterations == 0 || self.max_inner_iterations == 0 {
             return bad("iteration limits must be positive");
+        }
+        if self.threads == Some(0) {
+            return bad("threads must be positive");
         }
         Ok(())
     }
@@ -192,6 +200,18 @@ impl Solution {
 /// optimal the returned poses can be in any case.
 pub fn solve(graph: &PoseGraph, options: &Options) -> Result<Solution> {
     options.check()?;
+    let threads = options.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |k| k.get()));
+    if threads <= 1 {
+        return crate::linalg::with_parallelism(1, || solve_here(graph, options));
+    }
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| Error::InvalidOptions(format!("cannot start {threads} threads: {e}")))?;
+    pool.install(|| crate::linalg::with_parallelism(threads, || solve_here(graph, options)))
+}
+
+fn solve_here(graph: &PoseGraph, options: &Options) -> Result<Solution> {
     let clock = Instant::now();
     let mut timings = Timings::default();
 
