@@ -256,21 +256,7 @@ fn run_certify(args: &CertifyArgs) -> Result<ExitCode, Error> {
         let value = serde_json::to_value(&r).map_err(|e| Error::Numerical(e.to_string()))?;
         write_json(path, &value)?;
     }
-    eprintln!("{} with poses from {}: n = {}, m = {}", args.graph.display(), name, r.n, r.m);
-    eprintln!(
-        "  objective {:.10} ({:.10} with optimal translations)   dual bound {:.10}",
-        r.objective, r.objective_optimal_translations, r.dual_bound
-    );
-    eprintln!(
-        "  stationarity |Sx| {:.3e} ({:.2e} relative)   lambda_min {:.3e} (proven >= {:.3e}, eta {:.2e})",
-        r.stationarity, r.relative_stationarity, r.lambda_min, r.lambda_min_lower_bound, r.eta
-    );
-    eprintln!(
-        "  {}   gap <= {:.3e} ({:.2e} relative)",
-        if r.certified { "CERTIFIED globally optimal" } else { "NOT certified" },
-        r.suboptimality_bound,
-        r.relative_suboptimality_bound
-    );
+    eprint!("{}", r.summary(&format!("{} with poses from {name}", args.graph.display())));
     if args.require_certificate && !r.certified {
         return Ok(ExitCode::from(3));
     }
@@ -316,69 +302,11 @@ fn run_solve(args: &SolveArgs) -> Result<ExitCode, Error> {
         }
         write_json(path, &object)?;
     }
-    print_summary(&args.input, format, report, args.verbose);
+    let name = format!("{} ({format} format)", args.input.display());
+    eprint!("{}", report.summary(&name, args.verbose));
     if args.require_certificate && !report.certified {
         eprintln!("cplsync: the solution is NOT certified (--require-certificate): exit 3");
         return Ok(ExitCode::from(3));
     }
     Ok(ExitCode::SUCCESS)
-}
-
-fn print_summary(input: &Path, format: io::Format, r: &cplsync::Report, verbose: bool) {
-    if verbose {
-        for level in &r.levels {
-            eprintln!(
-                "rank {}: cost {:.12e}, |grad| {:.2e} (tol {:.2e}), {} iterations / {} tCG, stop {:?}, lambda_min {:.3e}, {}",
-                level.rank,
-                level.cost,
-                level.gradient_norm,
-                level.gradient_tolerance,
-                level.iterations,
-                level.inner_iterations,
-                level.stop,
-                level.lambda_min,
-                if level.psd { "S >= -eta I proven" } else { "not PSD" }
-            );
-            for (k, it) in level.trace.iter().enumerate() {
-                eprintln!(
-                    "    it {:3}: f {:.12e} |grad| {:.2e} radius {:.2e} tCG {:3} ({:?}) rho {:+.3} {}",
-                    k + 1,
-                    it.cost,
-                    it.gradient_norm,
-                    it.radius,
-                    it.inner_iterations,
-                    it.inner_stop,
-                    it.rho,
-                    if it.accepted { "accepted" } else { "rejected" }
-                );
-            }
-        }
-    }
-    eprintln!(
-        "{}: {} format, n = {}, m = {}",
-        input.display(),
-        format,
-        r.n,
-        r.m
-    );
-    eprintln!(
-        "  objective {:.10}   lower bound {:.10}   dual bound {:.10}",
-        r.objective, r.lower_bound, r.dual_bound
-    );
-    eprintln!(
-        "  suboptimality <= {:.3e} ({:.2e} relative)   lambda_min {:.3e} (proven >= {:.3e}, eta {:.2e})",
-        r.suboptimality_bound, r.relative_suboptimality_bound, r.lambda_min, r.lambda_min_lower_bound, r.eta
-    );
-    eprintln!(
-        "  {}   rank {}, {} iterations ({} tCG)",
-        if r.certified { "CERTIFIED globally optimal" } else { "NOT certified" },
-        r.rank,
-        r.iterations,
-        r.inner_iterations
-    );
-    let t = &r.timings;
-    eprintln!(
-        "  seconds: read {:.4} build {:.4} init {:.4} optimize {:.4} verify {:.4} round {:.4} total {:.4}",
-        t.read, t.build, t.init, t.optimize, t.verify, t.round, t.total
-    );
 }

@@ -165,3 +165,82 @@ fn missing_input_exits_2() {
     assert_eq!(res.status.code(), Some(2), "{stderr}");
     assert!(stderr.contains("/nonexistent/graph.g2o"), "{stderr}");
 }
+
+#[test]
+fn certify_accepts_the_optimum_and_rejects_the_initial_guess_with_a_gap() {
+    let dir = tmpdir("certify");
+    let out = dir.join("opt.g2o");
+    let res = bin().arg("solve").arg(data("MIT.g2o")).arg("-o").arg(&out).output().unwrap();
+    assert_eq!(res.status.code(), Some(0));
+    // The optimum written by solve is certified.
+    let report = dir.join("c.json");
+    let res = bin()
+        .arg("certify")
+        .arg(data("MIT.g2o"))
+        .arg(&out)
+        .arg("--report")
+        .arg(&report)
+        .arg("--require-certificate")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&res.stderr);
+    assert_eq!(res.status.code(), Some(0), "{stderr}");
+    let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert_eq!(json["certified"], true);
+    assert!(json["relative_stationarity"].as_f64().unwrap() < 1e-6);
+    // The odometry-chained initial guess of the file is not, and the gap says by how much.
+    let res = bin()
+        .arg("certify")
+        .arg(data("MIT.g2o"))
+        .arg(data("MIT.g2o"))
+        .arg("--report")
+        .arg(&report)
+        .arg("--require-certificate")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&res.stderr);
+    assert_eq!(res.status.code(), Some(3), "{stderr}");
+    assert!(stderr.contains("NOT certified"), "{stderr}");
+    let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert_eq!(json["certified"], false);
+    let gap = json["suboptimality_bound"].as_f64().unwrap();
+    let f = json["objective"].as_f64().unwrap();
+    assert!(gap > 0.0 && f - gap <= 61.1541160919 * (1.0 + 1e-9), "gap {gap}, objective {f}");
+    // Without --require-certificate the same run exits 0.
+    let res = bin().arg("certify").arg(data("MIT.g2o")).arg(data("MIT.g2o")).output().unwrap();
+    assert_eq!(res.status.code(), Some(0));
+}
+
+#[test]
+fn certify_rejects_a_solution_without_every_pose() {
+    let dir = tmpdir("certify-missing");
+    let partial = write(&dir, "partial.g2o", "VERTEX_SE2 5 0 0 0\nVERTEX_SE2 17 1 0 1.57\n");
+    let graph = write(&dir, "g.g2o", SMALL);
+    let res = bin().arg("certify").arg(&graph).arg(&partial).output().unwrap();
+    let stderr = String::from_utf8_lossy(&res.stderr);
+    assert_eq!(res.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("no pose for id 1000000"), "{stderr}");
+}
+
+#[test]
+fn simulate_city_is_deterministic_and_solvable() {
+    let dir = tmpdir("simulate");
+    let a = dir.join("a.g2o");
+    let b = dir.join("b.g2o");
+    let truth = dir.join("t.g2o");
+    for p in [&a, &b] {
+        let res = bin()
+            .args(["simulate", "city", "--poses", "400", "--seed", "9", "-o"])
+            .arg(p)
+            .arg("--truth")
+            .arg(&truth)
+            .output()
+            .unwrap();
+        assert_eq!(res.status.code(), Some(0), "{}", String::from_utf8_lossy(&res.stderr));
+    }
+    assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+    let res = bin().arg("solve").arg(&a).arg("--require-certificate").output().unwrap();
+    assert_eq!(res.status.code(), Some(0), "{}", String::from_utf8_lossy(&res.stderr));
+    let res = bin().args(["simulate", "city", "--kappa", "10", "--angular-rmse", "0.1", "-o"]).arg(&a).output().unwrap();
+    assert_eq!(res.status.code(), Some(2));
+}

@@ -26,6 +26,7 @@ pub mod rounding;
 pub mod simulate;
 pub mod solver;
 pub mod staircase;
+pub mod summary;
 pub mod verify;
 
 pub use certify::{certify, CertifyReport};
