@@ -49,7 +49,8 @@ pub struct TrustRegionOptions {
     pub max_iterations: usize,
     /// Maximum tCG iterations per outer iteration. Default 1000.
     pub max_inner_iterations: usize,
-    /// Initial trust-region radius (in the preconditioned norm). Default: $\sqrt{n}/8$.
+    /// Initial trust-region radius (in the preconditioned norm). Default: $\sqrt{n}$ (every row
+    /// of $Y$ moving by about 1).
     pub initial_radius: Option<f64>,
     /// Accept a step when $\rho$ exceeds this. Default 0.05.
     pub acceptance_ratio: f64,
@@ -222,7 +223,7 @@ pub fn trust_region(
 ) -> TrustRegionResult {
     let clock = Instant::now();
     let mut x = start;
-    let mut radius = opts.initial_radius.unwrap_or((manifold.n as f64).sqrt() / 8.0);
+    let mut radius = opts.initial_radius.unwrap_or((manifold.n as f64).sqrt());
     let max_radius = 16.0 * (manifold.n as f64).sqrt();
     let mut trace = Vec::new();
     let mut inner_total = 0;
