@@ -57,6 +57,7 @@ pub struct CertifyReport {
 
 /// Certifies `poses` (by internal index, i.e. in the order of `graph.ids()`).
 pub fn certify(graph: &PoseGraph, poses: &[Pose], options: &Options) -> Result<CertifyReport> {
+    options.check()?;
     if poses.len() != graph.n() {
         return Err(Error::InvalidGraph {
             source_name: graph.name().to_string(),

@@ -74,7 +74,8 @@ impl Default for Options {
 }
 
 impl Options {
-    fn check(&self) -> Result<()> {
+    /// Checks every option against its documented range.
+    pub fn check(&self) -> Result<()> {
         let bad = |what: &str| Err(Error::InvalidOptions(what.to_string()));
         if self.initial_rank < 1 {
             return bad("initial_rank must be at least 1");

@@ -1,0 +1,153 @@
+"""Type stubs of the compiled module ``cplsync._cplsync`` (re-exported by ``cplsync``)."""
+
+import os
+from typing import Any, Dict, Optional, Union, final
+
+import numpy as np
+import numpy.typing as npt
+
+__version__: str
+__all__ = ["__version__", "PoseGraph", "Result", "Certificate", "read", "solve", "certify"]
+
+_Path = Union[str, "os.PathLike[str]"]
+_Ints = npt.ArrayLike
+_Floats = npt.ArrayLike
+
+@final
+class PoseGraph:
+    """A planar pose graph: poses with the user's ids and relative measurements between them.
+
+    Poses are in the order of :attr:`ids`; every (n, 3) pose array uses that order.
+    """
+
+    @staticmethod
+    def from_arrays(
+        i: _Ints,
+        j: _Ints,
+        dx: _Floats,
+        dy: _Floats,
+        dtheta: _Floats,
+        information: Optional[_Floats] = None,
+        kappa: Optional[_Floats] = None,
+        tau: Optional[_Floats] = None,
+        ids: Optional[_Ints] = None,
+    ) -> "PoseGraph":
+        """Builds a graph from per-edge arrays: edge e measures pose j[e] in the frame of i[e].
+
+        ``information``: (m, 3, 3) (or (3, 3)) symmetric positive definite, order (x, y, theta);
+        or ``kappa`` and ``tau`` (scalars or length m); neither: identity information.
+        ``ids``: the order of the poses (must contain every edge id). Raises ValueError on bad
+        input or a disconnected graph.
+        """
+    @property
+    def n(self) -> int:
+        """Number of poses."""
+    @property
+    def m(self) -> int:
+        """Number of measurements."""
+    @property
+    def ids(self) -> npt.NDArray[np.uint64]:
+        """Pose ids (uint64, length n) in the internal order."""
+    @property
+    def initial(self) -> npt.NDArray[np.float64]:
+        """(n, 3) initial estimates from the file; NaN rows where missing."""
+    @property
+    def name(self) -> str:
+        """File path, ``<stdin>`` or ``<arrays>``."""
+    @property
+    def format(self) -> Optional[str]:
+        """``"g2o"`` or ``"TORO"`` for graphs read from a file, else None."""
+    def write(self, path: _Path, poses: Optional[_Floats] = None) -> None:
+        """Writes g2o with ``poses`` (default: initial estimates, identity where missing)."""
+    def __repr__(self) -> str: ...
+
+@final
+class Result:
+    """The solution of :func:`solve`."""
+
+    @property
+    def poses(self) -> npt.NDArray[np.float64]:
+        """(n, 3) optimal poses (x, y, theta) in the order of :attr:`ids`."""
+    @property
+    def ids(self) -> npt.NDArray[np.uint64]:
+        """Pose ids aligned with :attr:`poses` (= ``graph.ids``)."""
+    @property
+    def objective(self) -> float: ...
+    @property
+    def lower_bound(self) -> float: ...
+    @property
+    def dual_bound(self) -> float: ...
+    @property
+    def suboptimality_bound(self) -> float: ...
+    @property
+    def relative_suboptimality_bound(self) -> float: ...
+    @property
+    def lambda_min(self) -> float: ...
+    @property
+    def lambda_min_lower_bound(self) -> float: ...
+    @property
+    def eta(self) -> float: ...
+    @property
+    def certified(self) -> bool: ...
+    @property
+    def rank(self) -> int: ...
+    @property
+    def iterations(self) -> int: ...
+    @property
+    def timings(self) -> Dict[str, float]:
+        """Seconds: read, build, init, optimize, verify, round, total."""
+    @property
+    def report(self) -> Dict[str, Any]:
+        """The full report (the CLI's ``--report`` JSON) as a dict."""
+    def write(self, path: _Path) -> None:
+        """Writes the optimized poses and the graph's edges as g2o (like the CLI's ``-o``)."""
+    def __repr__(self) -> str: ...
+
+@final
+class Certificate:
+    """The verdict of :func:`certify` on given poses."""
+
+    @property
+    def objective(self) -> float: ...
+    @property
+    def objective_optimal_translations(self) -> float: ...
+    @property
+    def stationarity(self) -> float: ...
+    @property
+    def relative_stationarity(self) -> float: ...
+    @property
+    def lambda_min(self) -> float: ...
+    @property
+    def lambda_min_lower_bound(self) -> float: ...
+    @property
+    def eta(self) -> float: ...
+    @property
+    def dual_bound(self) -> float: ...
+    @property
+    def suboptimality_bound(self) -> float: ...
+    @property
+    def relative_suboptimality_bound(self) -> float: ...
+    @property
+    def certified(self) -> bool: ...
+    @property
+    def report(self) -> Dict[str, Any]: ...
+    def __repr__(self) -> str: ...
+
+def read(path: _Path) -> PoseGraph:
+    """Reads a g2o or TORO file (format detected). ValueError names ``FILE:LINE``; OSError on I/O."""
+
+def solve(
+    graph: PoseGraph,
+    *,
+    rank: int = 2,
+    max_rank: int = 10,
+    tolerance: float = 1e-7,
+    threads: Optional[int] = None,
+    verbose: bool = False,
+) -> Result:
+    """Solves to certified global optimality, with the GIL released. ``threads``: threads for
+    the sparse linear algebra (None = all cores). ``verbose``: print the CLI's ``-v`` summary to
+    sys.stderr."""
+
+def certify(graph: PoseGraph, poses: _Floats, *, tolerance: float = 1e-7) -> Certificate:
+    """Certifies (n, 3) poses in the order of ``graph.ids``, or bounds their suboptimality."""

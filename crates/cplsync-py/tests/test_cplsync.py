@@ -1,0 +1,492 @@
+"""Tests of the Python package ``cplsync`` (the PyO3 binding of the Rust library).
+
+Run with pytest after ``pip install crates/cplsync-py`` (``crates/cplsync-py/ci.sh`` does both in
+a fresh venv). The CLI-agreement test uses the ``cplsync`` binary named by ``CPLSYNC_BIN``, or
+builds it with ``cargo build --release -p cplsync-cli`` (honouring ``CARGO_TARGET_DIR``).
+"""
+
+import json
+import math
+import os
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import cplsync
+
+REPO = Path(__file__).resolve().parents[3]
+DATA = REPO / "data"
+
+
+def reference():
+    """dataset -> f_star from data/REFERENCE.tsv."""
+    table = {}
+    for line in (DATA / "REFERENCE.tsv").read_text().splitlines():
+        if not line.strip() or line.startswith("#") or line.startswith("dataset\t"):
+            continue
+        name, n, m, f_star = line.split("\t")
+        table[name] = (int(n), int(m), float(f_star))
+    return table
+
+
+REFERENCE = reference()
+
+
+@pytest.fixture(scope="module")
+def solved():
+    """Solutions of the bundled datasets, computed once per module (name -> (graph, result))."""
+    cache = {}
+
+    def get(name):
+        if name not in cache:
+            graph = cplsync.read(DATA / f"{name}.g2o")
+            cache[name] = (graph, cplsync.solve(graph))
+        return cache[name]
+
+    return get
+
+
+def edge_arrays(path):
+    """The EDGE_SE2 lines of a g2o file as numpy arrays (i, j, dx, dy, dtheta, information)."""
+    rows = [line.split()[1:] for line in Path(path).read_text().splitlines() if line.startswith("EDGE_SE2")]
+    a = np.array(rows, dtype=float)
+    i, j = a[:, 0].astype(np.uint64), a[:, 1].astype(np.uint64)
+    u = a[:, 5:11]  # I11 I12 I13 I22 I23 I33
+    info = np.empty((len(a), 3, 3))
+    info[:, 0, 0], info[:, 0, 1], info[:, 0, 2] = u[:, 0], u[:, 1], u[:, 2]
+    info[:, 1, 1], info[:, 1, 2], info[:, 2, 2] = u[:, 3], u[:, 4], u[:, 5]
+    info[:, 1, 0], info[:, 2, 0], info[:, 2, 1] = u[:, 1], u[:, 2], u[:, 4]
+    return i, j, a[:, 2], a[:, 3], a[:, 4], info
+
+
+def square(information=None, **kw):
+    """A 4-pose loop with slightly inconsistent measurements."""
+    kw.setdefault("i", np.array([0, 1, 2, 3, 0], dtype=np.int64))
+    kw.setdefault("j", np.array([1, 2, 3, 0, 2], dtype=np.int64))
+    kw.setdefault("dx", np.array([1.0, 1.02, 0.97, 1.01, 1.0]))
+    kw.setdefault("dy", np.array([0.0, 0.01, -0.02, 0.0, 1.0]))
+    kw.setdefault("dtheta", np.array([1.57, 1.58, 1.56, 1.575, 3.14]))
+    return cplsync.PoseGraph.from_arrays(information=information, **kw)
+
+
+def wrap(angle):
+    return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi
+
+
+# ------------------------------------------------------------------------------------------------
+# Round trips and equivalences
+# ------------------------------------------------------------------------------------------------
+
+
+def test_from_arrays_write_read_round_trip(tmp_path):
+    rng = np.random.default_rng(1)
+    ids = np.array([10, 3, 7, 2**63 + 5, 42], dtype=np.uint64)
+    i = ids[[0, 1, 2, 3, 4, 0]]
+    j = ids[[1, 2, 3, 4, 0, 2]]
+    m = len(i)
+    graph = cplsync.PoseGraph.from_arrays(
+        i, j, rng.normal(size=m), rng.normal(size=m), rng.normal(size=m), kappa=3.0, tau=np.full(m, 0.5)
+    )
+    assert (graph.n, graph.m) == (5, 6)
+    np.testing.assert_array_equal(graph.ids, ids)
+    assert graph.ids.dtype == np.uint64
+    assert np.isnan(graph.initial).all() and graph.initial.shape == (5, 3)
+
+    # Without poses: identity for poses without an initial estimate.
+    graph.write(tmp_path / "a.g2o")
+    back = cplsync.read(tmp_path / "a.g2o")
+    assert (back.n, back.m, back.format) == (graph.n, graph.m, "g2o")
+    np.testing.assert_array_equal(back.ids, graph.ids)
+    np.testing.assert_array_equal(back.initial, np.zeros((5, 3)))
+
+    # With poses: written at full precision, read back bit for bit; same objective.
+    poses = rng.normal(size=(5, 3)) * 1e3
+    graph.write(str(tmp_path / "b.g2o"), poses=poses)
+    back = cplsync.read(str(tmp_path / "b.g2o"))
+    np.testing.assert_array_equal(back.initial, poses)
+    assert cplsync.solve(back).objective == pytest.approx(cplsync.solve(graph).objective, rel=1e-12)
+
+
+def test_ids_fix_the_order_of_poses():
+    graph = square(ids=[3, 2, 1, 0])
+    np.testing.assert_array_equal(graph.ids, [3, 2, 1, 0])
+    default = square()
+    np.testing.assert_array_equal(default.ids, [0, 1, 2, 3])
+    a, b = cplsync.solve(graph), cplsync.solve(default)
+    assert a.objective == pytest.approx(b.objective, rel=1e-10)
+    np.testing.assert_array_equal(a.ids, graph.ids)
+
+
+def test_information_and_kappa_tau_are_equivalent():
+    i, j, dx, dy, dtheta, info = edge_arrays(DATA / "intel.g2o")
+    kappa = 2 * info[:, 2, 2]
+    tau = 2 / np.trace(np.linalg.inv(info[:, :2, :2]), axis1=1, axis2=2)
+    with_info = cplsync.solve(cplsync.PoseGraph.from_arrays(i, j, dx, dy, dtheta, information=info))
+    with_kt = cplsync.solve(cplsync.PoseGraph.from_arrays(i, j, dx, dy, dtheta, kappa=kappa, tau=tau))
+    assert with_info.certified and with_kt.certified
+    assert with_info.objective == pytest.approx(with_kt.objective, rel=1e-9)
+    # ... and both equal the objective of the file itself.
+    from_file = cplsync.solve(cplsync.read(DATA / "intel.g2o"))
+    assert with_info.objective == pytest.approx(from_file.objective, rel=1e-9)
+
+
+def test_identity_information_by_default():
+    default = cplsync.solve(square())
+    identity = cplsync.solve(square(information=np.eye(3)))
+    explicit = cplsync.solve(square(kappa=2.0, tau=1.0))
+    assert default.objective > 0
+    assert default.objective == pytest.approx(identity.objective, rel=1e-12)
+    assert default.objective == pytest.approx(explicit.objective, rel=1e-12)
+
+
+def test_toro_is_detected(tmp_path):
+    path = tmp_path / "loop.graph"
+    path.write_text(
+        "VERTEX2 0 0 0 0\n"
+        "EDGE2 0 1 1 0 1.57 1 0 1 1 0 0\n"
+        "EDGE2 1 2 1 0 1.57 1 0 1 1 0 0\n"
+        "EDGE2 2 0 1 0 3.14 1 0 1 1 0 0\n"
+    )
+    graph = cplsync.read(path)
+    assert (graph.format, graph.n, graph.m) == ("TORO", 3, 3)
+    assert "TORO" in repr(graph)
+
+
+# ------------------------------------------------------------------------------------------------
+# Bad input
+# ------------------------------------------------------------------------------------------------
+
+
+def test_nan_measurement():
+    with pytest.raises(ValueError, match="edge 1: measurement is not finite"):
+        square(dx=np.array([1.0, np.nan, 1.0, 1.0, 1.0]))
+
+
+def test_negative_information():
+    info = np.tile(np.eye(3), (5, 1, 1))
+    info[2] = -np.eye(3)
+    with pytest.raises(ValueError, match="edge 2: information matrix is not positive definite"):
+        square(information=info)
+    with pytest.raises(ValueError, match="weights must be finite and positive"):
+        square(kappa=np.array([1.0, 1.0, -1.0, 1.0, 1.0]), tau=1.0)
+
+
+def test_asymmetric_information():
+    info = np.tile(np.eye(3), (5, 1, 1))
+    info[4, 0, 1] = 0.5
+    with pytest.raises(ValueError, match=r"information\[4\] is not symmetric"):
+        square(information=info)
+
+
+def test_self_loop():
+    with pytest.raises(ValueError, match="self-loop on pose 2"):
+        square(j=np.array([1, 2, 2, 0, 2]))
+
+
+def test_disconnected():
+    with pytest.raises(ValueError, match="disconnected"):
+        cplsync.PoseGraph.from_arrays([0, 2], [1, 3], [1.0, 1.0], [0.0, 0.0], [0.0, 0.0])
+    # An id listed in `ids` but in no edge is a component of its own.
+    with pytest.raises(ValueError, match="disconnected"):
+        square(ids=[0, 1, 2, 3, 99])
+
+
+def test_mismatched_lengths():
+    with pytest.raises(ValueError, match="i and j differ in length"):
+        square(j=np.array([1, 2, 3, 0]))
+    with pytest.raises(ValueError, match=r"dtheta: expected a one-dimensional array of length m = 5"):
+        square(dtheta=np.zeros(4))
+    with pytest.raises(ValueError, match=r"tau: expected a scalar or an array of shape \(5,\)"):
+        square(kappa=1.0, tau=np.ones(3))
+
+
+def test_wrong_information_shape():
+    with pytest.raises(ValueError, match=r"information: expected an array of shape \(5, 3, 3\)"):
+        square(information=np.ones((5, 6)))
+    with pytest.raises(ValueError, match=r"information: expected an array of shape \(5, 3, 3\)"):
+        square(information=np.tile(np.eye(3), (4, 1, 1)))
+
+
+def test_bad_ids_and_dtypes():
+    with pytest.raises(ValueError, match="non-negative"):
+        square(i=np.array([0, 1, 2, 3, -1]))
+    with pytest.raises(ValueError, match="integer array"):
+        square(i=np.array([0.0, 1.0, 2.0, 3.0, 0.0]))
+    with pytest.raises(ValueError, match="real numeric array"):
+        square(dx=np.array(["a", "b", "c", "d", "e"]))
+    with pytest.raises(ValueError, match="kappa and tau must be given together"):
+        square(kappa=1.0)
+    with pytest.raises(ValueError, match="not both"):
+        square(information=np.eye(3), kappa=1.0, tau=1.0)
+    with pytest.raises(ValueError, match="edge 0: pose id 0 is not in ids"):
+        square(ids=[1, 2, 3])
+    with pytest.raises(ValueError, match="appears more than once"):
+        square(ids=[0, 1, 2, 3, 1])
+    with pytest.raises(ValueError, match="no measurements"):
+        cplsync.PoseGraph.from_arrays([], [], [], [], [])
+
+
+def test_bad_options_and_pose_arrays(tmp_path):
+    graph = square()
+    with pytest.raises(ValueError, match="rank must be a positive integer"):
+        cplsync.solve(graph, rank=0)
+    with pytest.raises(ValueError, match="max_rank must be at least initial_rank"):
+        cplsync.solve(graph, rank=5, max_rank=3)
+    with pytest.raises(ValueError, match="eta_relative must be finite and positive"):
+        cplsync.solve(graph, tolerance=-1.0)
+    with pytest.raises(ValueError, match="threads must be a positive integer"):
+        cplsync.solve(graph, threads=0)
+    with pytest.raises(TypeError):
+        cplsync.solve(graph, threads="many")
+    with pytest.raises(ValueError, match=r"expected an array of shape \(4, 3\)"):
+        cplsync.certify(graph, np.zeros((3, 3)))
+    with pytest.raises(ValueError, match="not finite"):
+        cplsync.certify(graph, np.full((4, 3), np.nan))
+    with pytest.raises(ValueError, match=r"expected an array of shape \(4, 3\)"):
+        graph.write(tmp_path / "x.g2o", poses=np.zeros(12))
+    assert not (tmp_path / "x.g2o").exists()
+
+
+def test_malformed_file(tmp_path):
+    path = tmp_path / "broken_input.g2o"
+    path.write_text(
+        "VERTEX_SE2 0 0 0 0\n"
+        "EDGE_SE2 0 1 1 0 0 1 0 0 1 0 1\n"
+        "EDGE_SE2 1 2 1 zero 0 1 0 0 1 0 1\n"
+    )
+    with pytest.raises(ValueError) as info:
+        cplsync.read(path)
+    message = str(info.value)
+    assert "broken_input.g2o" in message and "broken_input.g2o:3:" in message, message
+
+
+def test_disconnected_file(tmp_path):
+    path = tmp_path / "two_parts.g2o"
+    path.write_text("EDGE_SE2 0 1 1 0 0 1 0 0 1 0 1\nEDGE_SE2 2 3 1 0 0 1 0 0 1 0 1\n")
+    with pytest.raises(ValueError, match="two_parts.g2o: the graph is disconnected"):
+        cplsync.read(path)
+
+
+def test_missing_file(tmp_path):
+    missing = tmp_path / "no_such_file.g2o"
+    with pytest.raises(OSError) as info:
+        cplsync.read(missing)
+    assert isinstance(info.value, FileNotFoundError)
+    assert info.value.filename == str(missing)
+    assert "no_such_file.g2o" in str(info.value)
+
+
+def test_unwritable_output(tmp_path):
+    result = cplsync.solve(square())
+    with pytest.raises(FileNotFoundError):
+        result.write(tmp_path / "no_such_dir" / "out.g2o")
+    with pytest.raises(OSError):
+        square().write(tmp_path)  # a directory
+
+
+# ------------------------------------------------------------------------------------------------
+# The bundled datasets
+# ------------------------------------------------------------------------------------------------
+
+
+def test_reference_lists_every_dataset():
+    assert sorted(p.stem for p in DATA.glob("*.g2o")) == sorted(REFERENCE)
+
+
+@pytest.mark.parametrize("name", sorted(REFERENCE))
+def test_dataset_certified_at_reference(name, solved):
+    n, m, f_star = REFERENCE[name]
+    graph, result = solved(name)
+    assert (graph.n, graph.m) == (n, m)
+    assert result.certified, result
+    assert result.objective == pytest.approx(f_star, rel=1e-6)
+    assert result.lower_bound == pytest.approx(f_star, rel=1e-6)
+    assert result.dual_bound <= result.lower_bound * (1 + 1e-12)
+    # The certificate's guarantee: f - f* <= gap tolerance * f + n * eta.
+    assert 0 <= result.suboptimality_bound <= 1e-6 * result.objective + n * result.eta
+    assert result.poses.shape == (n, 3) and result.poses.dtype == np.float64
+    np.testing.assert_array_equal(result.ids, graph.ids)
+
+
+def test_result_fields_and_report(solved):
+    graph, r = solved("intel")
+    assert set(r.timings) == {"read", "build", "init", "optimize", "verify", "round", "total"}
+    assert r.timings["read"] > 0 and r.timings["total"] >= r.timings["read"]
+    report = r.report
+    for key in ("objective", "lower_bound", "dual_bound", "suboptimality_bound", "lambda_min",
+                "lambda_min_lower_bound", "eta", "certified", "rank", "iterations", "levels", "timings"):
+        assert key in report, key
+    assert report["objective"] == r.objective and report["certified"] is True
+    assert report["input"].endswith("intel.g2o") and report["format"] == "g2o"
+    assert (report["n"], report["m"]) == (graph.n, graph.m)
+    assert r.rank >= 2 and r.iterations > 0 and r.eta > 0
+    assert r.lambda_min_lower_bound >= -r.eta
+    assert r.relative_suboptimality_bound == pytest.approx(r.suboptimality_bound / r.objective)
+    assert "certified=True" in repr(r)
+
+
+def test_threads():
+    graph = cplsync.read(DATA / "M3500.g2o")
+    one, again, two = (cplsync.solve(graph, threads=t) for t in (1, 1, 2))
+    assert one.certified and two.certified
+    # Bitwise reproducible for a fixed thread count; equal up to round-off across counts.
+    assert one.objective == again.objective
+    np.testing.assert_array_equal(one.poses, again.poses)
+    assert two.objective == pytest.approx(one.objective, rel=1e-9)
+    np.testing.assert_allclose(two.poses[:, :2], one.poses[:, :2], rtol=0, atol=1e-6)
+
+
+def test_verbose_prints_summary(capsys):
+    cplsync.solve(square(), verbose=True)
+    err = capsys.readouterr().err
+    assert "rank 2: cost" in err and "    it   1: f " in err and "CERTIFIED globally optimal" in err
+    assert "<arrays>: n = 4, m = 5" in err
+    cplsync.solve(square())
+    assert capsys.readouterr().err == ""
+
+
+# ------------------------------------------------------------------------------------------------
+# Agreement with the CLI
+# ------------------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="session")
+def cli_binary():
+    """The `cplsync` binary: $CPLSYNC_BIN, else built with cargo from this repository."""
+    env = os.environ.get("CPLSYNC_BIN")
+    if env:
+        assert Path(env).is_file(), f"CPLSYNC_BIN={env} is not a file"
+        return Path(env)
+    proc = subprocess.run(
+        ["cargo", "build", "--release", "-p", "cplsync-cli", "--message-format=json-render-diagnostics"],
+        cwd=REPO, stdout=subprocess.PIPE, check=True, text=True,
+    )
+    for line in proc.stdout.splitlines():
+        message = json.loads(line)
+        if message.get("reason") == "compiler-artifact" and message.get("executable"):
+            if message["target"]["name"] == "cplsync":
+                return Path(message["executable"])
+    pytest.fail("cargo did not report the cplsync executable")
+
+
+def test_agrees_with_cli(cli_binary, tmp_path, solved):
+    out, report = tmp_path / "out.g2o", tmp_path / "r.json"
+    proc = subprocess.run(
+        [str(cli_binary), "solve", str(DATA / "intel.g2o"), "--report", str(report), "-o", str(out)],
+        capture_output=True, text=True,
+    )
+    assert proc.returncode == 0, proc.stderr
+    cli = json.loads(report.read_text())
+    graph, r = solved("intel")
+    assert cli["certified"] is True and r.certified
+    assert r.objective == pytest.approx(cli["objective"], rel=1e-9, abs=0)
+    assert r.lower_bound == pytest.approx(cli["lower_bound"], rel=1e-9, abs=0)
+    cli_graph = cplsync.read(out)
+    np.testing.assert_array_equal(cli_graph.ids, graph.ids)
+    theirs = cli_graph.initial
+    ours = r.poses
+    np.testing.assert_allclose(ours[:, :2], theirs[:, :2], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(wrap(ours[:, 2] - theirs[:, 2]), 0, rtol=0, atol=1e-9)
+
+    # Result.write writes the same kind of file as `-o`.
+    mine = tmp_path / "mine.g2o"
+    r.write(mine)
+    ours_lines = mine.read_text().splitlines()
+    cli_lines = out.read_text().splitlines()
+    assert len(ours_lines) == len(cli_lines)
+    assert [l for l in ours_lines if not l.startswith("VERTEX")] == [l for l in cli_lines if not l.startswith("VERTEX")]
+    np.testing.assert_array_equal(cplsync.read(mine).initial, ours)
+
+
+# ------------------------------------------------------------------------------------------------
+# certify
+# ------------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", ["intel", "CSAIL"])
+def test_certify_solution(name, solved):
+    graph, r = solved(name)
+    c = cplsync.certify(graph, r.poses)
+    assert c.certified, c
+    assert c.objective == pytest.approx(r.objective, rel=1e-9)
+    assert c.objective_optimal_translations == pytest.approx(r.objective, rel=1e-6)
+    assert 0 <= c.suboptimality_bound <= 1e-6 * c.objective + graph.n * c.eta
+    assert c.dual_bound <= c.objective
+    assert c.relative_stationarity < 1e-3
+    report = c.report
+    assert report["certified"] is True and report["n"] == graph.n
+    assert "certified=True" in repr(c)
+
+
+@pytest.mark.parametrize("name", ["intel", "MIT"])
+def test_initial_guess_not_certified(name, solved):
+    graph, r = solved(name)
+    initial = graph.initial
+    assert not np.isnan(initial).any()
+    c = cplsync.certify(graph, initial)
+    assert not c.certified, c
+    assert c.objective > 1.5 * r.objective
+    assert c.suboptimality_bound > 0.1 * r.objective
+    # The dual bound is a lower bound on the optimum whatever the poses.
+    assert c.dual_bound <= r.objective * (1 + 1e-9)
+
+
+def test_missing_initial_estimates_are_nan():
+    graph = cplsync.read(DATA / "CSAIL.g2o")
+    assert graph.initial.shape == (graph.n, 3) and np.isnan(graph.initial).all()
+
+
+def test_perturbed_optimum_not_certified(solved):
+    graph, r = solved("intel")
+    rng = np.random.default_rng(7)
+    poses = r.poses.copy()
+    poses[:, 2] += rng.normal(scale=0.05, size=graph.n)
+    c = cplsync.certify(graph, poses)
+    assert not c.certified, c
+    assert c.suboptimality_bound > 0
+    assert c.objective > r.objective
+    assert c.dual_bound <= r.objective * (1 + 1e-9)
+
+
+# ------------------------------------------------------------------------------------------------
+# Process-level behaviour
+# ------------------------------------------------------------------------------------------------
+
+
+def test_one_liner_from_repo_root():
+    code = "import cplsync; r = cplsync.solve(cplsync.read('data/intel.g2o')); print(r.certified)"
+    proc = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout == "True\n"
+
+
+def test_gil_released_while_solving():
+    graph = cplsync.read(DATA / "city10000.g2o")
+    window = {}
+
+    def worker():
+        window["start"] = time.perf_counter()
+        window["result"] = cplsync.solve(graph)
+        window["end"] = time.perf_counter()
+
+    ticks = []
+    thread = threading.Thread(target=worker)
+    thread.start()
+    while thread.is_alive():
+        ticks.append(time.perf_counter())
+        time.sleep(0.002)
+    thread.join()
+    assert window["result"].certified
+    during = [t for t in ticks if window["start"] < t < window["end"]]
+    duration = window["end"] - window["start"]
+    # With the GIL held for the whole solve the main thread could not tick at all in that window
+    # (except in a switch interval at its edges); released, it ticks about every 2 ms.
+    assert len(during) >= 5, (len(during), duration)
+    # The ticks cover the window: no gap longer than half of it.
+    gaps = np.diff([window["start"], *during, window["end"]])
+    assert gaps.max() < 0.5 * duration, (gaps.max(), duration)
