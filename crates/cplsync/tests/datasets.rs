@@ -52,3 +52,63 @@ fn every_bundled_dataset_is_certified_at_the_reference_optimum() {
         assert!((f - r.objective).abs() <= 1e-9 * r.objective, "{name}: {f} vs {}", r.objective);
     }
 }
+
+/// Poses chained from the first pose along a breadth-first spanning tree of the measurements:
+/// the odometry-style initial guess a front end would hand over.
+fn chained_guess(graph: &cplsync::PoseGraph) -> Vec<cplsync::Pose> {
+    let n = graph.n();
+    let mut adjacency: Vec<Vec<(usize, usize, bool)>> = vec![Vec::new(); n];
+    for (k, e) in graph.edges().iter().enumerate() {
+        adjacency[e.i].push((e.j, k, true));
+        adjacency[e.j].push((e.i, k, false));
+    }
+    let mut poses: Vec<Option<cplsync::Pose>> = vec![None; n];
+    poses[0] = Some(cplsync::Pose::IDENTITY);
+    let mut queue = std::collections::VecDeque::from([0usize]);
+    while let Some(a) = queue.pop_front() {
+        let pa = poses[a].unwrap();
+        for &(b, k, forward) in &adjacency[a] {
+            if poses[b].is_some() {
+                continue;
+            }
+            let e = &graph.edges()[k];
+            let (xa, ra) = (pa.rotation(), pa.translation());
+            let (xb, rb) = if forward {
+                (xa * e.rotation(), ra + xa * e.translation())
+            } else {
+                // pose a = pose b * measurement  =>  b = a * measurement^{-1}
+                let xb = xa * e.rotation().conj();
+                (xb, ra - xb * e.translation())
+            };
+            poses[b] = Some(cplsync::Pose::from_complex(rb, xb));
+            queue.push_back(b);
+        }
+    }
+    poses.into_iter().map(|p| p.expect("connected")).collect()
+}
+
+#[test]
+fn certify_accepts_every_optimum_and_rejects_guesses_with_a_positive_gap() {
+    for (name, _, _, f_star) in reference() {
+        let (graph, _) = cplsync::io::read_graph(&data_dir().join(format!("{name}.g2o"))).unwrap();
+        let options = cplsync::Options::default();
+        let sol = cplsync::solve(&graph, &options).unwrap();
+        let c = cplsync::certify(&graph, &sol.poses, &options).unwrap();
+        assert!(c.certified, "{name}: solve's poses not certified: {c:?}");
+        assert!(c.dual_bound <= f_star * (1.0 + 1e-9), "{name}: dual bound above the optimum");
+        // The odometry-chained guess and a perturbed optimum are not optimal, and the gap is a
+        // valid bound: objective - gap <= f*.
+        let guess = chained_guess(&graph);
+        let mut perturbed = sol.poses.clone();
+        for (k, p) in perturbed.iter_mut().enumerate() {
+            p.theta += 0.05 * ((k as f64) * 1.618).sin();
+        }
+        for (what, poses) in [("chained guess", guess), ("perturbed optimum", perturbed)] {
+            let c = cplsync::certify(&graph, &poses, &options).unwrap();
+            assert!(!c.certified, "{name}: {what} certified");
+            assert!(c.suboptimality_bound > 0.0, "{name}: {what}: gap {}", c.suboptimality_bound);
+            assert!(c.objective - c.suboptimality_bound <= f_star * (1.0 + 1e-9), "{name}: {what}: invalid bound");
+            assert!(c.objective > f_star, "{name}: {what}");
+        }
+    }
+}
