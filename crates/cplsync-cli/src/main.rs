@@ -285,7 +285,10 @@ fn run_solve(args: &SolveArgs) -> Result<ExitCode, Error> {
     let t = Instant::now();
     let (graph, format) = io::read_graph(&args.input)?;
     let read = t.elapsed().as_secs_f64();
-    let mut solution = cplsync::solve(&graph, &options)?;
+    let mut solution = cplsync::solve(&graph, &options).map_err(|e| match e {
+        Error::Numerical(m) => Error::Numerical(format!("{}: {m}", args.input.display())),
+        other => other,
+    })?;
     let report = &mut solution.report;
     report.timings.read = read;
     report.timings.total = clock.elapsed().as_secs_f64();

@@ -91,13 +91,15 @@ pub fn certify(graph: &PoseGraph, poses: &[Pose], options: &Options) -> Result<C
     let mut aug = Augmented::new(graph, &q)?;
     let seed: Vec<c64> = x.iter().map(|z| z / (n as f64).sqrt()).collect();
     let ver_opts = VerifyOptions { min_shift: options.eta_floor * q.scale(), ..VerifyOptions::with_eta(eta) };
-    let ver = verify(&q, &mut aug, &lambda, &seed, &ver_opts);
+    let ver = verify(&q, &mut aug, &lambda, &seed, &ver_opts)?;
     // tr(Lambda) = x^H Q x = f_rot in exact arithmetic; f_rot (a sum of squared residuals) is the
     // accurate way to compute it, the sum of the Lambda_ii cancels terms of the data's scale.
     let dual_bound = f_rot + n as f64 * ver.lambda_min_lower_bound.min(0.0);
     let suboptimality_bound = (objective - dual_bound).max(0.0);
     // As in `solve`: S >= -eta I proven, and the given translations optimal for the rotations.
-    let certified = ver.psd && objective - f_rot <= options.gap_tolerance * objective.abs() + n as f64 * eta;
+    let certified = ver.psd
+        && objective - f_rot <= options.gap_tolerance * objective.abs() + n as f64 * eta
+        && crate::solver::meaningful(suboptimality_bound, objective, n, &q, options);
     Ok(CertifyReport {
         n,
         m: graph.m(),

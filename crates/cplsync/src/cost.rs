@@ -66,6 +66,11 @@ impl Objective for PgoCost<'_> {
         self.manifold.project(&at.y, out);
     }
 
+    /// $P^{-1} \approx 2(\tilde Q + \delta I)$, whose typical diagonal is twice the mean data scale.
+    fn radius_scale(&self) -> f64 {
+        (2.0 * self.q.mean_scale()).sqrt().max(f64::MIN_POSITIVE)
+    }
+
     fn precondition(&self, at: &Point, v: &CMat, out: &mut CMat) {
         out.copy_from(v);
         self.preconditioner.borrow_mut().solve(out);

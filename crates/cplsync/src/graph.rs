@@ -119,7 +119,7 @@ pub(crate) fn edge_weights(
             if !(a > 0.0 && m2 > 0.0 && m3 > 0.0) {
                 return Err(format!(
                     "information matrix is not positive definite: \
-                     [{a} {b} {c}; {b} {d} {e}; {c} {e} {f}]"
+                     [{a:e} {b:e} {c:e}; {b:e} {d:e} {e:e}; {c:e} {e:e} {f:e}]"
                 ));
             }
             // trace of the inverse of [[a b] [b d]] is (a + d) / (a d - b^2).
@@ -128,16 +128,36 @@ pub(crate) fn edge_weights(
             if !(tau.is_finite() && tau > 0.0 && kappa.is_finite()) {
                 return Err("information matrix gives non-finite weights".to_string());
             }
+            check_magnitude(dx, dy, kappa, tau)?;
             Ok((info, kappa, tau))
         }
         Weights::KappaTau { kappa, tau } => {
             if !(kappa.is_finite() && kappa > 0.0 && tau.is_finite() && tau > 0.0) {
-                return Err(format!("weights must be finite and positive: kappa={kappa} tau={tau}"));
+                return Err(format!("weights must be finite and positive: kappa={kappa:e} tau={tau:e}"));
             }
+            check_magnitude(dx, dy, kappa, tau)?;
             Ok(([tau, 0.0, 0.0, tau, 0.0, 0.5 * kappa], kappa, tau))
         }
     }
 }
+
+/// Rejects measurements whose terms of the objective overflow double precision
+/// ($\tau|t|^2$ or $\kappa$ beyond $10^{150}$, leaving room for sums over many edges).
+fn check_magnitude(dx: f64, dy: f64, kappa: f64, tau: f64) -> std::result::Result<(), String> {
+    const LIMIT: f64 = 1e150;
+    let term = tau * (dx * dx + dy * dy);
+    if !(term.is_finite() && term < LIMIT && kappa < LIMIT && tau < LIMIT) {
+        return Err(format!(
+            "measurement too large for double precision: tau*|t|^2 = {term:e}, kappa = {kappa:e} \
+             (limit {LIMIT:e})"
+        ));
+    }
+    Ok(())
+}
+
+/// Largest ratio between the largest and smallest rotational (or translational) weight of a
+/// graph that [`PoseGraph::validate`] accepts.
+pub const MAX_WEIGHT_RATIO: f64 = 1e16;
 
 /// A planar pose graph. Poses carry the user's ids (any `u64`, in any order); internally they are
 /// numbered `0..n` in order of first appearance, and every output maps back to the ids.
@@ -259,13 +279,27 @@ impl PoseGraph {
         Ok(index)
     }
 
-    /// Checks that the graph can be solved: at least one edge and connected.
+    /// Checks that the graph can be solved: at least one edge, weights within
+    /// [`MAX_WEIGHT_RATIO`] of each other, and connected.
     pub fn validate(&self) -> Result<()> {
         if self.edges.is_empty() {
             return Err(self.graph_error(format!(
                 "the graph has no measurements ({} poses, 0 edges); nothing to optimize",
                 self.n()
             )));
+        }
+        // Double precision cannot resolve weights spread over more than ~15 orders of magnitude
+        // within one graph: eliminating a pose then cancels its small weights entirely.
+        let kappas = self.edges.iter().map(|e| e.kappa);
+        let taus = self.edges.iter().map(|e| e.tau);
+        let spread = |w: &mut dyn Iterator<Item = f64>| w.fold((f64::INFINITY, 0.0f64), |(lo, hi), v| (lo.min(v), hi.max(v)));
+        for (what, (lo, hi)) in [("kappa", spread(&mut kappas.clone())), ("tau", spread(&mut taus.clone()))] {
+            if hi / lo > MAX_WEIGHT_RATIO {
+                return Err(self.graph_error(format!(
+                    "the {what} weights span {lo:e} to {hi:e}, more than {MAX_WEIGHT_RATIO:e} apart: \
+                     beyond what double precision can solve"
+                )));
+            }
         }
         let components = self.connected_components();
         if components > 1 {

@@ -416,12 +416,13 @@ impl<T: faer::traits::ComplexField + Copy> SparseLlt<T> {
             stack,
             Default::default(),
         );
-        match result {
-            Ok(_) => {
-                self.factored = true;
-                Ok(())
-            }
-            Err(_) => Err(NotPositiveDefinite),
+        let ok = result.is_ok();
+        // A factor with non-finite entries proves nothing (overflowing data).
+        if ok && self.l_values.iter().all(faer::traits::math_utils::is_finite) {
+            self.factored = true;
+            Ok(())
+        } else {
+            Err(NotPositiveDefinite)
         }
     }
 

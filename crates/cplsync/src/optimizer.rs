@@ -34,6 +34,11 @@ pub trait Objective {
     /// $\mathrm{out} \leftarrow P v$: a symmetric positive-definite approximation of the inverse
     /// Hessian on the tangent space (the result must be tangent).
     fn precondition(&self, at: &Point, v: &CMat, out: &mut CMat);
+    /// Typical ratio $\|\eta\|_{P^{-1}} / \|\eta\|$, so that trust-region radii (in the
+    /// preconditioned norm) do not depend on the scale of the cost. Default 1.
+    fn radius_scale(&self) -> f64 {
+        1.0
+    }
 }
 
 /// Parameters of the trust-region method.
@@ -49,8 +54,8 @@ pub struct TrustRegionOptions {
     pub max_iterations: usize,
     /// Maximum tCG iterations per outer iteration. Default 1000.
     pub max_inner_iterations: usize,
-    /// Initial trust-region radius (in the preconditioned norm). Default: $\sqrt{n}$ (every row
-    /// of $Y$ moving by about 1).
+    /// Initial trust-region radius (in the preconditioned norm). Default:
+    /// $\sqrt{n}$ times [`Objective::radius_scale`] (every row of $Y$ moving by about 1).
     pub initial_radius: Option<f64>,
     /// Accept a step when $\rho$ exceeds this. Default 0.05.
     pub acceptance_ratio: f64,
@@ -223,8 +228,9 @@ pub fn trust_region(
 ) -> TrustRegionResult {
     let clock = Instant::now();
     let mut x = start;
-    let mut radius = opts.initial_radius.unwrap_or((manifold.n as f64).sqrt());
-    let max_radius = 16.0 * (manifold.n as f64).sqrt();
+    let unit = f.radius_scale() * (manifold.n as f64).sqrt();
+    let mut radius = opts.initial_radius.unwrap_or(unit);
+    let max_radius = 16.0 * unit;
     let mut trace = Vec::new();
     let mut inner_total = 0;
     let mut grad_norm = x.grad.norm();
@@ -243,7 +249,8 @@ pub fn trust_region(
         let model_decrease = -(x.grad.inner(&tcg.eta) + 0.5 * tcg.eta.inner(&tcg.h_eta));
         let candidate = f.evaluate(manifold.retract(&x.y, &tcg.eta));
         // Regularized ratio (guards against round-off when both decreases are tiny).
-        let reg = 1e3 * f64::EPSILON * x.cost.abs().max(1.0);
+        // Relative to |F| only: an absolute floor would accept cost increases when F* = 0.
+        let reg = 1e3 * f64::EPSILON * x.cost.abs();
         let actual = x.cost - candidate.cost;
         let rho = (actual + reg) / (model_decrease + reg);
         let step_norm = tcg.eta.norm();
@@ -279,7 +286,7 @@ pub fn trust_region(
             stop = StopReason::RelativeDecrease;
             break;
         }
-        if radius < 1e-14 * (manifold.n as f64).sqrt() || step_norm == 0.0 && !accepted {
+        if radius < 1e-14 * unit || step_norm == 0.0 && !accepted {
             stop = StopReason::RadiusCollapsed;
             break;
         }

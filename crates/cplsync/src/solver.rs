@@ -39,6 +39,14 @@ pub struct Options {
     /// $f(\hat x) - f_{\text{SDP}} \le \epsilon_{\text{gap}} f(\hat x) + n\eta$. Default `1e-6`
     /// (the paper's exact-recovery criterion).
     pub gap_tolerance: f64,
+    /// A certificate is only claimed when it proves the returned poses within this fraction of
+    /// the optimum: `suboptimality_bound` $\le \epsilon_{\text{bound}} f + 10^3\varepsilon\, n s$
+    /// ($s$ the data scale: the round-off level of the test, so that noise-free problems
+    /// certify). Rejects certificates whose bound is large compared with $f$ (when $n\eta$ sits at
+    /// its round-off floor). Known limitation: when $f$ itself is below that round-off level (huge
+    /// and tiny weights mixed), the certificate is valid but can be vacuous; read
+    /// `suboptimality_bound`. Default `1e-4`.
+    pub max_relative_bound: f64,
     /// Shift $\delta$ of the preconditioner $(\tilde Q + \delta I)^{-1}$, relative to the mean
     /// diagonal of the data. Default `1e-4`.
     pub preconditioner_shift: f64,
@@ -64,6 +72,7 @@ impl Default for Options {
             eta_relative: 1e-7,
             eta_floor: 1e-13,
             gap_tolerance: 1e-6,
+            max_relative_bound: 1e-4,
             preconditioner_shift: 1e-4,
             ordering: OrderingChoice::Auto,
             threads: None,
@@ -88,6 +97,7 @@ impl Options {
             ("eta_relative", self.eta_relative),
             ("eta_floor", self.eta_floor),
             ("gap_tolerance", self.gap_tolerance),
+            ("max_relative_bound", self.max_relative_bound),
             ("preconditioner_shift", self.preconditioner_shift),
         ] {
             if !(v.is_finite() && v > 0.0) {
@@ -134,7 +144,7 @@ pub struct Report {
     /// $f(\hat x, \hat\rho)$ of the returned poses.
     pub objective: f64,
     /// $f_{\text{SDP}} = \operatorname{tr}(\tilde Q YY^H)$ of the final staircase iterate: the
-    /// optimum's lower bound once certified.
+    /// optimum's lower bound once certified, up to $n\eta$ (`dual_bound` is the rigorous one).
     pub lower_bound: f64,
     /// $\operatorname{tr}(\Lambda) + n\min(\underline\lambda, 0)$ with $\underline\lambda$ the
     /// proven lower bound on $\lambda_{\min}(S)$: a lower bound on the optimum that holds for
@@ -152,9 +162,9 @@ pub struct Report {
     pub lambda_min_residual: f64,
     /// The tolerance $\eta$.
     pub eta: f64,
-    /// True iff $S \succeq -\eta I$ was proven and the rounded solution attains the relaxation's
-    /// value (within `gap_tolerance`): the returned poses are globally optimal up to
-    /// `suboptimality_bound`.
+    /// True iff $S \succeq -\eta I$ was proven, the rounded solution attains the relaxation's
+    /// value (within `gap_tolerance`), and the resulting `suboptimality_bound` is within
+    /// `max_relative_bound`: the returned poses are globally optimal up to `suboptimality_bound`.
     pub certified: bool,
     /// Final rank of the staircase.
     pub rank: usize,
@@ -244,7 +254,7 @@ fn solve_here(graph: &PoseGraph, options: &Options) -> Result<Solution> {
             ..Default::default()
         },
     };
-    let result = staircase(&q, &x0, &preconditioner, &mut verifier, &opts);
+    let result = staircase(&q, &x0, &preconditioner, &mut verifier, &opts)?;
     timings.optimize = result.optimize_seconds;
     timings.verify = result.verify_seconds;
 
@@ -257,7 +267,7 @@ fn solve_here(graph: &PoseGraph, options: &Options) -> Result<Solution> {
         // When the relaxation is not tight, the rounded point is not even a local optimum of
         // (QP): refine it at rank 1 (the bounds below stay valid; only the upper bound improves).
         let rounded_cost = x_cost(&q, &x);
-        if rounded_cost - f_sdp > options.gap_tolerance * rounded_cost.abs() + n as f64 * ver.eta {
+        if rounded_cost - f_sdp > options.gap_tolerance * rounded_cost.abs() {
             let cost = PgoCost::new(&q, 1, &preconditioner);
             let start = cost.evaluate(CMat::from_column(x.clone()));
             let tr = TrustRegionOptions {
@@ -278,7 +288,7 @@ fn solve_here(graph: &PoseGraph, options: &Options) -> Result<Solution> {
     let dual_bound = f_sdp + n as f64 * ver.lambda_min_lower_bound.min(0.0);
     let suboptimality_bound = (objective - dual_bound).max(0.0);
     let tight = objective - f_sdp <= options.gap_tolerance * objective.abs() + n as f64 * ver.eta;
-    let certified = ver.psd && tight;
+    let certified = ver.psd && tight && meaningful(suboptimality_bound, objective, n, &q, options);
     timings.total = clock.elapsed().as_secs_f64();
     let report = Report {
         n,
@@ -305,6 +315,12 @@ fn solve_here(graph: &PoseGraph, options: &Options) -> Result<Solution> {
         levels: result.levels,
     };
     Ok(Solution { ids: graph.ids().to_vec(), poses, report })
+}
+
+/// Whether a proven bound is tight enough to call the poses globally optimal (see
+/// [`Options::max_relative_bound`]).
+pub(crate) fn meaningful(bound: f64, objective: f64, n: usize, q: &DataMatrix, options: &Options) -> bool {
+    bound <= options.max_relative_bound * objective.abs() + 1e3 * f64::EPSILON * n as f64 * q.scale()
 }
 
 /// $x^H\tilde Qx$.

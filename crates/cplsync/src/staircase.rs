@@ -8,6 +8,7 @@ use std::cell::RefCell;
 use std::time::Instant;
 
 use crate::cost::PgoCost;
+use crate::error::Result;
 use crate::linalg::{c64, CMat};
 use crate::manifold::Oblique;
 use crate::optimizer::{trust_region, IterationRecord, Objective, Point, StopReason, TrustRegionOptions};
@@ -84,7 +85,7 @@ pub fn staircase(
     preconditioner: &RefCell<Augmented>,
     verifier: &mut Augmented,
     opts: &StaircaseOptions,
-) -> StaircaseResult {
+) -> Result<StaircaseResult> {
     let n = q.n();
     let mut r = opts.initial_rank.max(1);
     let mut y = CMat::from_column(x0.to_vec()).pad_columns(r - 1);
@@ -107,7 +108,7 @@ pub fn staircase(
             *z /= s;
         }
         let ver_opts = VerifyOptions { min_shift: opts.eta_floor * q.scale(), ..VerifyOptions::with_eta(eta) };
-        let ver = verify(q, verifier, &point.lambda, &seed, &ver_opts);
+        let ver = verify(q, verifier, &point.lambda, &seed, &ver_opts)?;
         let verify_seconds = t1.elapsed().as_secs_f64();
         t_opt += optimize_seconds;
         t_ver += verify_seconds;
@@ -126,7 +127,7 @@ pub fn staircase(
             trace: result.trace,
         });
         if ver.psd || r >= opts.max_rank || ver.lambda_min >= 0.0 {
-            return StaircaseResult { point, verification: ver, levels, optimize_seconds: t_opt, verify_seconds: t_ver };
+            return Ok(StaircaseResult { point, verification: ver, levels, optimize_seconds: t_opt, verify_seconds: t_ver });
         }
         let t2 = Instant::now();
         let next = escape_saddle(q, preconditioner, &point, &ver, r, opts);
@@ -137,7 +138,7 @@ pub fn staircase(
                 r += 1;
             }
             None => {
-                return StaircaseResult { point, verification: ver, levels, optimize_seconds: t_opt, verify_seconds: t_ver };
+                return Ok(StaircaseResult { point, verification: ver, levels, optimize_seconds: t_opt, verify_seconds: t_ver });
             }
         }
     }

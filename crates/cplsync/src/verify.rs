@@ -19,6 +19,7 @@
 //! The reported value is the Rayleigh quotient of the Ritz vector, with its residual
 //! $\|Sv - \lambda v\|$.
 
+use crate::error::{Error, Result};
 use crate::linalg::{c64, CMat};
 use crate::problem::{Augmented, DataMatrix};
 
@@ -98,13 +99,16 @@ fn shifts(lambda: &[f64], sigma: f64) -> Vec<f64> {
 
 /// Verifies $S = \tilde Q - \Lambda$ for the multipliers `lambda` of an iterate $Y$.
 /// `start` seeds the eigenvector search (e.g. a column of $Y$); `aug` is reused for every shift.
+///
+/// # Errors
+/// [`Error::Numerical`] when no shift makes $S + \sigma I$ factor (data beyond double precision).
 pub fn verify(
     q: &DataMatrix,
     aug: &mut Augmented,
     lambda: &[f64],
     start: &[c64],
     opts: &VerifyOptions,
-) -> Verification {
+) -> Result<Verification> {
     let eta = opts.eta;
     let mut factorizations = 1;
     let psd = aug.factor(&shifts(lambda, eta)).is_ok();
@@ -133,8 +137,12 @@ pub fn verify(
             } else {
                 // Only reachable through round-off in Q + eta I itself: widen.
                 hi *= 2.0;
-                if factorizations > 200 {
-                    break;
+                if factorizations > 200 || !hi.is_finite() {
+                    return Err(Error::Numerical(
+                        "no shift sigma makes S + sigma I numerically positive definite: \
+                         the data are beyond double precision"
+                            .into(),
+                    ));
                 }
             }
         }
@@ -158,7 +166,7 @@ pub fn verify(
             proven = trial;
         }
     }
-    Verification {
+    Ok(Verification {
         psd,
         eta,
         lambda_min,
@@ -167,7 +175,7 @@ pub fn verify(
         eigenvector,
         factorizations,
         lanczos_iterations: iters,
-    }
+    })
 }
 
 /// Lanczos with full reorthogonalization on $T = (S + \sigma I)^{-1}$ (`aug` holds the

@@ -59,7 +59,7 @@ fn run_staircase(g: &PoseGraph, q: &DataMatrix, o: &Options) -> StaircaseResult 
     let mut ver = pre.sibling();
     let pre = RefCell::new(pre);
     let x0 = chordal_rotations(g, q).expect("chordal");
-    staircase(q, &x0, &pre, &mut ver, &staircase_options(o))
+    staircase(q, &x0, &pre, &mut ver, &staircase_options(o)).expect("staircase")
 }
 
 /// Local refinement at rank 1 (on C_1^n) from rotations `x0`: returns (rotations, objective).
@@ -515,7 +515,7 @@ fn check_verification(
             continue;
         }
         stats.checks += 1;
-        let v = verify(q, aug, lambda, &start, &VerifyOptions::with_eta(eta));
+        let v = verify(q, aug, lambda, &start, &VerifyOptions::with_eta(eta)).expect("verify");
         assert_eq!(v.eta, eta);
         // Documented: when psd, the proven bound is -sigma with sigma <= eta (tightened).
         if v.psd && !(v.lambda_min_lower_bound >= -eta && v.lambda_min_lower_bound < 0.0) {

@@ -456,3 +456,178 @@ pub fn aligned_error(est: &[Pose], truth: &[Pose]) -> (f64, f64) {
 pub fn complex_poses(p: &[Pose]) -> (Vec<c64>, Vec<c64>) {
     (p.iter().map(|q| q.translation()).collect(), p.iter().map(|q| q.rotation()).collect())
 }
+
+// ---------------------------------------------------------------------------------------------
+// Appended for soundness.rs / degenerate.rs: topologies beyond `Spec`, per-edge weight and noise
+// models, the staircase replay, and an objective computed without `cplsync::rounding`.
+// ---------------------------------------------------------------------------------------------
+
+/// Public access to the generator's weight sampler (the same distribution `generate` uses).
+pub fn sample_weights(rng: &mut StdRng, kind: WeightKind, range: (f64, f64)) -> Weights {
+    random_weights(rng, kind, range)
+}
+
+/// A log-uniform sample in `range` (the generator's own sampler).
+pub fn sample_log_uniform(rng: &mut StdRng, range: (f64, f64)) -> f64 {
+    log_uniform(rng, range)
+}
+
+/// A standard normal sample (the generator's own sampler).
+pub fn sample_normal(rng: &mut StdRng) -> f64 {
+    normal(rng)
+}
+
+/// The measured pairs of a graph as internal indices, in edge order.
+pub fn edge_pairs(g: &PoseGraph) -> Vec<(usize, usize)> {
+    g.edges().iter().map(|e| (e.i, e.j)).collect()
+}
+
+/// Measures `pairs` (internal indices of `base.truth`) anew from the ground truth of `base`:
+/// same ids, same internal numbering, same initial estimates, but the weights and the noise of
+/// each edge come from `edge(rng, k, (a, b))`, which returns `(weights, sigma_t, sigma_r)`.
+/// Used to build topologies `Spec` cannot express (rings, hand-made pairs) and per-edge weight
+/// models (huge and tiny weights mixed, noise matched to the weights). Deterministic in `seed`.
+pub fn remeasure(
+    base: &Problem,
+    seed: u64,
+    pairs: &[(usize, usize)],
+    edge: &mut dyn FnMut(&mut StdRng, usize, (usize, usize)) -> (Weights, f64, f64),
+) -> Problem {
+    let mut rng = StdRng::seed_from_u64(seed ^ 0x5eed_0f_7e57);
+    let g0 = &base.graph;
+    let mut graph = PoseGraph::new(format!("{}-remeasured", g0.name()));
+    for k in 0..g0.n() {
+        let id = g0.ids()[k];
+        let idx = match g0.initial()[k] {
+            Some(pose) => graph.add_vertex(id, pose).expect("valid vertex"),
+            None => graph.add_id(id),
+        };
+        assert_eq!(idx, k);
+    }
+    for (k, &(a, b)) in pairs.iter().enumerate() {
+        let (w, sigma_t, sigma_r) = edge(&mut rng, k, (a, b));
+        let (dx, dy, dth) = relative(&base.truth[a], &base.truth[b]);
+        let dx = dx + sigma_t * normal(&mut rng);
+        let dy = dy + sigma_t * normal(&mut rng);
+        let dth = wrap(dth + sigma_r * normal(&mut rng));
+        graph.add_edge(g0.ids()[a], g0.ids()[b], dx, dy, dth, w).expect("valid edge");
+    }
+    if let Some(k) = g0.fixed() {
+        graph.fix(g0.ids()[k]);
+    }
+    Problem { graph, truth: base.truth.clone(), spec: base.spec.clone(), seed }
+}
+
+/// `cplsync::solve`'s staircase options for `o` (as `solve` builds them).
+pub fn staircase_options_of(o: &cplsync::Options) -> cplsync::staircase::StaircaseOptions {
+    cplsync::staircase::StaircaseOptions {
+        initial_rank: o.initial_rank,
+        max_rank: o.max_rank,
+        gradient_tolerance: o.gradient_tolerance,
+        eta_relative: o.eta_relative,
+        eta_floor: o.eta_floor,
+        trust_region: cplsync::optimizer::TrustRegionOptions {
+            max_iterations: o.max_iterations,
+            max_inner_iterations: o.max_inner_iterations,
+            ..Default::default()
+        },
+    }
+}
+
+/// Replays the staircase exactly as `solve` does (same data matrix, preconditioner, chordal
+/// start and options) to get at the final iterate $Y$ and its multipliers $\Lambda$, which
+/// `solve` does not return. Sequential: compare with `solve` run with `threads: Some(1)`.
+pub fn replay_staircase(
+    g: &PoseGraph,
+    q: &cplsync::problem::DataMatrix,
+    o: &cplsync::Options,
+) -> cplsync::staircase::StaircaseResult {
+    let mut pre = cplsync::problem::Augmented::new(g, q).expect("augmented");
+    pre.factor(&vec![o.preconditioner_shift * q.mean_scale(); q.n()]).expect("Q + delta I > 0");
+    let mut ver = pre.sibling();
+    let pre = std::cell::RefCell::new(pre);
+    let x0 = cplsync::init::chordal_rotations(g, q).expect("chordal");
+    cplsync::staircase::staircase(q, &x0, &pre, &mut ver, &staircase_options_of(o)).expect("staircase")
+}
+
+/// The MLE objective of `poses` (by internal index) computed edge by edge from the README's
+/// SE(2) matrix form, $\sum_e I_{33}\|R_j - R_iR_{ij}\|_F^2 + \tau_e\|t_j - t_i - R_it_{ij}\|^2$,
+/// independently of `cplsync::rounding`.
+pub fn objective_matrix_form(g: &PoseGraph, poses: &[Pose]) -> f64 {
+    let rot = |t: f64| [[t.cos(), -t.sin()], [t.sin(), t.cos()]];
+    let mut f = 0.0;
+    for e in g.edges() {
+        let (pi, pj) = (&poses[e.i], &poses[e.j]);
+        let (ri, rj, rij) = (rot(pi.theta), rot(pj.theta), rot(e.dtheta));
+        let mut rot_res = 0.0;
+        for a in 0..2 {
+            for b in 0..2 {
+                let rr = ri[a][0] * rij[0][b] + ri[a][1] * rij[1][b];
+                rot_res += (rj[a][b] - rr).powi(2);
+            }
+        }
+        let mut tr_res = 0.0;
+        let d = [pj.x - pi.x, pj.y - pi.y];
+        for a in 0..2 {
+            let rt = ri[a][0] * e.dx + ri[a][1] * e.dy;
+            tr_res += (d[a] - rt).powi(2);
+        }
+        f += 0.5 * e.kappa * rot_res + e.tau * tr_res;
+    }
+    f
+}
+
+/// $\operatorname{Re}\operatorname{tr}(Y^HQY)$ with a dense $Q$.
+pub fn dense_cost(q: &Mat<c64>, y: &CMat) -> f64 {
+    let ym = to_mat(y);
+    re_inner(&ym, &(q * &ym))
+}
+
+/// The implicit $\tilde Q$ of `cplsync::problem::DataMatrix` as a dense matrix (applied to the
+/// identity), to estimate how accurately two independent constructions agree.
+pub fn implicit_q_dense(q: &cplsync::problem::DataMatrix) -> Mat<c64> {
+    let n = q.n();
+    let mut eye = CMat::zeros(n, n);
+    for i in 0..n {
+        eye.row_mut(i)[i] = cz(1.0);
+    }
+    let mut out = CMat::zeros(n, n);
+    q.apply(&eye, &mut out);
+    to_mat(&out)
+}
+
+/// The dense $(2n-1)\times(2n-1)$ matrix $K(\sigma)$ of the full problem (P) in
+/// $z = (\rho_0, \dots, \rho_{n-2}, x_0, \dots, x_{n-1})$ (the last translation anchored at 0),
+/// with the rotation block shifted by $\sigma I - \operatorname{diag}(\lambda)$. Built from the
+/// residuals alone, $P = \sum_e \tau_e a_ea_e^H + \kappa_e b_eb_e^H$ with
+/// $a_e^Hz = \rho_j - \rho_i - \tilde\rho_e x_i$ and $b_e^Hz = x_i\tilde x_e - x_j$, independently of
+/// `cplsync::problem`. Its Schur complement onto the rotations is $S + \sigma I$ and its
+/// translational block is positive definite, so (Sylvester's law of inertia) $K(\sigma)$ has as
+/// many negative eigenvalues as $S + \sigma I$: $K(\sigma) \succ 0 \iff S + \sigma I \succ 0$.
+pub fn dense_augmented(g: &PoseGraph, lambda: &[f64], sigma: f64) -> Mat<c64> {
+    let n = g.n();
+    let dim = 2 * n - 1;
+    // position of rho_k (None for the anchored last one) and of x_k in z
+    let rho = |k: usize| if k + 1 < n { Some(k) } else { None };
+    let xpos = |k: usize| n - 1 + k;
+    let mut k = Mat::<c64>::zeros(dim, dim);
+    let mut add = |entries: &[(Option<usize>, c64)], w: f64| {
+        for &(p, a) in entries {
+            for &(q, b) in entries {
+                if let (Some(p), Some(q)) = (p, q) {
+                    k[(p, q)] += a * b.conj() * w;
+                }
+            }
+        }
+    };
+    for e in g.edges() {
+        let t = c64::new(e.dx, e.dy);
+        let xt = c64::new(e.dtheta.cos(), e.dtheta.sin());
+        add(&[(rho(e.j), cz(1.0)), (rho(e.i), cz(-1.0)), (Some(xpos(e.i)), -t.conj())], e.tau);
+        add(&[(Some(xpos(e.i)), xt.conj()), (Some(xpos(e.j)), cz(-1.0))], e.kappa);
+    }
+    for (i, &l) in lambda.iter().enumerate() {
+        k[(xpos(i), xpos(i))] += cz(sigma - l);
+    }
+    k
+}
