@@ -66,16 +66,6 @@ fn assert_zero_objective(g: &PoseGraph, sol: &Solution, label: &str) -> f64 {
     rel
 }
 
-/// Leaves of a path graph.
-fn path_ends(g: &PoseGraph) -> (usize, usize) {
-    let mut degree = vec![0usize; g.n()];
-    for e in g.edges() {
-        degree[e.i] += 1;
-        degree[e.j] += 1;
-    }
-    let ends: Vec<usize> = (0..g.n()).filter(|&k| degree[k] == 1).collect();
-    (ends[0], ends[ends.len() - 1])
-}
 
 // ---------------------------------------------------------------------------------------------
 // trees

@@ -121,16 +121,6 @@ fn pick<T: Copy>(rng: &mut StdRng, v: &[T]) -> T {
     v[rng.gen_range(0..v.len())]
 }
 
-/// Leaves of a path graph (its two vertices of degree 1), by internal index.
-fn path_ends(g: &PoseGraph) -> (usize, usize) {
-    let mut degree = vec![0usize; g.n()];
-    for e in g.edges() {
-        degree[e.i] += 1;
-        degree[e.j] += 1;
-    }
-    let ends: Vec<usize> = (0..g.n()).filter(|&k| degree[k] == 1).collect();
-    (ends[0], ends[ends.len() - 1])
-}
 
 fn make_case(seed: u64) -> Case {
     let mut rng = StdRng::seed_from_u64(seed);

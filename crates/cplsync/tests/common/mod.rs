@@ -631,3 +631,14 @@ pub fn dense_augmented(g: &PoseGraph, lambda: &[f64], sigma: f64) -> Mat<c64> {
     }
     k
 }
+
+/// Leaves of a path graph (its two vertices of degree 1), by internal index.
+pub fn path_ends(g: &PoseGraph) -> (usize, usize) {
+    let mut degree = vec![0usize; g.n()];
+    for e in g.edges() {
+        degree[e.i] += 1;
+        degree[e.j] += 1;
+    }
+    let ends: Vec<usize> = (0..g.n()).filter(|&k| degree[k] == 1).collect();
+    (ends[0], ends[ends.len() - 1])
+}
