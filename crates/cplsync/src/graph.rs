@@ -8,7 +8,7 @@
 //! top-left $2\times 2$ block; the cross terms $I_{13}, I_{23}$ do not enter the model. The
 //! objective (MLE) is
 //! $$f = \sum_e \kappa_e |x_i \tilde x_{ij} - x_j|^2 + \tau_e |\rho_j - \rho_i - x_i \tilde\rho_{ij}|^2,$$
-//! with $x = e^{\mathrm i\theta}$ and $\rho = x + \mathrm i y$, which equals
+//! with $x = e^{\mathrm i\theta}$ and $\rho = p_x + \mathrm i\, p_y$ for the position $(p_x, p_y)$, which equals
 //! $\sum_e I_{33}\|R_j - R_i R_{ij}\|_F^2 + \tau_e\|t_j - t_i - R_i t_{ij}\|^2$ in matrix form.
 
 use std::collections::HashMap;
