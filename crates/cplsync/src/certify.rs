@@ -87,10 +87,10 @@ pub fn certify(graph: &PoseGraph, poses: &[Pose], options: &Options) -> Result<C
     }
     let stationarity = s2.sqrt();
 
-    let eta = (options.eta_relative * f_rot.abs() / n as f64).max(options.eta_floor * q.scale());
     let mut aug = Augmented::new(graph, &q)?;
     let seed: Vec<c64> = x.iter().map(|z| z / (n as f64).sqrt()).collect();
-    let ver_opts = VerifyOptions { min_shift: options.eta_floor * q.scale(), ..VerifyOptions::with_eta(eta) };
+    let ver_opts = VerifyOptions::for_cost(&q, f_rot, options.eta_relative, options.eta_floor);
+    let eta = ver_opts.eta;
     let ver = verify(&q, &mut aug, &lambda, &seed, &ver_opts)?;
     // tr(Lambda) = x^H Q x = f_rot in exact arithmetic; f_rot (a sum of squared residuals) is the
     // accurate way to compute it, the sum of the Lambda_ii cancels terms of the data's scale.

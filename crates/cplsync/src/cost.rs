@@ -13,6 +13,7 @@ use crate::linalg::{re_dot, CMat};
 use crate::manifold::Oblique;
 use crate::optimizer::{Objective, Point};
 use crate::problem::{Augmented, DataMatrix};
+use crate::verify::apply_s;
 
 /// $F(Y) = \operatorname{tr}(\tilde Q YY^H)$ at a fixed rank.
 pub struct PgoCost<'a> {
@@ -39,12 +40,8 @@ pub fn point_from(y: CMat, cost: f64, mut qy: CMat) -> Point {
     let n = y.nrows();
     let lambda: Vec<f64> = (0..n).map(|i| re_dot(y.row(i), qy.row(i))).collect();
     // grad = 2 (QY - Lambda Y)
-    for (i, &l) in lambda.iter().enumerate() {
-        let yi = y.row(i).to_vec();
-        for (g, yk) in qy.row_mut(i).iter_mut().zip(yi) {
-            *g = (*g - yk * l) * 2.0;
-        }
-    }
+    qy.sub_diag_mul(&lambda, &y);
+    qy.scale(2.0);
     Point { y, cost, grad: qy, lambda }
 }
 
@@ -56,13 +53,8 @@ impl Objective for PgoCost<'_> {
     }
 
     fn hessian(&self, at: &Point, v: &CMat, out: &mut CMat) {
-        self.q.apply(v, out);
-        for (i, &l) in at.lambda.iter().enumerate() {
-            let vi = v.row(i).to_vec();
-            for (o, vk) in out.row_mut(i).iter_mut().zip(vi) {
-                *o = (*o - vk * l) * 2.0;
-            }
-        }
+        apply_s(self.q, &at.lambda, v, out);
+        out.scale(2.0);
         self.manifold.project(&at.y, out);
     }
 

@@ -136,6 +136,16 @@ impl CMat {
         self.data.copy_from_slice(&other.data);
     }
 
+    /// $A \leftarrow A - \operatorname{diag}(d)\, B$: row $i$ of $B$ scaled by $d_i$ is subtracted.
+    pub fn sub_diag_mul(&mut self, d: &[f64], b: &CMat) {
+        debug_assert_eq!((self.n, self.r), (b.n, b.r));
+        for ((out, x), &di) in self.data.chunks_exact_mut(self.r).zip(b.data.chunks_exact(b.r)).zip(d) {
+            for (o, x) in out.iter_mut().zip(x) {
+                *o -= x * di;
+            }
+        }
+    }
+
     /// `[self, 0]`: the same rows with `extra` zero columns appended.
     pub fn pad_columns(&self, extra: usize) -> CMat {
         let r2 = self.r + extra;

@@ -101,13 +101,12 @@ pub fn staircase(
         let optimize_seconds = t0.elapsed().as_secs_f64();
         let point = result.point;
         let t1 = Instant::now();
-        let eta = eta(q, point.cost, opts);
         let mut seed = round_rotations(&point.y);
         let s = (n as f64).sqrt();
         for z in &mut seed {
             *z /= s;
         }
-        let ver_opts = VerifyOptions { min_shift: opts.eta_floor * q.scale(), ..VerifyOptions::with_eta(eta) };
+        let ver_opts = VerifyOptions::for_cost(q, point.cost, opts.eta_relative, opts.eta_floor);
         let ver = verify(q, verifier, &point.lambda, &seed, &ver_opts)?;
         let verify_seconds = t1.elapsed().as_secs_f64();
         t_opt += optimize_seconds;
@@ -152,8 +151,7 @@ pub fn gradient_tolerance(q: &DataMatrix, f: f64, opts: &StaircaseOptions) -> f6
 
 /// The certificate tolerance $\eta$ for cost `f`.
 pub fn eta(q: &DataMatrix, f: f64, opts: &StaircaseOptions) -> f64 {
-    let n = q.n() as f64;
-    (opts.eta_relative * f.abs() / n).max(opts.eta_floor * q.scale())
+    VerifyOptions::for_cost(q, f, opts.eta_relative, opts.eta_floor).eta
 }
 
 /// Moves from the saddle `at` of rank `r` to a point of rank `r + 1` with lower cost.

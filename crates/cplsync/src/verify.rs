@@ -69,6 +69,15 @@ pub struct VerifyOptions {
 }
 
 impl VerifyOptions {
+    /// The documented certificate tolerance for a point of cost `f`:
+    /// $\eta = \max(\epsilon_\eta f/n,\ \epsilon_{\text{floor}} s)$, and no bound tightening below
+    /// the round-off floor $\epsilon_{\text{floor}} s$ ($s$ = [`DataMatrix::scale`]).
+    pub fn for_cost(q: &DataMatrix, f: f64, eta_relative: f64, eta_floor: f64) -> Self {
+        let floor = eta_floor * q.scale();
+        let eta = (eta_relative * f.abs() / q.n() as f64).max(floor);
+        VerifyOptions { min_shift: floor, ..VerifyOptions::with_eta(eta) }
+    }
+
     /// Defaults with the given $\eta$.
     pub fn with_eta(eta: f64) -> Self {
         VerifyOptions {
@@ -85,12 +94,7 @@ impl VerifyOptions {
 /// $\mathrm{out} = S v = \tilde Q v - \Lambda v$.
 pub fn apply_s(q: &DataMatrix, lambda: &[f64], v: &CMat, out: &mut CMat) {
     q.apply(v, out);
-    for (i, &l) in lambda.iter().enumerate() {
-        let vi = v.row(i).to_vec();
-        for (o, x) in out.row_mut(i).iter_mut().zip(vi) {
-            *o -= x * l;
-        }
-    }
+    out.sub_diag_mul(lambda, v);
 }
 
 fn shifts(lambda: &[f64], sigma: f64) -> Vec<f64> {
