@@ -10,7 +10,7 @@ mod bench;
 
 use clap::{Args, Parser, Subcommand};
 use cplsync::ordering::OrderingChoice;
-use cplsync::{io, Error, Options};
+use cplsync::{io, Error, Options, Relaxation};
 
 #[derive(Parser)]
 #[command(name = "cplsync", version, about = "Certifiably correct planar pose-graph optimization (CPL-Sync)")]
@@ -136,6 +136,9 @@ struct SolveArgs {
     /// Fill-reducing ordering: auto (METIS nested dissection from 50 000 poses), amd, nd.
     #[arg(long, default_value = "auto", value_parser = ["auto", "amd", "nd"])]
     ordering: String,
+    /// Relaxation: complex (CPL-Sync, the default) or matrix (SE-Sync's real SDP, a baseline).
+    #[arg(long, default_value = "complex", value_parser = ["complex", "matrix"])]
+    relaxation: String,
 }
 
 fn main() -> ExitCode {
@@ -270,6 +273,7 @@ fn run_solve(args: &SolveArgs) -> Result<ExitCode, Error> {
         io::check_writable(path)?;
     }
     let options = Options {
+        relaxation: if args.relaxation == "matrix" { Relaxation::Matrix } else { Relaxation::Complex },
         initial_rank: args.rank,
         max_rank: args.max_rank,
         eta_relative: args.tolerance,

@@ -32,4 +32,4 @@ pub mod verify;
 pub use certify::{certify, CertifyReport};
 pub use error::{Error, Result};
 pub use graph::{Edge, Pose, PoseGraph, Weights};
-pub use solver::{solve, Options, Report, Solution, Timings};
+pub use solver::{solve, Options, Relaxation, Report, Solution, Timings};

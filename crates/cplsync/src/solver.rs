@@ -15,10 +15,25 @@ use crate::problem::{Augmented, DataMatrix};
 use crate::rounding;
 use crate::staircase::{staircase, Level, StaircaseOptions};
 
+/// Which convex relaxation of planar PGO is solved.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Relaxation {
+    /// CPL-Sync's complex SDP: rotations as unit complex numbers, staircase on the complex
+    /// oblique manifold $\mathrm{OB}(r, n)$ (the paper's method). The default.
+    #[default]
+    Complex,
+    /// SE-Sync's real SDP: rotations as $2\times 2$ matrices, the $2n\times 2n$ real data
+    /// matrix, staircase on $\mathrm{St}(2, r)^n$. A baseline: its relaxation is looser.
+    Matrix,
+}
+
 /// Solver options. Every tolerance is relative to the problem's scale, so that scaling all
 /// weights by a constant changes nothing.
 #[derive(Clone, Debug)]
 pub struct Options {
+    /// The relaxation solved. Default [`Relaxation::Complex`].
+    pub relaxation: Relaxation,
     /// First rank of the staircase, $r_0$; the paper uses 2. Default 2.
     pub initial_rank: usize,
     /// Highest rank tried before giving up on a certificate. Default 10.
@@ -66,6 +81,7 @@ pub struct Options {
 impl Default for Options {
     fn default() -> Self {
         Options {
+            relaxation: Relaxation::Complex,
             initial_rank: 2,
             max_rank: 10,
             gradient_tolerance: 1e-7,
@@ -223,6 +239,9 @@ pub fn solve(graph: &PoseGraph, options: &Options) -> Result<Solution> {
 }
 
 fn solve_here(graph: &PoseGraph, options: &Options) -> Result<Solution> {
+    if options.relaxation == Relaxation::Matrix {
+        return Err(Error::InvalidOptions("the matrix relaxation is not built yet".into()));
+    }
     let clock = Instant::now();
     let mut timings = Timings::default();
 
