@@ -159,6 +159,9 @@ pub struct Report {
     pub m: usize,
     /// $f(\hat x, \hat\rho)$ of the returned poses.
     pub objective: f64,
+    /// $f$ of the rounded staircase solution (Algorithm 2) before any refinement: equal to
+    /// `objective` (up to round-off) unless `polished`.
+    pub rounded_objective: f64,
     /// $f_{\text{SDP}} = \operatorname{tr}(\tilde Q YY^H)$ of the final staircase iterate: the
     /// optimum's lower bound once certified, up to $n\eta$ (`dual_bound` is the rigorous one).
     pub lower_bound: f64,
@@ -282,10 +285,10 @@ fn solve_here(graph: &PoseGraph, options: &Options) -> Result<Solution> {
     let f_sdp = result.point.cost;
     let mut x = rounding::round_rotations(&result.point.y);
     let mut polished = false;
+    let rounded_cost = x_cost(&q, &x);
     if result.point.y.ncols() > 1 {
         // When the relaxation is not tight, the rounded point is not even a local optimum of
         // (QP): refine it at rank 1 (the bounds below stay valid; only the upper bound improves).
-        let rounded_cost = x_cost(&q, &x);
         if rounded_cost - f_sdp > options.gap_tolerance * rounded_cost.abs() {
             let cost = PgoCost::new(&q, 1, &preconditioner);
             let start = cost.evaluate(CMat::from_column(x.clone()));
@@ -313,6 +316,7 @@ fn solve_here(graph: &PoseGraph, options: &Options) -> Result<Solution> {
         n,
         m: graph.m(),
         objective,
+        rounded_objective: rounded_cost,
         lower_bound: f_sdp,
         dual_bound,
         suboptimality_bound,
