@@ -58,7 +58,7 @@ struct EdgeTerm {
 
 struct Scratch {
     vx: CMat,
-    real: faer::Mat<f64>,
+    work: Vec<c64>,
 }
 
 impl DataMatrix {
@@ -120,7 +120,7 @@ impl DataMatrix {
             laplacian: RefCell::new(laplacian),
             laplacian_csc,
             laplacian_symbolic,
-            scratch: RefCell::new(Scratch { vx: CMat::zeros(n, 1), real: faer::Mat::zeros(0, 0) }),
+            scratch: RefCell::new(Scratch { vx: CMat::zeros(n, 1), work: Vec::new() }),
             max_diag,
             mean_diag,
             orderings,
@@ -175,24 +175,8 @@ impl DataMatrix {
     /// to zero (the anchored pose).
     fn solve_laplacian(&self, b: &mut CMat) {
         let n = self.n;
-        let r = b.ncols();
         let mut scratch = self.scratch.borrow_mut();
-        if scratch.real.nrows() != n - 1 || scratch.real.ncols() != 2 * r {
-            scratch.real = faer::Mat::zeros(n - 1, 2 * r);
-        }
-        let real = &mut scratch.real;
-        for i in 0..n - 1 {
-            for (k, z) in b.row(i).iter().enumerate() {
-                real[(i, 2 * k)] = z.re;
-                real[(i, 2 * k + 1)] = z.im;
-            }
-        }
-        self.laplacian.borrow_mut().solve_in_place(real.as_mut());
-        for i in 0..n - 1 {
-            for (k, z) in b.row_mut(i).iter_mut().enumerate() {
-                *z = c64::new(real[(i, 2 * k)], real[(i, 2 * k + 1)]);
-            }
-        }
+        self.laplacian.borrow_mut().solve_rows(b, &mut scratch.work);
         b.row_mut(n - 1).fill(ZERO);
     }
 
@@ -364,7 +348,8 @@ pub struct Augmented {
     matrix: LowerCsc<c64>,
     rot_diag: Vec<usize>,
     llt: SparseLlt<c64>,
-    rhs: faer::Mat<c64>,
+    rhs: CMat,
+    work: Vec<c64>,
 }
 
 impl Augmented {
@@ -385,7 +370,8 @@ impl Augmented {
             matrix,
             rot_diag: self.rot_diag.clone(),
             llt: SparseLlt::with_symbolic(self.llt_symbolic()),
-            rhs: faer::Mat::zeros(0, 0),
+            rhs: CMat::zeros(0, 0),
+            work: Vec::new(),
         };
         me.matrix.val.copy_from_slice(&self.base);
         me
@@ -406,7 +392,8 @@ impl Augmented {
             matrix,
             rot_diag,
             llt: SparseLlt::with_symbolic(symbolic),
-            rhs: faer::Mat::zeros(0, 0),
+            rhs: CMat::zeros(0, 0),
+            work: Vec::new(),
         }
     }
 
@@ -458,30 +445,18 @@ impl Augmented {
         self.llt.factor(&self.matrix)
     }
 
-    /// $B \leftarrow (\tilde Q + \operatorname{diag}(d))^{-1} B$ with the last factored $d$.
+    /// $B \leftarrow (\tilde Q + \operatorname{diag}(d))^{-1} B$ with the last factored $d$: the
+    /// rotation rows of $K(d)^{-1}[0; B]$.
     pub fn solve(&mut self, b: &mut CMat) {
-        let n = self.n;
-        let r = b.ncols();
+        let (n, r) = (self.n, b.ncols());
         if self.rhs.nrows() != 2 * n - 1 || self.rhs.ncols() != r {
-            self.rhs = faer::Mat::zeros(2 * n - 1, r);
+            self.rhs = CMat::zeros(2 * n - 1, r);
         }
-        let rhs = &mut self.rhs;
-        for i in 0..n - 1 {
-            for k in 0..r {
-                rhs[(i, k)] = ZERO;
-            }
-        }
-        for i in 0..n {
-            for (k, z) in b.row(i).iter().enumerate() {
-                rhs[(n - 1 + i, k)] = *z;
-            }
-        }
-        self.llt.solve_in_place(rhs.as_mut());
-        for i in 0..n {
-            for (k, z) in b.row_mut(i).iter_mut().enumerate() {
-                *z = rhs[(n - 1 + i, k)];
-            }
-        }
+        let rhs = self.rhs.as_mut_slice();
+        rhs[..(n - 1) * r].fill(ZERO);
+        rhs[(n - 1) * r..].copy_from_slice(b.as_slice());
+        self.llt.solve_rows(&mut self.rhs, &mut self.work);
+        b.as_mut_slice().copy_from_slice(&self.rhs.as_slice()[(n - 1) * r..]);
     }
 
     /// Nonzeros of the Cholesky factor.

@@ -6,6 +6,9 @@
 
 pub use faer::c64;
 
+mod triangular;
+pub use triangular::FactorEntry;
+
 thread_local! {
     static PARALLELISM: std::cell::Cell<usize> = const { std::cell::Cell::new(1) };
 }
@@ -179,6 +182,47 @@ pub fn re_dot(a: &[c64], b: &[c64]) -> f64 {
     a.iter().zip(b).map(|(a, b)| a.re * b.re + a.im * b.im).sum()
 }
 
+/// Compressed storage from `(major, minor, value)` triplets, duplicates summed: returns the
+/// major pointers, the minor indices (sorted within each major slice) and the values. A
+/// counting sort by the major index followed by small sorts within each slice: $O(\text{nnz})$
+/// for the bounded degrees of pose graphs, where one global sort was a sixth of a small solve.
+fn compress<T: Copy + Default + std::ops::AddAssign>(
+    n: usize,
+    triplets: impl ExactSizeIterator<Item = (usize, usize, T)> + Clone,
+) -> (Vec<usize>, Vec<usize>, Vec<T>) {
+    let mut ptr = vec![0usize; n + 1];
+    for (major, _, _) in triplets.clone() {
+        ptr[major + 1] += 1;
+    }
+    for k in 0..n {
+        ptr[k + 1] += ptr[k];
+    }
+    let mut next = ptr.clone();
+    let mut entries: Vec<(usize, T)> = vec![(0, T::default()); triplets.len()];
+    for (major, minor, v) in triplets {
+        entries[next[major]] = (minor, v);
+        next[major] += 1;
+    }
+    let mut idx = Vec::with_capacity(entries.len());
+    let mut val: Vec<T> = Vec::with_capacity(entries.len());
+    let mut out_ptr = vec![0usize; n + 1];
+    for k in 0..n {
+        let slice = &mut entries[ptr[k]..ptr[k + 1]];
+        slice.sort_by_key(|e| e.0); // stable: duplicates are summed in input order
+        let start = idx.len();
+        for &(minor, v) in slice.iter() {
+            if idx.len() > start && *idx.last().expect("nonempty") == minor {
+                *val.last_mut().expect("nonempty") += v;
+            } else {
+                idx.push(minor);
+                val.push(v);
+            }
+        }
+        out_ptr[k + 1] = idx.len();
+    }
+    (out_ptr, idx, val)
+}
+
 /// A square complex sparse matrix in compressed-sparse-row form.
 #[derive(Clone, Debug)]
 pub struct Csr {
@@ -190,25 +234,8 @@ pub struct Csr {
 
 impl Csr {
     /// Builds an $n\times n$ matrix from `(row, col, value)` triplets; duplicates are summed.
-    pub fn from_triplets(n: usize, mut triplets: Vec<(usize, usize, c64)>) -> Self {
-        triplets.sort_unstable_by_key(|&(i, j, _)| (i, j));
-        let mut row_ptr = vec![0usize; n + 1];
-        let mut col = Vec::with_capacity(triplets.len());
-        let mut val: Vec<c64> = Vec::with_capacity(triplets.len());
-        let mut last: Option<(usize, usize)> = None;
-        for (i, j, v) in triplets {
-            if last == Some((i, j)) {
-                *val.last_mut().expect("nonempty") += v;
-            } else {
-                col.push(j);
-                val.push(v);
-                row_ptr[i + 1] += 1;
-                last = Some((i, j));
-            }
-        }
-        for i in 0..n {
-            row_ptr[i + 1] += row_ptr[i];
-        }
+    pub fn from_triplets(n: usize, triplets: Vec<(usize, usize, c64)>) -> Self {
+        let (row_ptr, col, val) = compress(n, triplets.into_iter());
         Csr { n, row_ptr, col, val }
     }
 
@@ -294,31 +321,17 @@ pub struct LowerCsc<T> {
     pub val: Vec<T>,
 }
 
-impl<T: Copy + std::ops::AddAssign> LowerCsc<T> {
+impl<T: Copy + Default + std::ops::AddAssign> LowerCsc<T> {
     /// Builds from `(row, col, value)` triplets with `row >= col` (others are a bug); duplicates
     /// are summed, so the pattern depends only on the positions, never on the values.
-    pub fn from_triplets(n: usize, mut triplets: Vec<(usize, usize, T)>) -> Self {
+    pub fn from_triplets(n: usize, triplets: Vec<(usize, usize, T)>) -> Self {
         debug_assert!(triplets.iter().all(|&(i, j, _)| i >= j && i < n));
-        triplets.sort_unstable_by_key(|&(i, j, _)| (j, i));
-        let mut col_ptr = vec![0usize; n + 1];
-        let mut row_idx = Vec::with_capacity(triplets.len());
-        let mut val: Vec<T> = Vec::with_capacity(triplets.len());
-        let mut last = None;
-        for (i, j, v) in triplets {
-            if last == Some((i, j)) {
-                *val.last_mut().expect("nonempty") += v;
-            } else {
-                row_idx.push(i);
-                val.push(v);
-                col_ptr[j + 1] += 1;
-                last = Some((i, j));
-            }
-        }
-        for j in 0..n {
-            col_ptr[j + 1] += col_ptr[j];
-        }
+        let (col_ptr, row_idx, val) = compress(n, triplets.into_iter().map(|(i, j, v)| (j, i, v)));
         LowerCsc { n, col_ptr, row_idx, val }
     }
+}
+
+impl<T> LowerCsc<T> {
 
     /// Dimension.
     pub fn n(&self) -> usize {
@@ -448,6 +461,19 @@ impl<T: faer::traits::ComplexField + Copy> SparseLlt<T> {
         let stack = faer::dyn_stack::MemStack::new(&mut self.buffer);
         faer::sparse::linalg::cholesky::LltRef::new(&self.symbolic, &self.l_values)
             .solve_in_place_with_conj(faer::Conj::No, rhs, par, stack);
+    }
+
+    /// Solves $A X = B$ in place for $B \in \mathbb{C}^{n\times r}$ stored row by row (the
+    /// first $n$ rows of `b`; any further rows are left alone), sequentially (see
+    /// [`triangular`]). Panics if called before a successful [`Self::factor`].
+    pub fn solve_rows(&mut self, b: &mut CMat, work: &mut Vec<c64>)
+    where
+        T: FactorEntry,
+    {
+        assert!(self.factored, "SparseLlt::solve_rows before a successful factor");
+        let n = self.symbolic.nrows();
+        let r = b.ncols();
+        triangular::solve_rows(&self.symbolic, &self.l_values, &mut b.as_mut_slice()[..n * r], r, work);
     }
 
     /// Number of nonzeros of the factor $L$.

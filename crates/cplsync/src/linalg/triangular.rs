@@ -1,0 +1,279 @@
+//! Triangular solves with a faer Cholesky factor $A = P^T L L^H P$ on right-hand sides stored
+//! row by row, as [`super::CMat`] stores $Y \in \mathbb{C}^{n\times r}$: row $i$ holds the $r$
+//! entries of unknown $i$ contiguously, so each update $x_i \mathrel{-}= L_{ij} x_j$ is one short
+//! vector operation. For the rank $r \le 4$ of the staircase this does about a third of the
+//! instructions of faer's column-by-column solve (which also needs a column-major copy).
+//!
+//! Both of faer's factor layouts are handled: simplicial (compressed columns, diagonal entry
+//! first) and supernodal (per supernode a dense column-major block: the lower-triangular
+//! diagonal block on top of the rows listed in the supernode's pattern).
+
+use faer::sparse::linalg::cholesky::{SymbolicCholesky, SymbolicCholeskyRaw};
+
+use super::c64;
+
+/// An entry of a Cholesky factor acting on complex right-hand sides.
+pub trait FactorEntry: Copy {
+    /// $\bar l$.
+    fn conj(self) -> Self;
+    /// $\Re l$ (the diagonal of $L$ is real and positive).
+    fn re(self) -> f64;
+    /// $l x$.
+    fn mul(self, x: c64) -> c64;
+}
+
+impl FactorEntry for f64 {
+    #[inline(always)]
+    fn conj(self) -> Self {
+        self
+    }
+    #[inline(always)]
+    fn re(self) -> f64 {
+        self
+    }
+    #[inline(always)]
+    fn mul(self, x: c64) -> c64 {
+        c64::new(self * x.re, self * x.im)
+    }
+}
+
+impl FactorEntry for c64 {
+    #[inline(always)]
+    fn conj(self) -> Self {
+        c64::new(self.re, -self.im)
+    }
+    #[inline(always)]
+    fn re(self) -> f64 {
+        self.re
+    }
+    #[inline(always)]
+    fn mul(self, x: c64) -> c64 {
+        self * x
+    }
+}
+
+/// Solves $A X = B$ in place for $B$ stored row by row ($n \times r$, `b.len() = n r`), with the
+/// factor `values` of `symbolic`; `work` is scratch of any size.
+pub fn solve_rows<T: FactorEntry>(
+    symbolic: &SymbolicCholesky<usize>,
+    values: &[T],
+    b: &mut [c64],
+    r: usize,
+    work: &mut Vec<c64>,
+) {
+    match r {
+        1 => solve_fixed::<T, 1>(symbolic, values, b, work),
+        2 => solve_fixed::<T, 2>(symbolic, values, b, work),
+        3 => solve_fixed::<T, 3>(symbolic, values, b, work),
+        4 => solve_fixed::<T, 4>(symbolic, values, b, work),
+        _ => {
+            // Wider blocks: four columns at a time.
+            let n = symbolic.nrows();
+            let mut strip = Vec::new();
+            let mut k0 = 0;
+            while k0 < r {
+                let w = (r - k0).min(4);
+                strip.clear();
+                for i in 0..n {
+                    strip.extend_from_slice(&b[i * r + k0..i * r + k0 + w]);
+                }
+                solve_rows(symbolic, values, &mut strip, w, work);
+                for i in 0..n {
+                    b[i * r + k0..i * r + k0 + w].copy_from_slice(&strip[i * w..(i + 1) * w]);
+                }
+                k0 += w;
+            }
+        }
+    }
+}
+
+#[inline(always)]
+fn sub_mul<T: FactorEntry, const R: usize>(xi: &mut [c64; R], l: T, v: &[c64; R]) {
+    for k in 0..R {
+        xi[k] -= l.mul(v[k]);
+    }
+}
+
+#[inline(always)]
+fn scale<const R: usize>(xj: &mut [c64; R], d: f64) {
+    for v in xj.iter_mut() {
+        *v *= d;
+    }
+}
+
+/// $x_j \leftarrow L_{jj}^{-1}x_j$, then $x_i \mathrel{-}= L_{ij}x_j$ for the listed rows.
+#[inline(always)]
+fn forward_column<T: FactorEntry, const R: usize>(
+    x: &mut [[c64; R]],
+    j: usize,
+    diag: T,
+    rows: impl Iterator<Item = usize>,
+    vals: &[T],
+) {
+    let mut xj = x[j];
+    scale(&mut xj, 1.0 / diag.re());
+    x[j] = xj;
+    for (i, &l) in rows.zip(vals) {
+        sub_mul(&mut x[i], l, &xj);
+    }
+}
+
+/// $x_j \leftarrow L_{jj}^{-1}(x_j - \sum_i ar L_{ij}x_i)$ over the listed rows.
+#[inline(always)]
+fn backward_column<T: FactorEntry, const R: usize>(
+    x: &mut [[c64; R]],
+    j: usize,
+    diag: T,
+    rows: impl Iterator<Item = usize>,
+    vals: &[T],
+) {
+    let mut acc = x[j];
+    for (i, &l) in rows.zip(vals) {
+        sub_mul(&mut acc, l.conj(), &x[i]);
+    }
+    scale(&mut acc, 1.0 / diag.re());
+    x[j] = acc;
+}
+
+fn solve_fixed<T: FactorEntry, const R: usize>(
+    symbolic: &SymbolicCholesky<usize>,
+    values: &[T],
+    b: &mut [c64],
+    work: &mut Vec<c64>,
+) {
+    let n = symbolic.nrows();
+    debug_assert_eq!(b.len(), n * R);
+    if work.len() != n * R {
+        work.resize(n * R, c64::new(0.0, 0.0));
+    }
+    let (x, _) = work.as_chunks_mut::<R>();
+    let (bb, _) = b.as_chunks_mut::<R>();
+    // x = P b
+    match symbolic.perm() {
+        Some(perm) => {
+            for (xi, &f) in x.iter_mut().zip(perm.arrays().0) {
+                *xi = bb[f];
+            }
+        }
+        None => x.copy_from_slice(bb),
+    }
+    match symbolic.raw() {
+        SymbolicCholeskyRaw::Simplicial(s) => {
+            let (ptr, idx) = (s.col_ptr(), s.row_idx());
+            // L y = x: column j scatters into the rows below its diagonal (stored first).
+            for j in 0..n {
+                let (p0, p1) = (ptr[j], ptr[j + 1]);
+                let below = &idx[p0 + 1..p1];
+                forward_column(x, j, values[p0], below.iter().copied(), &values[p0 + 1..p1]);
+            }
+            // L^H z = y: column j gathers from the same rows.
+            for j in (0..n).rev() {
+                let (p0, p1) = (ptr[j], ptr[j + 1]);
+                let below = &idx[p0 + 1..p1];
+                backward_column(x, j, values[p0], below.iter().copied(), &values[p0 + 1..p1]);
+            }
+        }
+        SymbolicCholeskyRaw::Supernodal(s) => {
+            let (begin, end, val_ptr) = (s.supernode_begin(), s.supernode_end(), s.col_ptr_for_val());
+            let ns = s.n_supernodes();
+            // Column c of a supernode: its diagonal block rows c+1.. then the pattern's rows.
+            for sn in 0..ns {
+                let (start, size) = (begin[sn], end[sn] - begin[sn]);
+                let pattern = s.supernode(sn).pattern();
+                let ld = size + pattern.len();
+                let block = &values[val_ptr[sn]..val_ptr[sn + 1]];
+                for c in 0..size {
+                    let col = &block[c * ld..(c + 1) * ld];
+                    let rows = (start + c + 1..start + size).chain(pattern.iter().copied());
+                    forward_column(x, start + c, col[c], rows, &col[c + 1..]);
+                }
+            }
+            for sn in (0..ns).rev() {
+                let (start, size) = (begin[sn], end[sn] - begin[sn]);
+                let pattern = s.supernode(sn).pattern();
+                let ld = size + pattern.len();
+                let block = &values[val_ptr[sn]..val_ptr[sn + 1]];
+                for c in (0..size).rev() {
+                    let col = &block[c * ld..(c + 1) * ld];
+                    let rows = (start + c + 1..start + size).chain(pattern.iter().copied());
+                    backward_column(x, start + c, col[c], rows, &col[c + 1..]);
+                }
+            }
+        }
+    }
+    // b = P^T x
+    match symbolic.perm() {
+        Some(perm) => {
+            for (bi, &v) in bb.iter_mut().zip(perm.arrays().1) {
+                *bi = x[v];
+            }
+        }
+        None => bb.copy_from_slice(x),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::{CMat, LowerCsc, SparseLlt};
+    use super::*;
+    use faer::sparse::linalg::cholesky::{factorize_symbolic_cholesky, CholeskySymbolicParams, SymmetricOrdering};
+    use faer::sparse::linalg::SupernodalThreshold;
+
+    /// A Hermitian positive-definite matrix with the sparsity of a `k x k` grid plus chords.
+    fn grid(k: usize) -> LowerCsc<c64> {
+        let n = k * k;
+        let mut t = Vec::new();
+        for i in 0..n {
+            t.push((i, i, c64::new(9.0 + (i % 7) as f64, 0.0)));
+            let (a, b) = (i / k, i % k);
+            let mut link = |j: usize, w: f64| t.push((i.max(j), i.min(j), c64::new(-w, 0.3 * w)));
+            if b + 1 < k {
+                link(i + 1, 1.0);
+            }
+            if a + 1 < k {
+                link(i + k, 0.7);
+            }
+            if i % 5 == 0 && i + 3 * k + 1 < n {
+                link(i + 3 * k + 1, 0.4);
+            }
+        }
+        LowerCsc::from_triplets(n, t)
+    }
+
+    fn check(threshold: SupernodalThreshold, ordering: SymmetricOrdering<'_, usize>) {
+        let a = grid(12);
+        let n = a.n();
+        let params = CholeskySymbolicParams { supernodal_flop_ratio_threshold: threshold, ..Default::default() };
+        let sym = factorize_symbolic_cholesky(a.as_faer().symbolic(), faer::Side::Lower, ordering, params).unwrap();
+        let mut llt = SparseLlt::<c64>::with_symbolic(std::sync::Arc::new(sym));
+        llt.factor(&a).unwrap();
+        for r in 1..=6 {
+            let data: Vec<c64> =
+                (0..n * r).map(|k| c64::new((k as f64 * 0.37).sin(), (k as f64 * 0.11).cos())).collect();
+            let mut ours = CMat::from_rows(n, r, data.clone());
+            llt.solve_rows(&mut ours, &mut Vec::new());
+            let mut theirs = faer::Mat::<c64>::from_fn(n, r, |i, k| data[i * r + k]);
+            llt.solve_in_place(theirs.as_mut());
+            let err = (0..n)
+                .flat_map(|i| (0..r).map(move |k| (i, k)))
+                .map(|(i, k)| (ours.get(i, k) - theirs[(i, k)]).norm())
+                .fold(0.0, f64::max);
+            assert!(err < 1e-13, "r = {r}: max difference {err:e}");
+        }
+    }
+
+    #[test]
+    fn row_solves_match_faer_simplicial_and_supernodal() {
+        check(SupernodalThreshold::FORCE_SIMPLICIAL, SymmetricOrdering::Amd);
+        check(SupernodalThreshold::FORCE_SUPERNODAL, SymmetricOrdering::Amd);
+        let n = 144;
+        let fwd: Vec<usize> = (0..n).map(|i| (i * 89) % n).collect();
+        let mut inv = vec![0; n];
+        for (i, &f) in fwd.iter().enumerate() {
+            inv[f] = i;
+        }
+        let perm = faer::perm::PermRef::new_checked(&fwd, &inv, n);
+        check(SupernodalThreshold::FORCE_SIMPLICIAL, SymmetricOrdering::Custom(perm));
+        check(SupernodalThreshold::FORCE_SUPERNODAL, SymmetricOrdering::Custom(perm));
+    }
+}
