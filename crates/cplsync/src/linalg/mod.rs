@@ -268,31 +268,60 @@ impl Csr {
         Csr::from_triplets(self.n, t)
     }
 
-    /// $Y \leftarrow A X$ for row-major blocks $X, Y \in \mathbb{C}^{n\times r}$.
+    /// $Y \leftarrow A X$.
     pub fn mul_into(&self, x: &CMat, y: &mut CMat) {
-        let r = x.ncols();
-        debug_assert_eq!(y.ncols(), r);
-        for i in 0..self.n {
-            let (cols, vals) = self.row(i);
-            let out = y.row_mut(i);
-            out.fill(c64::new(0.0, 0.0));
-            for (&j, &a) in cols.iter().zip(vals) {
-                for (o, &xv) in out.iter_mut().zip(x.row(j)) {
-                    *o += a * xv;
+        self.apply_rows(x, y, false);
+    }
+
+    /// $Y \leftarrow Y - A X$.
+    pub fn mul_sub_into(&self, x: &CMat, y: &mut CMat) {
+        self.apply_rows(x, y, true);
+    }
+
+    fn apply_rows(&self, x: &CMat, y: &mut CMat, subtract: bool) {
+        debug_assert_eq!(x.ncols(), y.ncols());
+        match x.ncols() {
+            1 => self.apply_fixed::<1>(x.as_slice(), y.as_mut_slice(), subtract),
+            2 => self.apply_fixed::<2>(x.as_slice(), y.as_mut_slice(), subtract),
+            3 => self.apply_fixed::<3>(x.as_slice(), y.as_mut_slice(), subtract),
+            4 => self.apply_fixed::<4>(x.as_slice(), y.as_mut_slice(), subtract),
+            r => {
+                for i in 0..self.n {
+                    let (cols, vals) = self.row(i);
+                    let mut acc = vec![c64::new(0.0, 0.0); r];
+                    for (&j, &a) in cols.iter().zip(vals) {
+                        for (o, &xv) in acc.iter_mut().zip(x.row(j)) {
+                            *o += a * xv;
+                        }
+                    }
+                    let out = y.row_mut(i);
+                    for (o, a) in out.iter_mut().zip(acc) {
+                        *o = if subtract { *o - a } else { a };
+                    }
                 }
             }
         }
     }
 
-    /// $Y \leftarrow Y - A X$.
-    pub fn mul_sub_into(&self, x: &CMat, y: &mut CMat) {
-        for i in 0..self.n {
-            let (cols, vals) = self.row(i);
-            let out = y.row_mut(i);
-            for (&j, &a) in cols.iter().zip(vals) {
-                for (o, &xv) in out.iter_mut().zip(x.row(j)) {
-                    *o -= a * xv;
+    /// Rows of $r = R$ entries as fixed-size arrays: no per-entry bounds checks.
+    fn apply_fixed<const R: usize>(&self, x: &[c64], y: &mut [c64], subtract: bool) {
+        let (x, _) = x.as_chunks::<R>();
+        let (y, _) = y.as_chunks_mut::<R>();
+        for (i, yi) in y.iter_mut().enumerate().take(self.n) {
+            let (a, b) = (self.row_ptr[i], self.row_ptr[i + 1]);
+            let mut acc = [c64::new(0.0, 0.0); R];
+            for (&j, &v) in self.col[a..b].iter().zip(&self.val[a..b]) {
+                let xj = &x[j];
+                for k in 0..R {
+                    acc[k] += v * xj[k];
                 }
+            }
+            if subtract {
+                for k in 0..R {
+                    yi[k] -= acc[k];
+                }
+            } else {
+                *yi = acc;
             }
         }
     }
