@@ -7,6 +7,8 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 mod bench;
+mod plot;
+mod study;
 
 use clap::{Args, Parser, Subcommand};
 use cplsync::ordering::OrderingChoice;
@@ -32,6 +34,82 @@ enum Command {
     /// Generate synthetic pose graphs.
     #[command(subcommand)]
     Simulate(SimulateCommand),
+    /// Draw a trajectory (odometry chain and loop closures) as SVG or PNG, like the paper's
+    /// Fig. 2; the title gives n, m, the objective of the drawn poses and whether they are
+    /// certified globally optimal.
+    Plot(PlotArgs),
+    /// Studies over simulated graphs.
+    #[command(subcommand)]
+    Study(StudyCommand),
+}
+
+#[derive(Args)]
+struct PlotArgs {
+    /// The pose graph (g2o or TORO).
+    graph: PathBuf,
+    /// Poses to draw: a g2o/TORO file with a vertex line for every id of GRAPH (e.g. the output
+    /// of `cplsync solve -o`). Default: GRAPH's own vertex estimates.
+    solution: Option<PathBuf>,
+    /// The picture; the format follows the extension (.svg or .png). Written atomically.
+    #[arg(short = 'o', long = "output", value_name = "FILE.svg|FILE.png")]
+    output: PathBuf,
+    /// Overlay a second trajectory (poses file like SOLUTION), e.g. the initial guess.
+    #[arg(long, value_name = "OTHER")]
+    compare: Option<PathBuf>,
+    /// Do not run the certificate on the drawn poses (for huge graphs).
+    #[arg(long)]
+    no_certify: bool,
+    /// Width in pixels (the height follows the trajectory's aspect ratio).
+    #[arg(long, default_value_t = 1200, value_parser = clap::value_parser!(u32).range(300..=8000))]
+    width: u32,
+}
+
+#[derive(Subcommand)]
+enum StudyCommand {
+    /// The paper's Fig. 3: exact recovery of the optimum from each relaxation on City graphs
+    /// of growing angular noise. Writes trials.tsv/json, summary.tsv and the three panels.
+    Tightness(TightnessArgs),
+}
+
+#[derive(Args)]
+struct TightnessArgs {
+    /// A small, fast study for CI (3 RMSEs, 3 trials, 500 poses, unless given explicitly).
+    #[arg(long)]
+    quick: bool,
+    /// Simulated graphs per RMSE [default: 50; --quick: 3].
+    #[arg(long)]
+    trials: Option<usize>,
+    /// Angular RMSEs in radians, comma-separated [default: 0.05,0.1,...,0.5; --quick: 0.05,0.2,0.4].
+    #[arg(long, value_delimiter = ',')]
+    rmse: Option<Vec<f64>>,
+    /// Poses per graph [default: 3000; --quick: 500].
+    #[arg(long)]
+    poses: Option<usize>,
+    /// Grid nodes per side [default: round(sqrt(poses / 5)), i.e. 25 for 3000 poses].
+    #[arg(long)]
+    grid: Option<usize>,
+    /// Loop-closure probability.
+    #[arg(long = "loop-prob", default_value_t = 0.1)]
+    loop_prob: f64,
+    /// Translational precision tau (88.89 = 0.15 m RMSE).
+    #[arg(long, default_value_t = 88.89)]
+    tau: f64,
+    /// Relaxations to compare, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "complex,matrix", value_parser = ["complex", "matrix"])]
+    relaxations: Vec<String>,
+    /// Highest staircase rank (raised above solve's default so that noisy graphs reach a proven
+    /// SDP optimum; trials that still do not are recorded as `unverified`).
+    #[arg(long, default_value_t = 20)]
+    max_rank: usize,
+    /// Base seed; each (rmse, trial) derives its own from it.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Trials solved in parallel (each solve single-threaded) [default: all cores].
+    #[arg(long)]
+    jobs: Option<usize>,
+    /// Output directory (created if missing).
+    #[arg(short = 'o', long = "output", value_name = "DIR")]
+    output: PathBuf,
 }
 
 #[derive(Args)]
@@ -139,6 +217,9 @@ struct SolveArgs {
     /// Relaxation: complex (CPL-Sync, the default) or matrix (SE-Sync's real SDP, a baseline).
     #[arg(long, default_value = "complex", value_parser = ["complex", "matrix"])]
     relaxation: String,
+    /// Also draw the solution (trajectory and loop closures) to this .svg or .png file.
+    #[arg(long, value_name = "FILE.svg|FILE.png")]
+    plot: Option<PathBuf>,
 }
 
 fn main() -> ExitCode {
@@ -148,6 +229,8 @@ fn main() -> ExitCode {
         Command::Certify(args) => run_certify(&args),
         Command::Simulate(SimulateCommand::City(args)) => run_city(&args),
         Command::Bench(args) => run_bench(&args),
+        Command::Plot(args) => run_plot(&args),
+        Command::Study(StudyCommand::Tightness(args)) => run_tightness(&args),
     }
     .unwrap_or_else(|e| {
         eprintln!("cplsync: error: {e}");
@@ -225,13 +308,11 @@ fn run_city(args: &CityArgs) -> Result<ExitCode, Error> {
     Ok(ExitCode::SUCCESS)
 }
 
-fn run_certify(args: &CertifyArgs) -> Result<ExitCode, Error> {
-    if let Some(path) = &args.report {
-        io::check_writable(path)?;
-    }
-    let (graph, _) = io::read_graph(&args.graph)?;
-    let given = io::read_poses(&args.solution)?;
-    let name = args.solution.display().to_string();
+/// The poses of `file` (vertex lines) for every id of `graph`, by internal index: an error
+/// names an id of `file` that is not in the graph, or an id of the graph that `file` lacks.
+fn poses_from_file(graph: &cplsync::PoseGraph, graph_path: &Path, file: &Path) -> Result<Vec<cplsync::Pose>, Error> {
+    let given = io::read_poses(file)?;
+    let name = file.display().to_string();
     let mut poses: Vec<Option<cplsync::Pose>> = vec![None; graph.n()];
     for (id, pose) in given {
         match graph.index_of(id) {
@@ -239,21 +320,139 @@ fn run_certify(args: &CertifyArgs) -> Result<ExitCode, Error> {
             None => {
                 return Err(Error::InvalidGraph {
                     source_name: name,
-                    message: format!("pose {id} is not a pose of {}", args.graph.display()),
+                    message: format!("pose {id} is not a pose of {}", graph_path.display()),
                 })
             }
         }
     }
-    let poses = poses
+    poses
         .iter()
         .zip(graph.ids())
         .map(|(p, id)| {
             p.ok_or_else(|| Error::InvalidGraph {
                 source_name: name.clone(),
-                message: format!("no pose for id {id} of {}", args.graph.display()),
+                message: format!("no pose for id {id} of {}", graph_path.display()),
             })
         })
-        .collect::<Result<Vec<_>, _>>()?;
+        .collect()
+}
+
+/// The graph's own vertex estimates, which must cover every id.
+fn graph_estimates(graph: &cplsync::PoseGraph, graph_path: &Path) -> Result<Vec<cplsync::Pose>, Error> {
+    graph
+        .initial()
+        .iter()
+        .zip(graph.ids())
+        .map(|(p, id)| {
+            p.ok_or_else(|| Error::InvalidGraph {
+                source_name: graph_path.display().to_string(),
+                message: format!("no vertex estimate for id {id}: give a SOLUTION file to draw"),
+            })
+        })
+        .collect()
+}
+
+/// The file name of `path` (for titles and legends).
+fn file_name(path: &Path) -> String {
+    path.file_name().map_or_else(|| path.display().to_string(), |s| s.to_string_lossy().into_owned())
+}
+
+/// "f = 52.3569" and the certificate's verdict, for titles.
+fn verdict(certified: Option<(bool, f64)>) -> String {
+    match certified {
+        Some((true, bound)) => format!("certified optimal (rel. bound {})", plot::significant(bound, 2)),
+        Some((false, bound)) => format!("NOT certified (rel. bound {})", plot::significant(bound, 2)),
+        None => "certificate not checked".into(),
+    }
+}
+
+fn run_plot(args: &PlotArgs) -> Result<ExitCode, Error> {
+    plot::check_output(&args.output)?;
+    let (graph, _) = io::read_graph(&args.graph)?;
+    let (poses, what) = match &args.solution {
+        Some(file) => (poses_from_file(&graph, &args.graph, file)?, file_name(file)),
+        None => (graph_estimates(&graph, &args.graph)?, format!("{} estimates", file_name(&args.graph))),
+    };
+    let compare = match &args.compare {
+        Some(file) => Some((poses_from_file(&graph, &args.graph, file)?, file_name(file))),
+        None => None,
+    };
+    let f = plot::objective(&graph, &poses);
+    let certified = if args.no_certify {
+        None
+    } else {
+        let r = cplsync::certify(&graph, &poses, &Options::default())?;
+        Some((r.certified, r.relative_suboptimality_bound))
+    };
+    let title = format!(
+        "{}: n = {}, m = {}, f = {}, {}",
+        file_name(&args.graph),
+        graph.n(),
+        graph.m(),
+        plot::significant(f, 6),
+        verdict(certified)
+    );
+    let picture = plot::TrajectoryPlot {
+        graph: &graph,
+        title: title.clone(),
+        main: plot::Trajectory { label: format!("{what} (f = {})", plot::significant(f, 6)), poses: &poses },
+        compare: compare.as_ref().map(|(p, name)| plot::Trajectory {
+            label: format!("{name} (f = {})", plot::significant(plot::objective(&graph, p), 6)),
+            poses: p,
+        }),
+        width: args.width,
+    };
+    plot::save(&picture, &args.output)?;
+    eprintln!("{title}\nwrote {}", args.output.display());
+    Ok(ExitCode::SUCCESS)
+}
+
+fn run_tightness(args: &TightnessArgs) -> Result<ExitCode, Error> {
+    let poses = args.poses.unwrap_or(if args.quick { 500 } else { 3000 });
+    let config = study::Config {
+        rmse: args.rmse.clone().unwrap_or_else(|| if args.quick { vec![0.05, 0.2, 0.4] } else { study::default_rmse() }),
+        trials: args.trials.unwrap_or(if args.quick { 3 } else { 50 }),
+        poses,
+        grid: args.grid.unwrap_or_else(|| ((poses as f64 / 5.0).sqrt().round() as usize).max(2)),
+        loop_probability: args.loop_prob,
+        tau: args.tau,
+        relaxations: args
+            .relaxations
+            .iter()
+            .map(|r| if r == "matrix" { Relaxation::Matrix } else { Relaxation::Complex })
+            .collect(),
+        max_rank: args.max_rank,
+        seed: args.seed,
+        jobs: args.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |k| k.get())),
+    };
+    study::check(&config)?;
+    std::fs::create_dir_all(&args.output).map_err(|e| Error::Io { path: args.output.clone(), source: e })?;
+    io::check_writable(&args.output.join("summary.tsv"))?;
+    eprintln!(
+        "tightness study: {} RMSEs x {} trials, n = {}, grid {}, relaxations {}, {} parallel trials",
+        config.rmse.len(),
+        config.trials,
+        config.poses,
+        config.grid,
+        args.relaxations.join(","),
+        config.jobs
+    );
+    let clock = Instant::now();
+    let rows = study::run(&config, true)?;
+    let wall = clock.elapsed().as_secs_f64();
+    let out = study::write_outputs(&args.output, &config, &rows, wall)?;
+    eprint!("{}", study::summary_markdown(&out.summary));
+    eprintln!("{} solves in {wall:.1} s; wrote {} files to {}", rows.len(), out.files.len(), args.output.display());
+    Ok(ExitCode::SUCCESS)
+}
+
+fn run_certify(args: &CertifyArgs) -> Result<ExitCode, Error> {
+    if let Some(path) = &args.report {
+        io::check_writable(path)?;
+    }
+    let (graph, _) = io::read_graph(&args.graph)?;
+    let poses = poses_from_file(&graph, &args.graph, &args.solution)?;
+    let name = args.solution.display().to_string();
     let r = cplsync::certify(&graph, &poses, &Options::default())?;
     if let Some(path) = &args.report {
         let value = serde_json::to_value(&r).map_err(|e| Error::Numerical(e.to_string()))?;
@@ -271,6 +470,9 @@ fn run_solve(args: &SolveArgs) -> Result<ExitCode, Error> {
     // Fail before minutes of work, not after.
     for path in [&args.output, &args.report].into_iter().flatten() {
         io::check_writable(path)?;
+    }
+    if let Some(path) = &args.plot {
+        plot::check_output(path)?;
     }
     let options = Options {
         relaxation: if args.relaxation == "matrix" { Relaxation::Matrix } else { Relaxation::Complex },
@@ -308,6 +510,27 @@ fn run_solve(args: &SolveArgs) -> Result<ExitCode, Error> {
             map.insert("format".into(), format.to_string().into());
         }
         write_json(path, &object)?;
+    }
+    if let Some(path) = &args.plot {
+        let title = format!(
+            "{}: n = {}, m = {}, f = {}, {}",
+            file_name(&args.input),
+            report.n,
+            report.m,
+            plot::significant(report.objective, 6),
+            verdict(Some((report.certified, report.relative_suboptimality_bound)))
+        );
+        let picture = plot::TrajectoryPlot {
+            graph: &graph,
+            title,
+            main: plot::Trajectory {
+                label: format!("solution (f = {})", plot::significant(report.objective, 6)),
+                poses: &solution.poses,
+            },
+            compare: None,
+            width: 1200,
+        };
+        plot::save(&picture, path)?;
     }
     let name = format!("{} ({format} format)", args.input.display());
     eprint!("{}", report.summary(&name, args.verbose));

@@ -1,0 +1,687 @@
+//! `cplsync study tightness`: the paper's Fig. 3 (Section VII-B). For a series of angular
+//! RMSEs, simulate K City graphs each, solve every graph with each relaxation, and record whether
+//! the relaxation recovered the optimum exactly.
+//!
+//! # What is recorded
+//! The paper's relative suboptimality bound is $(f(\hat x) - f_{\text{SDP}})/f_{\text{SDP}}$ with
+//! $\hat x$ the rounded solution: here `Report.rounded_objective` and `Report.lower_bound`
+//! (`relative_gap`). It only compares with the SDP *optimum* when the staircase's last
+//! verification proved $S \succeq -\eta I$ (`sdp_optimal`); each trial gets one `outcome`:
+//!
+//! | outcome | meaning |
+//! |---|---|
+//! | `exact` | SDP optimum proven and `relative_gap` < 1e-6: exact recovery |
+//! | `gap` | SDP optimum proven, `relative_gap` >= 1e-6: the relaxation is not tight |
+//! | `unverified` | the staircase stopped (at `--max-rank`, or no descent from the saddle) without proving the SDP optimum: tightness undetermined, `relative_gap` is not the paper's bound |
+//! | `error` | the solve failed numerically (message in `error`) |
+//!
+//! The success rate is `exact / trials`: undetermined trials count as failures and are counted
+//! apart in the summary. Medians of `relative_gap` and the objectives are over the trials with a
+//! proven SDP optimum. The rigorous bound of the returned (possibly refined) poses,
+//! `relative_suboptimality_bound` $= (f - \text{dual bound})/f$, is recorded too.
+//!
+//! Trials run in parallel (rayon, one thread per solve); seeds depend only on (rmse, trial), every
+//! relaxation solves the same graph, and rows are sorted before writing, so the files (except the
+//! timings) do not depend on scheduling.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use cplsync::simulate::{kappa_from_angular_rmse, simulate_city, CityOptions};
+use cplsync::{io, Error, Options, Relaxation};
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use rayon::prelude::*;
+
+use crate::plot::{draw_err, DrawResult, Picture};
+
+/// Exact recovery: the paper's threshold on the relative suboptimality bound.
+pub const EXACT_THRESHOLD: f64 = 1e-6;
+/// Bounds below this are drawn at it on the log-scale panel.
+const LOG_FLOOR: f64 = 1e-16;
+
+/// Settings of one study.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Config {
+    pub rmse: Vec<f64>,
+    pub trials: usize,
+    pub poses: usize,
+    pub grid: usize,
+    pub loop_probability: f64,
+    pub tau: f64,
+    pub relaxations: Vec<Relaxation>,
+    pub max_rank: usize,
+    pub seed: u64,
+    /// Parallel trials (threads of the rayon pool).
+    pub jobs: usize,
+}
+
+/// One solve of one simulated graph.
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+pub struct Trial {
+    pub rmse: f64,
+    pub trial: usize,
+    pub seed: u64,
+    pub relaxation: Relaxation,
+    pub kappa: f64,
+    pub n: usize,
+    pub m: usize,
+    pub outcome: String,
+    pub exact_recovery: bool,
+    pub sdp_optimal: bool,
+    pub relative_gap: f64,
+    pub rounded_objective: f64,
+    pub relaxed_objective: f64,
+    pub objective: f64,
+    pub relative_suboptimality_bound: f64,
+    pub certified: bool,
+    pub rank: usize,
+    pub iterations: usize,
+    pub seconds: f64,
+    pub error: String,
+}
+
+/// Per (rmse, relaxation) statistics.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Summary {
+    pub rmse: f64,
+    pub relaxation: Relaxation,
+    pub trials: usize,
+    pub exact: usize,
+    pub success_rate: f64,
+    pub not_tight: usize,
+    pub unverified: usize,
+    pub errors: usize,
+    pub certified: usize,
+    pub gap_median: f64,
+    pub gap_p10: f64,
+    pub gap_p90: f64,
+    pub gap_min: f64,
+    pub gap_max: f64,
+    pub rounded_objective_median: f64,
+    pub relaxed_objective_median: f64,
+    pub rank_max: usize,
+    pub seconds_median: f64,
+}
+
+/// The name of a relaxation in tables and legends.
+pub fn relaxation_name(r: Relaxation) -> &'static str {
+    match r {
+        Relaxation::Complex => "complex",
+        Relaxation::Matrix => "matrix",
+    }
+}
+
+/// The default RMSE series: 0.05, 0.10, ..., 0.50 rad.
+pub fn default_rmse() -> Vec<f64> {
+    (1..=10).map(|k| k as f64 * 0.05).collect()
+}
+
+/// A well-mixed 64-bit function (SplitMix64's finalizer) for per-trial seeds.
+fn mix(mut z: u64) -> u64 {
+    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// The seed of trial `trial` at angular RMSE `rmse` (micro-radian resolution, so that 0.1 and
+/// 0.05 * 2 give the same graphs).
+pub fn trial_seed(base: u64, rmse: f64, trial: usize) -> u64 {
+    let micro = (rmse * 1e6).round() as u64;
+    mix(mix(base ^ mix(micro)) ^ trial as u64)
+}
+
+/// Checks the settings.
+pub fn check(config: &Config) -> Result<(), Error> {
+    let bad = |m: String| Err(Error::InvalidOptions(m));
+    if config.rmse.is_empty() {
+        return bad("--rmse needs at least one value".into());
+    }
+    if let Some(r) = config.rmse.iter().find(|r| !(**r > 0.0 && **r < 1.8)) {
+        return bad(format!("angular RMSEs must be in (0, 1.8) rad (got {r})"));
+    }
+    if config.trials == 0 {
+        return bad("--trials must be at least 1".into());
+    }
+    if config.relaxations.is_empty() {
+        return bad("--relaxations needs at least one of complex, matrix".into());
+    }
+    if config.jobs == 0 {
+        return bad("--jobs must be at least 1".into());
+    }
+    Ok(())
+}
+
+fn solve_one(config: &Config, rmse: f64, trial: usize) -> Result<Vec<Trial>, Error> {
+    let seed = trial_seed(config.seed, rmse, trial);
+    let kappa = kappa_from_angular_rmse(rmse);
+    let sim = simulate_city(&CityOptions {
+        grid: config.grid,
+        poses: config.poses,
+        loop_probability: config.loop_probability,
+        tau: config.tau,
+        kappa,
+        seed,
+    })?;
+    let graph = &sim.graph;
+    let mut rows = Vec::new();
+    for &relaxation in &config.relaxations {
+        let options = Options { relaxation, max_rank: config.max_rank, threads: Some(1), ..Options::default() };
+        let clock = Instant::now();
+        let mut row = Trial {
+            rmse,
+            trial,
+            seed,
+            relaxation,
+            kappa,
+            n: graph.n(),
+            m: graph.m(),
+            outcome: String::new(),
+            exact_recovery: false,
+            sdp_optimal: false,
+            relative_gap: f64::NAN,
+            rounded_objective: f64::NAN,
+            relaxed_objective: f64::NAN,
+            objective: f64::NAN,
+            relative_suboptimality_bound: f64::NAN,
+            certified: false,
+            rank: 0,
+            iterations: 0,
+            seconds: 0.0,
+            error: String::new(),
+        };
+        match cplsync::solve(graph, &options) {
+            Ok(solution) => {
+                let r = &solution.report;
+                let sdp_optimal = r.levels.last().is_some_and(|l| l.psd);
+                let gap = (r.rounded_objective - r.lower_bound) / r.lower_bound;
+                let exact = sdp_optimal && gap < EXACT_THRESHOLD;
+                row.outcome = if !sdp_optimal {
+                    "unverified"
+                } else if exact {
+                    "exact"
+                } else {
+                    "gap"
+                }
+                .into();
+                row.exact_recovery = exact;
+                row.sdp_optimal = sdp_optimal;
+                row.relative_gap = gap;
+                row.rounded_objective = r.rounded_objective;
+                row.relaxed_objective = r.lower_bound;
+                row.objective = r.objective;
+                row.relative_suboptimality_bound = r.relative_suboptimality_bound;
+                row.certified = r.certified;
+                row.rank = r.rank;
+                row.iterations = r.iterations;
+            }
+            // Bad settings (e.g. a relaxation that is not available) stop the study.
+            Err(e) if e.is_input_error() => return Err(e),
+            Err(e) => {
+                row.outcome = "error".into();
+                row.error = e.to_string();
+            }
+        }
+        row.seconds = clock.elapsed().as_secs_f64();
+        rows.push(row);
+    }
+    Ok(rows)
+}
+
+/// Runs every trial; rows sorted by (rmse, trial, relaxation as listed).
+pub fn run(config: &Config, progress: bool) -> Result<Vec<Trial>, Error> {
+    check(config)?;
+    let tasks: Vec<(f64, usize)> =
+        config.rmse.iter().flat_map(|&r| (0..config.trials).map(move |t| (r, t))).collect();
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(config.jobs)
+        .build()
+        .map_err(|e| Error::InvalidOptions(format!("cannot start {} threads: {e}", config.jobs)))?;
+    let done = std::sync::atomic::AtomicUsize::new(0);
+    let total = tasks.len();
+    let results: Vec<Vec<Trial>> = pool.install(|| {
+        tasks
+            .par_iter()
+            .map(|&(rmse, trial)| {
+                let rows = solve_one(config, rmse, trial)?;
+                if progress {
+                    let k = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+                    let what: Vec<String> = rows
+                        .iter()
+                        .map(|r| format!("{} {} (rank {}, {:.1} s)", relaxation_name(r.relaxation), r.outcome, r.rank, r.seconds))
+                        .collect();
+                    eprintln!("[{k}/{total}] rmse {rmse:.3} trial {trial}: {}", what.join(", "));
+                }
+                Ok(rows)
+            })
+            .collect::<Result<_, Error>>()
+    })?;
+    let mut rows: Vec<Trial> = results.into_iter().flatten().collect();
+    let order = |r: Relaxation| config.relaxations.iter().position(|&x| x == r).unwrap_or(usize::MAX);
+    rows.sort_by(|a, b| {
+        a.rmse.total_cmp(&b.rmse).then(a.trial.cmp(&b.trial)).then(order(a.relaxation).cmp(&order(b.relaxation)))
+    });
+    Ok(rows)
+}
+
+/// The `q`-quantile (linear interpolation) of `v`; NaN when empty.
+fn quantile(v: &[f64], q: f64) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    let mut s = v.to_vec();
+    s.sort_by(|a, b| a.total_cmp(b));
+    let pos = q * (s.len() - 1) as f64;
+    let (lo, hi) = (pos.floor() as usize, pos.ceil() as usize);
+    s[lo] + (s[hi] - s[lo]) * (pos - lo as f64)
+}
+
+/// Per (rmse, relaxation) statistics, in the order of the config.
+pub fn summarize(config: &Config, rows: &[Trial]) -> Vec<Summary> {
+    let mut out = Vec::new();
+    for &rmse in &config.rmse {
+        for &relaxation in &config.relaxations {
+            let these: Vec<&Trial> = rows.iter().filter(|r| r.rmse == rmse && r.relaxation == relaxation).collect();
+            let proven: Vec<&Trial> = these.iter().copied().filter(|r| r.sdp_optimal).collect();
+            let count = |o: &str| these.iter().filter(|r| r.outcome == o).count();
+            let gaps: Vec<f64> = proven.iter().map(|r| r.relative_gap).collect();
+            let exact = count("exact");
+            out.push(Summary {
+                rmse,
+                relaxation,
+                trials: these.len(),
+                exact,
+                success_rate: if these.is_empty() { f64::NAN } else { exact as f64 / these.len() as f64 },
+                not_tight: count("gap"),
+                unverified: count("unverified"),
+                errors: count("error"),
+                certified: these.iter().filter(|r| r.certified).count(),
+                gap_median: quantile(&gaps, 0.5),
+                gap_p10: quantile(&gaps, 0.1),
+                gap_p90: quantile(&gaps, 0.9),
+                gap_min: quantile(&gaps, 0.0),
+                gap_max: quantile(&gaps, 1.0),
+                rounded_objective_median: quantile(&proven.iter().map(|r| r.rounded_objective).collect::<Vec<_>>(), 0.5),
+                relaxed_objective_median: quantile(&proven.iter().map(|r| r.relaxed_objective).collect::<Vec<_>>(), 0.5),
+                rank_max: these.iter().map(|r| r.rank).max().unwrap_or(0),
+                seconds_median: quantile(&these.iter().map(|r| r.seconds).collect::<Vec<_>>(), 0.5),
+            });
+        }
+    }
+    out
+}
+
+const TRIAL_COLUMNS: &str = "rmse\ttrial\tseed\trelaxation\tkappa\tn\tm\toutcome\texact_recovery\tsdp_optimal\trelative_gap\trounded_objective\trelaxed_objective\tobjective\trelative_suboptimality_bound\tcertified\trank\titerations\tseconds\terror";
+
+/// The per-trial table as TSV (numbers at full precision).
+pub fn trials_tsv(rows: &[Trial]) -> String {
+    let mut s = String::from(TRIAL_COLUMNS);
+    s.push('\n');
+    for r in rows {
+        s.push_str(&format!(
+            "{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{:.3}\t{}\n",
+            r.rmse,
+            r.trial,
+            r.seed,
+            relaxation_name(r.relaxation),
+            r.kappa,
+            r.n,
+            r.m,
+            r.outcome,
+            r.exact_recovery,
+            r.sdp_optimal,
+            r.relative_gap,
+            r.rounded_objective,
+            r.relaxed_objective,
+            r.objective,
+            r.relative_suboptimality_bound,
+            r.certified,
+            r.rank,
+            r.iterations,
+            r.seconds,
+            r.error.replace(['\t', '\n'], " ")
+        ));
+    }
+    s
+}
+
+/// The per-RMSE summary as TSV.
+pub fn summary_tsv(rows: &[Summary]) -> String {
+    let mut s = String::from(
+        "rmse\trelaxation\ttrials\texact\tsuccess_rate\tnot_tight\tunverified\terrors\tcertified\tgap_median\tgap_p10\tgap_p90\tgap_min\tgap_max\trounded_objective_median\trelaxed_objective_median\trank_max\tseconds_median\n",
+    );
+    for r in rows {
+        s.push_str(&format!(
+            "{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{:.3e}\t{:.3e}\t{:.3e}\t{:.3e}\t{:.3e}\t{}\t{}\t{}\t{:.3}\n",
+            r.rmse,
+            relaxation_name(r.relaxation),
+            r.trials,
+            r.exact,
+            r.success_rate,
+            r.not_tight,
+            r.unverified,
+            r.errors,
+            r.certified,
+            r.gap_median,
+            r.gap_p10,
+            r.gap_p90,
+            r.gap_min,
+            r.gap_max,
+            r.rounded_objective_median,
+            r.relaxed_objective_median,
+            r.rank_max,
+            r.seconds_median
+        ));
+    }
+    s
+}
+
+/// A markdown table of the summary (printed to stderr at the end of a study).
+pub fn summary_markdown(rows: &[Summary]) -> String {
+    let mut s = String::from(
+        "| RMSE (rad) | relaxation | exact / trials | success | not tight | unverified | errors | median gap | max gap | median f rounded | median f SDP | max rank | median s |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for r in rows {
+        s.push_str(&format!(
+            "| {:.2} | {} | {} / {} | {:.2} | {} | {} | {} | {:.1e} | {:.1e} | {:.2} | {:.2} | {} | {:.1} |\n",
+            r.rmse,
+            relaxation_name(r.relaxation),
+            r.exact,
+            r.trials,
+            r.success_rate,
+            r.not_tight,
+            r.unverified,
+            r.errors,
+            r.gap_median,
+            r.gap_max,
+            r.rounded_objective_median,
+            r.relaxed_objective_median,
+            r.rank_max,
+            r.seconds_median
+        ));
+    }
+    s
+}
+
+/// The three panels of Fig. 3.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Panel {
+    /// (a) success rate of exact recovery vs angular RMSE.
+    SuccessRate,
+    /// (b) relative suboptimality bounds, log scale: median and 10-90 % spread.
+    Bounds,
+    /// (c) median objective values, rounded and relaxed.
+    Objectives,
+}
+
+impl Panel {
+    pub const ALL: [Panel; 3] = [Panel::SuccessRate, Panel::Bounds, Panel::Objectives];
+
+    /// The file stem in the output directory.
+    pub fn file_stem(self) -> &'static str {
+        match self {
+            Panel::SuccessRate => "fig3a_success_rate",
+            Panel::Bounds => "fig3b_suboptimality_bounds",
+            Panel::Objectives => "fig3c_objectives",
+        }
+    }
+}
+
+/// One panel of Fig. 3 as a picture.
+pub struct PanelPlot<'a> {
+    pub panel: Panel,
+    pub config: &'a Config,
+    pub summary: &'a [Summary],
+}
+
+fn colour(r: Relaxation) -> RGBColor {
+    match r {
+        Relaxation::Complex => RGBColor(31, 119, 180),
+        Relaxation::Matrix => RGBColor(214, 39, 40),
+    }
+}
+
+fn legend_name(r: Relaxation) -> &'static str {
+    match r {
+        Relaxation::Complex => "CPL-Sync (complex)",
+        Relaxation::Matrix => "SE-Sync (matrix)",
+    }
+}
+
+impl PanelPlot<'_> {
+    fn series(&self, r: Relaxation) -> impl Iterator<Item = &Summary> + '_ {
+        self.summary.iter().filter(move |s| s.relaxation == r)
+    }
+
+    fn x_range(&self) -> std::ops::Range<f64> {
+        let hi = self.config.rmse.iter().cloned().fold(0.0, f64::max);
+        0.0..hi * 1.08
+    }
+}
+
+impl Picture for PanelPlot<'_> {
+    fn size(&self) -> (u32, u32) {
+        (900, 650)
+    }
+
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult {
+        let c = self.config;
+        let subtitle = format!("City, n = {}, p = {}, tau = {}, {} trials per RMSE", c.poses, c.loop_probability, c.tau, c.trials);
+        let (title, y_desc) = match self.panel {
+            Panel::SuccessRate => ("(a) Exact recovery from the relaxation", "success rate"),
+            Panel::Bounds => ("(b) Relative suboptimality bound (f rounded - f SDP) / f SDP", "relative bound"),
+            Panel::Objectives => ("(c) Objective values (median)", "objective f"),
+        };
+        let area = root.titled(title, ("sans-serif", 22)).map_err(draw_err)?;
+        let area = area.titled(&subtitle, ("sans-serif", 15)).map_err(draw_err)?;
+        let mut builder = ChartBuilder::on(&area);
+        builder.margin(18).x_label_area_size(50).y_label_area_size(90);
+        let x_desc = "angular RMSE (rad)";
+        let label_style = ("sans-serif", 16);
+        match self.panel {
+            Panel::SuccessRate => {
+                let mut chart = builder.build_cartesian_2d(self.x_range(), -0.02..1.05).map_err(draw_err)?;
+                chart
+                    .configure_mesh()
+                    .x_desc(x_desc)
+                    .y_desc(y_desc)
+                    .label_style(label_style)
+                    .axis_desc_style(label_style)
+                    .draw()
+                    .map_err(draw_err)?;
+                for &r in &c.relaxations {
+                    let pts: Vec<(f64, f64)> =
+                        self.series(r).filter(|s| s.success_rate.is_finite()).map(|s| (s.rmse, s.success_rate)).collect();
+                    let col = colour(r);
+                    chart
+                        .draw_series(LineSeries::new(pts.clone(), col.stroke_width(2)))
+                        .map_err(draw_err)?
+                        .label(legend_name(r))
+                        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], col.stroke_width(2)));
+                    chart.draw_series(pts.iter().map(|&p| Circle::new(p, 4, col.filled()))).map_err(draw_err)?;
+                }
+                legend(&mut chart, SeriesLabelPosition::LowerLeft)?;
+            }
+            Panel::Bounds => {
+                let finite = |v: f64| v.is_finite();
+                let values: Vec<f64> = self
+                    .summary
+                    .iter()
+                    .flat_map(|s| [s.gap_p10, s.gap_median, s.gap_p90, s.gap_max])
+                    .filter(|v| finite(*v))
+                    .map(|v| v.max(LOG_FLOOR))
+                    .collect();
+                let lo = values.iter().cloned().fold(EXACT_THRESHOLD, f64::min) / 10.0;
+                let hi = values.iter().cloned().fold(EXACT_THRESHOLD, f64::max) * 10.0;
+                let mut chart =
+                    builder.build_cartesian_2d(self.x_range(), (lo.max(LOG_FLOOR / 10.0)..hi).log_scale()).map_err(draw_err)?;
+                chart
+                    .configure_mesh()
+                    .x_desc(x_desc)
+                    .y_desc(format!("{y_desc} (values < {LOG_FLOOR:e} drawn at it)"))
+                    .y_label_formatter(&|v| format!("{v:.0e}"))
+                    .label_style(label_style)
+                    .axis_desc_style(label_style)
+                    .draw()
+                    .map_err(draw_err)?;
+                let (x0, x1) = (self.x_range().start, self.x_range().end);
+                let grey = RGBColor(120, 120, 120);
+                chart
+                    .draw_series(DashedLineSeries::new(vec![(x0, EXACT_THRESHOLD), (x1, EXACT_THRESHOLD)], 8, 6, grey.stroke_width(1)))
+                    .map_err(draw_err)?
+                    .label("exact-recovery threshold 1e-6")
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], grey.stroke_width(1)));
+                let nr = c.relaxations.len() as f64;
+                for (k, &r) in c.relaxations.iter().enumerate() {
+                    let col = colour(r);
+                    // Offset the relaxations slightly so their spreads do not hide each other.
+                    let dx = (k as f64 - (nr - 1.0) / 2.0) * 0.006 * x1;
+                    let rows: Vec<&Summary> = self.series(r).filter(|s| s.gap_median.is_finite()).collect();
+                    let pts: Vec<(f64, f64)> = rows.iter().map(|s| (s.rmse + dx, s.gap_median.max(LOG_FLOOR))).collect();
+                    chart
+                        .draw_series(LineSeries::new(pts.clone(), col.stroke_width(2)))
+                        .map_err(draw_err)?
+                        .label(format!("{} median, 10-90 % bar", legend_name(r)))
+                        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], col.stroke_width(2)));
+                    chart.draw_series(pts.iter().map(|&p| Circle::new(p, 4, col.filled()))).map_err(draw_err)?;
+                    chart
+                        .draw_series(rows.iter().map(|s| {
+                            PathElement::new(
+                                vec![(s.rmse + dx, s.gap_p10.max(LOG_FLOOR)), (s.rmse + dx, s.gap_p90.max(LOG_FLOOR))],
+                                col.stroke_width(2),
+                            )
+                        }))
+                        .map_err(draw_err)?;
+                    // Maxima as small crosses.
+                    chart
+                        .draw_series(rows.iter().map(|s| Cross::new((s.rmse + dx, s.gap_max.max(LOG_FLOOR)), 4, col.stroke_width(1))))
+                        .map_err(draw_err)?;
+                }
+                legend(&mut chart, SeriesLabelPosition::UpperLeft)?;
+            }
+            Panel::Objectives => {
+                let values: Vec<f64> = self
+                    .summary
+                    .iter()
+                    .flat_map(|s| [s.rounded_objective_median, s.relaxed_objective_median])
+                    .filter(|v| v.is_finite())
+                    .collect();
+                let lo = values.iter().cloned().fold(f64::INFINITY, f64::min);
+                let hi = values.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+                let (lo, hi) = if lo.is_finite() { (lo, hi) } else { (0.0, 1.0) };
+                let pad = 0.05 * (hi - lo).max(1e-9 * hi.abs().max(1.0));
+                let mut chart = builder.build_cartesian_2d(self.x_range(), (lo - pad)..(hi + pad)).map_err(draw_err)?;
+                chart
+                    .configure_mesh()
+                    .x_desc(x_desc)
+                    .y_desc(y_desc)
+                    .label_style(label_style)
+                    .axis_desc_style(label_style)
+                    .draw()
+                    .map_err(draw_err)?;
+                for &r in &c.relaxations {
+                    let col = colour(r);
+                    let rows: Vec<&Summary> = self.series(r).collect();
+                    let rounded: Vec<(f64, f64)> = rows
+                        .iter()
+                        .filter(|s| s.rounded_objective_median.is_finite())
+                        .map(|s| (s.rmse, s.rounded_objective_median))
+                        .collect();
+                    let relaxed: Vec<(f64, f64)> = rows
+                        .iter()
+                        .filter(|s| s.relaxed_objective_median.is_finite())
+                        .map(|s| (s.rmse, s.relaxed_objective_median))
+                        .collect();
+                    chart
+                        .draw_series(LineSeries::new(rounded.clone(), col.stroke_width(2)))
+                        .map_err(draw_err)?
+                        .label(format!("{}: rounded f(x)", legend_name(r)))
+                        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], col.stroke_width(2)));
+                    chart.draw_series(rounded.iter().map(|&p| Circle::new(p, 4, col.filled()))).map_err(draw_err)?;
+                    chart
+                        .draw_series(DashedLineSeries::new(relaxed.clone(), 7, 5, col.stroke_width(2)))
+                        .map_err(draw_err)?
+                        .label(format!("{}: relaxed f SDP", legend_name(r)))
+                        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], col.mix(0.6).stroke_width(1)));
+                    chart
+                        .draw_series(relaxed.iter().map(|&p| TriangleMarker::new(p, 6, col.stroke_width(1))))
+                        .map_err(draw_err)?;
+                }
+                legend(&mut chart, SeriesLabelPosition::UpperLeft)?;
+            }
+        }
+        Ok(())
+    }
+}
+
+fn legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::CoordTranslate>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    position: SeriesLabelPosition,
+) -> DrawResult {
+    chart
+        .configure_series_labels()
+        .position(position)
+        .label_font(("sans-serif", 15))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK.mix(0.4))
+        .draw()
+        .map_err(draw_err)
+}
+
+/// Everything a study writes, with its wall time.
+pub struct Outputs {
+    pub files: Vec<PathBuf>,
+    pub summary: Vec<Summary>,
+}
+
+/// Writes the tables and the panels into `dir` (created if missing), each file atomically.
+pub fn write_outputs(dir: &Path, config: &Config, rows: &[Trial], wall_seconds: f64) -> Result<Outputs, Error> {
+    let summary = summarize(config, rows);
+    let mut files = Vec::new();
+    let mut text = |name: &str, content: String| -> Result<(), Error> {
+        let path = dir.join(name);
+        io::write_atomic(&path, |w| w.write_all(content.as_bytes()).map_err(|source| Error::Io { path: path.clone(), source }))?;
+        files.push(path);
+        Ok(())
+    };
+    text("trials.tsv", trials_tsv(rows))?;
+    text("summary.tsv", summary_tsv(&summary))?;
+    let json = serde_json::json!({
+        "config": config,
+        "exact_threshold": EXACT_THRESHOLD,
+        "wall_seconds": wall_seconds,
+        "trials": rows,
+    });
+    text("trials.json", serde_json::to_string_pretty(&json).map_err(|e| Error::Numerical(e.to_string()))? + "\n")?;
+    for panel in Panel::ALL {
+        let picture = PanelPlot { panel, config, summary: &summary };
+        for ext in ["png", "svg"] {
+            let path = dir.join(format!("{}.{ext}", panel.file_stem()));
+            crate::plot::save(&picture, &path)?;
+            files.push(path);
+        }
+    }
+    Ok(Outputs { files, summary })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn seeds_depend_only_on_rmse_and_trial() {
+        assert_eq!(trial_seed(0, 0.1, 3), trial_seed(0, 0.05 * 2.0, 3));
+        assert_ne!(trial_seed(0, 0.1, 3), trial_seed(0, 0.1, 4));
+        assert_ne!(trial_seed(0, 0.1, 3), trial_seed(0, 0.15, 3));
+        assert_ne!(trial_seed(0, 0.1, 3), trial_seed(1, 0.1, 3));
+    }
+
+    #[test]
+    fn quantiles_interpolate() {
+        assert_eq!(quantile(&[3.0, 1.0, 2.0], 0.5), 2.0);
+        assert_eq!(quantile(&[1.0, 2.0], 0.5), 1.5);
+        assert_eq!(quantile(&[4.0, 1.0, 2.0, 3.0], 1.0), 4.0);
+        assert!(quantile(&[], 0.5).is_nan());
+    }
+}
