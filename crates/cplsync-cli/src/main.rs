@@ -85,7 +85,7 @@ struct TightnessArgs {
     /// Poses per graph [default: 3000; --quick: 500].
     #[arg(long)]
     poses: Option<usize>,
-    /// Grid nodes per side [default: round(sqrt(poses / 5)), i.e. 25 for 3000 poses].
+    /// Grid nodes per side [default: ceil(sqrt(poses / 5)): 25 for 3000 poses, 10 for 500].
     #[arg(long)]
     grid: Option<usize>,
     /// Loop-closure probability.
@@ -369,12 +369,20 @@ fn verdict(certified: Option<(bool, f64)>) -> String {
 fn run_plot(args: &PlotArgs) -> Result<ExitCode, Error> {
     plot::check_output(&args.output)?;
     let (graph, _) = io::read_graph(&args.graph)?;
+    // Legend names: the file's name, or "GRAPH estimates" for the graph's own vertices.
+    let label = |file: &Path| {
+        if file == args.graph {
+            format!("{} estimates", file_name(file))
+        } else {
+            file_name(file)
+        }
+    };
     let (poses, what) = match &args.solution {
-        Some(file) => (poses_from_file(&graph, &args.graph, file)?, file_name(file)),
-        None => (graph_estimates(&graph, &args.graph)?, format!("{} estimates", file_name(&args.graph))),
+        Some(file) => (poses_from_file(&graph, &args.graph, file)?, label(file)),
+        None => (graph_estimates(&graph, &args.graph)?, label(&args.graph)),
     };
     let compare = match &args.compare {
-        Some(file) => Some((poses_from_file(&graph, &args.graph, file)?, file_name(file))),
+        Some(file) => Some((poses_from_file(&graph, &args.graph, file)?, label(file))),
         None => None,
     };
     let f = plot::objective(&graph, &poses);
@@ -413,7 +421,7 @@ fn run_tightness(args: &TightnessArgs) -> Result<ExitCode, Error> {
         rmse: args.rmse.clone().unwrap_or_else(|| if args.quick { vec![0.05, 0.2, 0.4] } else { study::default_rmse() }),
         trials: args.trials.unwrap_or(if args.quick { 3 } else { 50 }),
         poses,
-        grid: args.grid.unwrap_or_else(|| ((poses as f64 / 5.0).sqrt().round() as usize).max(2)),
+        grid: args.grid.unwrap_or_else(|| ((poses as f64 / 5.0).sqrt().ceil() as usize).max(2)),
         loop_probability: args.loop_prob,
         tau: args.tau,
         relaxations: args

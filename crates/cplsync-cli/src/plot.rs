@@ -92,6 +92,7 @@ pub fn encode(picture: &impl Picture, format: ImageFormat) -> DrawResult<Vec<u8>
             let mut encoder = png::Encoder::new(&mut out, w, h);
             encoder.set_color(png::ColorType::Rgb);
             encoder.set_depth(png::BitDepth::Eight);
+            encoder.set_compression(png::Compression::Best);
             let mut writer = encoder.write_header().map_err(draw_err)?;
             writer.write_image_data(&rgb).map_err(draw_err)?;
             writer.finish().map_err(draw_err)?;
@@ -280,21 +281,10 @@ impl Picture for TrajectoryPlot<'_> {
             x += (*tw + 40 + 30) as i32;
         }
 
-        // Build once with any ranges to learn the plotting area's pixels, then with ranges of
-        // equal metres per pixel on both axes.
-        let builder = |xr: std::ops::Range<f64>, yr: std::ops::Range<f64>| {
-            ChartBuilder::on(&body)
-                .margin(MARGIN)
-                .x_label_area_size(X_LABEL_AREA)
-                .y_label_area_size(Y_LABEL_AREA)
-                .build_cartesian_2d(xr, yr)
-                .map_err(draw_err)
-        };
-        let probe = builder(0.0..1.0, 0.0..1.0)?;
-        let (pw, ph) = probe.plotting_area().dim_in_pixel();
+        let (pw, ph) = plotting_pixels(&body)?;
         let (xr, yr) = self.ranges(pw, ph);
         let metres_per_pixel = (xr.end - xr.start) / pw.max(1) as f64;
-        let mut chart = builder(xr, yr)?;
+        let mut chart = chart_on(&body, xr, yr)?;
         chart
             .configure_mesh()
             .x_desc("x (m)")
@@ -365,6 +355,28 @@ fn text_anchor_left_center() -> plotters::style::text_anchor::Pos {
     Pos::new(HPos::Left, VPos::Center)
 }
 
+type Chart<'a, DB> = ChartContext<'a, DB, Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>>;
+
+/// The trajectory chart on `body` (below the header) with the given axis ranges.
+fn chart_on<'a, DB: DrawingBackend>(
+    body: &'a DrawingArea<DB, Shift>,
+    xr: std::ops::Range<f64>,
+    yr: std::ops::Range<f64>,
+) -> DrawResult<Chart<'a, DB>> {
+    ChartBuilder::on(body)
+        .margin(MARGIN)
+        .x_label_area_size(X_LABEL_AREA)
+        .y_label_area_size(Y_LABEL_AREA)
+        .build_cartesian_2d(xr, yr)
+        .map_err(draw_err)
+}
+
+/// The pixel size of the plotting area `chart_on(body, ..)` will have (building a chart draws
+/// nothing, so this probe leaves no trace).
+fn plotting_pixels<DB: DrawingBackend>(body: &DrawingArea<DB, Shift>) -> DrawResult<(u32, u32)> {
+    Ok(chart_on(body, 0.0..1.0, 0.0..1.0)?.plotting_area().dim_in_pixel())
+}
+
 /// Metres per pixel of the x and y axes of a trajectory plot as drawn (for tests).
 #[cfg(test)]
 fn drawn_scales(plot: &TrajectoryPlot) -> (f64, f64) {
@@ -373,15 +385,14 @@ fn drawn_scales(plot: &TrajectoryPlot) -> (f64, f64) {
     register_font();
     let root = BitMapBackend::with_buffer(&mut rgb, (w, h)).into_drawing_area();
     let (_, body) = root.split_vertically(plot.header_height());
-    let chart = ChartBuilder::on(&body)
-        .margin(MARGIN)
-        .x_label_area_size(X_LABEL_AREA)
-        .y_label_area_size(Y_LABEL_AREA)
-        .build_cartesian_2d(0.0..1.0, 0.0..1.0)
-        .unwrap();
-    let (pw, ph) = chart.plotting_area().dim_in_pixel();
+    let (pw, ph) = plotting_pixels(&body).unwrap();
     let (xr, yr) = plot.ranges(pw, ph);
-    ((xr.end - xr.start) / pw as f64, (yr.end - yr.start) / ph as f64)
+    let chart = chart_on(&body, xr, yr).unwrap();
+    // Pixel positions of the range ends, as plotters maps them.
+    let (x0, y0) = chart.backend_coord(&(chart.x_range().start, chart.y_range().start));
+    let (x1, y1) = chart.backend_coord(&(chart.x_range().end, chart.y_range().end));
+    let (xr, yr) = (chart.x_range(), chart.y_range());
+    ((xr.end - xr.start) / (x1 - x0) as f64, (yr.end - yr.start) / (y0 - y1) as f64)
 }
 
 #[cfg(test)]
@@ -414,7 +425,8 @@ mod tests {
                 width: 900,
             };
             let (sx, sy) = drawn_scales(&plot);
-            assert!((sx / sy - 1.0).abs() < 1e-12, "{sx} vs {sy} for height {height}");
+            // Equal up to the rounding of the range ends to whole pixels.
+            assert!((sx / sy - 1.0).abs() < 3e-3, "{sx} vs {sy} for height {height}");
             // The poses fit inside.
             let (xr, yr) = plot.ranges(800, 600);
             assert!(xr.start < 0.0 && xr.end > 10.0 && yr.start < 0.0 && yr.end > height);

@@ -5,14 +5,18 @@
 //! # What is recorded
 //! The paper's relative suboptimality bound is $(f(\hat x) - f_{\text{SDP}})/f_{\text{SDP}}$ with
 //! $\hat x$ the rounded solution: here `Report.rounded_objective` and `Report.lower_bound`
-//! (`relative_gap`). It only compares with the SDP *optimum* when the staircase's last
-//! verification proved $S \succeq -\eta I$ (`sdp_optimal`); each trial gets one `outcome`:
+//! (`relative_gap`). It compares with the SDP *optimum* when the staircase's last verification
+//! proved $S \succeq -\eta I$ (`sdp_optimal`). When it did not (the staircase stopped at
+//! `--max-rank`, or found no descent from a saddle), the SDP optimum is still bracketed:
+//! `lower_bound` (the value of a feasible point) is above it and `Report.dual_bound` below it, so
+//! the paper's bound lies between `relative_gap` and `relative_gap_upper`
+//! $= (f(\hat x) - \text{dual bound})/\text{dual bound}$. Each trial gets one `outcome`:
 //!
 //! | outcome | meaning |
 //! |---|---|
-//! | `exact` | SDP optimum proven and `relative_gap` < 1e-6: exact recovery |
-//! | `gap` | SDP optimum proven, `relative_gap` >= 1e-6: the relaxation is not tight |
-//! | `unverified` | the staircase stopped (at `--max-rank`, or no descent from the saddle) without proving the SDP optimum: tightness undetermined, `relative_gap` is not the paper's bound |
+//! | `exact` | exact recovery: SDP optimum proven and `relative_gap` < 1e-6, or (not proven) `relative_gap_upper` < 1e-6 |
+//! | `gap` | not recovered: `relative_gap` >= 1e-6 (then the paper's bound is too, proven or not) |
+//! | `unverified` | SDP optimum not proven and the bracket straddles 1e-6: undetermined |
 //! | `error` | the solve failed numerically (message in `error`) |
 //!
 //! The success rate is `exact / trials`: undetermined trials count as failures and are counted
@@ -70,6 +74,7 @@ pub struct Trial {
     pub exact_recovery: bool,
     pub sdp_optimal: bool,
     pub relative_gap: f64,
+    pub relative_gap_upper: f64,
     pub rounded_objective: f64,
     pub relaxed_objective: f64,
     pub objective: f64,
@@ -114,7 +119,7 @@ pub fn relaxation_name(r: Relaxation) -> &'static str {
 
 /// The default RMSE series: 0.05, 0.10, ..., 0.50 rad.
 pub fn default_rmse() -> Vec<f64> {
-    (1..=10).map(|k| k as f64 * 0.05).collect()
+    (1..=10).map(|k| (5 * k) as f64 / 100.0).collect()
 }
 
 /// A well-mixed 64-bit function (SplitMix64's finalizer) for per-trial seeds.
@@ -181,6 +186,7 @@ fn solve_one(config: &Config, rmse: f64, trial: usize) -> Result<Vec<Trial>, Err
             exact_recovery: false,
             sdp_optimal: false,
             relative_gap: f64::NAN,
+            relative_gap_upper: f64::NAN,
             rounded_objective: f64::NAN,
             relaxed_objective: f64::NAN,
             objective: f64::NAN,
@@ -196,18 +202,20 @@ fn solve_one(config: &Config, rmse: f64, trial: usize) -> Result<Vec<Trial>, Err
                 let r = &solution.report;
                 let sdp_optimal = r.levels.last().is_some_and(|l| l.psd);
                 let gap = (r.rounded_objective - r.lower_bound) / r.lower_bound;
-                let exact = sdp_optimal && gap < EXACT_THRESHOLD;
-                row.outcome = if !sdp_optimal {
-                    "unverified"
-                } else if exact {
+                let gap_upper = (r.rounded_objective - r.dual_bound) / r.dual_bound;
+                let exact = if sdp_optimal { gap < EXACT_THRESHOLD } else { gap_upper < EXACT_THRESHOLD };
+                row.outcome = if exact {
                     "exact"
-                } else {
+                } else if gap >= EXACT_THRESHOLD {
                     "gap"
+                } else {
+                    "unverified"
                 }
                 .into();
                 row.exact_recovery = exact;
                 row.sdp_optimal = sdp_optimal;
                 row.relative_gap = gap;
+                row.relative_gap_upper = gap_upper;
                 row.rounded_objective = r.rounded_objective;
                 row.relaxed_objective = r.lower_bound;
                 row.objective = r.objective;
@@ -312,7 +320,7 @@ pub fn summarize(config: &Config, rows: &[Trial]) -> Vec<Summary> {
     out
 }
 
-const TRIAL_COLUMNS: &str = "rmse\ttrial\tseed\trelaxation\tkappa\tn\tm\toutcome\texact_recovery\tsdp_optimal\trelative_gap\trounded_objective\trelaxed_objective\tobjective\trelative_suboptimality_bound\tcertified\trank\titerations\tseconds\terror";
+const TRIAL_COLUMNS: &str = "rmse\ttrial\tseed\trelaxation\tkappa\tn\tm\toutcome\texact_recovery\tsdp_optimal\trelative_gap\trelative_gap_upper\trounded_objective\trelaxed_objective\tobjective\trelative_suboptimality_bound\tcertified\trank\titerations\tseconds\terror";
 
 /// The per-trial table as TSV (numbers at full precision).
 pub fn trials_tsv(rows: &[Trial]) -> String {
@@ -320,7 +328,7 @@ pub fn trials_tsv(rows: &[Trial]) -> String {
     s.push('\n');
     for r in rows {
         s.push_str(&format!(
-            "{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{:.3}\t{}\n",
+            "{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{:e}\t{:e}\t{}\t{}\t{}\t{:e}\t{}\t{}\t{}\t{:.3}\t{}\n",
             r.rmse,
             r.trial,
             r.seed,
@@ -332,6 +340,7 @@ pub fn trials_tsv(rows: &[Trial]) -> String {
             r.exact_recovery,
             r.sdp_optimal,
             r.relative_gap,
+            r.relative_gap_upper,
             r.rounded_objective,
             r.relaxed_objective,
             r.objective,
@@ -467,7 +476,11 @@ impl Picture for PanelPlot<'_> {
 
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult {
         let c = self.config;
-        let subtitle = format!("City, n = {}, p = {}, tau = {}, {} trials per RMSE", c.poses, c.loop_probability, c.tau, c.trials);
+        let mut subtitle =
+            format!("City, n = {}, p = {}, tau = {}, {} trials per RMSE", c.poses, c.loop_probability, c.tau, c.trials);
+        if self.panel != Panel::SuccessRate {
+            subtitle.push_str("; over trials with a proven SDP optimum");
+        }
         let (title, y_desc) = match self.panel {
             Panel::SuccessRate => ("(a) Exact recovery from the relaxation", "success rate"),
             Panel::Bounds => ("(b) Relative suboptimality bound (f rounded - f SDP) / f SDP", "relative bound"),
@@ -542,7 +555,7 @@ impl Picture for PanelPlot<'_> {
                     chart
                         .draw_series(LineSeries::new(pts.clone(), col.stroke_width(2)))
                         .map_err(draw_err)?
-                        .label(format!("{} median, 10-90 % bar", legend_name(r)))
+                        .label(format!("{}: median, bar 10-90 %, x max", legend_name(r)))
                         .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], col.stroke_width(2)));
                     chart.draw_series(pts.iter().map(|&p| Circle::new(p, 4, col.filled()))).map_err(draw_err)?;
                     chart
@@ -675,6 +688,11 @@ mod tests {
         assert_ne!(trial_seed(0, 0.1, 3), trial_seed(0, 0.1, 4));
         assert_ne!(trial_seed(0, 0.1, 3), trial_seed(0, 0.15, 3));
         assert_ne!(trial_seed(0, 0.1, 3), trial_seed(1, 0.1, 3));
+    }
+
+    #[test]
+    fn default_rmses_are_the_decimal_values() {
+        assert_eq!(default_rmse(), vec![0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5]);
     }
 
     #[test]
