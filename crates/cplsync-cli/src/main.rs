@@ -357,13 +357,15 @@ fn file_name(path: &Path) -> String {
     path.file_name().map_or_else(|| path.display().to_string(), |s| s.to_string_lossy().into_owned())
 }
 
-/// "f = 52.3569" and the certificate's verdict, for titles.
-fn verdict(certified: Option<(bool, f64)>) -> String {
-    match certified {
+/// A trajectory picture's title: "GRAPH: n = .., m = .., f = .., <verdict>", the verdict from
+/// `(certified, relative suboptimality bound)` or "certificate not checked".
+fn plot_title(graph: &Path, n: usize, m: usize, f: f64, certified: Option<(bool, f64)>) -> String {
+    let verdict = match certified {
         Some((true, bound)) => format!("certified optimal (rel. bound {})", plot::significant(bound, 2)),
         Some((false, bound)) => format!("NOT certified (rel. bound {})", plot::significant(bound, 2)),
         None => "certificate not checked".into(),
-    }
+    };
+    format!("{}: n = {n}, m = {m}, f = {}, {verdict}", file_name(graph), plot::significant(f, 6))
 }
 
 fn run_plot(args: &PlotArgs) -> Result<ExitCode, Error> {
@@ -392,14 +394,7 @@ fn run_plot(args: &PlotArgs) -> Result<ExitCode, Error> {
         let r = cplsync::certify(&graph, &poses, &Options::default())?;
         Some((r.certified, r.relative_suboptimality_bound))
     };
-    let title = format!(
-        "{}: n = {}, m = {}, f = {}, {}",
-        file_name(&args.graph),
-        graph.n(),
-        graph.m(),
-        plot::significant(f, 6),
-        verdict(certified)
-    );
+    let title = plot_title(&args.graph, graph.n(), graph.m(), f, certified);
     let picture = plot::TrajectoryPlot {
         graph: &graph,
         title: title.clone(),
@@ -520,14 +515,8 @@ fn run_solve(args: &SolveArgs) -> Result<ExitCode, Error> {
         write_json(path, &object)?;
     }
     if let Some(path) = &args.plot {
-        let title = format!(
-            "{}: n = {}, m = {}, f = {}, {}",
-            file_name(&args.input),
-            report.n,
-            report.m,
-            plot::significant(report.objective, 6),
-            verdict(Some((report.certified, report.relative_suboptimality_bound)))
-        );
+        let verdict = Some((report.certified, report.relative_suboptimality_bound));
+        let title = plot_title(&args.input, report.n, report.m, report.objective, verdict);
         let picture = plot::TrajectoryPlot {
             graph: &graph,
             title,

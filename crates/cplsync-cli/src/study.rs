@@ -501,6 +501,8 @@ impl Picture for PanelPlot<'_> {
                     .y_desc(y_desc)
                     .label_style(label_style)
                     .axis_desc_style(label_style)
+                    .light_line_style(BLACK.mix(0.04))
+                    .bold_line_style(BLACK.mix(0.15))
                     .draw()
                     .map_err(draw_err)?;
                 for &r in &c.relaxations {
@@ -536,6 +538,8 @@ impl Picture for PanelPlot<'_> {
                     .y_label_formatter(&|v| format!("{v:.0e}"))
                     .label_style(label_style)
                     .axis_desc_style(label_style)
+                    .light_line_style(BLACK.mix(0.04))
+                    .bold_line_style(BLACK.mix(0.15))
                     .draw()
                     .map_err(draw_err)?;
                 let (x0, x1) = (self.x_range().start, self.x_range().end);
@@ -591,6 +595,8 @@ impl Picture for PanelPlot<'_> {
                     .y_desc(y_desc)
                     .label_style(label_style)
                     .axis_desc_style(label_style)
+                    .light_line_style(BLACK.mix(0.04))
+                    .bold_line_style(BLACK.mix(0.15))
                     .draw()
                     .map_err(draw_err)?;
                 for &r in &c.relaxations {
@@ -616,7 +622,13 @@ impl Picture for PanelPlot<'_> {
                         .draw_series(DashedLineSeries::new(relaxed.clone(), 7, 5, col.stroke_width(2)))
                         .map_err(draw_err)?
                         .label(format!("{}: relaxed f SDP", legend_name(r)))
-                        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], col.mix(0.6).stroke_width(1)));
+                        .legend(move |(x, y)| {
+                            // A dashed sample with the triangle marker, as drawn.
+                            EmptyElement::at((x, y))
+                                + PathElement::new(vec![(0, 0), (7, 0)], col.stroke_width(2))
+                                + PathElement::new(vec![(17, 0), (24, 0)], col.stroke_width(2))
+                                + TriangleMarker::new((12, 0), 5, col.stroke_width(1))
+                        });
                     chart
                         .draw_series(relaxed.iter().map(|&p| TriangleMarker::new(p, 6, col.stroke_width(1))))
                         .map_err(draw_err)?;
