@@ -463,6 +463,9 @@ mod tests {
         assert!(svg.starts_with("<svg") && svg.contains("square: n = 4") && svg.contains("x (m)"));
         let png = encode(&plot, ImageFormat::Png).unwrap();
         assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+        // Text reaches the bitmap (from the bundled font): another title, other pixels.
+        let other = TrajectoryPlot { title: "a different title".into(), ..plot };
+        assert_ne!(encode(&other, ImageFormat::Png).unwrap(), png);
     }
 
     #[test]
