@@ -10,9 +10,10 @@
 use std::cell::RefCell;
 
 use crate::linalg::{re_dot, CMat};
-use crate::manifold::Oblique;
+use crate::manifold::{stiefel, Manifold, Oblique, Stiefel};
 use crate::optimizer::{Objective, Point};
 use crate::problem::{Augmented, DataMatrix};
+use crate::real_problem::{RealAugmented, RealDataMatrix};
 use crate::verify::apply_s;
 
 /// $F(Y) = \operatorname{tr}(\tilde Q YY^H)$ at a fixed rank.
@@ -61,6 +62,62 @@ impl Objective for PgoCost<'_> {
     /// $P^{-1} \approx 2(\tilde Q + \delta I)$, whose typical diagonal is twice the mean data scale.
     fn radius_scale(&self) -> f64 {
         (2.0 * self.q.mean_scale()).sqrt().max(f64::MIN_POSITIVE)
+    }
+
+    fn precondition(&self, at: &Point, v: &CMat, out: &mut CMat) {
+        out.copy_from(v);
+        self.preconditioner.borrow_mut().solve(out);
+        out.scale(0.5);
+        self.manifold.project(&at.y, out);
+    }
+}
+
+/// The cost of SE-Sync's rank-$r$ problem, $F(Y) = \operatorname{tr}(QY^TY)$ on
+/// $\mathrm{St}(2, r)^n$ ($Q$ the real data matrix of [`RealDataMatrix`]), with (Rosen et al.,
+/// Eq. 39-41)
+/// $$\operatorname{grad}F(Y) = 2(QY - Y\Lambda),\qquad
+///   \operatorname{Hess}F(Y)[\dot Y] = \operatorname{proj}_Y\big(2(Q\dot Y - \dot Y\Lambda)\big),\qquad
+///   \Lambda_i = \operatorname{sym}(Y_i^T(QY)_i),$$
+/// $Y\Lambda$ acting block by block. The preconditioner is
+/// $\tfrac12\operatorname{proj}_Y(Q + \delta I)^{-1}$ through the real augmented matrix.
+pub struct StiefelCost<'a> {
+    q: &'a RealDataMatrix<'a>,
+    manifold: Stiefel,
+    preconditioner: &'a RefCell<RealAugmented>,
+}
+
+impl<'a> StiefelCost<'a> {
+    /// The cost on $\mathrm{St}(2, r)^n$; `preconditioner` must hold a factorization of
+    /// $Q + \delta I$.
+    pub fn new(q: &'a RealDataMatrix<'a>, r: usize, preconditioner: &'a RefCell<RealAugmented>) -> Self {
+        StiefelCost { q, manifold: Stiefel::new(q.n(), r), preconditioner }
+    }
+
+    /// The manifold.
+    pub fn manifold(&self) -> &Stiefel {
+        &self.manifold
+    }
+}
+
+impl Objective for StiefelCost<'_> {
+    fn evaluate(&self, y: CMat) -> Point {
+        let mut qy = CMat::zeros(y.nrows(), y.ncols());
+        let cost = self.q.evaluate(&y, &mut qy);
+        let lambda = stiefel::sym_blocks(&y, &qy);
+        stiefel::sub_block_diag_mul(&mut qy, &lambda, &y);
+        qy.scale(2.0);
+        Point { y, cost, grad: qy, lambda }
+    }
+
+    fn hessian(&self, at: &Point, v: &CMat, out: &mut CMat) {
+        self.q.apply(v, out);
+        stiefel::sub_block_diag_mul(out, &at.lambda, v);
+        out.scale(2.0);
+        self.manifold.project(&at.y, out);
+    }
+
+    fn radius_scale(&self) -> f64 {
+        (2.0 * self.q.complex().mean_scale()).sqrt().max(f64::MIN_POSITIVE)
     }
 
     fn precondition(&self, at: &Point, v: &CMat, out: &mut CMat) {

@@ -10,6 +10,12 @@
 //! ($\mathrm{OB}(r,n)$) + [`cost`] → [`optimizer`] (Riemannian trust regions) → [`staircase`]
 //! (Algorithm 1) → [`verify`] (Lemmas 1-3) → [`rounding`] (Algorithm 2, Eq. 12) → [`solver`]
 //! (Algorithm 3, options, report).
+//!
+//! The same planar problem can also be solved through SE-Sync's real relaxation
+//! ([`Relaxation::Matrix`]): [`real_problem`] (the $2n\times 2n$ real data matrix) and
+//! $\mathrm{St}(2, r)^n$ ([`manifold::stiefel`]) plug into the same optimizer, staircase and
+//! verification through the traits [`manifold::Manifold`], [`relaxation::Sdp`] and
+//! [`verify::ShiftedSchur`].
 
 pub mod certify;
 pub mod cost;
@@ -22,6 +28,8 @@ pub mod manifold;
 pub mod optimizer;
 pub mod ordering;
 pub mod problem;
+pub mod real_problem;
+pub mod relaxation;
 pub mod rounding;
 pub mod simulate;
 pub mod solver;

@@ -1,5 +1,6 @@
 //! The Riemannian trust-region method (Absil, Baker, Gallivan 2007) with a truncated,
-//! preconditioned conjugate-gradient inner solver (Steihaug-Toint), on $\mathrm{OB}(r, n)$.
+//! preconditioned conjugate-gradient inner solver (Steihaug-Toint), on any [`Manifold`]
+//! ($\mathrm{OB}(r, n)$ for the complex relaxation, $\mathrm{St}(2, r)^n$ for the real one).
 //!
 //! At iterate $Y$ with gradient $g$ and Hessian $H$, the model
 //! $m(\eta) = F(Y) + \langle g, \eta\rangle + \tfrac12\langle\eta, H\eta\rangle$ is minimized
@@ -9,23 +10,24 @@
 use std::time::Instant;
 
 use crate::linalg::CMat;
-use crate::manifold::Oblique;
+use crate::manifold::Manifold;
 
 /// A point with everything the optimizer needs: cost, Riemannian gradient, and the Lagrange
 /// multipliers $\Lambda = \Re\operatorname{ddiag}(\tilde Q Y Y^H)$ on which the Hessian depends.
 #[derive(Clone, Debug)]
 pub struct Point {
-    /// The iterate $Y \in \mathrm{OB}(r, n)$.
+    /// The iterate $Y$ on the manifold.
     pub y: CMat,
     /// $F(Y)$.
     pub cost: f64,
     /// $\operatorname{grad} F(Y)$.
     pub grad: CMat,
-    /// Diagonal of $\Lambda(Y)$.
+    /// The multipliers $\Lambda(Y)$ in the cost's layout: the diagonal for $\mathrm{OB}(r, n)$,
+    /// three reals per symmetric $2\times 2$ block for $\mathrm{St}(2, r)^n$.
     pub lambda: Vec<f64>,
 }
 
-/// A smooth cost on $\mathrm{OB}(r, n)$ as the trust-region method sees it.
+/// A smooth cost on a [`Manifold`] as the trust-region method sees it.
 pub trait Objective {
     /// Evaluates cost, gradient and multipliers at `y` (on the manifold).
     fn evaluate(&self, y: CMat) -> Point;
@@ -155,13 +157,13 @@ struct TcgResult {
 /// Truncated preconditioned conjugate gradients for the trust-region subproblem.
 fn truncated_cg(
     f: &dyn Objective,
-    manifold: &Oblique,
+    manifold: &dyn Manifold,
     at: &Point,
     radius: f64,
     opts: &TrustRegionOptions,
     grad_ref: f64,
 ) -> TcgResult {
-    let (n, r) = (manifold.n, manifold.r);
+    let (n, r) = (at.y.nrows(), at.y.ncols());
     let mut eta = CMat::zeros(n, r);
     let mut h_eta = CMat::zeros(n, r);
     let mut residual = at.grad.clone();
@@ -222,13 +224,13 @@ fn truncated_cg(
 /// Minimizes `f` on `manifold` from `start` with the Riemannian trust-region method.
 pub fn trust_region(
     f: &dyn Objective,
-    manifold: &Oblique,
+    manifold: &dyn Manifold,
     start: Point,
     opts: &TrustRegionOptions,
 ) -> TrustRegionResult {
     let clock = Instant::now();
     let mut x = start;
-    let unit = f.radius_scale() * (manifold.n as f64).sqrt();
+    let unit = f.radius_scale() * (manifold.n() as f64).sqrt();
     let mut radius = opts.initial_radius.unwrap_or(unit);
     let max_radius = 16.0 * unit;
     let mut trace = Vec::new();

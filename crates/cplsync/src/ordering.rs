@@ -34,7 +34,8 @@ pub struct Permutation {
 }
 
 impl Permutation {
-    fn from_fwd(fwd: Vec<usize>) -> Self {
+    /// From the new-to-old map.
+    pub(crate) fn from_fwd(fwd: Vec<usize>) -> Self {
         let mut inv = vec![0; fwd.len()];
         for (new, &old) in fwd.iter().enumerate() {
             inv[old] = new;

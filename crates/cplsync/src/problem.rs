@@ -196,6 +196,31 @@ impl DataMatrix {
         b.row_mut(n - 1).fill(ZERO);
     }
 
+    /// $B \leftarrow L_\circ^{-1}\Re(B_\circ)$ in place (imaginary parts dropped, last row zero): the
+    /// elimination of the real translations of the real relaxation.
+    pub(crate) fn solve_laplacian_real(&self, b: &mut CMat) {
+        let n = self.n;
+        let r = b.ncols();
+        let mut real = faer::Mat::<f64>::from_fn(n - 1, r, |i, k| b.get(i, k).re);
+        self.laplacian.borrow_mut().solve_in_place(real.as_mut());
+        for i in 0..n - 1 {
+            for (k, z) in b.row_mut(i).iter_mut().enumerate() {
+                *z = c64::new(real[(i, k)], 0.0);
+            }
+        }
+        b.row_mut(n - 1).fill(ZERO);
+    }
+
+    /// The coupling's adjoint $\tilde V^H$.
+    pub(crate) fn coupling_adjoint(&self) -> &Csr {
+        &self.vh
+    }
+
+    /// The fill-reducing orderings chosen for this graph.
+    pub(crate) fn orderings(&self) -> &Orderings {
+        &self.orderings
+    }
+
     /// $\mathrm{out} \leftarrow \tilde Q X$ (Eq. 13): $M X - \tilde V^H L_\circ^{-1} \tilde V X$.
     pub fn apply(&self, x: &CMat, out: &mut CMat) {
         let r = x.ncols();
@@ -224,6 +249,20 @@ impl DataMatrix {
     ///   - \sum_{e=(j,i)}\kappa_e a_e$ with $a_e = y_i\tilde x_{ij} - y_j$, $b_e = p_j - p_i - \tilde\rho_{ij}y_i$.
     /// An error $\delta P$ in the solve changes $F$ only at second order.
     pub fn evaluate(&self, y: &CMat, qy: &mut CMat) -> f64 {
+        self.evaluate_residuals::<false>(y, qy)
+    }
+
+    /// The same edge-residual evaluation for the real relaxation
+    /// ([`crate::real_problem::RealDataMatrix::evaluate`]): weights $\kappa_e/2$ and real
+    /// translations $P = -L_\circ^{-1}\Re(\tilde V Y)$, $b_e = \Re(p_j - p_i - \tilde\rho_{ij}y_i)$.
+    pub(crate) fn evaluate_real(&self, y: &CMat, qy: &mut CMat) -> f64 {
+        self.evaluate_residuals::<true>(y, qy)
+    }
+
+    /// The edge-residual sum of [`Self::evaluate`] (`REAL = false`) or of the real relaxation
+    /// (`REAL = true`, see [`Self::evaluate_real`]).
+    #[inline(always)]
+    fn evaluate_residuals<const REAL: bool>(&self, y: &CMat, qy: &mut CMat) -> f64 {
         let r = y.ncols();
         let mut p = {
             let mut s = self.scratch.borrow_mut();
@@ -233,7 +272,11 @@ impl DataMatrix {
             std::mem::replace(&mut s.vx, CMat::zeros(0, 0))
         };
         self.v.mul_into(y, &mut p);
-        self.solve_laplacian(&mut p); // p = -P
+        if REAL {
+            self.solve_laplacian_real(&mut p); // p = -P, real
+        } else {
+            self.solve_laplacian(&mut p); // p = -P
+        }
         qy.fill_zero();
         let mut cost = 0.0;
         let mut a = vec![ZERO; r];
@@ -241,12 +284,17 @@ impl DataMatrix {
         for e in &self.edges {
             let (yi, yj) = (y.row(e.i), y.row(e.j));
             let (pi, pj) = (p.row(e.i), p.row(e.j));
+            // The real relaxation's rotational weight is kappa/2 (module real_problem).
+            let kappa = if REAL { 0.5 * e.kappa } else { e.kappa };
             for k in 0..r {
                 a[k] = yi[k] * e.x - yj[k];
                 // b = P_j - P_i - t y_i with P = -p
                 b[k] = pi[k] - pj[k] - e.t * yi[k];
+                if REAL {
+                    b[k].im = 0.0;
+                }
             }
-            let (xc, tc) = (e.x.conj() * e.kappa, e.t.conj() * e.tau);
+            let (xc, tc) = (e.x.conj() * kappa, e.t.conj() * e.tau);
             let mut ca = 0.0;
             let mut cb = 0.0;
             {
@@ -259,9 +307,9 @@ impl DataMatrix {
             }
             let gj = qy.row_mut(e.j);
             for k in 0..r {
-                gj[k] -= a[k] * e.kappa;
+                gj[k] -= a[k] * kappa;
             }
-            cost += e.kappa * ca + e.tau * cb;
+            cost += kappa * ca + e.tau * cb;
         }
         self.scratch.borrow_mut().vx = p;
         cost

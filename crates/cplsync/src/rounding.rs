@@ -32,6 +32,49 @@ pub fn round_rotations(y: &CMat) -> Vec<c64> {
         .collect()
 }
 
+/// SE-Sync's rounding (Rosen et al., Algorithm 2) of a factor $Y \in \mathrm{St}(2, r)^n$ in the
+/// storage of [`crate::manifold::stiefel`]: project onto the top-2 left singular subspace of
+/// $Y = [Y_1\cdots Y_n] \in \mathbb{R}^{r\times 2n}$ ($U_2$, top eigenvectors of
+/// $YY^T = \sum_i Y_iY_i^T = \Re(Y^HY)$), giving $M_i = U_2^TY_i \in \mathbb{R}^{2\times 2}$;
+/// if most $M_i$ have $\det M_i < 0$, reflect them all ($M_i \leftarrow \operatorname{diag}(1, -1)M_i$);
+/// then take each nearest rotation, $x_i \propto (m_{11} + m_{22}) + \mathrm i(m_{21} - m_{12})$.
+pub fn round_stiefel(y: &CMat) -> Vec<c64> {
+    let r = y.ncols();
+    let g = y.gram();
+    let gm = faer::Mat::<f64>::from_fn(r, r, |a, b| g[a * r + b].re);
+    let (u1, u2): (Vec<f64>, Vec<f64>) = match gm.self_adjoint_eigen(faer::Side::Lower) {
+        Ok(evd) if r >= 2 => (0..r).map(|a| (evd.U()[(a, r - 1)], evd.U()[(a, r - 2)])).unzip(),
+        _ => ((0..r).map(|a| f64::from(a == 0)).collect(), (0..r).map(|a| f64::from(a == 1)).collect()),
+    };
+    // M_i = [[u1.a, u1.b], [u2.a, u2.b]] with a = Re y_i, b = -Im y_i.
+    let blocks: Vec<[f64; 4]> = (0..y.nrows())
+        .map(|i| {
+            let mut m = [0.0; 4];
+            for ((z, p), q) in y.row(i).iter().zip(&u1).zip(&u2) {
+                m[0] += p * z.re;
+                m[1] -= p * z.im;
+                m[2] += q * z.re;
+                m[3] -= q * z.im;
+            }
+            m
+        })
+        .collect();
+    let negative = blocks.iter().filter(|m| m[0] * m[3] - m[1] * m[2] < 0.0).count();
+    let flip = if 2 * negative > blocks.len() { -1.0 } else { 1.0 };
+    blocks
+        .iter()
+        .map(|m| {
+            let z = c64::new(m[0] + flip * m[3], flip * m[2] - m[1]);
+            let a = z.norm();
+            if a > 0.0 && a.is_finite() {
+                z / a
+            } else {
+                c64::new(1.0, 0.0)
+            }
+        })
+        .collect()
+}
+
 /// The MLE objective of REFERENCE.tsv evaluated edge by edge:
 /// $f = \sum_e \kappa_e|x_i\tilde x_{ij} - x_j|^2 + \tau_e|\rho_j - \rho_i - x_i\tilde\rho_{ij}|^2$.
 pub fn objective(graph: &PoseGraph, rho: &[c64], x: &[c64]) -> f64 {

@@ -7,13 +7,14 @@ use std::time::Instant;
 use crate::error::{Error, Result};
 use crate::graph::{Pose, PoseGraph};
 use crate::init::chordal_rotations;
-use crate::cost::PgoCost;
 use crate::linalg::CMat;
-use crate::optimizer::{trust_region, Objective, TrustRegionOptions};
+use crate::optimizer::{trust_region, TrustRegionOptions};
 use crate::ordering::OrderingChoice;
 use crate::problem::{Augmented, DataMatrix};
+use crate::real_problem::{RealAugmented, RealDataMatrix};
+use crate::relaxation::{ComplexSdp, RealSdp, Sdp};
 use crate::rounding;
-use crate::staircase::{staircase, Level, StaircaseOptions};
+use crate::staircase::{Level, StaircaseOptions};
 
 /// Which convex relaxation of planar PGO is solved.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -242,26 +243,54 @@ pub fn solve(graph: &PoseGraph, options: &Options) -> Result<Solution> {
 }
 
 fn solve_here(graph: &PoseGraph, options: &Options) -> Result<Solution> {
-    if options.relaxation == Relaxation::Matrix {
-        return Err(Error::InvalidOptions("the matrix relaxation is not built yet".into()));
-    }
     let clock = Instant::now();
     let mut timings = Timings::default();
 
     let t = Instant::now();
     let q = DataMatrix::with_ordering(graph, options.ordering)?;
     let n = q.n();
-    let mut preconditioner = Augmented::new(graph, &q)?;
     let delta = options.preconditioner_shift * q.mean_scale();
-    preconditioner
-        .factor(&vec![delta; n])
-        .map_err(|_| Error::Numerical("Q + delta I is not positive definite".into()))?;
-    let mut verifier = preconditioner.sibling();
-    let preconditioner = RefCell::new(preconditioner);
-    timings.build = t.elapsed().as_secs_f64();
+    match options.relaxation {
+        Relaxation::Complex => {
+            let mut preconditioner = Augmented::new(graph, &q)?;
+            preconditioner
+                .factor(&vec![delta; n])
+                .map_err(|_| Error::Numerical("Q + delta I is not positive definite".into()))?;
+            let mut verifier = preconditioner.sibling();
+            let preconditioner = RefCell::new(preconditioner);
+            timings.build = t.elapsed().as_secs_f64();
+            let mut sdp = ComplexSdp { q: &q, preconditioner: &preconditioner, verifier: &mut verifier };
+            solve_relaxation(graph, &mut sdp, options, timings, clock)
+        }
+        Relaxation::Matrix => {
+            let real = RealDataMatrix::new(graph, &q);
+            let mut preconditioner = RealAugmented::new(graph, &q)?;
+            preconditioner
+                .factor(&[], delta)
+                .map_err(|_| Error::Numerical("Q + delta I (real relaxation) is not positive definite".into()))?;
+            let mut verifier = preconditioner.sibling();
+            let preconditioner = RefCell::new(preconditioner);
+            timings.build = t.elapsed().as_secs_f64();
+            let mut sdp = RealSdp { q: &real, preconditioner: &preconditioner, verifier: &mut verifier };
+            solve_relaxation(graph, &mut sdp, options, timings, clock)
+        }
+    }
+}
 
+/// Algorithm 3 after the data are built: chordal initialization, staircase, rounding (with a
+/// local refinement at the smallest rank when the relaxation is not tight), translations, and
+/// the certificate, for either relaxation.
+fn solve_relaxation(
+    graph: &PoseGraph,
+    sdp: &mut dyn Sdp,
+    options: &Options,
+    mut timings: Timings,
+    clock: Instant,
+) -> Result<Solution> {
+    let q = sdp.data();
+    let n = q.n();
     let t = Instant::now();
-    let x0 = chordal_rotations(graph, &q)?;
+    let x0 = chordal_rotations(graph, q)?;
     timings.init = t.elapsed().as_secs_f64();
 
     let opts = StaircaseOptions {
@@ -276,41 +305,46 @@ fn solve_here(graph: &PoseGraph, options: &Options) -> Result<Solution> {
             ..Default::default()
         },
     };
-    let result = staircase(&q, &x0, &preconditioner, &mut verifier, &opts)?;
+    let result = crate::staircase::run(sdp, &x0, &opts)?;
     timings.optimize = result.optimize_seconds;
     timings.verify = result.verify_seconds;
 
     let t = Instant::now();
+    let q = sdp.data();
     let ver = &result.verification;
     let f_sdp = result.point.cost;
-    let mut x = rounding::round_rotations(&result.point.y);
+    let mut x = sdp.round(&result.point.y);
     let mut polished = false;
-    let rounded_cost = x_cost(&q, &x);
-    if result.point.y.ncols() > 1 {
+    let rounded_cost = x_cost(q, &x);
+    let base = sdp.min_rank();
+    if result.point.y.ncols() > base {
         // When the relaxation is not tight, the rounded point is not even a local optimum of
-        // (QP): refine it at rank 1 (the bounds below stay valid; only the upper bound improves).
+        // (QP): refine it at the smallest rank, where the feasible points are exactly the
+        // rotations (the bounds below stay valid; only the upper bound improves).
         if rounded_cost - f_sdp > options.gap_tolerance * rounded_cost.abs() {
-            let cost = PgoCost::new(&q, 1, &preconditioner);
-            let start = cost.evaluate(CMat::from_column(x.clone()));
+            let cost = sdp.cost(base);
+            let manifold = sdp.manifold(base);
+            let start = cost.evaluate(sdp.embed(&x, base));
             let tr = TrustRegionOptions {
-                gradient_tolerance: crate::staircase::gradient_tolerance(&q, start.cost, &opts),
+                gradient_tolerance: crate::staircase::gradient_tolerance(q, start.cost, &opts),
                 ..opts.trust_region.clone()
             };
-            let refined = trust_region(&cost, cost.manifold(), start, &tr);
+            let refined = trust_region(cost.as_ref(), manifold.as_ref(), start, &tr);
             if refined.point.cost < rounded_cost {
-                x = rounding::round_rotations(&refined.point.y);
+                x = sdp.round(&refined.point.y);
                 polished = true;
             }
         }
     }
-    let (rho, x) = rounding::poses(graph, &q, &x);
+    let (rho, x) = rounding::poses(graph, q, &x);
     let objective = rounding::objective(graph, &rho, &x);
     let poses = rounding::to_poses(&rho, &x);
     timings.round = t.elapsed().as_secs_f64();
-    let dual_bound = f_sdp + n as f64 * ver.lambda_min_lower_bound.min(0.0);
+    // tr(Lambda) = F(Y) = f_sdp, and tr X = sdp.trace() for every feasible X (module relaxation).
+    let dual_bound = f_sdp + sdp.trace() * ver.lambda_min_lower_bound.min(0.0);
     let suboptimality_bound = (objective - dual_bound).max(0.0);
-    let tight = objective - f_sdp <= options.gap_tolerance * objective.abs() + n as f64 * ver.eta;
-    let certified = ver.psd && tight && meaningful(suboptimality_bound, objective, n, &q, options);
+    let tight = objective - f_sdp <= options.gap_tolerance * objective.abs() + sdp.trace() * ver.eta;
+    let certified = ver.psd && tight && meaningful(suboptimality_bound, objective, n, q, options);
     timings.total = clock.elapsed().as_secs_f64();
     let report = Report {
         n,
@@ -333,7 +367,7 @@ fn solve_here(graph: &PoseGraph, options: &Options) -> Result<Solution> {
         verify_factorizations: result.levels.len() + ver.factorizations - 1,
         lanczos_iterations: ver.lanczos_iterations,
         polished,
-        factor_nnz: verifier.factor_nnz(),
+        factor_nnz: sdp.factor_nnz(),
         timings,
         levels: result.levels,
     };

@@ -3,18 +3,18 @@
 //! eigenvector $v$ of $\lambda_{\min}(S) < 0$ into rank $r + 1$: from $[Y, 0]$, the direction
 //! $[0, v]$ is tangent with curvature $2\lambda_{\min} < 0$, so $R_{[Y,0]}(\alpha[0, v])$ decreases
 //! the cost for small $\alpha$ (backtracking from $\alpha = \sqrt n$).
+//!
+//! Written once for both relaxations through [`Sdp`] ([`run`]); [`staircase`] is the complex one.
 
 use std::cell::RefCell;
 use std::time::Instant;
 
-use crate::cost::PgoCost;
 use crate::error::Result;
 use crate::linalg::{c64, CMat};
-use crate::manifold::Oblique;
-use crate::optimizer::{trust_region, IterationRecord, Objective, Point, StopReason, TrustRegionOptions};
+use crate::optimizer::{trust_region, IterationRecord, Point, StopReason, TrustRegionOptions};
 use crate::problem::{Augmented, DataMatrix};
-use crate::rounding::round_rotations;
-use crate::verify::{verify, Verification, VerifyOptions};
+use crate::relaxation::{ComplexSdp, Sdp};
+use crate::verify::{Verification, VerifyOptions};
 
 /// Tolerances of the staircase, all relative to the problem's scale.
 #[derive(Clone, Debug)]
@@ -77,8 +77,8 @@ pub struct StaircaseResult {
     pub verify_seconds: f64,
 }
 
-/// Runs Algorithm 1 from rotations `x0`. `preconditioner` holds $K(\delta\mathbf 1)$ factored;
-/// `verifier` is a sibling used for the shifted factorizations.
+/// Runs Algorithm 1 for the complex relaxation from rotations `x0`. `preconditioner` holds
+/// $K(\delta\mathbf 1)$ factored; `verifier` is a sibling used for the shifted factorizations.
 pub fn staircase(
     q: &DataMatrix,
     x0: &[c64],
@@ -86,28 +86,31 @@ pub fn staircase(
     verifier: &mut Augmented,
     opts: &StaircaseOptions,
 ) -> Result<StaircaseResult> {
-    let n = q.n();
-    let mut r = opts.initial_rank.max(1);
-    let mut y = CMat::from_column(x0.to_vec()).pad_columns(r - 1);
+    run(&mut ComplexSdp { q, preconditioner, verifier }, x0, opts)
+}
+
+/// Runs Algorithm 1 for any relaxation from rotations `x0` (embedded at the first rank, at least
+/// [`Sdp::min_rank`]).
+pub fn run(sdp: &mut dyn Sdp, x0: &[c64], opts: &StaircaseOptions) -> Result<StaircaseResult> {
+    let mut r = opts.initial_rank.max(sdp.min_rank());
+    let mut y = sdp.embed(x0, r);
     let mut levels = Vec::new();
     let (mut t_opt, mut t_ver) = (0.0, 0.0);
     loop {
-        let cost = PgoCost::new(q, r, preconditioner);
-        let start = cost.evaluate(y);
-        let t0 = Instant::now();
-        let mut tr_opts = opts.trust_region.clone();
-        tr_opts.gradient_tolerance = gradient_tolerance(q, start.cost, opts);
-        let result = trust_region(&cost, cost.manifold(), start, &tr_opts);
-        let optimize_seconds = t0.elapsed().as_secs_f64();
+        let (result, gradient_tol, optimize_seconds) = {
+            let cost = sdp.cost(r);
+            let manifold = sdp.manifold(r);
+            let start = cost.evaluate(y);
+            let t0 = Instant::now();
+            let mut tr_opts = opts.trust_region.clone();
+            tr_opts.gradient_tolerance = gradient_tolerance(sdp.data(), start.cost, opts);
+            let result = trust_region(cost.as_ref(), manifold.as_ref(), start, &tr_opts);
+            (result, tr_opts.gradient_tolerance, t0.elapsed().as_secs_f64())
+        };
         let point = result.point;
         let t1 = Instant::now();
-        let mut seed = round_rotations(&point.y);
-        let s = (n as f64).sqrt();
-        for z in &mut seed {
-            *z /= s;
-        }
-        let ver_opts = VerifyOptions::for_cost(q, point.cost, opts.eta_relative, opts.eta_floor);
-        let ver = verify(q, verifier, &point.lambda, &seed, &ver_opts)?;
+        let ver_opts = VerifyOptions::for_cost(sdp.data(), point.cost, opts.eta_relative, opts.eta_floor);
+        let ver = sdp.verify(&point, &ver_opts)?;
         let verify_seconds = t1.elapsed().as_secs_f64();
         t_opt += optimize_seconds;
         t_ver += verify_seconds;
@@ -115,7 +118,7 @@ pub fn staircase(
             rank: r,
             cost: point.cost,
             gradient_norm: point.grad.norm(),
-            gradient_tolerance: tr_opts.gradient_tolerance,
+            gradient_tolerance: gradient_tol,
             iterations: result.iterations,
             inner_iterations: result.inner_iterations,
             stop: result.stop,
@@ -129,7 +132,7 @@ pub fn staircase(
             return Ok(StaircaseResult { point, verification: ver, levels, optimize_seconds: t_opt, verify_seconds: t_ver });
         }
         let t2 = Instant::now();
-        let next = escape_saddle(q, preconditioner, &point, &ver, r, opts);
+        let next = escape_saddle(sdp, &point, &ver, r, opts);
         t_opt += t2.elapsed().as_secs_f64();
         match next {
             Some(y_next) => {
@@ -154,24 +157,20 @@ pub fn eta(q: &DataMatrix, f: f64, opts: &StaircaseOptions) -> f64 {
     VerifyOptions::for_cost(q, f, opts.eta_relative, opts.eta_floor).eta
 }
 
-/// Moves from the saddle `at` of rank `r` to a point of rank `r + 1` with lower cost.
-fn escape_saddle(
-    q: &DataMatrix,
-    preconditioner: &RefCell<Augmented>,
-    at: &Point,
-    ver: &Verification,
-    r: usize,
-    opts: &StaircaseOptions,
-) -> Option<CMat> {
-    let n = q.n();
-    let manifold = Oblique::new(n, r + 1);
-    let cost = PgoCost::new(q, r + 1, preconditioner);
+/// Moves from the saddle `at` of rank `r` to a point of rank `r + 1` with lower cost, along
+/// $[0, v]$ ($v$ the eigenvector of $\lambda_{\min}(S)$ in the layout of a column of $Y$): tangent
+/// at $[Y, 0]$ on both manifolds (for $\mathrm{St}(2, r+1)^n$, $\operatorname{sym}([Y_i; 0]^T[0; v_i^T]) = 0$),
+/// with curvature $\langle [0,v], \operatorname{Hess}F[0,v]\rangle = 2v^TSv = 2\lambda_{\min} < 0$.
+fn escape_saddle(sdp: &dyn Sdp, at: &Point, ver: &Verification, r: usize, opts: &StaircaseOptions) -> Option<CMat> {
+    let n = sdp.data().n();
+    let manifold = sdp.manifold(r + 1);
+    let cost = sdp.cost(r + 1);
     let lifted = manifold.lift(&at.y, 1);
     let mut direction = CMat::zeros(n, r + 1);
     for (i, v) in ver.eigenvector.iter().enumerate() {
         direction.row_mut(i)[r] = *v;
     }
-    let tol = gradient_tolerance(q, at.cost, opts);
+    let tol = gradient_tolerance(sdp.data(), at.cost, opts);
     let mut alpha = (n as f64).sqrt();
     for _ in 0..60 {
         let mut step = direction.clone();

@@ -18,10 +18,19 @@
 //! converges in a few steps to the eigenvalue of $S$ nearest $-\sigma$, which is $\lambda_{\min}$.
 //! The reported value is the Rayleigh quotient of the Ritz vector, with its residual
 //! $\|Sv - \lambda v\|$.
+//!
+//! # Both relaxations
+//! The procedure only needs "factor $S + \sigma I$", "solve with it" and "apply $S$": the
+//! [`ShiftedSchur`] trait. [`ComplexSchur`] implements it for the complex $S$ (Hermitian,
+//! $n\times n$); [`RealSchur`] for the real $S = Q - \operatorname{blkdiag}(\Lambda)$ of SE-Sync's
+//! relaxation ($2n\times 2n$, through [`crate::real_problem::RealAugmented`]), on whose
+//! complexification $\mathbb{C}^{2n}$ the same Hermitian Lanczos iteration runs unchanged.
 
 use crate::error::{Error, Result};
-use crate::linalg::{c64, CMat};
+use crate::linalg::{c64, CMat, NotPositiveDefinite};
+use crate::manifold::stiefel;
 use crate::problem::{Augmented, DataMatrix};
+use crate::real_problem::{pack, unpack, RealAugmented, RealDataMatrix};
 
 /// Outcome of verifying one iterate.
 #[derive(Clone, Debug)]
@@ -37,7 +46,8 @@ pub struct Verification {
     pub lambda_min_lower_bound: f64,
     /// Residual $\|S v - \lambda v\|$ of the eigenpair (unit $v$).
     pub residual: f64,
-    /// The (unit) eigenvector of $\lambda_{\min}$.
+    /// The (unit) eigenvector of $\lambda_{\min}$, in the layout of one column of $Y$ (for the
+    /// real relaxation: $v \in \mathbb{R}^{2n}$ packed by [`crate::real_problem::pack`]).
     pub eigenvector: Vec<c64>,
     /// Numeric factorizations performed.
     pub factorizations: usize,
@@ -101,6 +111,117 @@ fn shifts(lambda: &[f64], sigma: f64) -> Vec<f64> {
     lambda.iter().map(|l| sigma - l).collect()
 }
 
+/// $S = Q - \Lambda$ as verification needs it: shifted factorizations, solves and products on
+/// vectors of $\mathbb{C}^{\text{len}}$ with the Hermitian inner product.
+pub trait ShiftedSchur {
+    /// Length of the vectors.
+    fn len(&self) -> usize;
+    /// Scale of the data (largest diagonal entry), for the round-off floor of shifts.
+    fn scale(&self) -> f64;
+    /// Factors $S + \sigma I$ for the multipliers `lambda`; `Err` if not positive definite.
+    fn factor(&mut self, lambda: &[f64], sigma: f64) -> std::result::Result<(), NotPositiveDefinite>;
+    /// $\max(0, \lambda_{\max}(\Lambda))$: for $\sigma \ge$ this $+\,\eta$,
+    /// $S + \sigma I \succeq Q + \eta I \succ 0$.
+    fn multiplier_max(&self, lambda: &[f64]) -> f64;
+    /// $(S + \sigma I)^{-1}v$ with the last successful factorization.
+    fn solve(&mut self, v: &[c64]) -> Vec<c64>;
+    /// $Sv$.
+    fn apply_s(&self, lambda: &[f64], v: &[c64]) -> Vec<c64>;
+    /// The eigenvector in the layout of a column of $Y$ (identity by default).
+    fn to_column(&self, v: Vec<c64>) -> Vec<c64> {
+        v
+    }
+}
+
+/// The complex $S = \tilde Q - \operatorname{diag}(\Lambda)$ through [`Augmented`].
+pub struct ComplexSchur<'a> {
+    /// The data matrix.
+    pub q: &'a DataMatrix,
+    /// The augmented matrix, refactored at every shift.
+    pub aug: &'a mut Augmented,
+}
+
+impl ShiftedSchur for ComplexSchur<'_> {
+    fn len(&self) -> usize {
+        self.q.n()
+    }
+    fn scale(&self) -> f64 {
+        self.q.scale()
+    }
+    fn factor(&mut self, lambda: &[f64], sigma: f64) -> std::result::Result<(), NotPositiveDefinite> {
+        self.aug.factor(&shifts(lambda, sigma))
+    }
+    fn multiplier_max(&self, lambda: &[f64]) -> f64 {
+        lambda.iter().cloned().fold(0.0, f64::max)
+    }
+    fn solve(&mut self, v: &[c64]) -> Vec<c64> {
+        let mut w = CMat::from_column(v.to_vec());
+        self.aug.solve(&mut w);
+        w.as_slice().to_vec()
+    }
+    fn apply_s(&self, lambda: &[f64], v: &[c64]) -> Vec<c64> {
+        let vm = CMat::from_column(v.to_vec());
+        let mut sv = CMat::zeros(v.len(), 1);
+        apply_s(self.q, lambda, &vm, &mut sv);
+        sv.as_slice().to_vec()
+    }
+}
+
+
+/// The real $S = Q - \operatorname{blkdiag}(\Lambda_i) \in \mathbb{S}^{2n}$ of SE-Sync's relaxation
+/// (`lambda`: three reals per block), acting on $\mathbb{C}^{2n}$ by real and imaginary parts.
+pub struct RealSchur<'a> {
+    /// The real data matrix.
+    pub q: &'a RealDataMatrix<'a>,
+    /// The real augmented matrix, refactored at every shift.
+    pub aug: &'a mut RealAugmented,
+}
+
+impl ShiftedSchur for RealSchur<'_> {
+    fn len(&self) -> usize {
+        2 * self.q.n()
+    }
+    fn scale(&self) -> f64 {
+        self.q.complex().scale()
+    }
+    fn factor(&mut self, lambda: &[f64], sigma: f64) -> std::result::Result<(), NotPositiveDefinite> {
+        self.aug.factor(lambda, sigma)
+    }
+    fn multiplier_max(&self, lambda: &[f64]) -> f64 {
+        lambda.chunks_exact(3).map(stiefel::block_lambda_max).fold(0.0, f64::max)
+    }
+    fn solve(&mut self, v: &[c64]) -> Vec<c64> {
+        self.aug.solve_complexified(v)
+    }
+    fn apply_s(&self, lambda: &[f64], v: &[c64]) -> Vec<c64> {
+        let n = self.q.n();
+        // Columns: Re v and Im v, each packed into C^n.
+        let re: Vec<f64> = v.iter().map(|z| z.re).collect();
+        let im: Vec<f64> = v.iter().map(|z| z.im).collect();
+        let (pr, pi) = (pack(&re), pack(&im));
+        let x = CMat::from_rows(n, 2, pr.iter().zip(&pi).flat_map(|(a, b)| [*a, *b]).collect());
+        let mut out = CMat::zeros(n, 2);
+        self.q.apply(&x, &mut out);
+        stiefel::sub_block_diag_mul(&mut out, lambda, &x);
+        let (sr, si) = (unpack(&out.column(0)), unpack(&out.column(1)));
+        sr.iter().zip(&si).map(|(a, b)| c64::new(*a, *b)).collect()
+    }
+    /// An eigenvector $v \in \mathbb{C}^{2n}$ of the real $S$ is $e^{\mathrm i\phi}u$ with $u$ real
+    /// (or, for a multiple eigenvalue, has real and imaginary parts in the eigenspace): the real
+    /// vector $\Re(e^{-\mathrm i\phi}v)$, $\phi = \tfrac12\arg\sum_k v_k^2$, has norm at least
+    /// $1/\sqrt2$; normalized and packed.
+    fn to_column(&self, v: Vec<c64>) -> Vec<c64> {
+        let s: c64 = v.iter().map(|z| z * z).sum();
+        let phase = c64::from_polar(1.0, -0.5 * s.arg());
+        let mut w: Vec<f64> = v.iter().map(|z| (z * phase).re).collect();
+        let norm = w.iter().map(|x| x * x).sum::<f64>().sqrt();
+        if norm > 0.0 {
+            w.iter_mut().for_each(|x| *x /= norm);
+        }
+        pack(&w)
+    }
+}
+
 /// Verifies $S = \tilde Q - \Lambda$ for the multipliers `lambda` of an iterate $Y$.
 /// `start` seeds the eigenvector search (e.g. a column of $Y$); `aug` is reused for every shift.
 ///
@@ -113,20 +234,35 @@ pub fn verify(
     start: &[c64],
     opts: &VerifyOptions,
 ) -> Result<Verification> {
+    verify_schur(&mut ComplexSchur { q, aug }, lambda, start, opts)
+}
+
+/// The verification of the module documentation for any [`ShiftedSchur`] operator:
+/// Cholesky test at $\eta$, geometric bisection when it fails, shift-invert Lanczos.
+/// `start` (length `op.len()`) seeds the eigenvector search.
+///
+/// # Errors
+/// [`Error::Numerical`] when no shift makes $S + \sigma I$ factor (data beyond double precision).
+pub fn verify_schur(
+    op: &mut dyn ShiftedSchur,
+    lambda: &[f64],
+    start: &[c64],
+    opts: &VerifyOptions,
+) -> Result<Verification> {
     let eta = opts.eta;
     let mut factorizations = 1;
-    let psd = aug.factor(&shifts(lambda, eta)).is_ok();
+    let psd = op.factor(lambda, eta).is_ok();
     let sigma = if psd {
         eta
     } else {
         // S + hi I = Q + (hi I - Lambda) >= Q + eta I > 0.
-        let mut hi = lambda.iter().cloned().fold(0.0, f64::max) + eta;
+        let mut hi = op.multiplier_max(lambda) + eta;
         let mut lo = eta;
         let mut hi_factored = false;
         while hi / lo > 1.25 && factorizations < 64 {
             let mid = (hi * lo).sqrt();
             factorizations += 1;
-            if aug.factor(&shifts(lambda, mid)).is_ok() {
+            if op.factor(lambda, mid).is_ok() {
                 hi = mid;
                 hi_factored = true;
             } else {
@@ -136,7 +272,7 @@ pub fn verify(
         }
         while !hi_factored {
             factorizations += 1;
-            if aug.factor(&shifts(lambda, hi)).is_ok() {
+            if op.factor(lambda, hi).is_ok() {
                 hi_factored = true;
             } else {
                 // Only reachable through round-off in Q + eta I itself: widen.
@@ -152,19 +288,19 @@ pub fn verify(
         }
         hi
     };
-    let (lambda_min, residual, eigenvector, iters) = shift_invert_lanczos(q, aug, lambda, start, opts);
+    let (lambda_min, residual, eigenvector, iters) = shift_invert_lanczos(op, lambda, start, opts);
     // Tighten the proven bound: when lambda_min is far above -sigma, smaller shifts also factor.
     let mut proven = sigma;
     if psd {
         for _ in 0..opts.tightening_steps {
             let trial = proven * 1e-3;
             // Never below the scale of the factorization's backward error.
-            let floor = opts.min_shift.max(1e3 * f64::EPSILON * q.scale());
+            let floor = opts.min_shift.max(1e3 * f64::EPSILON * op.scale());
             if trial < floor || trial < 10.0 * (-lambda_min).max(0.0) {
                 break;
             }
             factorizations += 1;
-            if aug.factor(&shifts(lambda, trial)).is_err() {
+            if op.factor(lambda, trial).is_err() {
                 break;
             }
             proven = trial;
@@ -176,7 +312,7 @@ pub fn verify(
         lambda_min,
         lambda_min_lower_bound: -proven,
         residual,
-        eigenvector,
+        eigenvector: op.to_column(eigenvector),
         factorizations,
         lanczos_iterations: iters,
     })
@@ -186,13 +322,12 @@ pub fn verify(
 /// factorization at some $\sigma$ with $S + \sigma I \succ 0$), returning $(\lambda, \|Sv - \lambda v\|, v, \text{iterations})$ for the largest
 /// eigenvalue of $T$, i.e. the smallest of $S$.
 fn shift_invert_lanczos(
-    q: &DataMatrix,
-    aug: &mut Augmented,
+    op: &mut dyn ShiftedSchur,
     lambda: &[f64],
     start: &[c64],
     opts: &VerifyOptions,
 ) -> (f64, f64, Vec<c64>, usize) {
-    let n = q.n();
+    let n = op.len();
     let kmax = opts.lanczos_max_basis.min(n).max(1);
     // Deterministic start: the given vector plus a small deterministic perturbation so that it
     // is not orthogonal to the wanted eigenvector.
@@ -215,9 +350,7 @@ fn shift_invert_lanczos(
         let mut converged = false;
         for k in 0..kmax {
             total += 1;
-            let mut w = CMat::from_column(basis[k].clone());
-            aug.solve(&mut w);
-            let mut w = w.as_slice().to_vec();
+            let mut w = op.solve(&basis[k]);
             let a = dot(&basis[k], &w).re;
             alpha.push(a);
             // full reorthogonalization (twice is enough)
@@ -253,7 +386,7 @@ fn shift_invert_lanczos(
             }
         }
         normalize(&mut v);
-        let (rq, res) = rayleigh(q, lambda, &v);
+        let (rq, res) = rayleigh_of(op, lambda, &v);
         if res < best.1 || rq < best.0 - best.1 {
             best = (rq, res, v.clone());
         }
@@ -270,14 +403,18 @@ pub fn rayleigh(q: &DataMatrix, lambda: &[f64], v: &[c64]) -> (f64, f64) {
     let vm = CMat::from_column(v.to_vec());
     let mut sv = CMat::zeros(v.len(), 1);
     apply_s(q, lambda, &vm, &mut sv);
-    let rq = dot(v, sv.as_slice()).re;
-    let res = sv
-        .as_slice()
-        .iter()
-        .zip(v)
-        .map(|(s, x)| (s - x * rq).norm_sqr())
-        .sum::<f64>()
-        .sqrt();
+    quotient(v, sv.as_slice())
+}
+
+/// Rayleigh quotient and residual for any [`ShiftedSchur`] operator.
+pub fn rayleigh_of(op: &dyn ShiftedSchur, lambda: &[f64], v: &[c64]) -> (f64, f64) {
+    quotient(v, &op.apply_s(lambda, v))
+}
+
+/// $(v^H s, \|s - (v^Hs)v\|)$ for $s = Sv$.
+fn quotient(v: &[c64], sv: &[c64]) -> (f64, f64) {
+    let rq = dot(v, sv).re;
+    let res = sv.iter().zip(v).map(|(s, x)| (s - x * rq).norm_sqr()).sum::<f64>().sqrt();
     (rq, res)
 }
 

@@ -1,0 +1,150 @@
+//! The two semidefinite relaxations of planar PGO as the staircase, the rounding and the
+//! certificate see them: one [`Sdp`] trait, so that Algorithm 1 and the report are written once.
+//!
+//! | | [`ComplexSdp`] (CPL-Sync) | [`RealSdp`] (SE-Sync) |
+//! |---|---|---|
+//! | variable | $X \in \mathbb{H}^n_+$, $X_{ii} = 1$ | $Z \in \mathbb{S}^{2n}_+$, $Z_{ii} = I_2$ |
+//! | factor $Y$ | $\mathrm{OB}(r, n)$, $r \ge 1$ | $\mathrm{St}(2, r)^n$, $r \ge 2$ |
+//! | multipliers | $\Lambda = \Re\operatorname{ddiag}(\tilde QYY^H)$ | $\Lambda_i = \operatorname{sym}(Y_i^T(QY)_i)$ |
+//! | $\operatorname{tr}X$ | $n$ | $2n$ |
+//!
+//! The dual bound: for any multipliers $\Lambda$ and any feasible $X$,
+//! $\operatorname{tr}(QX) = \operatorname{tr}(SX) + \operatorname{tr}(\Lambda X) \ge
+//! \lambda_{\min}(S)\operatorname{tr}X + \operatorname{tr}\Lambda$ (for the real SDP
+//! $\operatorname{tr}(\Lambda Z) = \sum_i\operatorname{tr}(\Lambda_iZ_{ii}) = \operatorname{tr}\Lambda$),
+//! so $\operatorname{tr}\Lambda + \operatorname{tr}X\cdot\min(\underline\lambda, 0)$ bounds the
+//! relaxation's optimum, hence $f^*$, from below; $\operatorname{tr}\Lambda = F(Y)$.
+
+use std::cell::RefCell;
+
+use crate::cost::{PgoCost, StiefelCost};
+use crate::error::Result;
+use crate::linalg::{c64, CMat};
+use crate::manifold::{Manifold, Oblique, Stiefel};
+use crate::optimizer::{Objective, Point};
+use crate::problem::{Augmented, DataMatrix};
+use crate::real_problem::{unpack, RealAugmented, RealDataMatrix};
+use crate::rounding;
+use crate::verify::{verify, verify_schur, RealSchur, Verification, VerifyOptions};
+
+/// A relaxation solved by the Riemannian staircase.
+pub trait Sdp {
+    /// The complex data matrix (tolerances, translations and the objective are defined by it).
+    fn data(&self) -> &DataMatrix;
+    /// Smallest rank of the factorization.
+    fn min_rank(&self) -> usize;
+    /// The search space at rank `r`.
+    fn manifold(&self, r: usize) -> Box<dyn Manifold>;
+    /// The cost at rank `r`.
+    fn cost(&self, r: usize) -> Box<dyn Objective + '_>;
+    /// Rotations $x$ as a point of rank `r`.
+    fn embed(&self, x: &[c64], r: usize) -> CMat;
+    /// Rounding of a factor $Y$ to rotations.
+    fn round(&self, y: &CMat) -> Vec<c64>;
+    /// Verification of $S = Q - \Lambda$ at `at`.
+    fn verify(&mut self, at: &Point, opts: &VerifyOptions) -> Result<Verification>;
+    /// $\operatorname{tr}X$ of every feasible point: the factor of $\min(\underline\lambda, 0)$ in
+    /// the dual bound.
+    fn trace(&self) -> f64;
+    /// Nonzeros of the verification's Cholesky factor.
+    fn factor_nnz(&self) -> usize;
+}
+
+/// CPL-Sync's complex relaxation.
+pub struct ComplexSdp<'a> {
+    /// The data matrix.
+    pub q: &'a DataMatrix,
+    /// $K(\delta\mathbf 1)$ factored (preconditioner).
+    pub preconditioner: &'a RefCell<Augmented>,
+    /// A sibling of the preconditioner for the shifted factorizations.
+    pub verifier: &'a mut Augmented,
+}
+
+impl Sdp for ComplexSdp<'_> {
+    fn data(&self) -> &DataMatrix {
+        self.q
+    }
+    fn min_rank(&self) -> usize {
+        1
+    }
+    fn manifold(&self, r: usize) -> Box<dyn Manifold> {
+        Box::new(Oblique::new(self.q.n(), r))
+    }
+    fn cost(&self, r: usize) -> Box<dyn Objective + '_> {
+        Box::new(PgoCost::new(self.q, r, self.preconditioner))
+    }
+    fn embed(&self, x: &[c64], r: usize) -> CMat {
+        CMat::from_column(x.to_vec()).pad_columns(r - 1)
+    }
+    fn round(&self, y: &CMat) -> Vec<c64> {
+        rounding::round_rotations(y)
+    }
+    /// Seeded by the rounded rotations (the null vector of $S$ at a tight optimum).
+    fn verify(&mut self, at: &Point, opts: &VerifyOptions) -> Result<Verification> {
+        let mut seed = rounding::round_rotations(&at.y);
+        let s = (self.q.n() as f64).sqrt();
+        for z in &mut seed {
+            *z /= s;
+        }
+        verify(self.q, self.verifier, &at.lambda, &seed, opts)
+    }
+    fn trace(&self) -> f64 {
+        self.q.n() as f64
+    }
+    fn factor_nnz(&self) -> usize {
+        self.verifier.factor_nnz()
+    }
+}
+
+/// SE-Sync's real relaxation of the same problem.
+pub struct RealSdp<'a> {
+    /// The real data matrix.
+    pub q: &'a RealDataMatrix<'a>,
+    /// The real augmented matrix at shift $\delta$ (preconditioner).
+    pub preconditioner: &'a RefCell<RealAugmented>,
+    /// A sibling for the shifted factorizations.
+    pub verifier: &'a mut RealAugmented,
+}
+
+impl Sdp for RealSdp<'_> {
+    fn data(&self) -> &DataMatrix {
+        self.q.complex()
+    }
+    fn min_rank(&self) -> usize {
+        2
+    }
+    fn manifold(&self, r: usize) -> Box<dyn Manifold> {
+        Box::new(Stiefel::new(self.q.n(), r))
+    }
+    fn cost(&self, r: usize) -> Box<dyn Objective + '_> {
+        Box::new(StiefelCost::new(self.q, r, self.preconditioner))
+    }
+    fn embed(&self, x: &[c64], r: usize) -> CMat {
+        Stiefel::from_rotations(x, r)
+    }
+    fn round(&self, y: &CMat) -> Vec<c64> {
+        rounding::round_stiefel(y)
+    }
+    /// Seeded by the longest column of $Y^T$ (every column is a null vector of $S$ at a
+    /// critical point, since $SY^T = 0$ is the first-order condition).
+    fn verify(&mut self, at: &Point, opts: &VerifyOptions) -> Result<Verification> {
+        let best = (0..at.y.ncols())
+            .map(|k| at.y.column(k))
+            .max_by(|a, b| norm2(a).total_cmp(&norm2(b)))
+            .unwrap_or_default();
+        let w = unpack(&best);
+        let s = w.iter().map(|x| x * x).sum::<f64>().sqrt().max(f64::MIN_POSITIVE);
+        let seed: Vec<c64> = w.iter().map(|x| c64::new(x / s, 0.0)).collect();
+        verify_schur(&mut RealSchur { q: self.q, aug: self.verifier }, &at.lambda, &seed, opts)
+    }
+    fn trace(&self) -> f64 {
+        2.0 * self.q.n() as f64
+    }
+    fn factor_nnz(&self) -> usize {
+        self.verifier.factor_nnz()
+    }
+}
+
+fn norm2(v: &[c64]) -> f64 {
+    v.iter().map(|z| z.norm_sqr()).sum()
+}
