@@ -149,3 +149,44 @@ pub mod axioms {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A manifold whose projection forgets the constraint: the axioms must reject it.
+    struct Broken(Oblique);
+    impl Manifold for Broken {
+        fn n(&self) -> usize {
+            self.0.n
+        }
+        fn rank(&self) -> usize {
+            self.0.r
+        }
+        fn dim(&self) -> usize {
+            Oblique::dim(&self.0)
+        }
+        fn at_rank(&self, r: usize) -> Box<dyn Manifold> {
+            Box::new(Broken(Oblique::new(self.0.n, r)))
+        }
+        fn project(&self, _: &CMat, _: &mut CMat) {}
+        fn retract(&self, y: &CMat, v: &CMat) -> CMat {
+            Oblique::retract(&self.0, y, v)
+        }
+        fn normalize(&self, y: &mut CMat) {
+            self.0.normalize_rows(y)
+        }
+        fn feasibility_error(&self, y: &CMat) -> f64 {
+            Oblique::feasibility_error(&self.0, y)
+        }
+    }
+
+    #[test]
+    fn axioms_reject_a_projection_that_is_not_tangent() {
+        let seed: Vec<f64> = (0..40).map(|k| ((k * 37) % 17) as f64 / 8.5 - 1.0).collect();
+        assert!(axioms::check(&Oblique::new(4, 2), &seed).is_ok());
+        assert!(axioms::check(&Stiefel::new(4, 3), &seed).is_ok());
+        let err = axioms::check(&Broken(Oblique::new(4, 2)), &seed).unwrap_err();
+        assert!(err.contains("not tangent"), "{err}");
+    }
+}

@@ -88,9 +88,21 @@ pub fn block_lambda_max(l: &[f64]) -> f64 {
     mean + half.hypot(l[1])
 }
 
-/// Replaces the block in `row` by an orthonormal one close to it: the polar factor when the
-/// block has full rank, else Gram-Schmidt completed by coordinate vectors.
+/// Replaces the block in `row` by its polar factor (Gram-Schmidt completed by coordinate vectors
+/// when the block is rank deficient). The closed-form $2\times 2$ inverse square root loses
+/// accuracy in proportion to the block's condition number, so the (idempotent) polar step is
+/// repeated until the block is orthonormal to round-off.
 fn orthonormalize(row: &mut [c64]) {
+    for _ in 0..4 {
+        polar_step(row);
+        let g = block_product(row, row);
+        if (g[0] - 1.0).abs().max(g[1].abs()).max((g[3] - 1.0).abs()) <= 4.0 * f64::EPSILON {
+            return;
+        }
+    }
+}
+
+fn polar_step(row: &mut [c64]) {
     let r = row.len();
     let g = block_product(row, row); // [[a.a, a.b], [b.a, b.b]]
     let (p, q, s) = (g[0], 0.5 * (g[1] + g[2]), g[3]);
