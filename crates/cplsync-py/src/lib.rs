@@ -15,7 +15,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use cplsync::io::Format;
-use cplsync::{CertifyReport, Error, Options, Pose, Weights};
+use cplsync::{CertifyReport, Error, Options, Pose, Relaxation, Weights};
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArrayDyn};
 use pyo3::exceptions::{
@@ -710,6 +710,8 @@ fn positive(value: i64, name: &str) -> PyResult<usize> {
 ///     verbose: after solving, print the summary of the CLI's ``-v`` to ``sys.stderr``: one line
 ///         per staircase level and per trust-region iteration, then bounds, certificate and
 ///         timings.
+///     relaxation: ``"complex"`` (CPL-Sync's complex SDP, the default) or ``"matrix"`` (SE-Sync's
+///         real SDP on St(2, r)^n: the same problem, a looser relaxation; a baseline).
 ///
 /// Returns:
 ///     Result. A solve that ends without a certificate still returns (``certified`` is False
@@ -719,7 +721,8 @@ fn positive(value: i64, name: &str) -> PyResult<usize> {
 ///     ValueError: invalid options.
 ///     RuntimeError: a numerical failure.
 #[pyfunction]
-#[pyo3(signature = (graph, *, rank=2, max_rank=10, tolerance=1e-7, threads=None, verbose=false))]
+#[pyo3(signature = (graph, *, rank=2, max_rank=10, tolerance=1e-7, threads=None, verbose=false, relaxation="complex"))]
+#[allow(clippy::too_many_arguments)]
 fn solve(
     py: Python<'_>,
     graph: &Bound<'_, PoseGraph>,
@@ -728,9 +731,20 @@ fn solve(
     tolerance: f64,
     threads: Option<i64>,
     verbose: bool,
+    relaxation: &str,
 ) -> PyResult<SolveResult> {
     let g = graph.get();
+    let relaxation = match relaxation {
+        "complex" => Relaxation::Complex,
+        "matrix" => Relaxation::Matrix,
+        other => {
+            return Err(PyValueError::new_err(format!(
+                "relaxation must be \"complex\" or \"matrix\" (got {other:?})"
+            )))
+        }
+    };
     let options = Options {
+        relaxation,
         initial_rank: positive(rank, "rank")?,
         max_rank: positive(max_rank, "max_rank")?,
         eta_relative: tolerance,

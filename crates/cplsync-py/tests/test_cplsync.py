@@ -341,6 +341,27 @@ def test_threads():
     np.testing.assert_allclose(two.poses[:, :2], one.poses[:, :2], rtol=0, atol=1e-6)
 
 
+@pytest.mark.parametrize("name", ["MIT", "intel"])
+def test_matrix_relaxation_certifies_the_same_optimum(name, solved):
+    graph, c = solved(name)
+    m = cplsync.solve(graph, relaxation="matrix")
+    assert m.certified, m
+    assert m.objective == pytest.approx(c.objective, rel=1e-8)
+    assert m.lower_bound == pytest.approx(c.lower_bound, rel=1e-8)
+    assert m.dual_bound <= m.lower_bound * (1 + 1e-12)
+    np.testing.assert_allclose(m.poses[:, :2], c.poses[:, :2], rtol=0, atol=1e-5)
+    assert np.max(np.abs(wrap(m.poses[:, 2] - c.poses[:, 2]))) < 1e-6
+    # The default is the complex relaxation, bitwise.
+    explicit = cplsync.solve(graph, relaxation="complex")
+    assert explicit.objective == c.objective
+    np.testing.assert_array_equal(explicit.poses, c.poses)
+
+
+def test_bad_relaxation():
+    with pytest.raises(ValueError, match="relaxation"):
+        cplsync.solve(square(), relaxation="quaternion")
+
+
 def test_verbose_prints_summary(capsys):
     cplsync.solve(square(), verbose=True)
     err = capsys.readouterr().err

@@ -19,13 +19,15 @@
 //! right multiplication by $\tilde R_{ij}$ is multiplication by $\tilde x_{ij}$ and
 //! $Y_i\tilde t_{ij} = \Re(\tilde\rho_{ij}y_i)$. Hence, with the complex blocks of
 //! [`DataMatrix`],
-//! $$QY = \tfrac12 L(\tilde G^x)Y + \operatorname{diag}(s)Y + \operatorname{diag}(c)\bar Y
-//!   - \tilde V^H L_\circ^{-1}\Re(\tilde V Y),\quad
-//!   s_i = \tfrac12\sum_{e=(i,j)}\tau_e|\tilde\rho_{ij}|^2,\ c_i = \tfrac12\sum_{e=(i,j)}\tau_e\bar{\tilde\rho}_{ij}^2:$$
-//! the complex operator $\tfrac12\tilde Q$ plus an anti-linear part. At rotations
-//! ($y_i = x_i(1, -\mathrm i)$) the anti-linear part contributes
-//! $\Re(\bar y_i^H\ldots) \propto 1^2 + (-\mathrm i)^2 = 0$ and the real cost equals $x^H\tilde Qx$;
-//! elsewhere it does not vanish, which is why this relaxation is looser than the complex one.
+//! $$QY = \tfrac12 L(\tilde G^x)Y + \operatorname{diag}(s)Y + \operatorname{diag}(c)\bar Y -
+//!   \tilde V^H L_\circ^{-1}\Re(\tilde V Y),$$
+//! with $s_i = \tfrac12\sum_{e=(i,j)}\tau_e|\tilde\rho_{ij}|^2$ and
+//! $c_i = \tfrac12\sum_{e=(i,j)}\tau_e\bar{\tilde\rho}_{ij}^2$: the complex operator $\tfrac12\tilde Q$
+//! plus an anti-linear part ($\Re w = (w + \bar w)/2$). The anti-linear part contributes to
+//! $\operatorname{tr}(QY^TY)$ only through the non-conjugated products $y_i^Ty_j$, which vanish at
+//! rotations ($y_i = x_i(1, -\mathrm i)$: $y_i^Ty_j = x_ix_j(1 + (-\mathrm i)^2) = 0$), where the
+//! real cost therefore equals $x^H\tilde Qx$; elsewhere they do not, which is why this
+//! relaxation is looser than the complex one.
 //! The translational Laplacian and its Cholesky factor are the complex path's, reused.
 
 use std::cell::RefCell;

@@ -33,7 +33,10 @@ pub enum Relaxation {
 /// weights by a constant changes nothing.
 #[derive(Clone, Debug)]
 pub struct Options {
-    /// The relaxation solved. Default [`Relaxation::Complex`].
+    /// The relaxation solved. Default [`Relaxation::Complex`]. Both give the same kind of
+    /// [`Report`]; for [`Relaxation::Matrix`], `lower_bound` is the real SDP's value and
+    /// `dual_bound` $= \operatorname{tr}\Lambda + 2n\min(\underline\lambda, 0)$. ([`crate::certify`]
+    /// always uses the complex relaxation, the tighter one.)
     pub relaxation: Relaxation,
     /// First rank of the staircase, $r_0$; the paper uses 2. Default 2.
     pub initial_rank: usize,

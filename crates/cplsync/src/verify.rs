@@ -112,10 +112,10 @@ fn shifts(lambda: &[f64], sigma: f64) -> Vec<f64> {
 }
 
 /// $S = Q - \Lambda$ as verification needs it: shifted factorizations, solves and products on
-/// vectors of $\mathbb{C}^{\text{len}}$ with the Hermitian inner product.
+/// vectors of $\mathbb{C}^{\text{dim}}$ with the Hermitian inner product.
 pub trait ShiftedSchur {
-    /// Length of the vectors.
-    fn len(&self) -> usize;
+    /// Dimension of the vectors (of $S$).
+    fn dim(&self) -> usize;
     /// Scale of the data (largest diagonal entry), for the round-off floor of shifts.
     fn scale(&self) -> f64;
     /// Factors $S + \sigma I$ for the multipliers `lambda`; `Err` if not positive definite.
@@ -142,7 +142,7 @@ pub struct ComplexSchur<'a> {
 }
 
 impl ShiftedSchur for ComplexSchur<'_> {
-    fn len(&self) -> usize {
+    fn dim(&self) -> usize {
         self.q.n()
     }
     fn scale(&self) -> f64 {
@@ -178,7 +178,7 @@ pub struct RealSchur<'a> {
 }
 
 impl ShiftedSchur for RealSchur<'_> {
-    fn len(&self) -> usize {
+    fn dim(&self) -> usize {
         2 * self.q.n()
     }
     fn scale(&self) -> f64 {
@@ -239,7 +239,7 @@ pub fn verify(
 
 /// The verification of the module documentation for any [`ShiftedSchur`] operator:
 /// Cholesky test at $\eta$, geometric bisection when it fails, shift-invert Lanczos.
-/// `start` (length `op.len()`) seeds the eigenvector search.
+/// `start` (length `op.dim()`) seeds the eigenvector search.
 ///
 /// # Errors
 /// [`Error::Numerical`] when no shift makes $S + \sigma I$ factor (data beyond double precision).
@@ -327,7 +327,7 @@ fn shift_invert_lanczos(
     start: &[c64],
     opts: &VerifyOptions,
 ) -> (f64, f64, Vec<c64>, usize) {
-    let n = op.len();
+    let n = op.dim();
     let kmax = opts.lanczos_max_basis.min(n).max(1);
     // Deterministic start: the given vector plus a small deterministic perturbation so that it
     // is not orthogonal to the wanted eigenvector.

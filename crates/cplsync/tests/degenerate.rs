@@ -56,7 +56,22 @@ fn solve_certified(g: &PoseGraph, label: &str) -> Solution {
     assert!((f - r.objective).abs() <= 1e-9 * f.abs() + 1e-22 * weight_sum(g), "{label}: objective {} vs poses {f}", r.objective);
     assert!(r.dual_bound <= r.objective + 1e-9 * r.objective.abs() + g.n() as f64 * r.eta, "{label}: dual bound");
     assert!(sol.poses.iter().all(|p| p.x.is_finite() && p.y.is_finite() && p.theta.is_finite()));
+    matrix_agrees(g, r, label);
     sol
+}
+
+/// The matrix (SE-Sync) relaxation of the same degenerate graph: solves without error, its dual
+/// bound is sound, and when it certifies it is at the complex optimum. (It need not certify:
+/// even two poses with parallel edges can make it loose, see `tests/matrix.rs`.)
+fn matrix_agrees(g: &PoseGraph, c: &cplsync::Report, label: &str) {
+    let opts = Options { relaxation: cplsync::Relaxation::Matrix, ..seq() };
+    let m = solve(g, &opts).unwrap_or_else(|e| panic!("{label}: matrix solve failed: {e}")).report;
+    let slack = 1e-9 * c.objective.abs() + 2.0 * g.n() as f64 * m.eta.max(c.eta);
+    assert!(m.dual_bound <= c.objective + slack, "{label}: matrix dual bound {} above the optimum {}", m.dual_bound, c.objective);
+    if m.certified {
+        assert!((m.objective - c.objective).abs() <= 1e-7 * c.objective.abs() + slack, "{label}: matrix {} vs complex {}", m.objective, c.objective);
+    }
+    assert!(m.objective >= c.objective - slack || !c.certified, "{label}: matrix poses {} below the certified optimum {}", m.objective, c.objective);
 }
 
 /// f* = 0: the objective must be at round-off level.

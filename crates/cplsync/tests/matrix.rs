@@ -29,7 +29,7 @@ use cplsync::verify::{verify_schur, RealSchur, VerifyOptions};
 use cplsync::{solve, Options, PoseGraph, Relaxation};
 use faer::Mat;
 use rand::rngs::StdRng;
-use rand::SeedableRng;
+use rand::{Rng, SeedableRng};
 
 // ---------------------------------------------------------------------------------------------
 // helpers
@@ -432,6 +432,58 @@ fn matrix_certificates_are_honest_on_noisy_random_graphs() {
         }
     }
     println!("random graphs: both certified {both}, complex only {only_complex}, matrix only {only_matrix}, neither {neither}");
+}
+
+/// Two poses joined by parallel (some reversed) edges: with $Z = [[I, W], [W^T, I]]$ the real SDP
+/// is $\min_{\|W\|_2\le 1}$, with the closed-form value
+/// $\operatorname{tr}Q_{11} + \operatorname{tr}Q_{22} - 2\|Q_{12}\|_*$, while the optimum over
+/// rotations $W = R$ is $\operatorname{tr}Q_{11} + \operatorname{tr}Q_{22} - 2\sqrt{(q_{11}+q_{22})^2 + (q_{21}-q_{12})^2}$
+/// (which the complex SDP attains: with $n = 2$ it is always tight). Writing $Q_{12} = P + N$
+/// (rotation and reflection parts), $\|Q_{12}\|_* = 2\max(|P|, |N|)$ and the rotation optimum uses
+/// $2|P|$: the real relaxation is loose exactly when the translational term (which makes $Q_{12}$
+/// not of rotation form) gives a reflection part larger than the rotation part. The staircase
+/// must reach the closed-form SDP value either way, and never claim a certificate when loose.
+#[test]
+fn two_poses_real_sdp_value_has_the_closed_form_and_is_looser() {
+    let mut loose = 0;
+    let mut rng = StdRng::seed_from_u64(0x6e);
+    for case in 0..40u64 {
+        let spread = [0.3, 1.0, 2.5][case as usize % 3];
+        let mut g = PoseGraph::new(format!("two poses {case}"));
+        for _ in 0..2 + case % 5 {
+            let (dx, dy) = (1.0 + spread * rng.gen_range(-1.0..1.0), spread * rng.gen_range(-1.0..1.0));
+            let dth = wrap(0.7 + spread * rng.gen_range(-1.0..1.0));
+            let w = cplsync::Weights::KappaTau {
+                kappa: sample_log_uniform(&mut rng, (0.1, 100.0)),
+                tau: sample_log_uniform(&mut rng, (0.1, 100.0)),
+            };
+            let (a, b) = if rng.gen_bool(0.5) { (1, 0) } else { (0, 1) };
+            g.add_edge(a, b, dx, dy, dth, w).unwrap();
+        }
+        let qd = RealDataMatrix::dense_reference(&g);
+        let (q11, q12, q22) = (qd[(0, 0)] + qd[(1, 1)], [qd[(0, 2)], qd[(0, 3)], qd[(1, 2)], qd[(1, 3)]], qd[(2, 2)] + qd[(3, 3)]);
+        let fro2 = q12.iter().map(|x| x * x).sum::<f64>();
+        let det = q12[0] * q12[3] - q12[1] * q12[2];
+        let sdp_real = q11 + q22 - 2.0 * (fro2 + 2.0 * det.abs()).sqrt();
+        let f_star = q11 + q22 - 2.0 * ((q12[0] + q12[3]).powi(2) + (q12[2] - q12[1]).powi(2)).sqrt();
+        let c = solve(&g, &Options::default()).unwrap().report;
+        let m = solve(&g, &Options { relaxation: Relaxation::Matrix, ..Default::default() }).unwrap().report;
+        println!(
+            "two poses {case}: f* {f_star:.10} (complex {:.10}, certified {}), real SDP closed form {sdp_real:.10} \
+             (staircase {:.10}, rank {}, certified {}, matrix poses {:.10})",
+            c.objective, c.certified, m.lower_bound, m.rank, m.certified, m.objective
+        );
+        assert!(c.certified && (c.objective - f_star).abs() <= 1e-9 * f_star, "case {case}: complex not at the closed form");
+        assert!((m.lower_bound - sdp_real).abs() <= 1e-6 * f_star, "case {case}: real SDP value {} vs closed form {sdp_real}", m.lower_bound);
+        assert!(m.dual_bound <= sdp_real + 1e-9 * f_star);
+        assert!((m.objective - f_star).abs() <= 1e-9 * f_star, "case {case}: refined matrix poses not optimal");
+        if f_star - sdp_real > 1e-4 * f_star {
+            loose += 1;
+            assert!(!m.certified, "case {case}: a certificate although the real SDP is {} below f*", f_star - sdp_real);
+        }
+    }
+    println!("two poses: the real relaxation is loose in {loose} of 40 cases, the complex one in none");
+    assert!(loose > 0, "no case where the real relaxation is loose: the test proves nothing");
 }
 
 // ---------------------------------------------------------------------------------------------

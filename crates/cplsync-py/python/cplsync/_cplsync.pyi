@@ -1,7 +1,7 @@
 """Type stubs of the compiled module ``cplsync._cplsync`` (re-exported by ``cplsync``)."""
 
 import os
-from typing import Any, Dict, Optional, Union, final
+from typing import Any, Dict, Literal, Optional, Union, final
 
 import numpy as np
 import numpy.typing as npt
@@ -144,10 +144,12 @@ def solve(
     tolerance: float = 1e-7,
     threads: Optional[int] = None,
     verbose: bool = False,
+    relaxation: Literal["complex", "matrix"] = "complex",
 ) -> Result:
     """Solves to certified global optimality, with the GIL released. ``threads``: threads for
     the sparse linear algebra (None = all cores). ``verbose``: print the CLI's ``-v`` summary to
-    sys.stderr."""
+    sys.stderr. ``relaxation``: "complex" (CPL-Sync, default) or "matrix" (SE-Sync's real SDP on
+    St(2, r)^n, a looser baseline)."""
 
 def certify(graph: PoseGraph, poses: _Floats, *, tolerance: float = 1e-7) -> Certificate:
     """Certifies (n, 3) poses in the order of ``graph.ids``, or bounds their suboptimality."""
