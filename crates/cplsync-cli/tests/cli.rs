@@ -130,6 +130,29 @@ fn bad_input_exits_2_naming_file_and_line_and_writes_nothing() {
 }
 
 #[test]
+fn relaxation_matrix_certifies_the_same_optimum() {
+    let dir = tmpdir("matrix");
+    let mut objectives = Vec::new();
+    for relaxation in ["complex", "matrix"] {
+        let report = dir.join(format!("{relaxation}.json"));
+        let res = bin()
+            .arg("solve")
+            .arg(data("MIT.g2o"))
+            .args(["--relaxation", relaxation, "--require-certificate", "--report"])
+            .arg(&report)
+            .output()
+            .unwrap();
+        assert_eq!(res.status.code(), Some(0), "{relaxation}: {}", String::from_utf8_lossy(&res.stderr));
+        let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+        assert_eq!(json["certified"], true);
+        objectives.push(json["objective"].as_f64().unwrap());
+    }
+    assert!((objectives[0] - objectives[1]).abs() <= 1e-8 * objectives[0], "{objectives:?}");
+    let res = bin().arg("solve").arg(data("MIT.g2o")).args(["--relaxation", "quaternion"]).output().unwrap();
+    assert_eq!(res.status.code(), Some(2));
+}
+
+#[test]
 fn usage_errors_exit_2() {
     let res = bin().args(["solve"]).output().unwrap();
     assert_eq!(res.status.code(), Some(2));
