@@ -25,6 +25,7 @@ use crate::optimizer::{Objective, Point};
 use crate::problem::{Augmented, DataMatrix};
 use crate::real_problem::{unpack, RealAugmented, RealDataMatrix};
 use crate::rounding;
+use crate::solver::Relaxation;
 use crate::verify::{verify, verify_schur, RealSchur, Verification, VerifyOptions};
 
 /// A relaxation solved by the Riemannian staircase.
@@ -48,6 +49,8 @@ pub trait Sdp {
     fn trace(&self) -> f64;
     /// Nonzeros of the verification's Cholesky factor.
     fn factor_nnz(&self) -> usize;
+    /// Which relaxation this is (for the report).
+    fn relaxation(&self) -> Relaxation;
 }
 
 /// CPL-Sync's complex relaxation.
@@ -93,6 +96,9 @@ impl Sdp for ComplexSdp<'_> {
     }
     fn factor_nnz(&self) -> usize {
         self.verifier.factor_nnz()
+    }
+    fn relaxation(&self) -> Relaxation {
+        Relaxation::Complex
     }
 }
 
@@ -142,6 +148,9 @@ impl Sdp for RealSdp<'_> {
     }
     fn factor_nnz(&self) -> usize {
         self.verifier.factor_nnz()
+    }
+    fn relaxation(&self) -> Relaxation {
+        Relaxation::Matrix
     }
 }
 

@@ -157,6 +157,8 @@ pub struct Timings {
 /// REFERENCE.tsv (module [`crate::graph`]).
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct Report {
+    /// The relaxation solved.
+    pub relaxation: Relaxation,
     /// Poses $n$.
     pub n: usize,
     /// Measurements $m$.
@@ -350,6 +352,7 @@ fn solve_relaxation(
     let certified = ver.psd && tight && meaningful(suboptimality_bound, objective, n, q, options);
     timings.total = clock.elapsed().as_secs_f64();
     let report = Report {
+        relaxation: sdp.relaxation(),
         n,
         m: graph.m(),
         objective,

@@ -59,9 +59,10 @@ impl Report {
         );
         let _ = writeln!(
             s,
-            "  {}   rank {}, {} iterations ({} tCG)",
+            "  {}   rank {}{}, {} iterations ({} tCG)",
             if self.certified { "CERTIFIED globally optimal" } else { "NOT certified" },
             self.rank,
+            if self.relaxation == crate::Relaxation::Matrix { " (matrix relaxation)" } else { "" },
             self.iterations,
             self.inner_iterations
         );
