@@ -286,8 +286,9 @@ impl RealAugmented {
         self.llt.factor(&self.matrix)
     }
 
-    /// Solves with the rotation part of $K^{-1}$, i.e. applies $(Q + \operatorname{blkdiag}(D))^{-1}$
-    /// to the columns of `cols` (each a vector of $\mathbb{R}^{2n}$, in place).
+    /// Applies $(Q + \operatorname{blkdiag}(D))^{-1}$, the rotation part of $K^{-1}[0; b]$, to `cols`
+    /// vectors $b \in \mathbb{R}^{2n}$ given entrywise by `fill(a, k)`; the results are rows
+    /// $n-1 \ldots 3n-2$ of the returned matrix.
     fn solve_columns(&mut self, cols: usize, fill: impl Fn(usize, usize) -> f64) -> &faer::Mat<f64> {
         let n = self.n;
         if self.rhs.nrows() != 3 * n - 1 || self.rhs.ncols() != cols {
