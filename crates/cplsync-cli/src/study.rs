@@ -117,9 +117,11 @@ pub fn relaxation_name(r: Relaxation) -> &'static str {
     }
 }
 
-/// The default RMSE series: 0.05, 0.10, ..., 0.50 rad.
+/// The default RMSE series: 0.05, 0.10, ..., 0.40 rad (past 0.4 rad the matrix relaxation's
+/// staircase climbs to rank 10 and beyond, a minute per graph, and neither relaxation is tight;
+/// add `--rmse` values to go further).
 pub fn default_rmse() -> Vec<f64> {
-    (1..=10).map(|k| (5 * k) as f64 / 100.0).collect()
+    (1..=8).map(|k| (5 * k) as f64 / 100.0).collect()
 }
 
 /// A well-mixed 64-bit function (SplitMix64's finalizer) for per-trial seeds.
@@ -704,7 +706,7 @@ mod tests {
 
     #[test]
     fn default_rmses_are_the_decimal_values() {
-        assert_eq!(default_rmse(), vec![0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5]);
+        assert_eq!(default_rmse(), vec![0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4]);
     }
 
     #[test]

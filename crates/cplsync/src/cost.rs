@@ -7,11 +7,10 @@
 //! one Cholesky factorization of the sparse augmented matrix (so it captures the translational
 //! part of $\tilde Q$, not only the rotational Laplacian), computed once for all ranks.
 
-use std::cell::RefCell;
-
 use crate::linalg::{re_dot, CMat};
 use crate::manifold::{stiefel, Manifold, Oblique, Stiefel};
 use crate::optimizer::{Objective, Point};
+use crate::factors::Factorizations;
 use crate::problem::{Augmented, DataMatrix};
 use crate::real_problem::{RealAugmented, RealDataMatrix};
 use crate::verify::apply_s;
@@ -20,13 +19,13 @@ use crate::verify::apply_s;
 pub struct PgoCost<'a> {
     q: &'a DataMatrix,
     manifold: Oblique,
-    preconditioner: &'a RefCell<Augmented>,
+    preconditioner: &'a Factorizations<Augmented>,
 }
 
 impl<'a> PgoCost<'a> {
-    /// The cost on $\mathrm{OB}(r, n)$; `preconditioner` must hold a factorization of
+    /// The cost on $\mathrm{OB}(r, n)$, preconditioned by the factorization of
     /// $K(\delta\mathbf 1)$, i.e. of $\tilde Q + \delta I$.
-    pub fn new(q: &'a DataMatrix, r: usize, preconditioner: &'a RefCell<Augmented>) -> Self {
+    pub fn new(q: &'a DataMatrix, r: usize, preconditioner: &'a Factorizations<Augmented>) -> Self {
         PgoCost { q, manifold: Oblique::new(q.n(), r), preconditioner }
     }
 
@@ -66,7 +65,9 @@ impl Objective for PgoCost<'_> {
 
     fn precondition(&self, at: &Point, v: &CMat, out: &mut CMat) {
         out.copy_from(v);
-        self.preconditioner.borrow_mut().solve(out);
+        if let Some(mut k) = self.preconditioner.preconditioner() {
+            k.solve(out);
+        }
         out.scale(0.5);
         self.manifold.project(&at.y, out);
     }
@@ -83,13 +84,13 @@ impl Objective for PgoCost<'_> {
 pub struct StiefelCost<'a> {
     q: &'a RealDataMatrix<'a>,
     manifold: Stiefel,
-    preconditioner: &'a RefCell<RealAugmented>,
+    preconditioner: &'a Factorizations<RealAugmented>,
 }
 
 impl<'a> StiefelCost<'a> {
-    /// The cost on $\mathrm{St}(2, r)^n$; `preconditioner` must hold a factorization of
+    /// The cost on $\mathrm{St}(2, r)^n$, preconditioned by the factorization of
     /// $Q + \delta I$.
-    pub fn new(q: &'a RealDataMatrix<'a>, r: usize, preconditioner: &'a RefCell<RealAugmented>) -> Self {
+    pub fn new(q: &'a RealDataMatrix<'a>, r: usize, preconditioner: &'a Factorizations<RealAugmented>) -> Self {
         StiefelCost { q, manifold: Stiefel::new(q.n(), r), preconditioner }
     }
 
@@ -122,7 +123,9 @@ impl Objective for StiefelCost<'_> {
 
     fn precondition(&self, at: &Point, v: &CMat, out: &mut CMat) {
         out.copy_from(v);
-        self.preconditioner.borrow_mut().solve(out);
+        if let Some(mut k) = self.preconditioner.preconditioner() {
+            k.solve(out);
+        }
         out.scale(0.5);
         self.manifold.project(&at.y, out);
     }

@@ -20,6 +20,7 @@
 pub mod certify;
 pub mod cost;
 pub mod error;
+pub mod factors;
 pub mod graph;
 pub mod init;
 pub mod io;

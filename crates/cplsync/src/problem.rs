@@ -392,8 +392,10 @@ pub(crate) fn laplacian_push<T: Copy>(
 /// does) only proves a weaker statement about $\tilde Q - \Lambda$.
 pub struct Augmented {
     n: usize,
-    base: Vec<c64>,
+    /// The rotation block's diagonal of $K(0)$ (the only entries a shift changes).
+    base_diag: Vec<c64>,
     matrix: LowerCsc<c64>,
+    /// Positions of the rotation block's diagonal in `matrix.val`.
     rot_diag: Vec<usize>,
     llt: SparseLlt<c64>,
     rhs: CMat,
@@ -409,20 +411,22 @@ impl Augmented {
         Ok(Self::with_symbolic(symbolic_source, symbolic, data.n()))
     }
 
+    /// Poses $n$ (the rotation block's size).
+    pub fn n(&self) -> usize {
+        self.n
+    }
+
     /// A second factorization object sharing this one's symbolic analysis.
     pub fn sibling(&self) -> Self {
-        let matrix = self.matrix.clone();
-        let mut me = Augmented {
+        Augmented {
             n: self.n,
-            base: self.base.clone(),
-            matrix,
+            base_diag: self.base_diag.clone(),
+            matrix: self.matrix.clone(),
             rot_diag: self.rot_diag.clone(),
             llt: SparseLlt::with_symbolic(self.llt_symbolic()),
             rhs: CMat::zeros(0, 0),
             work: Vec::new(),
-        };
-        me.matrix.val.copy_from_slice(&self.base);
-        me
+        }
     }
 
     fn llt_symbolic(&self) -> Arc<SymbolicCholesky<usize>> {
@@ -436,7 +440,7 @@ impl Augmented {
     ) -> Self {
         Augmented {
             n,
-            base: matrix.val.clone(),
+            base_diag: rot_diag.iter().map(|&p| matrix.val[p]).collect(),
             matrix,
             rot_diag,
             llt: SparseLlt::with_symbolic(symbolic),
@@ -486,9 +490,8 @@ impl Augmented {
     /// not (numerically) positive definite.
     pub fn factor(&mut self, shift: &[f64]) -> std::result::Result<(), crate::linalg::NotPositiveDefinite> {
         debug_assert_eq!(shift.len(), self.n);
-        self.matrix.val.copy_from_slice(&self.base);
-        for (&p, &d) in self.rot_diag.iter().zip(shift) {
-            self.matrix.val[p].re += d;
+        for ((&p, &b), &d) in self.rot_diag.iter().zip(&self.base_diag).zip(shift) {
+            self.matrix.val[p] = b + c64::new(d, 0.0);
         }
         self.llt.factor(&self.matrix)
     }

@@ -183,7 +183,10 @@ pub struct RealAugmented {
     /// Positions of $(11), (21), (22)$ of each rotation diagonal block.
     blocks: Vec<[usize; 3]>,
     llt: SparseLlt<f64>,
-    rhs: faer::Mat<f64>,
+    /// Right-hand sides, row-major: two real vectors per complex column (real and imaginary
+    /// parts; the factor is real, so they do not mix).
+    rhs: CMat,
+    work: Vec<c64>,
 }
 
 impl RealAugmented {
@@ -261,7 +264,8 @@ impl RealAugmented {
             matrix,
             blocks,
             llt: SparseLlt::with_symbolic(symbolic),
-            rhs: faer::Mat::zeros(0, 0),
+            rhs: CMat::zeros(0, 0),
+            work: Vec::new(),
         }
     }
 
@@ -286,42 +290,47 @@ impl RealAugmented {
         self.llt.factor(&self.matrix)
     }
 
-    /// Applies $(Q + \operatorname{blkdiag}(D))^{-1}$, the rotation part of $K^{-1}[0; b]$, to `cols`
-    /// vectors $b \in \mathbb{R}^{2n}$ given entrywise by `fill(a, k)`; the results are rows
-    /// $n-1 \ldots 3n-2$ of the returned matrix.
-    fn solve_columns(&mut self, cols: usize, fill: impl Fn(usize, usize) -> f64) -> &faer::Mat<f64> {
+    /// Applies $(Q + \operatorname{blkdiag}(D))^{-1}$, the rotation part of $K^{-1}[0; b]$, to
+    /// `2 * cols` vectors $b \in \mathbb{R}^{2n}$ packed as `cols` complex vectors given
+    /// entrywise by `fill(a, c)` (real part: vector $2c$, imaginary part: vector $2c+1$); the
+    /// results are rows $n-1 \ldots 3n-2$ of the returned row-major matrix, packed alike.
+    fn solve_packed(&mut self, cols: usize, fill: impl Fn(usize, usize) -> c64) -> &CMat {
         let n = self.n;
         if self.rhs.nrows() != 3 * n - 1 || self.rhs.ncols() != cols {
-            self.rhs = faer::Mat::zeros(3 * n - 1, cols);
+            self.rhs = CMat::zeros(3 * n - 1, cols);
         }
-        for k in 0..cols {
-            for i in 0..n - 1 {
-                self.rhs[(i, k)] = 0.0;
-            }
-            for a in 0..2 * n {
-                self.rhs[(n - 1 + a, k)] = fill(a, k);
+        self.rhs.as_mut_slice()[..(n - 1) * cols].fill(c64::new(0.0, 0.0));
+        for a in 0..2 * n {
+            for (c, z) in self.rhs.row_mut(n - 1 + a).iter_mut().enumerate() {
+                *z = fill(a, c);
             }
         }
-        self.llt.solve_in_place(self.rhs.as_mut());
+        self.llt.solve_rows(&mut self.rhs, &mut self.work);
         &self.rhs
     }
 
-    /// $B \leftarrow (Q + \operatorname{blkdiag}(D))^{-1}B$ in the Stiefel storage, column by column.
+    /// $B \leftarrow (Q + \operatorname{blkdiag}(D))^{-1}B$ in the Stiefel storage: column $k$ of
+    /// $B$ is the real vector $(\Re b_{ik}, -\Im b_{ik})_i$, two of them per packed column.
     pub fn solve(&mut self, b: &mut CMat) {
         let n = self.n;
         let r = b.ncols();
-        let src = b.clone();
-        let out = self.solve_columns(r, |a, k| {
-            let z = src.get(a / 2, k);
-            if a % 2 == 0 {
+        let entry = |a: usize, k: usize| match (k < r, a % 2) {
+            (false, _) => 0.0,
+            (true, 0) => b.get(a / 2, k).re,
+            (true, _) => -b.get(a / 2, k).im,
+        };
+        let out = self.solve_packed(r.div_ceil(2), |a, c| c64::new(entry(a, 2 * c), entry(a, 2 * c + 1)));
+        let part = |a: usize, k: usize| {
+            let z = out.get(n - 1 + a, k / 2);
+            if k % 2 == 0 {
                 z.re
             } else {
-                -z.im
+                z.im
             }
-        });
+        };
         for i in 0..n {
             for (k, z) in b.row_mut(i).iter_mut().enumerate() {
-                *z = c64::new(out[(n - 1 + 2 * i, k)], -out[(n - 1 + 2 * i + 1, k)]);
+                *z = c64::new(part(2 * i, k), -part(2 * i + 1, k));
             }
         }
     }
@@ -330,8 +339,8 @@ impl RealAugmented {
     /// imaginary parts separately: the complexification of the real operator).
     pub fn solve_complexified(&mut self, v: &[c64]) -> Vec<c64> {
         let n = self.n;
-        let out = self.solve_columns(2, |a, k| if k == 0 { v[a].re } else { v[a].im });
-        (0..2 * n).map(|a| c64::new(out[(n - 1 + a, 0)], out[(n - 1 + a, 1)])).collect()
+        let out = self.solve_packed(1, |a, _| v[a]);
+        (0..2 * n).map(|a| out.get(n - 1 + a, 0)).collect()
     }
 
     /// Nonzeros of the Cholesky factor.

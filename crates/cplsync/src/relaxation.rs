@@ -15,10 +15,9 @@
 //! so $\operatorname{tr}\Lambda + \operatorname{tr}X\cdot\min(\underline\lambda, 0)$ bounds the
 //! relaxation's optimum, hence $f^*$, from below; $\operatorname{tr}\Lambda = F(Y)$.
 
-use std::cell::RefCell;
-
 use crate::cost::{PgoCost, StiefelCost};
 use crate::error::Result;
+use crate::factors::Factorizations;
 use crate::linalg::{c64, CMat};
 use crate::manifold::{Manifold, Oblique, Stiefel};
 use crate::optimizer::{Objective, Point};
@@ -43,12 +42,16 @@ pub trait Sdp {
     /// Rounding of a factor $Y$ to rotations.
     fn round(&self, y: &CMat) -> Vec<c64>;
     /// Verification of $S = Q - \Lambda$ at `at`.
-    fn verify(&mut self, at: &Point, opts: &VerifyOptions) -> Result<Verification>;
+    fn verify(&self, at: &Point, opts: &VerifyOptions) -> Result<Verification>;
     /// $\operatorname{tr}X$ of every feasible point: the factor of $\min(\underline\lambda, 0)$ in
     /// the dual bound.
     fn trace(&self) -> f64;
     /// Nonzeros of the verification's Cholesky factor.
     fn factor_nnz(&self) -> usize;
+    /// Whether preconditioner and certificate share one factor storage, and how often the
+    /// preconditioner was refactored because of it (module [`crate::factors`]).
+    fn factor_sharing(&self) -> (bool, usize);
+
     /// Which relaxation this is (for the report).
     fn relaxation(&self) -> Relaxation;
 }
@@ -57,10 +60,8 @@ pub trait Sdp {
 pub struct ComplexSdp<'a> {
     /// The data matrix.
     pub q: &'a DataMatrix,
-    /// $K(\delta\mathbf 1)$ factored (preconditioner).
-    pub preconditioner: &'a RefCell<Augmented>,
-    /// A sibling of the preconditioner for the shifted factorizations.
-    pub verifier: &'a mut Augmented,
+    /// $K(\delta\mathbf 1)$ factored (preconditioner) and the certificate's factor storage.
+    pub factors: &'a Factorizations<Augmented>,
 }
 
 impl Sdp for ComplexSdp<'_> {
@@ -74,7 +75,7 @@ impl Sdp for ComplexSdp<'_> {
         Box::new(Oblique::new(self.q.n(), r))
     }
     fn cost(&self, r: usize) -> Box<dyn Objective + '_> {
-        Box::new(PgoCost::new(self.q, r, self.preconditioner))
+        Box::new(PgoCost::new(self.q, r, self.factors))
     }
     fn embed(&self, x: &[c64], r: usize) -> CMat {
         CMat::from_column(x.to_vec()).pad_columns(r - 1)
@@ -83,20 +84,24 @@ impl Sdp for ComplexSdp<'_> {
         rounding::round_rotations(y)
     }
     /// Seeded by the rounded rotations (the null vector of $S$ at a tight optimum).
-    fn verify(&mut self, at: &Point, opts: &VerifyOptions) -> Result<Verification> {
+    fn verify(&self, at: &Point, opts: &VerifyOptions) -> Result<Verification> {
         let mut seed = rounding::round_rotations(&at.y);
         let s = (self.q.n() as f64).sqrt();
         for z in &mut seed {
             *z /= s;
         }
-        verify(self.q, self.verifier, &at.lambda, &seed, opts)
+        verify(self.q, &mut self.factors.verifier(), &at.lambda, &seed, opts)
     }
     fn trace(&self) -> f64 {
         self.q.n() as f64
     }
     fn factor_nnz(&self) -> usize {
-        self.verifier.factor_nnz()
+        self.factors.factor_nnz()
     }
+    fn factor_sharing(&self) -> (bool, usize) {
+        (self.factors.shared(), self.factors.refactorizations())
+    }
+
     fn relaxation(&self) -> Relaxation {
         Relaxation::Complex
     }
@@ -106,10 +111,9 @@ impl Sdp for ComplexSdp<'_> {
 pub struct RealSdp<'a> {
     /// The real data matrix.
     pub q: &'a RealDataMatrix<'a>,
-    /// The real augmented matrix at shift $\delta$ (preconditioner).
-    pub preconditioner: &'a RefCell<RealAugmented>,
-    /// A sibling for the shifted factorizations.
-    pub verifier: &'a mut RealAugmented,
+    /// The real augmented matrix at shift $\delta$ (preconditioner) and the certificate's
+    /// factor storage.
+    pub factors: &'a Factorizations<RealAugmented>,
 }
 
 impl Sdp for RealSdp<'_> {
@@ -123,7 +127,7 @@ impl Sdp for RealSdp<'_> {
         Box::new(Stiefel::new(self.q.n(), r))
     }
     fn cost(&self, r: usize) -> Box<dyn Objective + '_> {
-        Box::new(StiefelCost::new(self.q, r, self.preconditioner))
+        Box::new(StiefelCost::new(self.q, r, self.factors))
     }
     fn embed(&self, x: &[c64], r: usize) -> CMat {
         Stiefel::from_rotations(x, r)
@@ -133,7 +137,7 @@ impl Sdp for RealSdp<'_> {
     }
     /// Seeded by the longest column of $Y^T$ (every column is a null vector of $S$ at a
     /// critical point, since $SY^T = 0$ is the first-order condition).
-    fn verify(&mut self, at: &Point, opts: &VerifyOptions) -> Result<Verification> {
+    fn verify(&self, at: &Point, opts: &VerifyOptions) -> Result<Verification> {
         let best = (0..at.y.ncols())
             .map(|k| at.y.column(k))
             .max_by(|a, b| norm2(a).total_cmp(&norm2(b)))
@@ -141,14 +145,18 @@ impl Sdp for RealSdp<'_> {
         let w = unpack(&best);
         let s = w.iter().map(|x| x * x).sum::<f64>().sqrt().max(f64::MIN_POSITIVE);
         let seed: Vec<c64> = w.iter().map(|x| c64::new(x / s, 0.0)).collect();
-        verify_schur(&mut RealSchur { q: self.q, aug: self.verifier }, &at.lambda, &seed, opts)
+        verify_schur(&mut RealSchur { q: self.q, aug: &mut self.factors.verifier() }, &at.lambda, &seed, opts)
     }
     fn trace(&self) -> f64 {
         2.0 * self.q.n() as f64
     }
     fn factor_nnz(&self) -> usize {
-        self.verifier.factor_nnz()
+        self.factors.factor_nnz()
     }
+    fn factor_sharing(&self) -> (bool, usize) {
+        (self.factors.shared(), self.factors.refactorizations())
+    }
+
     fn relaxation(&self) -> Relaxation {
         Relaxation::Matrix
     }

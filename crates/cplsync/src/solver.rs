@@ -1,10 +1,10 @@
 //! Algorithm 3 (CPL-Sync) end to end: data matrix, chordal initialization, staircase,
 //! verification, rounding and translations, with the certificate and a report.
 
-use std::cell::RefCell;
 use std::time::Instant;
 
 use crate::error::{Error, Result};
+use crate::factors::Factorizations;
 use crate::graph::{Pose, PoseGraph};
 use crate::init::chordal_rotations;
 use crate::linalg::CMat;
@@ -69,6 +69,12 @@ pub struct Options {
     /// Shift $\delta$ of the preconditioner $(\tilde Q + \delta I)^{-1}$, relative to the mean
     /// diagonal of the data. Default `1e-4`.
     pub preconditioner_shift: f64,
+    /// Above this many nonzeros of the augmented matrix's Cholesky factor, the preconditioner
+    /// and the certificate share one factor storage (module [`crate::factors`]): half the
+    /// memory, at the price of refactoring the preconditioner after a verification that is not
+    /// the last. Default $2^{24}$ (268 MB of complex entries; reached near $2\cdot10^5$ City
+    /// poses). 0 always shares; `usize::MAX` never does.
+    pub shared_factor_nnz: usize,
     /// Fill-reducing ordering of the sparse factorizations. Default
     /// [`OrderingChoice::Auto`]: METIS nested dissection from 50 000 poses, AMD below.
     pub ordering: OrderingChoice,
@@ -94,6 +100,7 @@ impl Default for Options {
             gap_tolerance: 1e-6,
             max_relative_bound: 1e-4,
             preconditioner_shift: 1e-4,
+            shared_factor_nnz: 1 << 24,
             ordering: OrderingChoice::Auto,
             threads: None,
             max_iterations: 500,
@@ -208,6 +215,11 @@ pub struct Report {
     pub polished: bool,
     /// Nonzeros of the augmented Cholesky factor.
     pub factor_nnz: usize,
+    /// Whether the preconditioner and the certificate shared one factor storage
+    /// ([`Options::shared_factor_nnz`]).
+    pub factor_shared: bool,
+    /// Refactorizations of the preconditioner caused by that sharing.
+    pub preconditioner_refactorizations: usize,
     /// Seconds per phase.
     pub timings: Timings,
     /// One record per staircase level, with per-iteration traces.
@@ -253,31 +265,20 @@ fn solve_here(graph: &PoseGraph, options: &Options) -> Result<Solution> {
 
     let t = Instant::now();
     let q = DataMatrix::with_ordering(graph, options.ordering)?;
-    let n = q.n();
     let delta = options.preconditioner_shift * q.mean_scale();
     match options.relaxation {
         Relaxation::Complex => {
-            let mut preconditioner = Augmented::new(graph, &q)?;
-            preconditioner
-                .factor(&vec![delta; n])
+            let factors = Factorizations::new(Augmented::new(graph, &q)?, delta, options.shared_factor_nnz)
                 .map_err(|_| Error::Numerical("Q + delta I is not positive definite".into()))?;
-            let mut verifier = preconditioner.sibling();
-            let preconditioner = RefCell::new(preconditioner);
             timings.build = t.elapsed().as_secs_f64();
-            let mut sdp = ComplexSdp { q: &q, preconditioner: &preconditioner, verifier: &mut verifier };
-            solve_relaxation(graph, &mut sdp, options, timings, clock)
+            solve_relaxation(graph, &mut ComplexSdp { q: &q, factors: &factors }, options, timings, clock)
         }
         Relaxation::Matrix => {
             let real = RealDataMatrix::new(graph, &q);
-            let mut preconditioner = RealAugmented::new(graph, &q)?;
-            preconditioner
-                .factor(&[], delta)
+            let factors = Factorizations::new(RealAugmented::new(graph, &q)?, delta, options.shared_factor_nnz)
                 .map_err(|_| Error::Numerical("Q + delta I (real relaxation) is not positive definite".into()))?;
-            let mut verifier = preconditioner.sibling();
-            let preconditioner = RefCell::new(preconditioner);
             timings.build = t.elapsed().as_secs_f64();
-            let mut sdp = RealSdp { q: &real, preconditioner: &preconditioner, verifier: &mut verifier };
-            solve_relaxation(graph, &mut sdp, options, timings, clock)
+            solve_relaxation(graph, &mut RealSdp { q: &real, factors: &factors }, options, timings, clock)
         }
     }
 }
@@ -374,6 +375,8 @@ fn solve_relaxation(
         lanczos_iterations: ver.lanczos_iterations,
         polished,
         factor_nnz: sdp.factor_nnz(),
+        factor_shared: sdp.factor_sharing().0,
+        preconditioner_refactorizations: sdp.factor_sharing().1,
         timings,
         levels: result.levels,
     };

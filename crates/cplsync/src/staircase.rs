@@ -6,10 +6,10 @@
 //!
 //! Written once for both relaxations through [`Sdp`] ([`run`]); [`staircase`] is the complex one.
 
-use std::cell::RefCell;
 use std::time::Instant;
 
 use crate::error::Result;
+use crate::factors::Factorizations;
 use crate::linalg::{c64, CMat};
 use crate::optimizer::{trust_region, IterationRecord, Point, StopReason, TrustRegionOptions};
 use crate::problem::{Augmented, DataMatrix};
@@ -77,16 +77,15 @@ pub struct StaircaseResult {
     pub verify_seconds: f64,
 }
 
-/// Runs Algorithm 1 for the complex relaxation from rotations `x0`. `preconditioner` holds
-/// $K(\delta\mathbf 1)$ factored; `verifier` is a sibling used for the shifted factorizations.
+/// Runs Algorithm 1 for the complex relaxation from rotations `x0`. `factors` holds
+/// $K(\delta\mathbf 1)$ factored and the storage for the shifted factorizations.
 pub fn staircase(
     q: &DataMatrix,
     x0: &[c64],
-    preconditioner: &RefCell<Augmented>,
-    verifier: &mut Augmented,
+    factors: &Factorizations<Augmented>,
     opts: &StaircaseOptions,
 ) -> Result<StaircaseResult> {
-    run(&mut ComplexSdp { q, preconditioner, verifier }, x0, opts)
+    run(&mut ComplexSdp { q, factors }, x0, opts)
 }
 
 /// Runs Algorithm 1 for any relaxation from rotations `x0` (embedded at the first rank, at least

@@ -12,10 +12,10 @@
 
 mod common;
 
-use std::cell::RefCell;
 
 use common::*;
 use cplsync::cost::StiefelCost;
+use cplsync::factors::Factorizations;
 use cplsync::init::chordal_rotations;
 use cplsync::linalg::{c64, CMat};
 use cplsync::manifold::{stiefel, Manifold, Stiefel};
@@ -81,10 +81,9 @@ fn tangent_unit(rng: &mut StdRng, m: &Stiefel, y: &CMat) -> CMat {
     v
 }
 
-fn real_preconditioner(g: &PoseGraph, q: &DataMatrix, delta: f64) -> RealAugmented {
-    let mut a = RealAugmented::new(g, q).expect("real augmented");
-    a.factor(&[], delta).expect("Q + delta I is positive definite");
-    a
+fn real_preconditioner(g: &PoseGraph, q: &DataMatrix, delta: f64) -> Factorizations<RealAugmented> {
+    let a = RealAugmented::new(g, q).expect("real augmented");
+    Factorizations::new(a, delta, usize::MAX).expect("Q + delta I is positive definite")
 }
 
 fn staircase_options(o: &Options) -> StaircaseOptions {
@@ -212,7 +211,7 @@ fn stiefel_gradient_and_hessian_match_finite_differences() {
         let real = RealDataMatrix::new(g, &q);
         let qd = RealDataMatrix::dense_reference(g);
         let delta = 1e-3 * q.scale();
-        let pre = RefCell::new(real_preconditioner(g, &q, delta));
+        let pre = real_preconditioner(g, &q, delta);
         let mut shifted = qd.clone();
         for a in 0..2 * n {
             shifted[(a, a)] += delta;
@@ -353,11 +352,9 @@ fn matrix_verification_matches_dense_eigenvalues() {
         let real = RealDataMatrix::new(g, &q);
         let qd = RealDataMatrix::dense_reference(g);
         let pre = real_preconditioner(g, &q, o.preconditioner_shift * q.mean_scale());
-        let mut ver = pre.sibling();
-        let pre = RefCell::new(pre);
         let x0 = chordal_rotations(g, &q).unwrap();
         let final_point = {
-            let mut sdp = RealSdp { q: &real, preconditioner: &pre, verifier: &mut ver };
+            let mut sdp = RealSdp { q: &real, factors: &pre };
             run(&mut sdp, &x0, &staircase_options(&o)).expect("staircase").point
         };
         let chordal = StiefelCost::new(&real, 2, &pre).evaluate(Stiefel::from_rotations(&x0, 2));
@@ -370,7 +367,7 @@ fn matrix_verification_matches_dense_eigenvalues() {
                 let w = unpack(&point.y.column(0));
                 let nw = w.iter().map(|x| x * x).sum::<f64>().sqrt();
                 let seed_v: Vec<c64> = w.iter().map(|x| c64::new(x / nw, 0.0)).collect();
-                let v = verify_schur(&mut RealSchur { q: &real, aug: &mut ver }, &point.lambda, &seed_v, &VerifyOptions::with_eta(eta))
+                let v = verify_schur(&mut RealSchur { q: &real, aug: &mut pre.verifier() }, &point.lambda, &seed_v, &VerifyOptions::with_eta(eta))
                     .expect("verify");
                 let tol = 1e-9 * scale;
                 assert!(

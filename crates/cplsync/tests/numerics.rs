@@ -8,10 +8,10 @@
 
 mod common;
 
-use std::cell::RefCell;
 
 use common::*;
 use cplsync::cost::PgoCost;
+use cplsync::factors::Factorizations;
 use cplsync::init::chordal_rotations;
 use cplsync::linalg::{c64, re_dot, CMat};
 use cplsync::manifold::Oblique;
@@ -31,10 +31,9 @@ use rand::{Rng, SeedableRng};
 // ---------------------------------------------------------------------------------------------
 
 /// Preconditioner factored at delta * 1, as `solve` does.
-fn preconditioner(g: &PoseGraph, q: &DataMatrix, delta: f64) -> Augmented {
-    let mut a = Augmented::new(g, q).expect("augmented");
-    a.factor(&vec![delta; q.n()]).expect("Q + delta I is positive definite");
-    a
+fn preconditioner(g: &PoseGraph, q: &DataMatrix, delta: f64) -> Factorizations<Augmented> {
+    let a = Augmented::new(g, q).expect("augmented");
+    Factorizations::new(a, delta, usize::MAX).expect("Q + delta I is positive definite")
 }
 
 fn staircase_options(o: &Options) -> StaircaseOptions {
@@ -56,15 +55,13 @@ fn staircase_options(o: &Options) -> StaircaseOptions {
 /// iterate Y that `solve` does not return.
 fn run_staircase(g: &PoseGraph, q: &DataMatrix, o: &Options) -> StaircaseResult {
     let pre = preconditioner(g, q, o.preconditioner_shift * q.mean_scale());
-    let mut ver = pre.sibling();
-    let pre = RefCell::new(pre);
     let x0 = chordal_rotations(g, q).expect("chordal");
-    staircase(q, &x0, &pre, &mut ver, &staircase_options(o)).expect("staircase")
+    staircase(q, &x0, &pre, &staircase_options(o)).expect("staircase")
 }
 
 /// Local refinement at rank 1 (on C_1^n) from rotations `x0`: returns (rotations, objective).
 fn refine_rank1(g: &PoseGraph, q: &DataMatrix, x0: &[c64]) -> (Vec<c64>, f64) {
-    let pre = RefCell::new(preconditioner(g, q, 1e-4 * q.mean_scale()));
+    let pre = preconditioner(g, q, 1e-4 * q.mean_scale());
     let cost = PgoCost::new(q, 1, &pre);
     let start = cost.evaluate(CMat::from_column(x0.to_vec()));
     let opts = TrustRegionOptions {
@@ -344,7 +341,7 @@ fn gradient_and_hessian_match_finite_differences() {
         let q = DataMatrix::new(g).unwrap();
         let qd = DataMatrix::dense_reference(g);
         let delta = 1e-3 * q.scale();
-        let pre = RefCell::new(preconditioner(g, &q, delta));
+        let pre = preconditioner(g, &q, delta);
         let mut shifted = qd.clone();
         for i in 0..n {
             shifted[(i, i)] += cz(delta);
@@ -628,7 +625,7 @@ fn verification_sweep(
         // are ill-conditioned (the LU-based Eq. 13 reference loses ~1e-13 scale).
         let qd = dense_q_eq16(g);
         let mut aug = Augmented::new(g, &q).unwrap();
-        let pre = RefCell::new(preconditioner(g, &q, 1e-4 * q.mean_scale()));
+        let pre = preconditioner(g, &q, 1e-4 * q.mean_scale());
         let mut points: Vec<(String, CMat)> = Vec::new();
         for r in 1..=3 {
             points.push((format!("seed {seed} n={n} random r={r}"), random_point(&mut rng, n, r)));
@@ -1238,4 +1235,35 @@ fn certify_accepts_exact_optimum_of_noise_free_graphs() {
         println!("  {f}");
     }
     assert!(failures.is_empty(), "{} of {} exact optima not certified (see output)", failures.len(), 2 * tried);
+}
+
+/// One factor storage for preconditioner and certificate (`shared_factor_nnz = 0`) gives
+/// bitwise the same solve as two storages, for both relaxations, on a noisy city whose
+/// staircase climbs ranks and polishes (so the preconditioner is refactored after verifications).
+#[test]
+fn shared_factor_storage_changes_nothing_but_memory() {
+    let sim = cplsync::simulate::simulate_city(&cplsync::simulate::CityOptions {
+        grid: 10,
+        poses: 400,
+        loop_probability: 0.3,
+        tau: 25.0,
+        kappa: cplsync::simulate::kappa_from_angular_rmse(0.5),
+        seed: 11,
+    })
+    .unwrap();
+    for relaxation in [cplsync::Relaxation::Complex, cplsync::Relaxation::Matrix] {
+        let base = Options { relaxation, threads: Some(1), ..Default::default() };
+        let two = solve(&sim.graph, &Options { shared_factor_nnz: usize::MAX, ..base.clone() }).unwrap();
+        let one = solve(&sim.graph, &Options { shared_factor_nnz: 0, ..base }).unwrap();
+        let (a, b) = (&two.report, &one.report);
+        assert!(!a.factor_shared && b.factor_shared);
+        assert_eq!(a.preconditioner_refactorizations, 0);
+        assert!(b.rank > 2 && b.preconditioner_refactorizations >= b.rank - 2, "{relaxation:?}: rank {}", b.rank);
+        assert_eq!(a.objective.to_bits(), b.objective.to_bits(), "{relaxation:?}");
+        assert_eq!(a.lower_bound.to_bits(), b.lower_bound.to_bits());
+        assert_eq!(a.inner_iterations, b.inner_iterations);
+        for (p, q) in two.poses.iter().zip(&one.poses) {
+            assert_eq!((p.x.to_bits(), p.y.to_bits(), p.theta.to_bits()), (q.x.to_bits(), q.y.to_bits(), q.theta.to_bits()));
+        }
+    }
 }

@@ -53,13 +53,13 @@
 
 mod common;
 
-use std::cell::RefCell;
 use std::f64::consts::PI;
 use std::fmt::Write as _;
 use std::time::Instant;
 
 use common::*;
 use cplsync::cost::PgoCost;
+use cplsync::factors::Factorizations;
 use cplsync::linalg::{c64, CMat};
 use cplsync::optimizer::{trust_region, Objective, TrustRegionOptions};
 use cplsync::problem::{Augmented, DataMatrix};
@@ -355,9 +355,8 @@ fn rotations(poses: &[Pose]) -> Vec<c64> {
 /// Local minimum of (QP) on C_1^n found by the trust-region method at rank 1 from `x0`:
 /// a feasible point, so its objective bounds the optimum from above.
 fn refine_rank1(g: &PoseGraph, q: &DataMatrix, x0: &[c64]) -> f64 {
-    let mut pre = Augmented::new(g, q).expect("augmented");
-    pre.factor(&vec![1e-4 * q.mean_scale(); q.n()]).expect("Q + delta I > 0");
-    let pre = RefCell::new(pre);
+    let pre = Factorizations::new(Augmented::new(g, q).expect("augmented"), 1e-4 * q.mean_scale(), usize::MAX)
+        .expect("Q + delta I > 0");
     let cost = PgoCost::new(q, 1, &pre);
     let start = cost.evaluate(CMat::from_column(x0.to_vec()));
     let opts = TrustRegionOptions {

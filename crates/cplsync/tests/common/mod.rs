@@ -542,12 +542,11 @@ pub fn replay_staircase(
     q: &cplsync::problem::DataMatrix,
     o: &cplsync::Options,
 ) -> cplsync::staircase::StaircaseResult {
-    let mut pre = cplsync::problem::Augmented::new(g, q).expect("augmented");
-    pre.factor(&vec![o.preconditioner_shift * q.mean_scale(); q.n()]).expect("Q + delta I > 0");
-    let mut ver = pre.sibling();
-    let pre = std::cell::RefCell::new(pre);
+    let aug = cplsync::problem::Augmented::new(g, q).expect("augmented");
+    let pre = cplsync::factors::Factorizations::new(aug, o.preconditioner_shift * q.mean_scale(), o.shared_factor_nnz)
+        .expect("Q + delta I > 0");
     let x0 = cplsync::init::chordal_rotations(g, q).expect("chordal");
-    cplsync::staircase::staircase(q, &x0, &pre, &mut ver, &staircase_options_of(o)).expect("staircase")
+    cplsync::staircase::staircase(q, &x0, &pre, &staircase_options_of(o)).expect("staircase")
 }
 
 /// The MLE objective of `poses` (by internal index) computed edge by edge from the README's
