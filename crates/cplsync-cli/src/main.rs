@@ -79,7 +79,7 @@ struct TightnessArgs {
     /// Simulated graphs per RMSE [default: 50; --quick: 3].
     #[arg(long)]
     trials: Option<usize>,
-    /// Angular RMSEs in radians, comma-separated [default: 0.05,0.1,...,0.4; --quick: 0.05,0.2,0.4].
+    /// Angular RMSEs in radians, comma-separated [default: 0.05,0.1,...,0.35; --quick: 0.05,0.2,0.4].
     #[arg(long, value_delimiter = ',')]
     rmse: Option<Vec<f64>>,
     /// Poses per graph [default: 3000; --quick: 500].

@@ -117,11 +117,12 @@ pub fn relaxation_name(r: Relaxation) -> &'static str {
     }
 }
 
-/// The default RMSE series: 0.05, 0.10, ..., 0.40 rad (past 0.4 rad the matrix relaxation's
-/// staircase climbs to rank 10 and beyond, a minute per graph, and neither relaxation is tight;
-/// add `--rmse` values to go further).
+/// The default RMSE series: 0.05, 0.10, ..., 0.35 rad. By 0.35 rad the complex relaxation is
+/// tight in few trials and the matrix one in none; beyond it the matrix relaxation's staircase
+/// climbs to rank 8 and more (about a minute per 3000-pose graph), so the default stops there to
+/// stay under half an hour; `--rmse` goes further.
 pub fn default_rmse() -> Vec<f64> {
-    (1..=8).map(|k| (5 * k) as f64 / 100.0).collect()
+    (1..=7).map(|k| (5 * k) as f64 / 100.0).collect()
 }
 
 /// A well-mixed 64-bit function (SplitMix64's finalizer) for per-trial seeds.
@@ -706,7 +707,7 @@ mod tests {
 
     #[test]
     fn default_rmses_are_the_decimal_values() {
-        assert_eq!(default_rmse(), vec![0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4]);
+        assert_eq!(default_rmse(), vec![0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35]);
     }
 
     #[test]
