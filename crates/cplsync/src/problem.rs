@@ -336,20 +336,7 @@ impl DataMatrix {
             m[(i, j)] -= xe.conj() * e.kappa;
             m[(j, i)] -= xe * e.kappa;
         }
-        // Pseudo-inverse of the Laplacian: (L + 11^T/n)^{-1} - 11^T/n for a connected graph.
-        let mut shifted = lw.clone();
-        for a in 0..n {
-            for b in 0..n {
-                shifted[(a, b)] += 1.0 / n as f64;
-            }
-        }
-        use faer::linalg::solvers::DenseSolveCore;
-        let mut pinv = shifted.partial_piv_lu().inverse();
-        for a in 0..n {
-            for b in 0..n {
-                pinv[(a, b)] -= 1.0 / n as f64;
-            }
-        }
+        let pinv = laplacian_pseudo_inverse(&lw);
         let pinv_c = faer::Mat::<c64>::from_fn(n, n, |a, b| c64::new(pinv[(a, b)], 0.0));
         let vh = v.adjoint().to_owned();
         &m - &vh * &pinv_c * &v
@@ -514,4 +501,15 @@ impl Augmented {
     pub fn factor_nnz(&self) -> usize {
         self.llt.factor_nnz()
     }
+}
+
+/// Dense pseudo-inverse of the Laplacian `lw` of a connected graph,
+/// $L^\dagger = (L + \mathbf 1\mathbf 1^T/n)^{-1} - \mathbf 1\mathbf 1^T/n$ (for the dense references).
+pub(crate) fn laplacian_pseudo_inverse(lw: &faer::Mat<f64>) -> faer::Mat<f64> {
+    use faer::linalg::solvers::DenseSolveCore;
+    let n = lw.nrows();
+    let mean = 1.0 / n as f64;
+    let shifted = faer::Mat::<f64>::from_fn(n, n, |a, b| lw[(a, b)] + mean);
+    let inverse = shifted.partial_piv_lu().inverse();
+    faer::Mat::<f64>::from_fn(n, n, |a, b| inverse[(a, b)] - mean)
 }

@@ -141,19 +141,7 @@ impl<'a> RealDataMatrix<'a> {
                 v[(j, 2 * i + a)] -= e.tau * t[a];
             }
         }
-        let mut shifted = lw.clone();
-        for a in 0..n {
-            for b in 0..n {
-                shifted[(a, b)] += 1.0 / n as f64;
-            }
-        }
-        use faer::linalg::solvers::DenseSolveCore;
-        let mut pinv = shifted.partial_piv_lu().inverse();
-        for a in 0..n {
-            for b in 0..n {
-                pinv[(a, b)] -= 1.0 / n as f64;
-            }
-        }
+        let pinv = crate::problem::laplacian_pseudo_inverse(&lw);
         &m - v.transpose() * &pinv * &v
     }
 }

@@ -110,6 +110,22 @@ impl Default for Options {
 }
 
 impl Options {
+    /// The staircase's share of these options (what [`solve`] runs Algorithm 1 with).
+    pub fn staircase_options(&self) -> StaircaseOptions {
+        StaircaseOptions {
+            initial_rank: self.initial_rank,
+            max_rank: self.max_rank,
+            gradient_tolerance: self.gradient_tolerance,
+            eta_relative: self.eta_relative,
+            eta_floor: self.eta_floor,
+            trust_region: TrustRegionOptions {
+                max_iterations: self.max_iterations,
+                max_inner_iterations: self.max_inner_iterations,
+                ..Default::default()
+            },
+        }
+    }
+
     /// Checks every option against its documented range.
     pub fn check(&self) -> Result<()> {
         let bad = |what: &str| Err(Error::InvalidOptions(what.to_string()));
@@ -299,18 +315,7 @@ fn solve_relaxation(
     let x0 = chordal_rotations(graph, q)?;
     timings.init = t.elapsed().as_secs_f64();
 
-    let opts = StaircaseOptions {
-        initial_rank: options.initial_rank,
-        max_rank: options.max_rank,
-        gradient_tolerance: options.gradient_tolerance,
-        eta_relative: options.eta_relative,
-        eta_floor: options.eta_floor,
-        trust_region: TrustRegionOptions {
-            max_iterations: options.max_iterations,
-            max_inner_iterations: options.max_inner_iterations,
-            ..Default::default()
-        },
-    };
+    let opts = options.staircase_options();
     let result = crate::staircase::run(sdp, &x0, &opts)?;
     timings.optimize = result.optimize_seconds;
     timings.verify = result.verify_seconds;
@@ -352,6 +357,7 @@ fn solve_relaxation(
     let tight = objective - f_sdp <= options.gap_tolerance * objective.abs() + sdp.trace() * ver.eta;
     let certified = ver.psd && tight && meaningful(suboptimality_bound, objective, n, q, options);
     timings.total = clock.elapsed().as_secs_f64();
+    let (factor_shared, preconditioner_refactorizations) = sdp.factor_sharing();
     let report = Report {
         relaxation: sdp.relaxation(),
         n,
@@ -375,8 +381,8 @@ fn solve_relaxation(
         lanczos_iterations: ver.lanczos_iterations,
         polished,
         factor_nnz: sdp.factor_nnz(),
-        factor_shared: sdp.factor_sharing().0,
-        preconditioner_refactorizations: sdp.factor_sharing().1,
+        factor_shared,
+        preconditioner_refactorizations,
         timings,
         levels: result.levels,
     };

@@ -19,12 +19,12 @@ use cplsync::factors::Factorizations;
 use cplsync::init::chordal_rotations;
 use cplsync::linalg::{c64, CMat};
 use cplsync::manifold::{stiefel, Manifold, Stiefel};
-use cplsync::optimizer::{Objective, TrustRegionOptions};
+use cplsync::optimizer::Objective;
 use cplsync::problem::DataMatrix;
 use cplsync::real_problem::{pack, unpack, RealAugmented, RealDataMatrix};
 use cplsync::relaxation::RealSdp;
 use cplsync::simulate::{kappa_from_angular_rmse, simulate_city, CityOptions};
-use cplsync::staircase::{run, StaircaseOptions};
+use cplsync::staircase::run;
 use cplsync::verify::{verify_schur, RealSchur, VerifyOptions};
 use cplsync::{solve, Options, PoseGraph, Relaxation};
 use faer::Mat;
@@ -84,21 +84,6 @@ fn tangent_unit(rng: &mut StdRng, m: &Stiefel, y: &CMat) -> CMat {
 fn real_preconditioner(g: &PoseGraph, q: &DataMatrix, delta: f64) -> Factorizations<RealAugmented> {
     let a = RealAugmented::new(g, q).expect("real augmented");
     Factorizations::new(a, delta, usize::MAX).expect("Q + delta I is positive definite")
-}
-
-fn staircase_options(o: &Options) -> StaircaseOptions {
-    StaircaseOptions {
-        initial_rank: o.initial_rank,
-        max_rank: o.max_rank,
-        gradient_tolerance: o.gradient_tolerance,
-        eta_relative: o.eta_relative,
-        eta_floor: o.eta_floor,
-        trust_region: TrustRegionOptions {
-            max_iterations: o.max_iterations,
-            max_inner_iterations: o.max_inner_iterations,
-            ..Default::default()
-        },
-    }
 }
 
 fn loglog_slope(pts: &[(f64, f64)]) -> f64 {
@@ -355,7 +340,7 @@ fn matrix_verification_matches_dense_eigenvalues() {
         let x0 = chordal_rotations(g, &q).unwrap();
         let final_point = {
             let mut sdp = RealSdp { q: &real, factors: &pre };
-            run(&mut sdp, &x0, &staircase_options(&o)).expect("staircase").point
+            run(&mut sdp, &x0, &o.staircase_options()).expect("staircase").point
         };
         let chordal = StiefelCost::new(&real, 2, &pre).evaluate(Stiefel::from_rotations(&x0, 2));
         for point in [final_point, chordal] {

@@ -18,7 +18,7 @@ use cplsync::manifold::Oblique;
 use cplsync::optimizer::{trust_region, Objective, TrustRegionOptions};
 use cplsync::problem::{Augmented, DataMatrix};
 use cplsync::rounding;
-use cplsync::staircase::{staircase, StaircaseOptions, StaircaseResult};
+use cplsync::staircase::{staircase, StaircaseResult};
 use cplsync::verify::{verify, VerifyOptions};
 use cplsync::{solve, Error, Options, PoseGraph, Weights};
 use faer::linalg::solvers::DenseSolveCore;
@@ -36,27 +36,12 @@ fn preconditioner(g: &PoseGraph, q: &DataMatrix, delta: f64) -> Factorizations<A
     Factorizations::new(a, delta, usize::MAX).expect("Q + delta I is positive definite")
 }
 
-fn staircase_options(o: &Options) -> StaircaseOptions {
-    StaircaseOptions {
-        initial_rank: o.initial_rank,
-        max_rank: o.max_rank,
-        gradient_tolerance: o.gradient_tolerance,
-        eta_relative: o.eta_relative,
-        eta_floor: o.eta_floor,
-        trust_region: TrustRegionOptions {
-            max_iterations: o.max_iterations,
-            max_inner_iterations: o.max_inner_iterations,
-            ..Default::default()
-        },
-    }
-}
-
 /// Runs the staircase exactly as `solve` does (same inputs, same options), to get at the final
 /// iterate Y that `solve` does not return.
 fn run_staircase(g: &PoseGraph, q: &DataMatrix, o: &Options) -> StaircaseResult {
     let pre = preconditioner(g, q, o.preconditioner_shift * q.mean_scale());
     let x0 = chordal_rotations(g, q).expect("chordal");
-    staircase(q, &x0, &pre, &staircase_options(o)).expect("staircase")
+    staircase(q, &x0, &pre, &o.staircase_options()).expect("staircase")
 }
 
 /// Local refinement at rank 1 (on C_1^n) from rotations `x0`: returns (rotations, objective).
@@ -582,7 +567,7 @@ fn check_verification(
 
 fn etas_for(q: &DataMatrix, cost: f64, dense_min: f64) -> Vec<f64> {
     let scale = q.scale();
-    let so = staircase_options(&Options::default());
+    let so = Options::default().staircase_options();
     let mut etas = vec![cplsync::staircase::eta(q, cost, &so), 1e-6 * scale, 1e-2 * scale];
     if dense_min < 0.0 {
         // on either side of the boundary, outside the ambiguous band

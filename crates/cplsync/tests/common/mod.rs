@@ -518,22 +518,6 @@ pub fn remeasure(
     Problem { graph, truth: base.truth.clone(), spec: base.spec.clone(), seed }
 }
 
-/// `cplsync::solve`'s staircase options for `o` (as `solve` builds them).
-pub fn staircase_options_of(o: &cplsync::Options) -> cplsync::staircase::StaircaseOptions {
-    cplsync::staircase::StaircaseOptions {
-        initial_rank: o.initial_rank,
-        max_rank: o.max_rank,
-        gradient_tolerance: o.gradient_tolerance,
-        eta_relative: o.eta_relative,
-        eta_floor: o.eta_floor,
-        trust_region: cplsync::optimizer::TrustRegionOptions {
-            max_iterations: o.max_iterations,
-            max_inner_iterations: o.max_inner_iterations,
-            ..Default::default()
-        },
-    }
-}
-
 /// Replays the staircase exactly as `solve` does (same data matrix, preconditioner, chordal
 /// start and options) to get at the final iterate $Y$ and its multipliers $\Lambda$, which
 /// `solve` does not return. Sequential: compare with `solve` run with `threads: Some(1)`.
@@ -546,7 +530,7 @@ pub fn replay_staircase(
     let pre = cplsync::factors::Factorizations::new(aug, o.preconditioner_shift * q.mean_scale(), o.shared_factor_nnz)
         .expect("Q + delta I > 0");
     let x0 = cplsync::init::chordal_rotations(g, q).expect("chordal");
-    cplsync::staircase::staircase(q, &x0, &pre, &staircase_options_of(o)).expect("staircase")
+    cplsync::staircase::staircase(q, &x0, &pre, &o.staircase_options()).expect("staircase")
 }
 
 /// The MLE objective of `poses` (by internal index) computed edge by edge from the README's
