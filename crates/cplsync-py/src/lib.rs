@@ -721,7 +721,7 @@ fn positive(value: i64, name: &str) -> PyResult<usize> {
 ///     ValueError: invalid options.
 ///     RuntimeError: a numerical failure.
 #[pyfunction]
-#[pyo3(signature = (graph, *, rank=2, max_rank=10, tolerance=1e-7, threads=None, verbose=false, relaxation="complex"))]
+#[pyo3(signature = (graph, *, rank=1, max_rank=10, tolerance=1e-7, threads=None, verbose=false, relaxation="complex"))]
 #[allow(clippy::too_many_arguments)]
 fn solve(
     py: Python<'_>,

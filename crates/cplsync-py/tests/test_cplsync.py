@@ -365,7 +365,7 @@ def test_bad_relaxation():
 def test_verbose_prints_summary(capsys):
     cplsync.solve(square(), verbose=True)
     err = capsys.readouterr().err
-    assert "rank 2: cost" in err and "    it   1: f " in err and "CERTIFIED globally optimal" in err
+    assert "rank 1: cost" in err and "    it   1: f " in err and "CERTIFIED globally optimal" in err
     assert "<arrays>: n = 4, m = 5" in err
     cplsync.solve(square())
     assert capsys.readouterr().err == ""

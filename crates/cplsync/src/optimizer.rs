@@ -61,10 +61,14 @@ pub struct TrustRegionOptions {
     pub initial_radius: Option<f64>,
     /// Accept a step when $\rho$ exceeds this. Default 0.05.
     pub acceptance_ratio: f64,
-    /// tCG stops when $\|r\| \le \max(\|r_0\|\min(\kappa, (\|r_0\|/g_0)^\theta),\ g_{\text{tol}}/2)$,
-    /// $g_0$ the gradient norm at the start of the run; this is $\kappa$. Default 0.1.
+    /// tCG stops when $\|r\| \le \max(\|r_0\|\min(\kappa, (\|r_0\|/g_-)^\theta),\ g_{\text{tol}}/2)$,
+    /// $r_0$ the gradient at the iterate and $g_-$ the gradient norm at the previous accepted
+    /// iterate ($g_- = \|r_0\|$ at the first): the forcing term of Eisenstat and Walker's
+    /// "choice 2" ($\gamma = 1$, $\alpha = \theta$), which asks for as much accuracy as the
+    /// observed rate of convergence can use (at a rate $\|g_+\| \approx C\|g\|^2$, the
+    /// linearization error $C\|g\|^2 \approx \|g\|(\|g\|/g_-)^2$). This is $\kappa$. Default 0.1.
     pub inner_kappa: f64,
-    /// The $\theta$ above (superlinear convergence for $\theta > 0$). Default 1.
+    /// The $\theta$ above. Default 2.
     pub inner_theta: f64,
 }
 
@@ -78,7 +82,7 @@ impl Default for TrustRegionOptions {
             initial_radius: None,
             acceptance_ratio: 0.05,
             inner_kappa: 0.1,
-            inner_theta: 1.0,
+            inner_theta: 2.0,
         }
     }
 }
@@ -154,7 +158,66 @@ struct TcgResult {
     stop: InnerStop,
 }
 
-/// Truncated preconditioned conjugate gradients for the trust-region subproblem.
+/// One CG step of a tCG run: the direction $\delta$, $H\delta$, and the scalars of the
+/// recurrences before the step.
+struct CgStep {
+    delta: CMat,
+    hd: CMat,
+    alpha: f64,
+    d_hd: f64,
+    e_pe: f64,
+    e_pd: f64,
+    d_pd: f64,
+}
+
+/// The CG steps of the last tCG run at the current iterate. Until they leave the trust region
+/// the CG iterates do not depend on its radius, so after a rejected step the tCG result for the
+/// smaller radius is recomputed from them ([`TcgRecord::replay`]) with no Hessian or
+/// preconditioner application.
+struct TcgRecord {
+    radius: f64,
+    steps: Vec<CgStep>,
+    stop: InnerStop,
+}
+
+/// Memory allowed for a [`TcgRecord`] (beyond it, rejected steps are recomputed).
+const RECORD_BYTES: usize = 256 << 20;
+
+impl TcgRecord {
+    /// The tCG result of the recorded run for `radius` (smaller than the recorded one).
+    fn replay(&self, radius: f64) -> TcgResult {
+        let (n, r) = (self.steps[0].delta.nrows(), self.steps[0].delta.ncols());
+        let mut eta = CMat::zeros(n, r);
+        let mut h_eta = CMat::zeros(n, r);
+        let radius2 = radius * radius;
+        for step in &self.steps {
+            let CgStep { delta, hd, alpha, d_hd, e_pe, e_pd, d_pd } = step;
+            let e_pe_new = e_pe + 2.0 * alpha * e_pd + alpha * alpha * d_pd;
+            if *d_hd <= 0.0 || !alpha.is_finite() || e_pe_new >= radius2 {
+                let tau = boundary_step(*e_pe, *e_pd, *d_pd, radius2);
+                if tau.is_finite() {
+                    eta.axpy(tau, delta);
+                    h_eta.axpy(tau, hd);
+                }
+                let stop = if *d_hd <= 0.0 { InnerStop::NegativeCurvature } else { InnerStop::Boundary };
+                return TcgResult { eta, h_eta, iterations: 0, stop };
+            }
+            eta.axpy(*alpha, delta);
+            h_eta.axpy(*alpha, hd);
+        }
+        TcgResult { eta, h_eta, iterations: 0, stop: self.stop }
+    }
+}
+
+/// $\tau \ge 0$ with $\|\eta + \tau\delta\|_P = \Delta$, from $\langle\eta,\eta\rangle_P$,
+/// $\langle\eta,\delta\rangle_P$, $\langle\delta,\delta\rangle_P$ and $\Delta^2$.
+fn boundary_step(e_pe: f64, e_pd: f64, d_pd: f64, radius2: f64) -> f64 {
+    let disc = (e_pd * e_pd + d_pd * (radius2 - e_pe)).max(0.0);
+    (-e_pd + disc.sqrt()) / d_pd
+}
+
+/// Truncated preconditioned conjugate gradients for the trust-region subproblem; the steps
+/// are recorded in `record` while they fit in [`RECORD_BYTES`].
 fn truncated_cg(
     f: &dyn Objective,
     manifold: &dyn Manifold,
@@ -162,8 +225,11 @@ fn truncated_cg(
     radius: f64,
     opts: &TrustRegionOptions,
     grad_ref: f64,
+    record: &mut Option<TcgRecord>,
 ) -> TcgResult {
     let (n, r) = (at.y.nrows(), at.y.ncols());
+    let step_bytes = 2 * n * r * std::mem::size_of::<crate::linalg::c64>();
+    *record = Some(TcgRecord { radius, steps: Vec::new(), stop: InnerStop::MaxIterations });
     let mut eta = CMat::zeros(n, r);
     let mut h_eta = CMat::zeros(n, r);
     let mut residual = at.grad.clone();
@@ -175,10 +241,10 @@ fn truncated_cg(
     let mut hd = CMat::zeros(n, r);
     let (mut e_pe, mut e_pd, mut d_pd) = (0.0f64, 0.0f64, z_r);
     let r0 = residual.norm();
-    // Superlinear rule of Absil et al., but never more accurate than the outer tolerance needs:
-    // the gradient at the new point is about the tCG residual.
-    let target = (r0 * opts.inner_kappa.min((r0 / grad_ref.max(f64::MIN_POSITIVE)).powf(opts.inner_theta)))
-        .max(0.5 * opts.gradient_tolerance);
+    // Eisenstat-Walker forcing, but never more accurate than the outer tolerance needs: the
+    // gradient at the new point is about the tCG residual.
+    let forcing = opts.inner_kappa.min((r0 / grad_ref.max(f64::MIN_POSITIVE)).powf(opts.inner_theta));
+    let target = (r0 * forcing).max(0.5 * opts.gradient_tolerance);
     let radius2 = radius * radius;
     let mut stop = InnerStop::MaxIterations;
     let mut iterations = 0;
@@ -187,11 +253,17 @@ fn truncated_cg(
         f.hessian(at, &delta, &mut hd);
         let d_hd = delta.inner(&hd);
         let alpha = z_r / d_hd;
+        if let Some(rec) = record {
+            if (rec.steps.len() + 1) * step_bytes <= RECORD_BYTES {
+                rec.steps.push(CgStep { delta: delta.clone(), hd: hd.clone(), alpha, d_hd, e_pe, e_pd, d_pd });
+            } else {
+                *record = None;
+            }
+        }
         let e_pe_new = e_pe + 2.0 * alpha * e_pd + alpha * alpha * d_pd;
         if d_hd <= 0.0 || !alpha.is_finite() || e_pe_new >= radius2 {
             // Go to the boundary along delta: ||eta + tau delta||_P = radius.
-            let disc = (e_pd * e_pd + d_pd * (radius2 - e_pe)).max(0.0);
-            let tau = (-e_pd + disc.sqrt()) / d_pd;
+            let tau = boundary_step(e_pe, e_pd, d_pd, radius2);
             if tau.is_finite() {
                 eta.axpy(tau, &delta);
                 h_eta.axpy(tau, &hd);
@@ -218,6 +290,12 @@ fn truncated_cg(
         e_pd = beta * (e_pd + alpha * d_pd);
         d_pd = z_r + beta * beta * d_pd;
     }
+    if let Some(rec) = record {
+        rec.stop = stop;
+        if rec.steps.is_empty() {
+            *record = None;
+        }
+    }
     TcgResult { eta, h_eta, iterations, stop }
 }
 
@@ -236,7 +314,9 @@ pub fn trust_region(
     let mut trace = Vec::new();
     let mut inner_total = 0;
     let mut grad_norm = x.grad.norm();
-    let grad_ref = grad_norm;
+    // Gradient norm at the previous accepted iterate (the forcing term's reference).
+    let mut grad_ref = grad_norm;
+    let mut record: Option<TcgRecord> = None;
     let mut stop = StopReason::MaxIterations;
     let mut iterations = 0;
     let mut small_decreases = 0;
@@ -246,7 +326,10 @@ pub fn trust_region(
             break;
         }
         iterations += 1;
-        let tcg = truncated_cg(f, manifold, &x, radius, opts, grad_ref);
+        let tcg = match &record {
+            Some(rec) if radius < rec.radius => rec.replay(radius),
+            _ => truncated_cg(f, manifold, &x, radius, opts, grad_ref, &mut record),
+        };
         inner_total += tcg.iterations;
         let model_decrease = -(x.grad.inner(&tcg.eta) + 0.5 * tcg.eta.inner(&tcg.h_eta));
         let candidate = f.evaluate(manifold.retract(&x.y, &tcg.eta));
@@ -266,6 +349,8 @@ pub fn trust_region(
         let accepted = rho > opts.acceptance_ratio && candidate.cost.is_finite() && model_decrease > 0.0;
         if accepted {
             let relative = actual / x.cost.abs().max(f64::MIN_POSITIVE);
+            grad_ref = grad_norm;
+            record = None;
             x = candidate;
             grad_norm = x.grad.norm();
             if relative < opts.relative_decrease_tolerance {

@@ -81,34 +81,75 @@ pub fn orderings(graph: &PoseGraph, choice: OrderingChoice) -> Orderings {
     Orderings { laplacian: Some(laplacian), augmented: Some(Permutation::from_fwd(kfwd)) }
 }
 
-/// METIS nested dissection of the undirected pose graph (parallel edges merged); `fwd[new] =
-/// old`. `None` if METIS fails (then AMD is used).
+/// Nested dissection of the undirected pose graph (parallel edges merged); `fwd[new] = old`.
+/// `None` if METIS fails (then AMD is used).
+///
+/// Pose graphs are mostly odometry chains: about half the poses of a City have degree 2. Those
+/// (and dangling poses of degree 1) are ordered first, chain by chain from one end, which
+/// creates no fill beyond one edge between the chain's two ends; METIS then orders only the
+/// *core* (poses of degree at least 3) with the chains contracted to such edges. This is the
+/// ordering METIS would aim for on the whole graph, in about half its time.
 fn nested_dissection(graph: &PoseGraph) -> Option<Vec<usize>> {
     let n = graph.n();
     if n > i32::MAX as usize / 4 {
         return None;
     }
-    let mut adj: Vec<Vec<i32>> = vec![Vec::new(); n];
+    let mut adj: Vec<Vec<usize>> = vec![Vec::new(); n];
     for e in graph.edges() {
-        adj[e.i].push(e.j as i32);
-        adj[e.j].push(e.i as i32);
+        adj[e.i].push(e.j);
+        adj[e.j].push(e.i);
     }
-    let mut xadj: Vec<i32> = Vec::with_capacity(n + 1);
-    let mut adjncy: Vec<i32> = Vec::with_capacity(2 * graph.m());
-    xadj.push(0);
     for list in &mut adj {
         list.sort_unstable();
         list.dedup();
-        adjncy.extend_from_slice(list);
-        xadj.push(adjncy.len() as i32);
+    }
+    let is_core = |v: usize| adj[v].len() >= 3;
+    let core: Vec<usize> = (0..n).filter(|&v| is_core(v)).collect();
+    let mut fwd = Vec::with_capacity(n);
+    let mut placed = vec![false; n];
+    if core.is_empty() {
+        // A path or a cycle: its own order from an end (or anywhere) has no fill.
+        let start = (0..n).find(|&v| adj[v].len() <= 1).unwrap_or(0);
+        walk(&adj, usize::MAX, start, &mut placed, &mut fwd, &is_core);
+        return (fwd.len() == n).then_some(fwd);
+    }
+    // Chains between core poses, eliminated first; their ends become core edges.
+    let mut core_adj: Vec<Vec<usize>> = vec![Vec::new(); n];
+    for &c in &core {
+        for &w in &adj[c] {
+            let end = if is_core(w) { Some(w) } else { walk(&adj, c, w, &mut placed, &mut fwd, &is_core) };
+            if let Some(d) = end.filter(|&d| d != c) {
+                core_adj[c].push(d);
+                core_adj[d].push(c);
+            }
+        }
     }
     drop(adj);
-    let mut nvtxs = n as i32;
-    let mut perm = vec![0i32; n];
-    let mut iperm = vec![0i32; n];
+    let index: Vec<usize> = {
+        let mut index = vec![usize::MAX; n];
+        for (k, &c) in core.iter().enumerate() {
+            index[c] = k;
+        }
+        index
+    };
+    let mut xadj: Vec<i32> = Vec::with_capacity(core.len() + 1);
+    let mut adjncy: Vec<i32> = Vec::new();
+    xadj.push(0);
+    for &c in &core {
+        let list = &mut core_adj[c];
+        list.sort_unstable();
+        list.dedup();
+        adjncy.extend(list.iter().map(|&d| index[d] as i32));
+        xadj.push(adjncy.len() as i32);
+    }
+    drop(core_adj);
+    let k = core.len();
+    let mut nvtxs = k as i32;
+    let mut perm = vec![0i32; k];
+    let mut iperm = vec![0i32; k];
     let mut options = [0i32; metis_sys::METIS_NOPTIONS as usize];
-    // SAFETY: the arrays have the sizes METIS documents (xadj n+1, adjncy xadj[n], perm and
-    // iperm n, options METIS_NOPTIONS); METIS only reads the graph and writes perm/iperm.
+    // SAFETY: the arrays have the sizes METIS documents (xadj k+1, adjncy xadj[k], perm and
+    // iperm k, options METIS_NOPTIONS); METIS only reads the graph and writes perm/iperm.
     let status = unsafe {
         metis_sys::METIS_SetDefaultOptions(options.as_mut_ptr());
         metis_sys::METIS_NodeND(
@@ -125,12 +166,40 @@ fn nested_dissection(graph: &PoseGraph) -> Option<Vec<usize>> {
         return None;
     }
     // METIS: row i of the permuted matrix is row perm[i] of the original, i.e. perm = fwd.
-    let fwd: Vec<usize> = perm.iter().map(|&p| p as usize).collect();
-    let mut seen = vec![false; n];
-    for &p in &fwd {
-        if p >= n || std::mem::replace(&mut seen[p], true) {
+    for &p in &perm {
+        let v = *core.get(p as usize)?;
+        if std::mem::replace(&mut placed[v], true) {
             return None;
         }
+        fwd.push(v);
     }
-    Some(fwd)
+    (fwd.len() == n).then_some(fwd)
+}
+
+/// Appends the non-core poses of the chain entered from `from` at `start` to `fwd`, in order,
+/// and returns the core pose that ends it (`None` for a dangling chain or one already placed).
+fn walk(
+    adj: &[Vec<usize>],
+    from: usize,
+    start: usize,
+    placed: &mut [bool],
+    fwd: &mut Vec<usize>,
+    is_core: &dyn Fn(usize) -> bool,
+) -> Option<usize> {
+    let (mut prev, mut cur) = (from, start);
+    loop {
+        if is_core(cur) {
+            return Some(cur);
+        }
+        if placed[cur] {
+            return None;
+        }
+        placed[cur] = true;
+        fwd.push(cur);
+        let next = adj[cur].iter().copied().find(|&w| w != prev);
+        match next {
+            Some(w) => (prev, cur) = (cur, w),
+            None => return None,
+        }
+    }
 }

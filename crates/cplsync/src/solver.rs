@@ -38,7 +38,12 @@ pub struct Options {
     /// `dual_bound` $= \operatorname{tr}\Lambda + 2n\min(\underline\lambda, 0)$. ([`crate::certify`]
     /// always uses the complex relaxation, the tighter one.)
     pub relaxation: Relaxation,
-    /// First rank of the staircase, $r_0$; the paper uses 2. Default 2.
+    /// First rank of the staircase, $r_0$. Default 1 (the problem (QP) itself; for
+    /// [`Relaxation::Matrix`] the staircase starts at its smallest rank, 2). The paper starts
+    /// at 2 from $[x_0, 0]$, but from such a point every trust-region iterate keeps a zero
+    /// second column (the gradient, every tCG direction and the retraction preserve it), so
+    /// rank 2 retraces rank 1 at twice the cost per iteration; a saddle escape from rank 1
+    /// reaches rank 2 as the paper's staircase would.
     pub initial_rank: usize,
     /// Highest rank tried before giving up on a certificate. Default 10.
     pub max_rank: usize,
@@ -92,7 +97,7 @@ impl Default for Options {
     fn default() -> Self {
         Options {
             relaxation: Relaxation::Complex,
-            initial_rank: 2,
+            initial_rank: 1,
             max_rank: 10,
             gradient_tolerance: 1e-7,
             eta_relative: 1e-7,
@@ -281,42 +286,46 @@ fn solve_here(graph: &PoseGraph, options: &Options) -> Result<Solution> {
 
     let t = Instant::now();
     let q = DataMatrix::with_ordering(graph, options.ordering)?;
+    let t_q = t.elapsed().as_secs_f64();
+    // The chordal initialization before the augmented factorization: its own factor is then
+    // freed before the largest one is allocated (lower peak memory).
+    let t = Instant::now();
+    let x0 = chordal_rotations(graph, &q)?;
+    timings.init = t.elapsed().as_secs_f64();
+    let t = Instant::now();
     let delta = options.preconditioner_shift * q.mean_scale();
     match options.relaxation {
         Relaxation::Complex => {
             let factors = Factorizations::new(Augmented::new(graph, &q)?, delta, options.shared_factor_nnz)
                 .map_err(|_| Error::Numerical("Q + delta I is not positive definite".into()))?;
-            timings.build = t.elapsed().as_secs_f64();
-            solve_relaxation(graph, &mut ComplexSdp { q: &q, factors: &factors }, options, timings, clock)
+            timings.build = t_q + t.elapsed().as_secs_f64();
+            solve_relaxation(graph, &mut ComplexSdp { q: &q, factors: &factors }, &x0, options, timings, clock)
         }
         Relaxation::Matrix => {
             let real = RealDataMatrix::new(graph, &q);
             let factors = Factorizations::new(RealAugmented::new(graph, &q)?, delta, options.shared_factor_nnz)
                 .map_err(|_| Error::Numerical("Q + delta I (real relaxation) is not positive definite".into()))?;
-            timings.build = t.elapsed().as_secs_f64();
-            solve_relaxation(graph, &mut RealSdp { q: &real, factors: &factors }, options, timings, clock)
+            timings.build = t_q + t.elapsed().as_secs_f64();
+            solve_relaxation(graph, &mut RealSdp { q: &real, factors: &factors }, &x0, options, timings, clock)
         }
     }
 }
 
-/// Algorithm 3 after the data are built: chordal initialization, staircase, rounding (with a
-/// local refinement at the smallest rank when the relaxation is not tight), translations, and
-/// the certificate, for either relaxation.
+/// Algorithm 3 after the data are built and the chordal rotations `x0` computed: staircase,
+/// rounding (with a local refinement at the smallest rank when the relaxation is not tight),
+/// translations, and the certificate, for either relaxation.
 fn solve_relaxation(
     graph: &PoseGraph,
     sdp: &mut dyn Sdp,
+    x0: &[crate::linalg::c64],
     options: &Options,
     mut timings: Timings,
     clock: Instant,
 ) -> Result<Solution> {
     let q = sdp.data();
     let n = q.n();
-    let t = Instant::now();
-    let x0 = chordal_rotations(graph, q)?;
-    timings.init = t.elapsed().as_secs_f64();
-
     let opts = options.staircase_options();
-    let result = crate::staircase::run(sdp, &x0, &opts)?;
+    let result = crate::staircase::run(sdp, x0, &opts)?;
     timings.optimize = result.optimize_seconds;
     timings.verify = result.verify_seconds;
 

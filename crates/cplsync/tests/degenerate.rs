@@ -387,7 +387,7 @@ fn chordal_initialization_already_optimal() {
         assert_zero_objective(g, &sol, &label);
         let (et, er) = aligned_error(&sol.poses, &p.truth);
         assert!(et < 1e-8 && er < 1e-9, "{label}: aligned error {et:e} m, {er:e} rad");
-        assert_eq!(sol.report.rank, 2, "{label}: the staircase had to climb");
+        assert_eq!(sol.report.rank, cplsync::Options::default().initial_rank, "{label}: the staircase had to climb");
     }
 }
 
@@ -634,6 +634,33 @@ fn thread_count_changes_only_round_off() {
     }
     assert!(worst < 1e-6, "poses differ by {worst:e} between thread counts");
     println!("1 vs 2 threads: max pose difference {worst:.2e}");
+}
+
+/// The same on a City large enough for nested dissection and for the subtree-parallel
+/// triangular solves (augmented factor above their threshold of 2^20 entries).
+#[test]
+fn thread_count_changes_only_round_off_on_a_large_city() {
+    let sim = cplsync::simulate::simulate_city(&cplsync::simulate::CityOptions {
+        grid: 100,
+        poses: 60_000,
+        seed: 7,
+        ..Default::default()
+    })
+    .unwrap();
+    let a = solve(&sim.graph, &seq()).unwrap();
+    let b = solve(&sim.graph, &Options { threads: Some(2), ..Default::default() }).unwrap();
+    assert!(b.report.factor_nnz >= 1 << 20, "factor too small for the parallel solves: {}", b.report.factor_nnz);
+    assert!(a.report.certified && b.report.certified);
+    let ro = (a.report.objective - b.report.objective).abs() / a.report.objective;
+    assert!(ro < 1e-10, "objectives differ by {ro:e}");
+    let worst = a
+        .poses
+        .iter()
+        .zip(&b.poses)
+        .map(|(x, y)| (x.x - y.x).abs().max((x.y - y.y).abs()).max(wrap(x.theta - y.theta).abs()))
+        .fold(0.0, f64::max);
+    assert!(worst < 1e-6, "poses differ by {worst:e} between thread counts");
+    println!("60 000-pose City, 1 vs 2 threads: max pose difference {worst:.2e}, objectives {:e} {:e}, lower bounds {:e} {:e}, factor {} entries", a.report.objective, b.report.objective, a.report.lower_bound, b.report.lower_bound, b.report.factor_nnz);
 }
 
 

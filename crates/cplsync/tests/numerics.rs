@@ -1222,6 +1222,14 @@ fn certify_accepts_exact_optimum_of_noise_free_graphs() {
     assert!(failures.is_empty(), "{} of {} exact optima not certified (see output)", failures.len(), 2 * tried);
 }
 
+/// The first rank of the staircase with default options.
+fn base_rank(relaxation: cplsync::Relaxation) -> usize {
+    match relaxation {
+        cplsync::Relaxation::Complex => Options::default().initial_rank,
+        cplsync::Relaxation::Matrix => Options::default().initial_rank.max(2),
+    }
+}
+
 /// One factor storage for preconditioner and certificate (`shared_factor_nnz = 0`) gives
 /// bitwise the same solve as two storages, for both relaxations, on a noisy city whose
 /// staircase climbs ranks and polishes (so the preconditioner is refactored after verifications).
@@ -1243,7 +1251,10 @@ fn shared_factor_storage_changes_nothing_but_memory() {
         let (a, b) = (&two.report, &one.report);
         assert!(!a.factor_shared && b.factor_shared);
         assert_eq!(a.preconditioner_refactorizations, 0);
-        assert!(b.rank > 2 && b.preconditioner_refactorizations >= b.rank - 2, "{relaxation:?}: rank {}", b.rank);
+        // The staircase climbed (from rank 1, or 2 for the real relaxation), so verifications
+        // overwrote the shared preconditioner.
+        let first = base_rank(relaxation);
+        assert!(b.rank > first && b.preconditioner_refactorizations >= b.rank - first, "{relaxation:?}: rank {}", b.rank);
         assert_eq!(a.objective.to_bits(), b.objective.to_bits(), "{relaxation:?}");
         assert_eq!(a.lower_bound.to_bits(), b.lower_bound.to_bits());
         assert_eq!(a.inner_iterations, b.inner_iterations);

@@ -139,7 +139,7 @@ def read(path: _Path) -> PoseGraph:
 def solve(
     graph: PoseGraph,
     *,
-    rank: int = 2,
+    rank: int = 1,
     max_rank: int = 10,
     tolerance: float = 1e-7,
     threads: Optional[int] = None,

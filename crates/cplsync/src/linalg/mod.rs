@@ -6,6 +6,7 @@
 
 pub use faer::c64;
 
+mod subtree;
 mod triangular;
 pub use triangular::FactorEntry;
 
@@ -398,6 +399,8 @@ pub struct SparseLlt<T> {
     l_values: Vec<T>,
     buffer: faer::dyn_stack::MemBuffer,
     factored: bool,
+    /// The parallel solve plan for the thread count it was made for (module [`subtree`]).
+    plan: Option<(usize, Option<subtree::Plan>)>,
 }
 
 impl<T: faer::traits::ComplexField + Copy> SparseLlt<T> {
@@ -450,6 +453,7 @@ impl<T: faer::traits::ComplexField + Copy> SparseLlt<T> {
             symbolic,
             buffer: faer::dyn_stack::MemBuffer::new(req),
             factored: false,
+            plan: None,
         }
     }
 
@@ -493,16 +497,27 @@ impl<T: faer::traits::ComplexField + Copy> SparseLlt<T> {
     }
 
     /// Solves $A X = B$ in place for $B \in \mathbb{C}^{n\times r}$ stored row by row (the
-    /// first $n$ rows of `b`; any further rows are left alone), sequentially (see
-    /// [`triangular`]). Panics if called before a successful [`Self::factor`].
+    /// first $n$ rows of `b`; any further rows are left alone; see [`triangular`]), on
+    /// parallel subtrees of a large supernodal factor when [`parallelism`] allows more than one
+    /// thread ([`subtree`]). Panics if called before a successful [`Self::factor`].
     pub fn solve_rows(&mut self, b: &mut CMat, work: &mut Vec<c64>)
     where
-        T: FactorEntry,
+        T: FactorEntry + Sync,
     {
         assert!(self.factored, "SparseLlt::solve_rows before a successful factor");
         let n = self.symbolic.nrows();
         let r = b.ncols();
-        triangular::solve_rows(&self.symbolic, &self.l_values, &mut b.as_mut_slice()[..n * r], r, work);
+        let threads = PARALLELISM.with(|p| p.get());
+        if self.plan.as_ref().is_none_or(|(t, _)| *t != threads) {
+            let plan = match self.symbolic.raw() {
+                faer::sparse::linalg::cholesky::SymbolicCholeskyRaw::Supernodal(s) => subtree::Plan::new(s, threads),
+                _ => None,
+            };
+
+            self.plan = Some((threads, plan));
+        }
+        let plan = self.plan.as_ref().and_then(|(_, p)| p.as_ref());
+        triangular::solve_rows(&self.symbolic, &self.l_values, &mut b.as_mut_slice()[..n * r], r, work, plan);
     }
 
     /// Number of nonzeros of the factor $L$.

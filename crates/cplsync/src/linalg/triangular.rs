@@ -11,6 +11,7 @@
 use faer::sparse::linalg::cholesky::{SymbolicCholesky, SymbolicCholeskyRaw};
 
 use super::c64;
+use super::subtree::Plan;
 
 /// An entry of a Cholesky factor acting on complex right-hand sides.
 pub trait FactorEntry: Copy {
@@ -54,18 +55,20 @@ impl FactorEntry for c64 {
 
 /// Solves $A X = B$ in place for $B$ stored row by row ($n \times r$, `b.len() = n r`), with the
 /// factor `values` of `symbolic`; `work` is scratch of any size.
-pub fn solve_rows<T: FactorEntry>(
+/// `plan` (for a supernodal factor) runs the solves on parallel subtrees ([`super::subtree`]).
+pub fn solve_rows<T: FactorEntry + Sync>(
     symbolic: &SymbolicCholesky<usize>,
     values: &[T],
     b: &mut [c64],
     r: usize,
     work: &mut Vec<c64>,
+    plan: Option<&Plan>,
 ) {
     match r {
-        1 => solve_fixed::<T, 1>(symbolic, values, b, work),
-        2 => solve_fixed::<T, 2>(symbolic, values, b, work),
-        3 => solve_fixed::<T, 3>(symbolic, values, b, work),
-        4 => solve_fixed::<T, 4>(symbolic, values, b, work),
+        1 => solve_fixed::<T, 1>(symbolic, values, b, work, plan),
+        2 => solve_fixed::<T, 2>(symbolic, values, b, work, plan),
+        3 => solve_fixed::<T, 3>(symbolic, values, b, work, plan),
+        4 => solve_fixed::<T, 4>(symbolic, values, b, work, plan),
         _ => {
             // Wider blocks: four columns at a time.
             let n = symbolic.nrows();
@@ -77,7 +80,7 @@ pub fn solve_rows<T: FactorEntry>(
                 for i in 0..n {
                     strip.extend_from_slice(&b[i * r + k0..i * r + k0 + w]);
                 }
-                solve_rows(symbolic, values, &mut strip, w, work);
+                solve_rows(symbolic, values, &mut strip, w, work, plan);
                 for i in 0..n {
                     b[i * r + k0..i * r + k0 + w].copy_from_slice(&strip[i * w..(i + 1) * w]);
                 }
@@ -103,7 +106,7 @@ fn scale<const R: usize>(xj: &mut [c64; R], d: f64) {
 
 /// $x_j \leftarrow L_{jj}^{-1}x_j$, then $x_i \mathrel{-}= L_{ij}x_j$ for the listed rows.
 #[inline(always)]
-fn forward_column<T: FactorEntry, const R: usize>(
+pub(crate) fn forward_column<T: FactorEntry, const R: usize>(
     x: &mut [[c64; R]],
     j: usize,
     diag: T,
@@ -120,7 +123,7 @@ fn forward_column<T: FactorEntry, const R: usize>(
 
 /// $x_j \leftarrow L_{jj}^{-1}(x_j - \sum_i ar L_{ij}x_i)$ over the listed rows.
 #[inline(always)]
-fn backward_column<T: FactorEntry, const R: usize>(
+pub(crate) fn backward_column<T: FactorEntry, const R: usize>(
     x: &mut [[c64; R]],
     j: usize,
     diag: T,
@@ -135,11 +138,12 @@ fn backward_column<T: FactorEntry, const R: usize>(
     x[j] = acc;
 }
 
-fn solve_fixed<T: FactorEntry, const R: usize>(
+fn solve_fixed<T: FactorEntry + Sync, const R: usize>(
     symbolic: &SymbolicCholesky<usize>,
     values: &[T],
     b: &mut [c64],
     work: &mut Vec<c64>,
+    plan: Option<&Plan>,
 ) {
     let n = symbolic.nrows();
     debug_assert_eq!(b.len(), n * R);
@@ -172,6 +176,9 @@ fn solve_fixed<T: FactorEntry, const R: usize>(
                 let below = &idx[p0 + 1..p1];
                 backward_column(x, j, values[p0], below.iter().copied(), &values[p0 + 1..p1]);
             }
+        }
+        SymbolicCholeskyRaw::Supernodal(s) if plan.is_some() => {
+            super::subtree::solve(plan.expect("checked"), s, values, x);
         }
         SymbolicCholeskyRaw::Supernodal(s) => {
             let (begin, end, val_ptr) = (s.supernode_begin(), s.supernode_end(), s.col_ptr_for_val());
@@ -259,6 +266,49 @@ mod tests {
                 .map(|(i, k)| (ours.get(i, k) - theirs[(i, k)]).norm())
                 .fold(0.0, f64::max);
             assert!(err < 1e-13, "r = {r}: max difference {err:e}");
+        }
+    }
+
+    /// The subtree-parallel solve (module `subtree`) is bitwise the sequential one, on 2 and 4
+    /// threads, complex and real factors, widths 1..6.
+    #[test]
+    fn subtree_parallel_solves_match_sequential() {
+        use super::super::subtree::Plan;
+        let a = grid(40);
+        let n = a.n();
+        let params = CholeskySymbolicParams {
+            supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
+            ..Default::default()
+        };
+        let sym = std::sync::Arc::new(
+            factorize_symbolic_cholesky(a.as_faer().symbolic(), faer::Side::Lower, SymmetricOrdering::Amd, params)
+                .unwrap(),
+        );
+        let mut llt = SparseLlt::<c64>::with_symbolic(sym.clone());
+        llt.factor(&a).unwrap();
+        let SymbolicCholeskyRaw::Supernodal(s) = sym.raw() else { panic!("supernodal forced") };
+        for threads in [2, 4] {
+            let plan = Plan::with_threshold(s, threads, 0).expect("a plan");
+            assert!(plan.forks() >= 1, "the grid's tree forks");
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            for r in 1..=6 {
+                let data: Vec<c64> =
+                    (0..n * r).map(|k| c64::new((k as f64 * 0.37).sin(), (k as f64 * 0.11).cos())).collect();
+                let mut seq = data.clone();
+                solve_rows(&sym, &llt.l_values, &mut seq, r, &mut Vec::new(), None);
+                let mut par = data.clone();
+                pool.install(|| solve_rows(&sym, &llt.l_values, &mut par, r, &mut Vec::new(), Some(&plan)));
+                // Every row receives its updates in the sequential order: bitwise equal.
+                assert_eq!(seq, par, "threads {threads}, r = {r}");
+            }
+            // A real factor (the Laplacian's case).
+            let real: Vec<f64> = llt.l_values.iter().map(|v| v.re).collect();
+            let data: Vec<c64> = (0..n * 2).map(|k| c64::new((k as f64).cos(), 0.5)).collect();
+            let mut seq = data.clone();
+            solve_rows(&sym, &real, &mut seq, 2, &mut Vec::new(), None);
+            let mut par = data;
+            pool.install(|| solve_rows(&sym, &real, &mut par, 2, &mut Vec::new(), Some(&plan)));
+            assert_eq!(seq, par, "real factor");
         }
     }
 

@@ -1,0 +1,277 @@
+//! Subtree-parallel supernodal triangular solves.
+//!
+//! In the supernodal elimination tree a parent has a larger index than its children, and the
+//! pattern of a supernode lists only rows of its ancestors. Hence:
+//!
+//! * **forward** ($Ly = b$, column $j$ subtracts $L_{ij}y_j$ from the rows $i$ of its pattern):
+//!   disjoint subtrees interact only through the rows of their common ancestors. A subtree
+//!   forked off at supernode $u$ (rooted at a child of $u$) applies in its task only the
+//!   updates of rows below the first column of $u$, which are its own rows; the updates of rows
+//!   of $u$ and above ("border" entries) are applied by the task that forked it, after the
+//!   join, in a fixed order. Every entry of $L$ is still read once.
+//! * **backward** ($L^Hx = y$, column $j$ gathers $\bar L_{ij}x_i$ from its pattern): a task
+//!   first solves its own top supernodes, then its forked subtrees run in parallel; they read
+//!   only rows of finished ancestors and write only their own rows.
+//!
+//! Every row still receives its updates in increasing column order (a task's own updates in
+//! order, then the border updates of its descendants in increasing supernode order, before the
+//! higher columns of its ancestors), so the result is **bitwise** the sequential solve's,
+//! whatever the thread count.
+
+use faer::sparse::linalg::cholesky::supernodal::SymbolicSupernodalCholesky;
+
+use super::c64;
+use super::triangular::{backward_column, forward_column, FactorEntry};
+
+/// Factors with fewer entries are solved sequentially (a solve then takes well under a
+/// millisecond; forking would cost more than it saves).
+const MIN_PARALLEL_NNZ: usize = 1 << 20;
+
+/// A subtree of the supernodal elimination tree solved by one task.
+#[derive(Debug)]
+struct Task {
+    /// The supernodes this task solves itself, in increasing order: its whole subtree, or the
+    /// chain from the fork supernode $u$ up to the subtree's root.
+    nodes: Vec<usize>,
+    /// The subtrees below $u$, solved in parallel.
+    fork: Option<Fork>,
+}
+
+#[derive(Debug)]
+struct Fork {
+    /// First column of $u$: the children own the rows below it.
+    bound: usize,
+    children: Vec<Task>,
+    /// The children's supernodes whose pattern reaches row `bound` or beyond.
+    border: Vec<usize>,
+}
+
+/// How a supernodal factor's solves are split into parallel tasks.
+#[derive(Debug)]
+pub struct Plan {
+    root: Vec<Task>,
+}
+
+impl Plan {
+    /// Number of tasks that fork (for tests).
+    #[cfg(test)]
+    pub(crate) fn forks(&self) -> usize {
+        fn count(t: &Task) -> usize {
+            t.fork.as_ref().map_or(0, |f| 1 + f.children.iter().map(count).sum::<usize>())
+        }
+        self.root.iter().map(count).sum()
+    }
+
+    /// Splits the elimination tree of `s` for `threads` threads. `None` when there is nothing
+    /// to gain (one thread, a small factor, a tree that does not branch).
+    pub fn new(s: &SymbolicSupernodalCholesky<usize>, threads: usize) -> Option<Plan> {
+        Self::with_threshold(s, threads, MIN_PARALLEL_NNZ)
+    }
+
+    /// As [`Self::new`], parallel from `min_nnz` factor entries.
+    pub(crate) fn with_threshold(s: &SymbolicSupernodalCholesky<usize>, threads: usize, min_nnz: usize) -> Option<Plan> {
+        let ns = s.n_supernodes();
+        let val_ptr = s.col_ptr_for_val();
+        let total = *val_ptr.last()?;
+        if threads < 2 || total < min_nnz || ns < 2 {
+            return None;
+        }
+        let begin = s.supernode_begin();
+        let owner = |row: usize| begin.partition_point(|&b| b <= row) - 1;
+        let mut parent = vec![usize::MAX; ns];
+        let mut children: Vec<Vec<usize>> = vec![Vec::new(); ns];
+        for sn in 0..ns {
+            if let Some(&row) = s.supernode(sn).pattern().first() {
+                let p = owner(row);
+                if p <= sn {
+                    return None; // not an elimination tree order (never produced by faer)
+                }
+                parent[sn] = p;
+                children[p].push(sn);
+            }
+        }
+        let mut weight: Vec<usize> = (0..ns).map(|sn| val_ptr[sn + 1] - val_ptr[sn]).collect();
+        for sn in 0..ns {
+            if parent[sn] != usize::MAX {
+                weight[parent[sn]] += weight[sn];
+            }
+        }
+        let ctx = BuildCtx { s, children: &children, weight: &weight, min_weight: total / (16 * threads) };
+        let depth = 2 * (usize::BITS - threads.leading_zeros()) as usize + 2;
+        let root: Vec<Task> = (0..ns).filter(|&sn| parent[sn] == usize::MAX).map(|r| ctx.build(r, depth)).collect();
+        if root.len() < 2 && root.iter().all(|t| t.fork.is_none()) {
+            return None;
+        }
+        Some(Plan { root })
+    }
+}
+
+struct BuildCtx<'a> {
+    s: &'a SymbolicSupernodalCholesky<usize>,
+    children: &'a [Vec<usize>],
+    weight: &'a [usize],
+    min_weight: usize,
+}
+
+impl BuildCtx<'_> {
+    /// The supernodes of the subtree of `top`, in increasing order.
+    fn subtree(&self, top: usize) -> Vec<usize> {
+        let mut out = Vec::new();
+        let mut stack = vec![top];
+        while let Some(v) = stack.pop() {
+            out.push(v);
+            stack.extend_from_slice(&self.children[v]);
+        }
+        out.sort_unstable();
+        out
+    }
+
+    fn build(&self, top: usize, depth: usize) -> Task {
+        let mut chain = vec![top];
+        let mut u = top;
+        while self.children[u].len() == 1 {
+            u = self.children[u][0];
+            chain.push(u);
+        }
+        if depth == 0 || self.children[u].len() < 2 || self.weight[top] < self.min_weight {
+            return Task { nodes: self.subtree(top), fork: None };
+        }
+        chain.reverse();
+        let bound = self.s.supernode_begin()[u];
+        let children: Vec<Task> = self.children[u].iter().map(|&c| self.build(c, depth - 1)).collect();
+        let mut border: Vec<usize> = self.children[u]
+            .iter()
+            .flat_map(|&c| self.subtree(c))
+            .filter(|&sn| self.s.supernode(sn).pattern().last().is_some_and(|&row| row >= bound))
+            .collect();
+        border.sort_unstable();
+        Task { nodes: chain, fork: Some(Fork { bound, children, border }) }
+    }
+}
+
+/// Rows of the solution shared by the tasks; each task writes only rows it owns (module docs).
+#[derive(Clone, Copy)]
+struct Rows<const R: usize>(*mut [c64; R], usize);
+
+// SAFETY: tasks touch disjoint rows, or read rows no task writes concurrently (module docs).
+unsafe impl<const R: usize> Send for Rows<R> {}
+unsafe impl<const R: usize> Sync for Rows<R> {}
+
+impl<const R: usize> Rows<R> {
+    /// The whole array. SAFETY: the caller guarantees no concurrent write to the rows it
+    /// touches through this slice (the ownership rules of the module docs).
+    #[allow(clippy::mut_from_ref)]
+    unsafe fn slice(&self) -> &mut [[c64; R]] {
+        unsafe { std::slice::from_raw_parts_mut(self.0, self.1) }
+    }
+}
+
+struct Ctx<'a, T> {
+    s: &'a SymbolicSupernodalCholesky<usize>,
+    values: &'a [T],
+}
+
+impl<T: FactorEntry + Sync> Ctx<'_, T> {
+    /// The dense block of supernode `sn`, its first column, its size and its pattern.
+    fn block(&self, sn: usize) -> (&[T], usize, usize, &[usize]) {
+        let (begin, end, val_ptr) = (self.s.supernode_begin(), self.s.supernode_end(), self.s.col_ptr_for_val());
+        (&self.values[val_ptr[sn]..val_ptr[sn + 1]], begin[sn], end[sn] - begin[sn], self.s.supernode(sn).pattern())
+    }
+
+    /// Forward solve of the supernodes `nodes` (increasing), updating only pattern rows below `lo`.
+    fn forward_nodes<const R: usize>(&self, x: &mut [[c64; R]], nodes: &[usize], lo: usize) {
+        for &sn in nodes {
+            let (block, start, size, pattern) = self.block(sn);
+            let own = &pattern[..pattern.partition_point(|&i| i < lo)];
+            let ld = size + pattern.len();
+            for c in 0..size {
+                let col = &block[c * ld..(c + 1) * ld];
+                let rows = (start + c + 1..start + size).chain(own.iter().copied());
+                forward_column(x, start + c, col[c], rows, &col[c + 1..]);
+            }
+        }
+    }
+
+    /// The border updates of the (solved) supernodes `nodes`: rows in `from..lo`.
+    fn border<const R: usize>(&self, x: &mut [[c64; R]], nodes: &[usize], from: usize, lo: usize) {
+        for &sn in nodes {
+            let (block, start, size, pattern) = self.block(sn);
+            let a = pattern.partition_point(|&i| i < from);
+            let b = pattern.partition_point(|&i| i < lo);
+            if a == b {
+                continue;
+            }
+            let ld = size + pattern.len();
+            let rows = &pattern[a..b];
+            for c in 0..size {
+                let col = &block[c * ld..(c + 1) * ld];
+                let xj = x[start + c];
+                for (&i, &l) in rows.iter().zip(&col[size + a..size + b]) {
+                    let xi = &mut x[i];
+                    for k in 0..R {
+                        xi[k] -= l.mul(xj[k]);
+                    }
+                }
+            }
+        }
+    }
+
+    /// Forward solve of `task`'s subtree; pattern rows from `lo` on belong to its ancestors'
+    /// tasks and are left to them.
+    fn forward<const R: usize>(&self, x: Rows<R>, task: &Task, lo: usize) {
+        if let Some(fork) = &task.fork {
+            par_for(&fork.children, &|k| self.forward(x, k, fork.bound));
+            // SAFETY: the children have joined; rows of this subtree below `lo` are this task's.
+            self.border(unsafe { x.slice() }, &fork.border, fork.bound, lo);
+        }
+        // SAFETY: as above (a task without fork writes only its own subtree's rows).
+        self.forward_nodes(unsafe { x.slice() }, &task.nodes, lo);
+    }
+
+    fn backward_nodes<const R: usize>(&self, x: &mut [[c64; R]], nodes: &[usize]) {
+        for &sn in nodes.iter().rev() {
+            let (block, start, size, pattern) = self.block(sn);
+            let ld = size + pattern.len();
+            for c in (0..size).rev() {
+                let col = &block[c * ld..(c + 1) * ld];
+                let rows = (start + c + 1..start + size).chain(pattern.iter().copied());
+                backward_column(x, start + c, col[c], rows, &col[c + 1..]);
+            }
+        }
+    }
+
+    /// Backward solve of `task`'s subtree (its ancestors' rows are final).
+    fn backward<const R: usize>(&self, x: Rows<R>, task: &Task) {
+        // SAFETY: writes only this task's own supernodes; reads finished ancestor rows.
+        self.backward_nodes(unsafe { x.slice() }, &task.nodes);
+        if let Some(fork) = &task.fork {
+            par_for(&fork.children, &|k| self.backward(x, k));
+        }
+    }
+}
+
+/// Runs `f` on every task, in parallel (rayon), and returns when all are done.
+fn par_for(tasks: &[Task], f: &(dyn Fn(&Task) + Sync)) {
+    match tasks {
+        [] => {}
+        [t] => f(t),
+        _ => {
+            let (a, b) = tasks.split_at(tasks.len() / 2);
+            rayon::join(|| par_for(a, f), || par_for(b, f));
+        }
+    }
+}
+
+/// $x \leftarrow L^{-H}L^{-1}x$ (the permutation already applied) with the tasks of `plan`.
+pub(crate) fn solve<T: FactorEntry + Sync, const R: usize>(
+    plan: &Plan,
+    s: &SymbolicSupernodalCholesky<usize>,
+    values: &[T],
+    x: &mut [[c64; R]],
+) {
+    let ctx = Ctx { s, values };
+    let n = x.len();
+    let rows = Rows(x.as_mut_ptr(), n);
+    par_for(&plan.root, &|t| ctx.forward(rows, t, n));
+    par_for(&plan.root, &|t| ctx.backward(rows, t));
+}
