@@ -21,7 +21,7 @@
 use faer::sparse::linalg::cholesky::supernodal::SymbolicSupernodalCholesky;
 
 use super::c64;
-use super::triangular::{backward_column, forward_column, FactorEntry};
+use super::triangular::{backward_supernode, forward_supernode, update_rows, FactorEntry};
 
 /// Factors with fewer entries are solved sequentially (a solve then takes well under a
 /// millisecond; forking would cost more than it saves).
@@ -180,39 +180,22 @@ impl<T: FactorEntry + Sync> Ctx<'_, T> {
 
     /// Forward solve of the supernodes `nodes` (increasing), updating only pattern rows below `lo`.
     fn forward_nodes<const R: usize>(&self, x: &mut [[c64; R]], nodes: &[usize], lo: usize) {
+        let mut tmp = Vec::new();
         for &sn in nodes {
             let (block, start, size, pattern) = self.block(sn);
-            let own = &pattern[..pattern.partition_point(|&i| i < lo)];
-            let ld = size + pattern.len();
-            for c in 0..size {
-                let col = &block[c * ld..(c + 1) * ld];
-                let rows = (start + c + 1..start + size).chain(own.iter().copied());
-                forward_column(x, start + c, col[c], rows, &col[c + 1..]);
-            }
+            let own = pattern.partition_point(|&i| i < lo);
+            forward_supernode(x, block, start, size, pattern, own, &mut tmp);
         }
     }
 
     /// The border updates of the (solved) supernodes `nodes`: rows in `from..lo`.
     fn border<const R: usize>(&self, x: &mut [[c64; R]], nodes: &[usize], from: usize, lo: usize) {
+        let mut tmp = Vec::new();
         for &sn in nodes {
             let (block, start, size, pattern) = self.block(sn);
             let a = pattern.partition_point(|&i| i < from);
             let b = pattern.partition_point(|&i| i < lo);
-            if a == b {
-                continue;
-            }
-            let ld = size + pattern.len();
-            let rows = &pattern[a..b];
-            for c in 0..size {
-                let col = &block[c * ld..(c + 1) * ld];
-                let xj = x[start + c];
-                for (&i, &l) in rows.iter().zip(&col[size + a..size + b]) {
-                    let xi = &mut x[i];
-                    for k in 0..R {
-                        xi[k] -= l.mul(xj[k]);
-                    }
-                }
-            }
+            update_rows(x, block, start, size, size + pattern.len(), &pattern[a..b], a, &mut tmp);
         }
     }
 
@@ -229,14 +212,10 @@ impl<T: FactorEntry + Sync> Ctx<'_, T> {
     }
 
     fn backward_nodes<const R: usize>(&self, x: &mut [[c64; R]], nodes: &[usize]) {
+        let mut tmp = Vec::new();
         for &sn in nodes.iter().rev() {
             let (block, start, size, pattern) = self.block(sn);
-            let ld = size + pattern.len();
-            for c in (0..size).rev() {
-                let col = &block[c * ld..(c + 1) * ld];
-                let rows = (start + c + 1..start + size).chain(pattern.iter().copied());
-                backward_column(x, start + c, col[c], rows, &col[c + 1..]);
-            }
+            backward_supernode(x, block, start, size, pattern, &mut tmp);
         }
     }
 

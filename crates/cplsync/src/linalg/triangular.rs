@@ -104,6 +104,95 @@ fn scale<const R: usize>(xj: &mut [c64; R], d: f64) {
     }
 }
 
+/// The forward solve $Ly = b$ on one supernode: its columns `start..start + size` (the dense
+/// column-major `block`: the diagonal block over the rows of `pattern`), updating only the
+/// first `own` rows of the pattern (all of them in a sequential solve; see
+/// [`super::subtree`]). Each row receives its updates in increasing column order, as in a
+/// column-by-column solve.
+#[inline]
+pub(crate) fn forward_supernode<T: FactorEntry, const R: usize>(
+    x: &mut [[c64; R]],
+    block: &[T],
+    start: usize,
+    size: usize,
+    pattern: &[usize],
+    own: usize,
+    tmp: &mut Vec<[c64; R]>,
+) {
+    let ld = size + pattern.len();
+    let diag = &mut x[start..start + size];
+    for c in 0..size {
+        let col = &block[c * ld..c * ld + size];
+        let mut xj = diag[c];
+        scale(&mut xj, 1.0 / col[c].re());
+        diag[c] = xj;
+        for (xi, &l) in diag[c + 1..].iter_mut().zip(&col[c + 1..]) {
+            sub_mul(xi, l, &xj);
+        }
+    }
+    update_rows(x, block, start, size, ld, &pattern[..own], 0, tmp);
+}
+
+/// $x_i \mathrel{-}= \sum_c L_{ic}x_c$ over the supernode's columns for the pattern rows
+/// `rows` (which start at position `offset` of the pattern): the rows are gathered once, so
+/// that each column's update is a contiguous vector operation.
+#[inline]
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn update_rows<T: FactorEntry, const R: usize>(
+    x: &mut [[c64; R]],
+    block: &[T],
+    start: usize,
+    size: usize,
+    ld: usize,
+    rows: &[usize],
+    offset: usize,
+    tmp: &mut Vec<[c64; R]>,
+) {
+    if rows.is_empty() {
+        return;
+    }
+    tmp.clear();
+    tmp.extend(rows.iter().map(|&i| x[i]));
+    for c in 0..size {
+        let xj = x[start + c];
+        let first = c * ld + size + offset;
+        for (t, &l) in tmp.iter_mut().zip(&block[first..first + rows.len()]) {
+            sub_mul(t, l, &xj);
+        }
+    }
+    for (&i, t) in rows.iter().zip(tmp.iter()) {
+        x[i] = *t;
+    }
+}
+
+/// The backward solve $L^Hx = y$ on one supernode (layout as in [`forward_supernode`]); the
+/// pattern rows (ancestors, already solved) are gathered once.
+#[inline]
+pub(crate) fn backward_supernode<T: FactorEntry, const R: usize>(
+    x: &mut [[c64; R]],
+    block: &[T],
+    start: usize,
+    size: usize,
+    pattern: &[usize],
+    tmp: &mut Vec<[c64; R]>,
+) {
+    let ld = size + pattern.len();
+    tmp.clear();
+    tmp.extend(pattern.iter().map(|&i| x[i]));
+    for c in (0..size).rev() {
+        let col = &block[c * ld..(c + 1) * ld];
+        let mut acc = x[start + c];
+        for (xi, &l) in x[start + c + 1..start + size].iter().zip(&col[c + 1..size]) {
+            sub_mul(&mut acc, l.conj(), xi);
+        }
+        for (t, &l) in tmp.iter().zip(&col[size..]) {
+            sub_mul(&mut acc, l.conj(), t);
+        }
+        scale(&mut acc, 1.0 / col[c].re());
+        x[start + c] = acc;
+    }
+}
+
 /// $x_j \leftarrow L_{jj}^{-1}x_j$, then $x_i \mathrel{-}= L_{ij}x_j$ for the listed rows.
 #[inline(always)]
 pub(crate) fn forward_column<T: FactorEntry, const R: usize>(
@@ -183,28 +272,15 @@ fn solve_fixed<T: FactorEntry + Sync, const R: usize>(
         SymbolicCholeskyRaw::Supernodal(s) => {
             let (begin, end, val_ptr) = (s.supernode_begin(), s.supernode_end(), s.col_ptr_for_val());
             let ns = s.n_supernodes();
-            // Column c of a supernode: its diagonal block rows c+1.. then the pattern's rows.
+            let mut tmp = Vec::new();
             for sn in 0..ns {
-                let (start, size) = (begin[sn], end[sn] - begin[sn]);
                 let pattern = s.supernode(sn).pattern();
-                let ld = size + pattern.len();
                 let block = &values[val_ptr[sn]..val_ptr[sn + 1]];
-                for c in 0..size {
-                    let col = &block[c * ld..(c + 1) * ld];
-                    let rows = (start + c + 1..start + size).chain(pattern.iter().copied());
-                    forward_column(x, start + c, col[c], rows, &col[c + 1..]);
-                }
+                forward_supernode(x, block, begin[sn], end[sn] - begin[sn], pattern, pattern.len(), &mut tmp);
             }
             for sn in (0..ns).rev() {
-                let (start, size) = (begin[sn], end[sn] - begin[sn]);
-                let pattern = s.supernode(sn).pattern();
-                let ld = size + pattern.len();
                 let block = &values[val_ptr[sn]..val_ptr[sn + 1]];
-                for c in (0..size).rev() {
-                    let col = &block[c * ld..(c + 1) * ld];
-                    let rows = (start + c + 1..start + size).chain(pattern.iter().copied());
-                    backward_column(x, start + c, col[c], rows, &col[c + 1..]);
-                }
+                backward_supernode(x, block, begin[sn], end[sn] - begin[sn], s.supernode(sn).pattern(), &mut tmp);
             }
         }
     }
