@@ -72,7 +72,9 @@ pub struct Options {
     /// `suboptimality_bound`. Default `1e-4`.
     pub max_relative_bound: f64,
     /// Shift $\delta$ of the preconditioner $(\tilde Q + \delta I)^{-1}$, relative to the mean
-    /// diagonal of the data. Default `1e-4`.
+    /// diagonal of the data. Default `1e-5` (tCG iterations, bundled datasets and Cities of
+    /// $2\cdot10^4$ to $10^6$ poses: 1e-4 397, 1e-5 358, 1e-6 358, 1e-7 and 1e-8 about the
+    /// same; kitti_05 25 -> 11, CSAIL 12 -> 6, the $10^6$-pose City 76 -> 63).
     pub preconditioner_shift: f64,
     /// Above this many nonzeros of the augmented matrix's Cholesky factor, the preconditioner
     /// and the certificate share one factor storage (module [`crate::factors`]): half the
@@ -104,7 +106,7 @@ impl Default for Options {
             eta_floor: 1e-13,
             gap_tolerance: 1e-6,
             max_relative_bound: 1e-4,
-            preconditioner_shift: 1e-4,
+            preconditioner_shift: 1e-5,
             shared_factor_nnz: 1 << 24,
             ordering: OrderingChoice::Auto,
             threads: None,

@@ -30,20 +30,21 @@ const MIN_PARALLEL_NNZ: usize = 1 << 20;
 /// A subtree of the supernodal elimination tree solved by one task.
 #[derive(Debug)]
 struct Task {
-    /// The supernodes this task solves itself, in increasing order: its whole subtree, or the
-    /// chain from the fork supernode $u$ up to the subtree's root.
-    nodes: Vec<usize>,
+    /// The supernodes this task solves itself, in increasing order (its whole subtree, or the
+    /// chain from the fork supernode $u$ up to the subtree's root), each with the number of
+    /// its pattern rows the task owns (those below the task's `lo`).
+    nodes: Vec<(usize, usize)>,
     /// The subtrees below $u$, solved in parallel.
     fork: Option<Fork>,
 }
 
 #[derive(Debug)]
 struct Fork {
-    /// First column of $u$: the children own the rows below it.
-    bound: usize,
     children: Vec<Task>,
-    /// The children's supernodes whose pattern reaches row `bound` or beyond.
-    border: Vec<usize>,
+    /// The children's supernodes whose pattern has rows in `bound..lo` (`bound` the first
+    /// column of $u$: the children own the rows below it; `lo` this task's limit), in
+    /// increasing order, with the positions `a..b` of those rows in the pattern.
+    border: Vec<(usize, usize, usize)>,
 }
 
 /// How a supernodal factor's solves are split into parallel tasks.
@@ -98,7 +99,9 @@ impl Plan {
         }
         let ctx = BuildCtx { s, children: &children, weight: &weight, min_weight: total / (16 * threads) };
         let depth = 2 * (usize::BITS - threads.leading_zeros()) as usize + 2;
-        let root: Vec<Task> = (0..ns).filter(|&sn| parent[sn] == usize::MAX).map(|r| ctx.build(r, depth)).collect();
+        let n = s.nrows();
+        let root: Vec<Task> =
+            (0..ns).filter(|&sn| parent[sn] == usize::MAX).map(|r| ctx.build(r, depth, n)).collect();
         if root.len() < 2 && root.iter().all(|t| t.fork.is_none()) {
             return None;
         }
@@ -126,7 +129,13 @@ impl BuildCtx<'_> {
         out
     }
 
-    fn build(&self, top: usize, depth: usize) -> Task {
+    /// The number of rows of the pattern of `sn` below `lo`.
+    fn below(&self, sn: usize, lo: usize) -> usize {
+        self.s.supernode(sn).pattern().partition_point(|&i| i < lo)
+    }
+
+    /// The task of the subtree of `top`, owning the pattern rows below `lo`.
+    fn build(&self, top: usize, depth: usize, lo: usize) -> Task {
         let mut chain = vec![top];
         let mut u = top;
         while self.children[u].len() == 1 {
@@ -134,18 +143,21 @@ impl BuildCtx<'_> {
             chain.push(u);
         }
         if depth == 0 || self.children[u].len() < 2 || self.weight[top] < self.min_weight {
-            return Task { nodes: self.subtree(top), fork: None };
+            let nodes = self.subtree(top).into_iter().map(|sn| (sn, self.below(sn, lo))).collect();
+            return Task { nodes, fork: None };
         }
         chain.reverse();
         let bound = self.s.supernode_begin()[u];
-        let children: Vec<Task> = self.children[u].iter().map(|&c| self.build(c, depth - 1)).collect();
-        let mut border: Vec<usize> = self.children[u]
+        let children: Vec<Task> = self.children[u].iter().map(|&c| self.build(c, depth - 1, bound)).collect();
+        let mut border: Vec<(usize, usize, usize)> = self.children[u]
             .iter()
             .flat_map(|&c| self.subtree(c))
-            .filter(|&sn| self.s.supernode(sn).pattern().last().is_some_and(|&row| row >= bound))
+            .map(|sn| (sn, self.below(sn, bound), self.below(sn, lo)))
+            .filter(|&(_, a, b)| a < b)
             .collect();
         border.sort_unstable();
-        Task { nodes: chain, fork: Some(Fork { bound, children, border }) }
+        let nodes = chain.into_iter().map(|sn| (sn, self.below(sn, lo))).collect();
+        Task { nodes, fork: Some(Fork { children, border }) }
     }
 }
 
@@ -178,42 +190,39 @@ impl<T: FactorEntry + Sync> Ctx<'_, T> {
         (&self.values[val_ptr[sn]..val_ptr[sn + 1]], begin[sn], end[sn] - begin[sn], self.s.supernode(sn).pattern())
     }
 
-    /// Forward solve of the supernodes `nodes` (increasing), updating only pattern rows below `lo`.
-    fn forward_nodes<const R: usize>(&self, x: &mut [[c64; R]], nodes: &[usize], lo: usize) {
+    /// Forward solve of the supernodes `nodes` (increasing), updating only the rows they own.
+    fn forward_nodes<const R: usize>(&self, x: &mut [[c64; R]], nodes: &[(usize, usize)]) {
         let mut tmp = Vec::new();
-        for &sn in nodes {
+        for &(sn, own) in nodes {
             let (block, start, size, pattern) = self.block(sn);
-            let own = pattern.partition_point(|&i| i < lo);
             forward_supernode(x, block, start, size, pattern, own, &mut tmp);
         }
     }
 
-    /// The border updates of the (solved) supernodes `nodes`: rows in `from..lo`.
-    fn border<const R: usize>(&self, x: &mut [[c64; R]], nodes: &[usize], from: usize, lo: usize) {
+    /// The border updates of the (solved) supernodes `border`.
+    fn border<const R: usize>(&self, x: &mut [[c64; R]], border: &[(usize, usize, usize)]) {
         let mut tmp = Vec::new();
-        for &sn in nodes {
+        for &(sn, a, b) in border {
             let (block, start, size, pattern) = self.block(sn);
-            let a = pattern.partition_point(|&i| i < from);
-            let b = pattern.partition_point(|&i| i < lo);
             update_rows(x, block, start, size, size + pattern.len(), &pattern[a..b], a, &mut tmp);
         }
     }
 
     /// Forward solve of `task`'s subtree; pattern rows from `lo` on belong to its ancestors'
     /// tasks and are left to them.
-    fn forward<const R: usize>(&self, x: Rows<R>, task: &Task, lo: usize) {
+    fn forward<const R: usize>(&self, x: Rows<R>, task: &Task) {
         if let Some(fork) = &task.fork {
-            par_for(&fork.children, &|k| self.forward(x, k, fork.bound));
+            par_for(&fork.children, &|k| self.forward(x, k));
             // SAFETY: the children have joined; rows of this subtree below `lo` are this task's.
-            self.border(unsafe { x.slice() }, &fork.border, fork.bound, lo);
+            self.border(unsafe { x.slice() }, &fork.border);
         }
         // SAFETY: as above (a task without fork writes only its own subtree's rows).
-        self.forward_nodes(unsafe { x.slice() }, &task.nodes, lo);
+        self.forward_nodes(unsafe { x.slice() }, &task.nodes);
     }
 
-    fn backward_nodes<const R: usize>(&self, x: &mut [[c64; R]], nodes: &[usize]) {
+    fn backward_nodes<const R: usize>(&self, x: &mut [[c64; R]], nodes: &[(usize, usize)]) {
         let mut tmp = Vec::new();
-        for &sn in nodes.iter().rev() {
+        for &(sn, _) in nodes.iter().rev() {
             let (block, start, size, pattern) = self.block(sn);
             backward_supernode(x, block, start, size, pattern, &mut tmp);
         }
@@ -251,6 +260,6 @@ pub(crate) fn solve<T: FactorEntry + Sync, const R: usize>(
     let ctx = Ctx { s, values };
     let n = x.len();
     let rows = Rows(x.as_mut_ptr(), n);
-    par_for(&plan.root, &|t| ctx.forward(rows, t, n));
+    par_for(&plan.root, &|t| ctx.forward(rows, t));
     par_for(&plan.root, &|t| ctx.backward(rows, t));
 }
