@@ -54,6 +54,9 @@ impl ShiftableFactor for RealAugmented {
     }
 }
 
+/// How often [`Factorizations::new`] raises the preconditioner shift tenfold before giving up.
+pub const MAX_SHIFT_RAISES: usize = 4;
+
 /// The preconditioner's factorization of $K(\delta\mathbf 1)$ and the certificate's storage.
 pub struct Factorizations<A> {
     active: RefCell<A>,
@@ -66,12 +69,24 @@ pub struct Factorizations<A> {
 
 impl<A: ShiftableFactor> Factorizations<A> {
     /// Factors $K(\delta\mathbf 1)$ in `aug`; the certificate gets its own storage unless the
-    /// factor has more than `shared_above` nonzeros.
+    /// factor has more than `shared_above` nonzeros. When $\tilde Q + \delta I$ is not
+    /// numerically positive definite (extreme weights: $\tilde Q$ is singular at a noise-free
+    /// optimum, so only round-off separates it from indefinite), $\delta$ is raised tenfold, up
+    /// to [`MAX_SHIFT_RAISES`] times: any positive-definite $\tilde Q + \delta I$ is a valid
+    /// preconditioner, only a slower one.
     ///
     /// # Errors
-    /// When $\tilde Q + \delta I$ is not numerically positive definite.
-    pub fn new(mut aug: A, delta: f64, shared_above: usize) -> Result<Self, NotPositiveDefinite> {
-        aug.factor_uniform(delta)?;
+    /// When $\tilde Q + 10^{k}\delta I$ is not numerically positive definite for any $k \le$
+    /// [`MAX_SHIFT_RAISES`].
+    pub fn new(mut aug: A, mut delta: f64, shared_above: usize) -> Result<Self, NotPositiveDefinite> {
+        let mut raises = 0;
+        while aug.factor_uniform(delta).is_err() {
+            if raises == MAX_SHIFT_RAISES {
+                return Err(NotPositiveDefinite);
+            }
+            raises += 1;
+            delta *= 10.0;
+        }
         let verifier = (aug.factor_nnz() <= shared_above).then(|| RefCell::new(aug.sibling()));
         Ok(Factorizations {
             active: RefCell::new(aug),
