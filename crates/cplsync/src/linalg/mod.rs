@@ -23,6 +23,48 @@ pub fn with_parallelism<R>(threads: usize, f: impl FnOnce() -> R) -> R {
     result
 }
 
+/// Rows per task of the row-parallel loops (sparse products, elementwise operations, reductions
+/// over fixed chunks), which run on several threads when [`with_parallelism`] allows and the
+/// matrix has at least [`PAR_MIN_ROWS`] rows. Each row is computed as in the sequential loop and
+/// reductions add the chunks' partial sums in order, so results do not depend on the thread
+/// count.
+pub const PAR_ROWS: usize = 1 << 14;
+
+/// See [`PAR_ROWS`].
+pub const PAR_MIN_ROWS: usize = 1 << 16;
+
+/// Whether row loops over `n` rows run in parallel (see [`PAR_ROWS`]).
+fn par_rows(n: usize) -> bool {
+    n >= PAR_MIN_ROWS && PARALLELISM.with(|p| p.get()) > 1
+}
+
+/// `f(first_row, chunk)` over chunks of [`PAR_ROWS`] rows of `data` (`r` entries per row), in
+/// parallel when [`par_rows`] allows.
+pub fn for_row_chunks<T: Send>(data: &mut [T], r: usize, f: impl Fn(usize, &mut [T]) + Sync + Send) {
+    use rayon::prelude::*;
+    let r = r.max(1);
+    if par_rows(data.len() / r) {
+        data.par_chunks_mut(PAR_ROWS * r).enumerate().for_each(|(c, chunk)| f(c * PAR_ROWS, chunk));
+    } else {
+        for (c, chunk) in data.chunks_mut(PAR_ROWS * r).enumerate() {
+            f(c * PAR_ROWS, chunk);
+        }
+    }
+}
+
+/// $\sum_c f(\text{first\_row}_c, \text{chunk}_c)$ over chunks of [`PAR_ROWS`] rows of `data`
+/// (`r` entries per row), the partial sums added in chunk order (in parallel when allowed).
+pub fn sum_row_chunks<T: Sync>(data: &[T], r: usize, f: impl Fn(usize, &[T]) -> f64 + Sync + Send) -> f64 {
+    use rayon::prelude::*;
+    let r = r.max(1);
+    let partial: Vec<f64> = if par_rows(data.len() / r) {
+        data.par_chunks(PAR_ROWS * r).enumerate().map(|(c, chunk)| f(c * PAR_ROWS, chunk)).collect()
+    } else {
+        data.chunks(PAR_ROWS * r).enumerate().map(|(c, chunk)| f(c * PAR_ROWS, chunk)).collect()
+    };
+    partial.iter().sum()
+}
+
 /// The faer parallelism for the calling thread (see [`with_parallelism`]).
 pub fn parallelism() -> faer::Par {
     match PARALLELISM.with(|p| p.get()) {
@@ -107,7 +149,11 @@ impl CMat {
     /// Real inner product $\Re\operatorname{tr}(A^H B)$.
     pub fn inner(&self, other: &CMat) -> f64 {
         debug_assert_eq!(self.data.len(), other.data.len());
-        self.data.iter().zip(&other.data).map(|(a, b)| a.re * b.re + a.im * b.im).sum()
+        let r = self.r;
+        sum_row_chunks(&self.data, r, |first, a| {
+            let b = &other.data[first * r..first * r + a.len()];
+            a.iter().zip(b).map(|(a, b)| a.re * b.re + a.im * b.im).sum()
+        })
     }
 
     /// Frobenius norm.
@@ -118,16 +164,21 @@ impl CMat {
     /// $A \leftarrow A + \alpha B$.
     pub fn axpy(&mut self, alpha: f64, b: &CMat) {
         debug_assert_eq!(self.data.len(), b.data.len());
-        for (a, b) in self.data.iter_mut().zip(&b.data) {
-            *a += b * alpha;
-        }
+        let r = self.r;
+        for_row_chunks(&mut self.data, r, |first, a| {
+            for (a, b) in a.iter_mut().zip(&b.data[first * r..]) {
+                *a += b * alpha;
+            }
+        });
     }
 
     /// $A \leftarrow \alpha A$.
     pub fn scale(&mut self, alpha: f64) {
-        for a in &mut self.data {
-            *a *= alpha;
-        }
+        for_row_chunks(&mut self.data, self.r, |_, a| {
+            for a in a {
+                *a *= alpha;
+            }
+        });
     }
 
     /// Sets every entry to zero.
@@ -143,11 +194,15 @@ impl CMat {
     /// $A \leftarrow A - \operatorname{diag}(d)\, B$: row $i$ of $B$ scaled by $d_i$ is subtracted.
     pub fn sub_diag_mul(&mut self, d: &[f64], b: &CMat) {
         debug_assert_eq!((self.n, self.r), (b.n, b.r));
-        for ((out, x), &di) in self.data.chunks_exact_mut(self.r).zip(b.data.chunks_exact(b.r)).zip(d) {
-            for (o, x) in out.iter_mut().zip(x) {
-                *o -= x * di;
+        let r = self.r;
+        for_row_chunks(&mut self.data, r, |first, out| {
+            let rows = out.chunks_exact_mut(r).zip(b.data[first * r..].chunks_exact(r)).zip(&d[first..]);
+            for ((out, x), &di) in rows {
+                for (o, x) in out.iter_mut().zip(x) {
+                    *o -= x * di;
+                }
             }
-        }
+        });
     }
 
     /// `[self, 0]`: the same rows with `extra` zero columns appended.
@@ -304,11 +359,19 @@ impl Csr {
         }
     }
 
-    /// Rows of $r = R$ entries as fixed-size arrays: no per-entry bounds checks.
+    /// Rows of $r = R$ entries as fixed-size arrays: no per-entry bounds checks; row chunks in
+    /// parallel when allowed ([`for_row_chunks`]).
     fn apply_fixed<const R: usize>(&self, x: &[c64], y: &mut [c64], subtract: bool) {
         let (x, _) = x.as_chunks::<R>();
         let (y, _) = y.as_chunks_mut::<R>();
-        for (i, yi) in y.iter_mut().enumerate().take(self.n) {
+        let n = self.n;
+        for_row_chunks(&mut y[..n], 1, |first, ys| self.apply_range::<R>(x, ys, first, subtract));
+    }
+
+    /// Rows `first..first + y.len()` of $AX$ (or $Y - AX$).
+    fn apply_range<const R: usize>(&self, x: &[[c64; R]], y: &mut [[c64; R]], first: usize, subtract: bool) {
+        for (off, yi) in y.iter_mut().enumerate() {
+            let i = first + off;
             let (a, b) = (self.row_ptr[i], self.row_ptr[i + 1]);
             let mut acc = [c64::new(0.0, 0.0); R];
             for (&j, &v) in self.col[a..b].iter().zip(&self.val[a..b]) {

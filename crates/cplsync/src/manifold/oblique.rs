@@ -32,13 +32,16 @@ impl Oblique {
     /// Orthogonal projection onto the tangent space in place:
     /// $\dot y_i \leftarrow \dot y_i - \Re(y_i^H \dot y_i)\, y_i$.
     pub fn project(&self, y: &CMat, v: &mut CMat) {
-        for i in 0..self.n {
-            let yi = y.row(i);
-            let c = re_dot(yi, v.row(i));
-            for (vk, yk) in v.row_mut(i).iter_mut().zip(yi) {
-                *vk -= yk * c;
+        let r = v.ncols();
+        let y = y.as_slice();
+        crate::linalg::for_row_chunks(v.as_mut_slice(), r, |first, chunk| {
+            for (vi, yi) in chunk.chunks_exact_mut(r).zip(y[first * r..].chunks_exact(r)) {
+                let c = re_dot(yi, vi);
+                for (vk, yk) in vi.iter_mut().zip(yi) {
+                    *vk -= yk * c;
+                }
             }
-        }
+        });
     }
 
     /// Retraction by row normalization: $R_Y(\dot Y)_i = (y_i + \dot y_i)/\|y_i + \dot y_i\|$.
