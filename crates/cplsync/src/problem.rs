@@ -43,6 +43,44 @@ pub struct DataMatrix {
     mean_diag: f64,
     edges: Vec<EdgeTerm>,
     orderings: Orderings,
+    /// The augmented matrix's pattern, assembled with the data when asked for (taken by
+    /// [`Augmented::new`]).
+    augmented_pattern: RefCell<Option<(LowerCsc<c64>, Vec<usize>)>>,
+}
+
+/// The sparse blocks of (P): $M$, $\tilde V$, $\tilde V^H$ and $L_\circ$.
+pub(crate) struct Parts {
+    m_rot: Csr,
+    v: Csr,
+    vh: Csr,
+    laplacian: LowerCsc<f64>,
+}
+
+impl Parts {
+    fn assemble(graph: &PoseGraph) -> Parts {
+        let n = graph.n();
+        let mut m_trip = Vec::with_capacity(n + 4 * graph.m());
+        let mut v_trip = Vec::with_capacity(2 * graph.m());
+        let mut l_trip = Vec::with_capacity(n + graph.m());
+        for e in graph.edges() {
+            let (i, j) = (e.i, e.j);
+            let (xe, te) = (e.rotation(), e.translation());
+            // L(G^x): kappa on both diagonals, -kappa conj(x_ij) at (i, j), -kappa x_ij at (j, i).
+            m_trip.push((i, i, c64::new(e.kappa + e.tau * te.norm_sqr(), 0.0))); // + Sigma_i
+            m_trip.push((j, j, c64::new(e.kappa, 0.0)));
+            m_trip.push((i, j, -xe.conj() * e.kappa));
+            m_trip.push((j, i, -xe * e.kappa));
+            // V: +tau t_ij at (i, i), -tau t_ij at (j, i)  (V = A Omega T, Eq. 14-15, 19b).
+            v_trip.push((i, i, te * e.tau));
+            v_trip.push((j, i, -te * e.tau));
+            laplacian_push(&mut l_trip, n, i, j, e.tau);
+        }
+        let m_rot = Csr::from_triplets(n, m_trip);
+        let v = Csr::from_triplets(n, v_trip);
+        let vh = v.adjoint();
+        let laplacian = LowerCsc::from_triplets(n - 1, l_trip);
+        Parts { m_rot, v, vh, laplacian }
+    }
 }
 
 /// One measurement in the form the residuals need.
@@ -71,29 +109,27 @@ impl DataMatrix {
     /// As [`Self::new`] with an explicit choice of fill-reducing ordering (used for $L_\circ$
     /// here and for the augmented matrix by [`Augmented::new`]).
     pub fn with_ordering(graph: &PoseGraph, choice: OrderingChoice) -> Result<Self> {
+        Self::build(graph, choice, false)
+    }
+
+    /// As [`Self::with_ordering`]; with `augmented`, the pattern of the augmented matrix is
+    /// assembled too (for [`Augmented::new`]). The fill-reducing ordering (METIS, sequential)
+    /// and the assembly do not depend on each other: with more than one thread they run at
+    /// the same time.
+    pub(crate) fn build(graph: &PoseGraph, choice: OrderingChoice, augmented: bool) -> Result<Self> {
         graph.validate()?;
-        let orderings = orderings(graph, choice);
+        let assemble = || {
+            let parts = Parts::assemble(graph);
+            let k = augmented.then(|| Augmented::assemble(&parts));
+            (parts, k)
+        };
+        let (orderings, (parts, k_pattern)) = if crate::linalg::threads() > 1 {
+            rayon::join(|| orderings(graph, choice), assemble)
+        } else {
+            (orderings(graph, choice), assemble())
+        };
         let n = graph.n();
-        let mut m_trip = Vec::with_capacity(n + 4 * graph.m());
-        let mut v_trip = Vec::with_capacity(2 * graph.m());
-        let mut l_trip = Vec::with_capacity(n + graph.m());
-        for e in graph.edges() {
-            let (i, j) = (e.i, e.j);
-            let (xe, te) = (e.rotation(), e.translation());
-            // L(G^x): kappa on both diagonals, -kappa conj(x_ij) at (i, j), -kappa x_ij at (j, i).
-            m_trip.push((i, i, c64::new(e.kappa + e.tau * te.norm_sqr(), 0.0))); // + Sigma_i
-            m_trip.push((j, j, c64::new(e.kappa, 0.0)));
-            m_trip.push((i, j, -xe.conj() * e.kappa));
-            m_trip.push((j, i, -xe * e.kappa));
-            // V: +tau t_ij at (i, i), -tau t_ij at (j, i)  (V = A Omega T, Eq. 14-15, 19b).
-            v_trip.push((i, i, te * e.tau));
-            v_trip.push((j, i, -te * e.tau));
-            laplacian_push(&mut l_trip, n, i, j, e.tau);
-        }
-        let m_rot = Csr::from_triplets(n, m_trip);
-        let v = Csr::from_triplets(n, v_trip);
-        let vh = v.adjoint();
-        let laplacian_csc = LowerCsc::from_triplets(n - 1, l_trip);
+        let Parts { m_rot, v, vh, laplacian: laplacian_csc } = parts;
         let laplacian_symbolic =
             SparseLlt::<f64>::analyze(&laplacian_csc, orderings.laplacian.as_ref()).map_err(Error::Numerical)?;
         let mut laplacian = SparseLlt::<f64>::with_symbolic(laplacian_symbolic.clone());
@@ -124,6 +160,7 @@ impl DataMatrix {
             max_diag,
             mean_diag,
             orderings,
+            augmented_pattern: RefCell::new(k_pattern),
             edges: graph
                 .edges()
                 .iter()
@@ -390,9 +427,14 @@ pub struct Augmented {
 }
 
 impl Augmented {
-    /// Assembles the pattern of $K$ and its symbolic analysis (shared by every shift).
+    /// Assembles the pattern of $K$ (or takes the one assembled with `data`) and its symbolic
+    /// analysis (shared by every shift).
     pub fn new(graph: &PoseGraph, data: &DataMatrix) -> Result<Self> {
-        let symbolic_source = Self::assemble(graph, data);
+        let _ = graph;
+        let pattern = data.augmented_pattern.borrow_mut().take();
+        let symbolic_source = pattern.unwrap_or_else(|| {
+            Self::assemble_blocks(data.n(), data.reduced_laplacian(), data.coupling(), data.rotation_block())
+        });
         let symbolic = SparseLlt::<c64>::analyze(&symbolic_source.0, data.orderings.augmented.as_ref())
             .map_err(Error::Numerical)?;
         Ok(Self::with_symbolic(symbolic_source, symbolic, data.n()))
@@ -436,11 +478,15 @@ impl Augmented {
         }
     }
 
-    fn assemble(graph: &PoseGraph, data: &DataMatrix) -> (LowerCsc<c64>, Vec<usize>) {
-        let n = graph.n();
+    fn assemble(parts: &Parts) -> (LowerCsc<c64>, Vec<usize>) {
+        Self::assemble_blocks(parts.m_rot.n(), &parts.laplacian, &parts.v, &parts.m_rot)
+    }
+
+    /// $K(0)$ (lower triangle) from $L_\circ$, $\tilde V$ and $M$, with the positions of the
+    /// rotation block's diagonal.
+    fn assemble_blocks(n: usize, lap: &LowerCsc<f64>, v: &Csr, m: &Csr) -> (LowerCsc<c64>, Vec<usize>) {
         let off = n - 1; // rotation block offset
         let mut trip: Vec<(usize, usize, c64)> = Vec::new();
-        let lap = data.reduced_laplacian();
         let lf = lap.as_faer();
         for j in 0..n - 1 {
             for (i, v) in lf.row_idx_of_col(j).zip(lf.val_of_col(j)) {
@@ -448,7 +494,6 @@ impl Augmented {
             }
         }
         // Coupling: entry (rot i, trans k) = conj(V[k, i]) for k < n - 1.
-        let v = data.coupling();
         for k in 0..n - 1 {
             let (cols, vals) = v.row(k);
             for (&i, &val) in cols.iter().zip(vals) {
@@ -456,7 +501,6 @@ impl Augmented {
             }
         }
         // Rotation block (lower triangle of M), with every diagonal entry present.
-        let m = data.rotation_block();
         for i in 0..n {
             trip.push((off + i, off + i, ZERO));
             let (cols, vals) = m.row(i);

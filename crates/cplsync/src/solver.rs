@@ -287,7 +287,7 @@ fn solve_here(graph: &PoseGraph, options: &Options) -> Result<Solution> {
     let mut timings = Timings::default();
 
     let t = Instant::now();
-    let q = DataMatrix::with_ordering(graph, options.ordering)?;
+    let q = DataMatrix::build(graph, options.ordering, options.relaxation == Relaxation::Complex)?;
     let t_q = t.elapsed().as_secs_f64();
     // The chordal initialization before the augmented factorization: its own factor is then
     // freed before the largest one is allocated (lower peak memory).

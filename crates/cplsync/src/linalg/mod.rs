@@ -33,6 +33,11 @@ pub const PAR_ROWS: usize = 1 << 14;
 /// See [`PAR_ROWS`].
 pub const PAR_MIN_ROWS: usize = 1 << 16;
 
+/// The thread count set by [`with_parallelism`] for the calling thread.
+pub fn threads() -> usize {
+    PARALLELISM.with(|p| p.get())
+}
+
 /// Whether row loops over `n` rows run in parallel (see [`PAR_ROWS`]).
 fn par_rows(n: usize) -> bool {
     n >= PAR_MIN_ROWS && PARALLELISM.with(|p| p.get()) > 1
