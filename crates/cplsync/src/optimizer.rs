@@ -180,15 +180,52 @@ struct TcgRecord {
     stop: InnerStop,
 }
 
+/// Matrices of the iterate's shape kept between trust-region iterations, so that tCG and its
+/// record allocate no large buffer per iteration (on large graphs fresh pages cost more system
+/// time than the arithmetic on them).
+#[derive(Default)]
+struct Spare(Vec<CMat>);
+
+impl Spare {
+    /// An `n x r` matrix with unspecified contents.
+    fn take(&mut self, n: usize, r: usize) -> CMat {
+        match self.0.iter().rposition(|m| m.nrows() == n && m.ncols() == r) {
+            Some(k) => self.0.swap_remove(k),
+            None => CMat::zeros(n, r),
+        }
+    }
+    /// An `n x r` zero matrix.
+    fn zeros(&mut self, n: usize, r: usize) -> CMat {
+        let mut m = self.take(n, r);
+        m.fill_zero();
+        m
+    }
+    /// A copy of `a`.
+    fn copy(&mut self, a: &CMat) -> CMat {
+        let mut m = self.take(a.nrows(), a.ncols());
+        m.copy_from(a);
+        m
+    }
+    /// Returns the buffers of a finished record.
+    fn recycle(&mut self, record: Option<TcgRecord>) {
+        if let Some(rec) = record {
+            for step in rec.steps {
+                self.0.push(step.delta);
+                self.0.push(step.hd);
+            }
+        }
+    }
+}
+
 /// Memory allowed for a [`TcgRecord`] (beyond it, rejected steps are recomputed).
 const RECORD_BYTES: usize = 256 << 20;
 
 impl TcgRecord {
     /// The tCG result of the recorded run for `radius` (smaller than the recorded one).
-    fn replay(&self, radius: f64) -> TcgResult {
+    fn replay(&self, radius: f64, spare: &mut Spare) -> TcgResult {
         let (n, r) = (self.steps[0].delta.nrows(), self.steps[0].delta.ncols());
-        let mut eta = CMat::zeros(n, r);
-        let mut h_eta = CMat::zeros(n, r);
+        let mut eta = spare.zeros(n, r);
+        let mut h_eta = spare.zeros(n, r);
         let radius2 = radius * radius;
         for step in &self.steps {
             let CgStep { delta, hd, alpha, d_hd, e_pe, e_pd, d_pd } = step;
@@ -226,19 +263,21 @@ fn truncated_cg(
     opts: &TrustRegionOptions,
     grad_ref: f64,
     record: &mut Option<TcgRecord>,
+    spare: &mut Spare,
 ) -> TcgResult {
     let (n, r) = (at.y.nrows(), at.y.ncols());
     let step_bytes = 2 * n * r * std::mem::size_of::<crate::linalg::c64>();
+    spare.recycle(record.take());
     *record = Some(TcgRecord { radius, steps: Vec::new(), stop: InnerStop::MaxIterations });
-    let mut eta = CMat::zeros(n, r);
-    let mut h_eta = CMat::zeros(n, r);
-    let mut residual = at.grad.clone();
-    let mut z = CMat::zeros(n, r);
+    let mut eta = spare.zeros(n, r);
+    let mut h_eta = spare.zeros(n, r);
+    let mut residual = spare.copy(&at.grad);
+    let mut z = spare.zeros(n, r);
     f.precondition(at, &residual, &mut z);
     let mut z_r = z.inner(&residual);
-    let mut delta = z.clone();
+    let mut delta = spare.copy(&z);
     delta.scale(-1.0);
-    let mut hd = CMat::zeros(n, r);
+    let mut hd = spare.zeros(n, r);
     let (mut e_pe, mut e_pd, mut d_pd) = (0.0f64, 0.0f64, z_r);
     let r0 = residual.norm();
     // Eisenstat-Walker forcing, but never more accurate than the outer tolerance needs: the
@@ -255,9 +294,10 @@ fn truncated_cg(
         let alpha = z_r / d_hd;
         if let Some(rec) = record {
             if (rec.steps.len() + 1) * step_bytes <= RECORD_BYTES {
-                rec.steps.push(CgStep { delta: delta.clone(), hd: hd.clone(), alpha, d_hd, e_pe, e_pd, d_pd });
+                let (delta, hd) = (spare.copy(&delta), spare.copy(&hd));
+                rec.steps.push(CgStep { delta, hd, alpha, d_hd, e_pe, e_pd, d_pd });
             } else {
-                *record = None;
+                spare.recycle(record.take());
             }
         }
         let e_pe_new = e_pe + 2.0 * alpha * e_pd + alpha * alpha * d_pd;
@@ -296,6 +336,9 @@ fn truncated_cg(
             *record = None;
         }
     }
+    for m in [residual, z, delta, hd] {
+        spare.0.push(m);
+    }
     TcgResult { eta, h_eta, iterations, stop }
 }
 
@@ -317,6 +360,7 @@ pub fn trust_region(
     // Gradient norm at the previous accepted iterate (the forcing term's reference).
     let mut grad_ref = grad_norm;
     let mut record: Option<TcgRecord> = None;
+    let mut spare = Spare::default();
     let mut stop = StopReason::MaxIterations;
     let mut iterations = 0;
     let mut small_decreases = 0;
@@ -327,8 +371,8 @@ pub fn trust_region(
         }
         iterations += 1;
         let tcg = match &record {
-            Some(rec) if radius < rec.radius => rec.replay(radius),
-            _ => truncated_cg(f, manifold, &x, radius, opts, grad_ref, &mut record),
+            Some(rec) if radius < rec.radius => rec.replay(radius, &mut spare),
+            _ => truncated_cg(f, manifold, &x, radius, opts, grad_ref, &mut record, &mut spare),
         };
         inner_total += tcg.iterations;
         let model_decrease = -(x.grad.inner(&tcg.eta) + 0.5 * tcg.eta.inner(&tcg.h_eta));
@@ -350,7 +394,7 @@ pub fn trust_region(
         if accepted {
             let relative = actual / x.cost.abs().max(f64::MIN_POSITIVE);
             grad_ref = grad_norm;
-            record = None;
+            spare.recycle(record.take());
             x = candidate;
             grad_norm = x.grad.norm();
             if relative < opts.relative_decrease_tolerance {
@@ -369,6 +413,8 @@ pub fn trust_region(
             accepted,
             elapsed: clock.elapsed().as_secs_f64(),
         });
+        spare.0.push(tcg.eta);
+        spare.0.push(tcg.h_eta);
         if small_decreases >= 3 {
             stop = StopReason::RelativeDecrease;
             break;
