@@ -97,11 +97,42 @@ impl Plan {
                 weight[parent[sn]] += weight[sn];
             }
         }
-        let ctx = BuildCtx { s, children: &children, weight: &weight, min_weight: total / (16 * threads) };
+        let mut ctx = BuildCtx {
+            s,
+            children: &children,
+            weight: &weight,
+            min_weight: total / (16 * threads),
+            task_of: vec![usize::MAX; ns],
+            arena: Vec::new(),
+        };
         let depth = 2 * (usize::BITS - threads.leading_zeros()) as usize + 2;
         let n = s.nrows();
-        let root: Vec<Task> =
-            (0..ns).filter(|&sn| parent[sn] == usize::MAX).map(|r| ctx.build(r, depth, n)).collect();
+        let roots: Vec<usize> =
+            (0..ns).filter(|&sn| parent[sn] == usize::MAX).map(|r| ctx.shape(r, depth, n, None)).collect();
+        // Every other supernode belongs to the (leaf) task of its parent; parents come later.
+        for sn in (0..ns).rev() {
+            if ctx.task_of[sn] == usize::MAX {
+                ctx.task_of[sn] = ctx.task_of[parent[sn]];
+            }
+        }
+        // One increasing pass fills the node lists and the border lists of enclosing forks, both
+        // in increasing order.
+        for sn in 0..ns {
+            let t = ctx.task_of[sn];
+            let own = ctx.below(sn, ctx.arena[t].lo);
+            ctx.arena[t].nodes.push((sn, own));
+            let mut f = ctx.arena[t].parent;
+            while let Some(k) = f {
+                let (bound, lo) = (ctx.arena[k].bound, ctx.arena[k].lo);
+                let (a, b) = (ctx.below(sn, bound), ctx.below(sn, lo));
+                if a < b {
+                    ctx.arena[k].border.push((sn, a, b));
+                }
+                f = ctx.arena[k].parent;
+            }
+        }
+        let mut arena: Vec<Option<Slot>> = ctx.arena.into_iter().map(Some).collect();
+        let root: Vec<Task> = roots.iter().map(|&r| Slot::into_task(&mut arena, r)).collect();
         if root.len() < 2 && root.iter().all(|t| t.fork.is_none()) {
             return None;
         }
@@ -114,28 +145,54 @@ struct BuildCtx<'a> {
     children: &'a [Vec<usize>],
     weight: &'a [usize],
     min_weight: usize,
+    /// The task that solves each supernode (set for chains and leaf roots by `shape`).
+    task_of: Vec<usize>,
+    arena: Vec<Slot>,
+}
+
+/// A task while the plan is built.
+struct Slot {
+    /// The task owns the pattern rows below this.
+    lo: usize,
+    /// First column of the fork supernode (forking tasks).
+    bound: usize,
+    parent: Option<usize>,
+    children: Vec<usize>,
+    forks: bool,
+    nodes: Vec<(usize, usize)>,
+    border: Vec<(usize, usize, usize)>,
+}
+
+impl Slot {
+    fn into_task(arena: &mut [Option<Slot>], id: usize) -> Task {
+        let slot = arena[id].take().expect("each task is built once");
+        let fork = slot.forks.then(|| Fork {
+            children: slot.children.iter().map(|&c| Slot::into_task(arena, c)).collect(),
+            border: slot.border,
+        });
+        Task { nodes: slot.nodes, fork }
+    }
 }
 
 impl BuildCtx<'_> {
-    /// The supernodes of the subtree of `top`, in increasing order.
-    fn subtree(&self, top: usize) -> Vec<usize> {
-        let mut out = Vec::new();
-        let mut stack = vec![top];
-        while let Some(v) = stack.pop() {
-            out.push(v);
-            stack.extend_from_slice(&self.children[v]);
-        }
-        out.sort_unstable();
-        out
-    }
-
     /// The number of rows of the pattern of `sn` below `lo`.
     fn below(&self, sn: usize, lo: usize) -> usize {
         self.s.supernode(sn).pattern().partition_point(|&i| i < lo)
     }
 
-    /// The task of the subtree of `top`, owning the pattern rows below `lo`.
-    fn build(&self, top: usize, depth: usize, lo: usize) -> Task {
+    /// The task of the subtree of `top`, owning the pattern rows below `lo`: its slot, its
+    /// children's, and the owners of its chain (a forking task) or of its root (a leaf task).
+    fn shape(&mut self, top: usize, depth: usize, lo: usize, parent: Option<usize>) -> usize {
+        let id = self.arena.len();
+        self.arena.push(Slot {
+            lo,
+            bound: 0,
+            parent,
+            children: Vec::new(),
+            forks: false,
+            nodes: Vec::new(),
+            border: Vec::new(),
+        });
         let mut chain = vec![top];
         let mut u = top;
         while self.children[u].len() == 1 {
@@ -143,21 +200,18 @@ impl BuildCtx<'_> {
             chain.push(u);
         }
         if depth == 0 || self.children[u].len() < 2 || self.weight[top] < self.min_weight {
-            let nodes = self.subtree(top).into_iter().map(|sn| (sn, self.below(sn, lo))).collect();
-            return Task { nodes, fork: None };
+            self.task_of[top] = id;
+            return id;
         }
-        chain.reverse();
+        for &sn in &chain {
+            self.task_of[sn] = id;
+        }
         let bound = self.s.supernode_begin()[u];
-        let children: Vec<Task> = self.children[u].iter().map(|&c| self.build(c, depth - 1, bound)).collect();
-        let mut border: Vec<(usize, usize, usize)> = self.children[u]
-            .iter()
-            .flat_map(|&c| self.subtree(c))
-            .map(|sn| (sn, self.below(sn, bound), self.below(sn, lo)))
-            .filter(|&(_, a, b)| a < b)
-            .collect();
-        border.sort_unstable();
-        let nodes = chain.into_iter().map(|sn| (sn, self.below(sn, lo))).collect();
-        Task { nodes, fork: Some(Fork { children, border }) }
+        let kids: Vec<usize> = self.children[u].clone();
+        let children = kids.into_iter().map(|c| self.shape(c, depth - 1, bound, Some(id))).collect();
+        let slot = &mut self.arena[id];
+        (slot.bound, slot.children, slot.forks) = (bound, children, true);
+        id
     }
 }
 
