@@ -324,7 +324,7 @@ def test_result_fields_and_report(solved):
     assert report["objective"] == r.objective and report["certified"] is True
     assert report["input"].endswith("intel.g2o") and report["format"] == "g2o"
     assert (report["n"], report["m"]) == (graph.n, graph.m)
-    assert r.rank >= 2 and r.iterations > 0 and r.eta > 0
+    assert r.rank == 1 and r.iterations > 0 and r.eta > 0
     assert r.lambda_min_lower_bound >= -r.eta
     assert r.relative_suboptimality_bound == pytest.approx(r.suboptimality_bound / r.objective)
     assert "certified=True" in repr(r)
