@@ -89,7 +89,7 @@ pub struct CMat {
 impl CMat {
     /// The zero matrix.
     pub fn zeros(n: usize, r: usize) -> Self {
-        CMat { n, r, data: zeros(n * r) }
+        CMat { n, r, data: vec![c64::new(0.0, 0.0); n * r] }
     }
 
     /// Wraps row-major data; `data.len()` must be `n * r`.
@@ -471,37 +471,7 @@ pub struct SparseLlt<T> {
     plan: Option<(usize, Option<subtree::Plan>)>,
 }
 
-/// Scalar types whose all-zero bit pattern is the value zero (IEEE floats and complex floats).
-///
-/// # Safety
-/// Implement only for types for which a zeroed block of memory is a valid array of zeros.
-pub unsafe trait ZeroBits: Copy {}
-// SAFETY: +0.0 is the all-zero bit pattern; c64 is `repr(C)` {re, im}.
-unsafe impl ZeroBits for f64 {}
-// SAFETY: as above.
-unsafe impl ZeroBits for c64 {}
-
-/// `len` zeros from zeroed memory (`calloc`: a large block comes zeroed from the operating
-/// system, pages filled on first touch, with no pass over the memory here).
-pub fn zeros<T: ZeroBits>(len: usize) -> Vec<T> {
-    let Ok(layout) = std::alloc::Layout::array::<T>(len) else {
-        panic!("allocation of {len} entries overflows");
-    };
-    if layout.size() == 0 {
-        return Vec::new();
-    }
-    // SAFETY: the layout is non-zero sized; a zeroed block is a valid [T; len] (`ZeroBits`);
-    // the Vec takes ownership with the same layout it will deallocate with.
-    unsafe {
-        let ptr = std::alloc::alloc_zeroed(layout) as *mut T;
-        if ptr.is_null() {
-            std::alloc::handle_alloc_error(layout);
-        }
-        Vec::from_raw_parts(ptr, len, len)
-    }
-}
-
-impl<T: faer::traits::ComplexField + Copy + ZeroBits> SparseLlt<T> {
+impl<T: faer::traits::ComplexField + Copy> SparseLlt<T> {
     /// Symbolic analysis of the pattern of `a` (lower triangle).
     /// `order` is a custom fill-reducing permutation; `None` uses faer's AMD.
     pub fn analyze<U: Copy + std::ops::AddAssign>(
@@ -547,7 +517,7 @@ impl<T: faer::traits::ComplexField + Copy + ZeroBits> SparseLlt<T> {
             .factorize_numeric_llt_scratch::<T>(par, Default::default())
             .or(symbolic.solve_in_place_scratch::<T>(8, par));
         SparseLlt {
-            l_values: zeros(symbolic.len_val()),
+            l_values: vec![T::zero_impl(); symbolic.len_val()],
             symbolic,
             buffer: faer::dyn_stack::MemBuffer::new(req),
             factored: false,
