@@ -486,7 +486,7 @@ impl Augmented {
     /// rotation block's diagonal.
     fn assemble_blocks(n: usize, lap: &LowerCsc<f64>, v: &Csr, m: &Csr) -> (LowerCsc<c64>, Vec<usize>) {
         let off = n - 1; // rotation block offset
-        let mut trip: Vec<(usize, usize, c64)> = Vec::new();
+        let mut trip: Vec<(usize, usize, c64)> = Vec::with_capacity(lap.val.len() + v.nnz() + m.nnz() / 2 + 2 * n);
         let lf = lap.as_faer();
         for j in 0..n - 1 {
             for (i, v) in lf.row_idx_of_col(j).zip(lf.val_of_col(j)) {
