@@ -10,7 +10,7 @@ fn main() {
         let q = DataMatrix::with_ordering(&g, choice).unwrap();
         let t_q = t.elapsed().as_secs_f64();
         let t = Instant::now();
-        let mut a = Augmented::new(&g, &q).unwrap();
+        let mut a = Augmented::new(&q).unwrap();
         let t_sym = t.elapsed().as_secs_f64();
         let t = Instant::now();
         a.factor(&vec![1e-3; n]).unwrap();

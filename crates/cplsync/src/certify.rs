@@ -87,7 +87,7 @@ pub fn certify(graph: &PoseGraph, poses: &[Pose], options: &Options) -> Result<C
     }
     let stationarity = s2.sqrt();
 
-    let mut aug = Augmented::new(graph, &q)?;
+    let mut aug = Augmented::new(&q)?;
     let seed: Vec<c64> = x.iter().map(|z| z / (n as f64).sqrt()).collect();
     let ver_opts = VerifyOptions::for_cost(&q, f_rot, options.eta_relative, options.eta_floor);
     let eta = ver_opts.eta;

@@ -158,16 +158,41 @@ struct TcgResult {
     stop: InnerStop,
 }
 
-/// One CG step of a tCG run: the direction $\delta$, $H\delta$, and the scalars of the
-/// recurrences before the step.
-struct CgStep {
-    delta: CMat,
-    hd: CMat,
+/// The scalars of one CG step: step length $\alpha$, curvature $\langle\delta, H\delta\rangle$, and
+/// $\langle\eta,\eta\rangle_P$, $\langle\eta,\delta\rangle_P$, $\langle\delta,\delta\rangle_P$ before it.
+#[derive(Clone, Copy)]
+struct CgScalars {
     alpha: f64,
     d_hd: f64,
     e_pe: f64,
     e_pd: f64,
     d_pd: f64,
+}
+
+impl CgScalars {
+    /// $\langle\eta + \alpha\delta, \eta + \alpha\delta\rangle_P$.
+    fn e_pe_next(&self) -> f64 {
+        self.e_pe + 2.0 * self.alpha * self.e_pd + self.alpha * self.alpha * self.d_pd
+    }
+
+    /// When the step leaves the trust region of squared radius `radius2` (negative curvature,
+    /// or beyond the boundary): the step $\tau$ to the boundary along $\delta$,
+    /// $\|\eta + \tau\delta\|_P = \Delta$, and why tCG stops.
+    fn exit(&self, radius2: f64) -> Option<(f64, InnerStop)> {
+        if self.d_hd <= 0.0 || !self.alpha.is_finite() || self.e_pe_next() >= radius2 {
+            let stop = if self.d_hd <= 0.0 { InnerStop::NegativeCurvature } else { InnerStop::Boundary };
+            Some((boundary_step(self.e_pe, self.e_pd, self.d_pd, radius2), stop))
+        } else {
+            None
+        }
+    }
+}
+
+/// One recorded CG step of a tCG run: the direction $\delta$, $H\delta$ and the step's scalars.
+struct CgStep {
+    delta: CMat,
+    hd: CMat,
+    scalars: CgScalars,
 }
 
 /// The CG steps of the last tCG run at the current iterate. Until they leave the trust region
@@ -227,20 +252,16 @@ impl TcgRecord {
         let mut eta = spare.zeros(n, r);
         let mut h_eta = spare.zeros(n, r);
         let radius2 = radius * radius;
-        for step in &self.steps {
-            let CgStep { delta, hd, alpha, d_hd, e_pe, e_pd, d_pd } = step;
-            let e_pe_new = e_pe + 2.0 * alpha * e_pd + alpha * alpha * d_pd;
-            if *d_hd <= 0.0 || !alpha.is_finite() || e_pe_new >= radius2 {
-                let tau = boundary_step(*e_pe, *e_pd, *d_pd, radius2);
+        for CgStep { delta, hd, scalars } in &self.steps {
+            if let Some((tau, stop)) = scalars.exit(radius2) {
                 if tau.is_finite() {
                     eta.axpy(tau, delta);
                     h_eta.axpy(tau, hd);
                 }
-                let stop = if *d_hd <= 0.0 { InnerStop::NegativeCurvature } else { InnerStop::Boundary };
                 return TcgResult { eta, h_eta, iterations: 0, stop };
             }
-            eta.axpy(*alpha, delta);
-            h_eta.axpy(*alpha, hd);
+            eta.axpy(scalars.alpha, delta);
+            h_eta.axpy(scalars.alpha, hd);
         }
         TcgResult { eta, h_eta, iterations: 0, stop: self.stop }
     }
@@ -292,26 +313,25 @@ fn truncated_cg(
         f.hessian(at, &delta, &mut hd);
         let d_hd = delta.inner(&hd);
         let alpha = z_r / d_hd;
+        let scalars = CgScalars { alpha, d_hd, e_pe, e_pd, d_pd };
         if let Some(rec) = record {
             if (rec.steps.len() + 1) * step_bytes <= RECORD_BYTES {
                 let (delta, hd) = (spare.copy(&delta), spare.copy(&hd));
-                rec.steps.push(CgStep { delta, hd, alpha, d_hd, e_pe, e_pd, d_pd });
+                rec.steps.push(CgStep { delta, hd, scalars });
             } else {
                 spare.recycle(record.take());
             }
         }
-        let e_pe_new = e_pe + 2.0 * alpha * e_pd + alpha * alpha * d_pd;
-        if d_hd <= 0.0 || !alpha.is_finite() || e_pe_new >= radius2 {
+        if let Some((tau, exit)) = scalars.exit(radius2) {
             // Go to the boundary along delta: ||eta + tau delta||_P = radius.
-            let tau = boundary_step(e_pe, e_pd, d_pd, radius2);
             if tau.is_finite() {
                 eta.axpy(tau, &delta);
                 h_eta.axpy(tau, &hd);
             }
-            stop = if d_hd <= 0.0 { InnerStop::NegativeCurvature } else { InnerStop::Boundary };
+            stop = exit;
             break;
         }
-        e_pe = e_pe_new;
+        e_pe = scalars.e_pe_next();
         eta.axpy(alpha, &delta);
         h_eta.axpy(alpha, &hd);
         residual.axpy(alpha, &hd);

@@ -120,7 +120,8 @@ impl DataMatrix {
         graph.validate()?;
         let assemble = || {
             let parts = Parts::assemble(graph);
-            let k = augmented.then(|| Augmented::assemble(&parts));
+            let k = augmented
+                .then(|| Augmented::assemble_blocks(parts.m_rot.n(), &parts.laplacian, &parts.v, &parts.m_rot));
             (parts, k)
         };
         let (orderings, (parts, k_pattern)) = if crate::linalg::threads() > 1 {
@@ -429,8 +430,7 @@ pub struct Augmented {
 impl Augmented {
     /// Assembles the pattern of $K$ (or takes the one assembled with `data`) and its symbolic
     /// analysis (shared by every shift).
-    pub fn new(graph: &PoseGraph, data: &DataMatrix) -> Result<Self> {
-        let _ = graph;
+    pub fn new(data: &DataMatrix) -> Result<Self> {
         let pattern = data.augmented_pattern.borrow_mut().take();
         let symbolic_source = pattern.unwrap_or_else(|| {
             Self::assemble_blocks(data.n(), data.reduced_laplacian(), data.coupling(), data.rotation_block())
@@ -476,10 +476,6 @@ impl Augmented {
             rhs: CMat::zeros(0, 0),
             work: Vec::new(),
         }
-    }
-
-    fn assemble(parts: &Parts) -> (LowerCsc<c64>, Vec<usize>) {
-        Self::assemble_blocks(parts.m_rot.n(), &parts.laplacian, &parts.v, &parts.m_rot)
     }
 
     /// $K(0)$ (lower triangle) from $L_\circ$, $\tilde V$ and $M$, with the positions of the

@@ -298,7 +298,7 @@ fn solve_here(graph: &PoseGraph, options: &Options) -> Result<Solution> {
     let delta = options.preconditioner_shift * q.mean_scale();
     match options.relaxation {
         Relaxation::Complex => {
-            let factors = Factorizations::new(Augmented::new(graph, &q)?, delta, options.shared_factor_nnz)
+            let factors = Factorizations::new(Augmented::new(&q)?, delta, options.shared_factor_nnz)
                 .map_err(|_| Error::Numerical("Q + delta I is not positive definite".into()))?;
             timings.build = t_q + t.elapsed().as_secs_f64();
             solve_relaxation(graph, &mut ComplexSdp { q: &q, factors: &factors }, &x0, options, timings, clock)

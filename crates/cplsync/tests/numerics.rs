@@ -31,22 +31,22 @@ use rand::{Rng, SeedableRng};
 // ---------------------------------------------------------------------------------------------
 
 /// Preconditioner factored at delta * 1, as `solve` does.
-fn preconditioner(g: &PoseGraph, q: &DataMatrix, delta: f64) -> Factorizations<Augmented> {
-    let a = Augmented::new(g, q).expect("augmented");
+fn preconditioner(q: &DataMatrix, delta: f64) -> Factorizations<Augmented> {
+    let a = Augmented::new(q).expect("augmented");
     Factorizations::new(a, delta, usize::MAX).expect("Q + delta I is positive definite")
 }
 
 /// Runs the staircase exactly as `solve` does (same inputs, same options), to get at the final
 /// iterate Y that `solve` does not return.
 fn run_staircase(g: &PoseGraph, q: &DataMatrix, o: &Options) -> StaircaseResult {
-    let pre = preconditioner(g, q, o.preconditioner_shift * q.mean_scale());
+    let pre = preconditioner(q, o.preconditioner_shift * q.mean_scale());
     let x0 = chordal_rotations(g, q).expect("chordal");
     staircase(q, &x0, &pre, &o.staircase_options()).expect("staircase")
 }
 
 /// Local refinement at rank 1 (on C_1^n) from rotations `x0`: returns (rotations, objective).
 fn refine_rank1(g: &PoseGraph, q: &DataMatrix, x0: &[c64]) -> (Vec<c64>, f64) {
-    let pre = preconditioner(g, q, 1e-4 * q.mean_scale());
+    let pre = preconditioner(q, 1e-4 * q.mean_scale());
     let cost = PgoCost::new(q, 1, &pre);
     let start = cost.evaluate(CMat::from_column(x0.to_vec()));
     let opts = TrustRegionOptions {
@@ -326,7 +326,7 @@ fn gradient_and_hessian_match_finite_differences() {
         let q = DataMatrix::new(g).unwrap();
         let qd = DataMatrix::dense_reference(g);
         let delta = 1e-3 * q.scale();
-        let pre = preconditioner(g, &q, delta);
+        let pre = preconditioner(&q, delta);
         let mut shifted = qd.clone();
         for i in 0..n {
             shifted[(i, i)] += cz(delta);
@@ -609,8 +609,8 @@ fn verification_sweep(
         // Eq. 16 (SVD-based projection) is the more accurate dense reference when the weights
         // are ill-conditioned (the LU-based Eq. 13 reference loses ~1e-13 scale).
         let qd = dense_q_eq16(g);
-        let mut aug = Augmented::new(g, &q).unwrap();
-        let pre = preconditioner(g, &q, 1e-4 * q.mean_scale());
+        let mut aug = Augmented::new(&q).unwrap();
+        let pre = preconditioner(&q, 1e-4 * q.mean_scale());
         let mut points: Vec<(String, CMat)> = Vec::new();
         for r in 1..=3 {
             points.push((format!("seed {seed} n={n} random r={r}"), random_point(&mut rng, n, r)));

@@ -355,7 +355,7 @@ fn rotations(poses: &[Pose]) -> Vec<c64> {
 /// Local minimum of (QP) on C_1^n found by the trust-region method at rank 1 from `x0`:
 /// a feasible point, so its objective bounds the optimum from above.
 fn refine_rank1(g: &PoseGraph, q: &DataMatrix, x0: &[c64]) -> f64 {
-    let pre = Factorizations::new(Augmented::new(g, q).expect("augmented"), 1e-4 * q.mean_scale(), usize::MAX)
+    let pre = Factorizations::new(Augmented::new(q).expect("augmented"), 1e-4 * q.mean_scale(), usize::MAX)
         .expect("Q + delta I > 0");
     let cost = PgoCost::new(q, 1, &pre);
     let start = cost.evaluate(CMat::from_column(x0.to_vec()));

@@ -40,7 +40,7 @@ pub fn threads() -> usize {
 
 /// Whether row loops over `n` rows run in parallel (see [`PAR_ROWS`]).
 fn par_rows(n: usize) -> bool {
-    n >= PAR_MIN_ROWS && PARALLELISM.with(|p| p.get()) > 1
+    n >= PAR_MIN_ROWS && threads() > 1
 }
 
 /// `f(first_row, chunk)` over chunks of [`PAR_ROWS`] rows of `data` (`r` entries per row), in
@@ -72,7 +72,7 @@ pub fn sum_row_chunks<T: Sync>(data: &[T], r: usize, f: impl Fn(usize, &[T]) -> 
 
 /// The faer parallelism for the calling thread (see [`with_parallelism`]).
 pub fn parallelism() -> faer::Par {
-    match PARALLELISM.with(|p| p.get()) {
+    match threads() {
         0 | 1 => faer::Par::Seq,
         k => faer::Par::rayon(k),
     }
@@ -575,13 +575,12 @@ impl<T: faer::traits::ComplexField + Copy> SparseLlt<T> {
         assert!(self.factored, "SparseLlt::solve_rows before a successful factor");
         let n = self.symbolic.nrows();
         let r = b.ncols();
-        let threads = PARALLELISM.with(|p| p.get());
+        let threads = threads();
         if self.plan.as_ref().is_none_or(|(t, _)| *t != threads) {
             let plan = match self.symbolic.raw() {
                 faer::sparse::linalg::cholesky::SymbolicCholeskyRaw::Supernodal(s) => subtree::Plan::new(s, threads),
                 _ => None,
             };
-
             self.plan = Some((threads, plan));
         }
         let plan = self.plan.as_ref().and_then(|(_, p)| p.as_ref());

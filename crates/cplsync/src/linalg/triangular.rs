@@ -195,7 +195,7 @@ pub(crate) fn backward_supernode<T: FactorEntry, const R: usize>(
 
 /// $x_j \leftarrow L_{jj}^{-1}x_j$, then $x_i \mathrel{-}= L_{ij}x_j$ for the listed rows.
 #[inline(always)]
-pub(crate) fn forward_column<T: FactorEntry, const R: usize>(
+fn forward_column<T: FactorEntry, const R: usize>(
     x: &mut [[c64; R]],
     j: usize,
     diag: T,
@@ -212,7 +212,7 @@ pub(crate) fn forward_column<T: FactorEntry, const R: usize>(
 
 /// $x_j \leftarrow L_{jj}^{-1}(x_j - \sum_i ar L_{ij}x_i)$ over the listed rows.
 #[inline(always)]
-pub(crate) fn backward_column<T: FactorEntry, const R: usize>(
+fn backward_column<T: FactorEntry, const R: usize>(
     x: &mut [[c64; R]],
     j: usize,
     diag: T,

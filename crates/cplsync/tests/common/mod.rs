@@ -526,7 +526,7 @@ pub fn replay_staircase(
     q: &cplsync::problem::DataMatrix,
     o: &cplsync::Options,
 ) -> cplsync::staircase::StaircaseResult {
-    let aug = cplsync::problem::Augmented::new(g, q).expect("augmented");
+    let aug = cplsync::problem::Augmented::new(q).expect("augmented");
     let pre = cplsync::factors::Factorizations::new(aug, o.preconditioner_shift * q.mean_scale(), o.shared_factor_nnz)
         .expect("Q + delta I > 0");
     let x0 = cplsync::init::chordal_rotations(g, q).expect("chordal");
