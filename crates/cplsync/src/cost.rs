@@ -5,7 +5,11 @@
 //!   \Lambda = \Re\operatorname{ddiag}(\tilde Q Y Y^H).$$
 //! The preconditioner is $P = \tfrac12\operatorname{proj}_Y(\tilde Q + \delta I)^{-1}$, applied through
 //! one Cholesky factorization of the sparse augmented matrix (so it captures the translational
-//! part of $\tilde Q$, not only the rotational Laplacian), computed once for all ranks.
+//! part of $\tilde Q$, not only the rotational Laplacian), computed once for all ranks; at rank 1
+//! the tangent-coordinate preconditioner of [`crate::tangent`] replaces it (Hessians of
+//! condition about half as large).
+
+use std::cell::RefCell;
 
 use crate::linalg::{re_dot, CMat};
 use crate::manifold::{stiefel, Manifold, Oblique, Stiefel};
@@ -13,6 +17,7 @@ use crate::optimizer::{Objective, Point};
 use crate::factors::Factorizations;
 use crate::problem::{Augmented, DataMatrix};
 use crate::real_problem::{RealAugmented, RealDataMatrix};
+use crate::tangent::TangentPreconditioner;
 use crate::verify::apply_s;
 
 /// $F(Y) = \operatorname{tr}(\tilde Q YY^H)$ at a fixed rank.
@@ -20,13 +25,23 @@ pub struct PgoCost<'a> {
     q: &'a DataMatrix,
     manifold: Oblique,
     preconditioner: &'a Factorizations<Augmented>,
+    tangent: Option<&'a RefCell<Option<TangentPreconditioner>>>,
 }
 
 impl<'a> PgoCost<'a> {
     /// The cost on $\mathrm{OB}(r, n)$, preconditioned by the factorization of
     /// $K(\delta\mathbf 1)$, i.e. of $\tilde Q + \delta I$.
     pub fn new(q: &'a DataMatrix, r: usize, preconditioner: &'a Factorizations<Augmented>) -> Self {
-        PgoCost { q, manifold: Oblique::new(q.n(), r), preconditioner }
+        PgoCost { q, manifold: Oblique::new(q.n(), r), preconditioner, tangent: None }
+    }
+
+    /// At rank 1, preconditions with `tangent` ([`crate::tangent`]) while it holds one
+    /// (and with $K(\delta\mathbf 1)$ once it is emptied).
+    pub fn with_tangent(mut self, tangent: &'a RefCell<Option<TangentPreconditioner>>) -> Self {
+        if self.manifold.rank() == 1 {
+            self.tangent = Some(tangent);
+        }
+        self
     }
 
     /// The manifold.
@@ -64,6 +79,12 @@ impl Objective for PgoCost<'_> {
     }
 
     fn precondition(&self, at: &Point, v: &CMat, out: &mut CMat) {
+        if let Some(tangent) = self.tangent {
+            if let Some(t) = tangent.borrow_mut().as_mut() {
+                t.apply(&at.y, v, out);
+                return;
+            }
+        }
         out.copy_from(v);
         if let Some(mut k) = self.preconditioner.preconditioner() {
             k.solve(out);

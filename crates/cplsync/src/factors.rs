@@ -1,7 +1,8 @@
 //! The two uses of the augmented matrix's Cholesky factorization, and where they are stored.
 //!
-//! The optimizer's preconditioner needs $K(\delta\mathbf 1)$, i.e. $(\tilde Q + \delta I)^{-1}$,
-//! factored once for all ranks; the certificate factors $K(\sigma\mathbf 1 - \operatorname{diag}\Lambda)$
+//! The optimizer's preconditioner at ranks $r \ge 2$ (and at rank 1 when the tangent
+//! preconditioner of [`crate::tangent`] is not used) needs $K(\delta\mathbf 1)$, i.e.
+//! $(\tilde Q + \delta I)^{-1}$, factored once for all ranks, when first needed; the certificate factors $K(\sigma\mathbf 1 - \operatorname{diag}\Lambda)$
 //! at every verification (module [`crate::verify`]). Both have the same pattern and share one
 //! symbolic analysis. Their numeric factors are the largest objects of a solve (at $10^6$ poses,
 //! $10^8$ complex nonzeros, 1.7 GB each), so above [`Options::shared_factor_nnz`] nonzeros
@@ -54,61 +55,107 @@ impl ShiftableFactor for RealAugmented {
     }
 }
 
-/// How often [`Factorizations::new`] raises the preconditioner shift tenfold before giving up.
+/// How often a preconditioner's shift is raised tenfold before giving up ([`factor_raising`]).
 pub const MAX_SHIFT_RAISES: usize = 4;
+
+/// Calls `factor(delta)`, raising `delta` tenfold up to [`MAX_SHIFT_RAISES`] times until it
+/// succeeds, and returns the shift that worked. For preconditioners of the form
+/// $(\tilde Q + \delta I)^{-1}$: when $\tilde Q + \delta I$ is not numerically positive definite
+/// (extreme weights: $\tilde Q$ is singular at a noise-free optimum, so only round-off separates
+/// it from indefinite), any larger shift still gives a valid preconditioner, only a slower one.
+///
+/// # Errors
+/// When `factor` fails for every shift $10^k\delta$, $k \le$ [`MAX_SHIFT_RAISES`].
+pub fn factor_raising(
+    mut delta: f64,
+    mut factor: impl FnMut(f64) -> Result<(), NotPositiveDefinite>,
+) -> Result<f64, NotPositiveDefinite> {
+    for raises in 0..=MAX_SHIFT_RAISES {
+        if factor(delta).is_ok() {
+            return Ok(delta);
+        }
+        if raises < MAX_SHIFT_RAISES {
+            delta *= 10.0;
+        }
+    }
+    Err(NotPositiveDefinite)
+}
+
+/// What the preconditioner's storage holds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum State {
+    /// Nothing yet ([`Factorizations::deferred`]).
+    Unfactored,
+    /// $K(\delta\mathbf 1)$.
+    Ready,
+    /// A verification's factor (shared storage).
+    Stale,
+    /// $K(10^k\delta\mathbf 1)$ failed for every $k \le$ [`MAX_SHIFT_RAISES`]: no preconditioner.
+    Failed,
+}
 
 /// The preconditioner's factorization of $K(\delta\mathbf 1)$ and the certificate's storage.
 pub struct Factorizations<A> {
     active: RefCell<A>,
     verifier: Option<RefCell<A>>,
-    delta: f64,
-    /// `active` holds a verification's factor, not $K(\delta\mathbf 1)$.
-    stale: Cell<bool>,
+    delta: Cell<f64>,
+    state: Cell<State>,
     refactorizations: Cell<usize>,
 }
 
 impl<A: ShiftableFactor> Factorizations<A> {
-    /// Factors $K(\delta\mathbf 1)$ in `aug`; the certificate gets its own storage unless the
-    /// factor has more than `shared_above` nonzeros. When $\tilde Q + \delta I$ is not
-    /// numerically positive definite (extreme weights: $\tilde Q$ is singular at a noise-free
-    /// optimum, so only round-off separates it from indefinite), $\delta$ is raised tenfold, up
-    /// to [`MAX_SHIFT_RAISES`] times: any positive-definite $\tilde Q + \delta I$ is a valid
-    /// preconditioner, only a slower one.
+    /// Factors $K(\delta\mathbf 1)$ in `aug` now (raising $\delta$ as [`factor_raising`] does);
+    /// the certificate gets its own storage unless the factor has more than `shared_above`
+    /// nonzeros.
     ///
     /// # Errors
     /// When $\tilde Q + 10^{k}\delta I$ is not numerically positive definite for any $k \le$
     /// [`MAX_SHIFT_RAISES`].
-    pub fn new(mut aug: A, mut delta: f64, shared_above: usize) -> Result<Self, NotPositiveDefinite> {
-        let mut raises = 0;
-        while aug.factor_uniform(delta).is_err() {
-            if raises == MAX_SHIFT_RAISES {
-                return Err(NotPositiveDefinite);
-            }
-            raises += 1;
-            delta *= 10.0;
-        }
-        let verifier = (aug.factor_nnz() <= shared_above).then(|| RefCell::new(aug.sibling()));
-        Ok(Factorizations {
-            active: RefCell::new(aug),
-            verifier,
-            delta,
-            stale: Cell::new(false),
-            refactorizations: Cell::new(0),
-        })
+    pub fn new(aug: A, delta: f64, shared_above: usize) -> Result<Self, NotPositiveDefinite> {
+        let f = Self::deferred(aug, delta, shared_above);
+        f.preconditioner().ok_or(NotPositiveDefinite)?;
+        Ok(f)
     }
 
-    /// $K(\delta\mathbf 1)$ factored, refactoring it first if a verification overwrote it; `None` only if that refactorization fails (impossible unless
-    /// round-off differs from the first time; the caller then goes without preconditioner,
-    /// which costs iterations, never correctness).
+    /// As [`Self::new`], but $K(\delta\mathbf 1)$ is factored (and its storage allocated) only
+    /// when [`Self::preconditioner`] is first called: never, when the rank-1 level uses the
+    /// tangent preconditioner ([`crate::tangent`]) and is certified.
+    pub fn deferred(aug: A, delta: f64, shared_above: usize) -> Self {
+        let verifier = (aug.factor_nnz() <= shared_above).then(|| RefCell::new(aug.sibling()));
+        Factorizations {
+            active: RefCell::new(aug),
+            verifier,
+            delta: Cell::new(delta),
+            state: Cell::new(State::Unfactored),
+            refactorizations: Cell::new(0),
+        }
+    }
+
+    /// $K(\delta\mathbf 1)$ factored: factored first if it never was, or refactored if a
+    /// verification overwrote it. `None` when no shift up to $10^{4}\delta$ gives a positive-definite
+    /// factorization; the caller then goes without preconditioner, which costs iterations,
+    /// never correctness.
     pub fn preconditioner(&self) -> Option<RefMut<'_, A>> {
         let mut a = self.active.borrow_mut();
-        if self.stale.get() {
-            self.refactorizations.set(self.refactorizations.get() + 1);
-            if a.factor_uniform(self.delta).is_err() {
-                return None;
+        match self.state.get() {
+            State::Ready => {}
+            State::Failed => return None,
+            State::Stale => {
+                self.refactorizations.set(self.refactorizations.get() + 1);
+                if a.factor_uniform(self.delta.get()).is_err() {
+                    self.state.set(State::Failed);
+                    return None;
+                }
             }
-            self.stale.set(false);
+            State::Unfactored => match factor_raising(self.delta.get(), |d| a.factor_uniform(d)) {
+                Ok(d) => self.delta.set(d),
+                Err(_) => {
+                    self.state.set(State::Failed);
+                    return None;
+                }
+            },
         }
+        self.state.set(State::Ready);
         Some(a)
     }
 
@@ -117,7 +164,9 @@ impl<A: ShiftableFactor> Factorizations<A> {
         match &self.verifier {
             Some(v) => v.borrow_mut(),
             None => {
-                self.stale.set(true);
+                if self.state.get() == State::Ready {
+                    self.state.set(State::Stale);
+                }
                 self.active.borrow_mut()
             }
         }

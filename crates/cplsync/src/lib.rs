@@ -36,6 +36,7 @@ pub mod simulate;
 pub mod solver;
 pub mod staircase;
 pub mod summary;
+pub mod tangent;
 pub mod verify;
 
 pub use certify::{certify, CertifyReport};

@@ -541,6 +541,11 @@ impl Augmented {
     pub fn factor_nnz(&self) -> usize {
         self.llt.factor_nnz()
     }
+
+    /// The fill-reducing order of the analysis (new to old; `None`: the identity).
+    pub fn order(&self) -> Option<&[usize]> {
+        self.llt.order()
+    }
 }
 
 /// Dense pseudo-inverse of the Laplacian `lw` of a connected graph,

@@ -15,6 +15,8 @@
 //! so $\operatorname{tr}\Lambda + \operatorname{tr}X\cdot\min(\underline\lambda, 0)$ bounds the
 //! relaxation's optimum, hence $f^*$, from below; $\operatorname{tr}\Lambda = F(Y)$.
 
+use std::cell::RefCell;
+
 use crate::cost::{PgoCost, StiefelCost};
 use crate::error::Result;
 use crate::factors::Factorizations;
@@ -25,6 +27,7 @@ use crate::problem::{Augmented, DataMatrix};
 use crate::real_problem::{unpack, RealAugmented, RealDataMatrix};
 use crate::rounding;
 use crate::solver::Relaxation;
+use crate::tangent::TangentPreconditioner;
 use crate::verify::{verify, verify_schur, RealSchur, Verification, VerifyOptions};
 
 /// A relaxation solved by the Riemannian staircase.
@@ -54,6 +57,10 @@ pub trait Sdp {
 
     /// Which relaxation this is (for the report).
     fn relaxation(&self) -> Relaxation;
+
+    /// Called when the trust-region solve at rank `r` has ended, before its verification: a
+    /// preconditioner used only for that level can be freed here. Default: nothing.
+    fn end_level(&self, _r: usize) {}
 }
 
 /// CPL-Sync's complex relaxation.
@@ -62,6 +69,10 @@ pub struct ComplexSdp<'a> {
     pub q: &'a DataMatrix,
     /// $K(\delta\mathbf 1)$ factored (preconditioner) and the certificate's factor storage.
     pub factors: &'a Factorizations<Augmented>,
+    /// The tangent preconditioner of the first rank-1 level ([`crate::tangent`]), if built;
+    /// emptied when that level ends ([`Sdp::end_level`]), which frees its factor before the
+    /// certificate's is allocated.
+    pub tangent: RefCell<Option<TangentPreconditioner>>,
 }
 
 impl Sdp for ComplexSdp<'_> {
@@ -75,7 +86,7 @@ impl Sdp for ComplexSdp<'_> {
         Box::new(Oblique::new(self.q.n(), r))
     }
     fn cost(&self, r: usize) -> Box<dyn Objective + '_> {
-        Box::new(PgoCost::new(self.q, r, self.factors))
+        Box::new(PgoCost::new(self.q, r, self.factors).with_tangent(&self.tangent))
     }
     fn embed(&self, x: &[c64], r: usize) -> CMat {
         CMat::from_column(x.to_vec()).pad_columns(r - 1)
@@ -104,6 +115,10 @@ impl Sdp for ComplexSdp<'_> {
 
     fn relaxation(&self) -> Relaxation {
         Relaxation::Complex
+    }
+
+    fn end_level(&self, _r: usize) {
+        self.tangent.borrow_mut().take();
     }
 }
 

@@ -1,6 +1,7 @@
 //! Algorithm 3 (CPL-Sync) end to end: data matrix, chordal initialization, staircase,
 //! verification, rounding and translations, with the certificate and a report.
 
+use std::cell::RefCell;
 use std::time::Instant;
 
 use crate::error::{Error, Result};
@@ -15,6 +16,7 @@ use crate::real_problem::{RealAugmented, RealDataMatrix};
 use crate::relaxation::{ComplexSdp, RealSdp, Sdp};
 use crate::rounding;
 use crate::staircase::{Level, StaircaseOptions};
+use crate::tangent::TangentPreconditioner;
 
 /// Which convex relaxation of planar PGO is solved.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -76,6 +78,13 @@ pub struct Options {
     /// $2\cdot10^4$ to $10^6$ poses: 1e-4 397, 1e-5 358, 1e-6 358, 1e-7 and 1e-8 about the
     /// same; kitti_05 25 -> 11, CSAIL 12 -> 6, the $10^6$-pose City 76 -> 63).
     pub preconditioner_shift: f64,
+    /// Precondition the first level (rank 1) in tangent coordinates, with
+    /// $\tfrac12\Re(D_0^H(\tilde Q+\delta I)D_0)^{-1}$ factored at the chordal rotations $x_0$
+    /// (module [`crate::tangent`]), instead of with $\tfrac12\operatorname{proj}(\tilde Q+\delta I)^{-1}$.
+    /// Default `true`: tCG iterations M3500 34 -> 14, city10000 35 -> 6, intel 15 -> 6, a
+    /// $3\cdot10^5$-pose City 28 -> 14, the $10^6$-pose City 63 -> 44. Only used when
+    /// `initial_rank` is 1; higher ranks always use $K(\delta\mathbf 1)$.
+    pub tangent_preconditioner: bool,
     /// Above this many nonzeros of the augmented matrix's Cholesky factor, the preconditioner
     /// and the certificate share one factor storage (module [`crate::factors`]): half the
     /// memory, at the price of refactoring the preconditioner after a verification that is not
@@ -107,6 +116,7 @@ impl Default for Options {
             gap_tolerance: 1e-6,
             max_relative_bound: 1e-4,
             preconditioner_shift: 1e-5,
+            tangent_preconditioner: true,
             shared_factor_nnz: 1 << 24,
             ordering: OrderingChoice::Auto,
             threads: None,
@@ -298,10 +308,10 @@ fn solve_here(graph: &PoseGraph, options: &Options) -> Result<Solution> {
     let delta = options.preconditioner_shift * q.mean_scale();
     match options.relaxation {
         Relaxation::Complex => {
-            let factors = Factorizations::new(Augmented::new(&q)?, delta, options.shared_factor_nnz)
-                .map_err(|_| Error::Numerical("Q + delta I is not positive definite".into()))?;
+            let (factors, tangent) = complex_preconditioners(&q, &x0, delta, options)?;
             timings.build = t_q + t.elapsed().as_secs_f64();
-            solve_relaxation(graph, &mut ComplexSdp { q: &q, factors: &factors }, &x0, options, timings, clock)
+            let mut sdp = ComplexSdp { q: &q, factors: &factors, tangent: RefCell::new(tangent) };
+            solve_relaxation(graph, &mut sdp, &x0, options, timings, clock)
         }
         Relaxation::Matrix => {
             let real = RealDataMatrix::new(graph, &q);
@@ -311,6 +321,45 @@ fn solve_here(graph: &PoseGraph, options: &Options) -> Result<Solution> {
             solve_relaxation(graph, &mut RealSdp { q: &real, factors: &factors }, &x0, options, timings, clock)
         }
     }
+}
+
+/// The complex relaxation's preconditioners as [`solve`] sets them up: the tangent
+/// preconditioner at the chordal rotations `x0` for a first level of rank 1 (unless disabled),
+/// and $K(\delta\mathbf 1)$, factored only when first needed if the tangent one serves rank 1.
+/// Should $K_\theta$ fail to be positive definite (round-off only: $\Re(D^H\tilde QD) \succeq 0$),
+/// $K(\delta\mathbf 1)$ serves instead.
+fn complex_preconditioners(
+    q: &DataMatrix,
+    x0: &[crate::linalg::c64],
+    delta: f64,
+    options: &Options,
+) -> Result<(Factorizations<Augmented>, Option<TangentPreconditioner>)> {
+    let aug = Augmented::new(q)?;
+    let tangent = (options.tangent_preconditioner && options.initial_rank == 1)
+        .then(|| TangentPreconditioner::new(q, x0, delta, aug.order()).ok())
+        .flatten();
+    let factors = if tangent.is_some() {
+        Factorizations::deferred(aug, delta, options.shared_factor_nnz)
+    } else {
+        Factorizations::new(aug, delta, options.shared_factor_nnz)
+            .map_err(|_| Error::Numerical("Q + delta I is not positive definite".into()))?
+    };
+    Ok((factors, tangent))
+}
+
+/// Runs the complex relaxation's staircase exactly as [`solve`] does (same data matrix `q`,
+/// chordal start, preconditioners and options), for tests and studies that need its final
+/// iterate $Y$ and multipliers, which [`Solution`] does not carry. Bitwise the same as
+/// [`solve`]'s for the same thread count.
+pub fn replay_staircase(graph: &PoseGraph, q: &DataMatrix, options: &Options) -> Result<crate::staircase::StaircaseResult> {
+    let x0 = chordal_rotations(graph, q)?;
+    let delta = options.preconditioner_shift * q.mean_scale();
+    let (factors, tangent) = complex_preconditioners(q, &x0, delta, options)?;
+    crate::staircase::run(
+        &mut ComplexSdp { q, factors: &factors, tangent: RefCell::new(tangent) },
+        &x0,
+        &options.staircase_options(),
+    )
 }
 
 /// Algorithm 3 after the data are built and the chordal rotations `x0` computed: staircase,

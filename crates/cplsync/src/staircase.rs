@@ -85,7 +85,7 @@ pub fn staircase(
     factors: &Factorizations<Augmented>,
     opts: &StaircaseOptions,
 ) -> Result<StaircaseResult> {
-    run(&mut ComplexSdp { q, factors }, x0, opts)
+    run(&mut ComplexSdp { q, factors, tangent: Default::default() }, x0, opts)
 }
 
 /// Runs Algorithm 1 for any relaxation from rotations `x0` (embedded at the first rank, at least
@@ -107,6 +107,7 @@ pub fn run(sdp: &mut dyn Sdp, x0: &[c64], opts: &StaircaseOptions) -> Result<Sta
             (result, tr_opts.gradient_tolerance, t0.elapsed().as_secs_f64())
         };
         let point = result.point;
+        sdp.end_level(r);
         let t1 = Instant::now();
         let ver_opts = VerifyOptions::for_cost(sdp.data(), point.cost, opts.eta_relative, opts.eta_floor);
         let ver = sdp.verify(&point, &ver_opts)?;

@@ -18,7 +18,7 @@ use cplsync::manifold::Oblique;
 use cplsync::optimizer::{trust_region, Objective, TrustRegionOptions};
 use cplsync::problem::{Augmented, DataMatrix};
 use cplsync::rounding;
-use cplsync::staircase::{staircase, StaircaseResult};
+use cplsync::staircase::StaircaseResult;
 use cplsync::verify::{verify, VerifyOptions};
 use cplsync::{solve, Error, Options, PoseGraph, Weights};
 use faer::linalg::solvers::DenseSolveCore;
@@ -39,9 +39,7 @@ fn preconditioner(q: &DataMatrix, delta: f64) -> Factorizations<Augmented> {
 /// Runs the staircase exactly as `solve` does (same inputs, same options), to get at the final
 /// iterate Y that `solve` does not return.
 fn run_staircase(g: &PoseGraph, q: &DataMatrix, o: &Options) -> StaircaseResult {
-    let pre = preconditioner(q, o.preconditioner_shift * q.mean_scale());
-    let x0 = chordal_rotations(g, q).expect("chordal");
-    staircase(q, &x0, &pre, &o.staircase_options()).expect("staircase")
+    cplsync::solver::replay_staircase(g, q, o).expect("staircase")
 }
 
 /// Local refinement at rank 1 (on C_1^n) from rotations `x0`: returns (rotations, objective).

@@ -8,7 +8,7 @@ pub use faer::c64;
 
 mod subtree;
 mod triangular;
-pub use triangular::FactorEntry;
+pub use triangular::{FactorEntry, RhsEntry};
 
 thread_local! {
     static PARALLELISM: std::cell::Cell<usize> = const { std::cell::Cell::new(1) };
@@ -508,18 +508,16 @@ impl<T: faer::traits::ComplexField + Copy> SparseLlt<T> {
             .map_err(|e| format!("symbolic Cholesky analysis failed: {e:?}"))
     }
 
-    /// A factorization object for matrices with the analysed pattern (not yet factored).
+    /// A factorization object for matrices with the analysed pattern (not yet factored). Its
+    /// storage (the factor's values and faer's workspace) is allocated by the first
+    /// [`Self::factor`]: an object that is never factored costs no memory.
     pub fn with_symbolic(
         symbolic: std::sync::Arc<faer::sparse::linalg::cholesky::SymbolicCholesky<usize>>,
     ) -> Self {
-        let par = parallelism();
-        let req = symbolic
-            .factorize_numeric_llt_scratch::<T>(par, Default::default())
-            .or(symbolic.solve_in_place_scratch::<T>(8, par));
         SparseLlt {
-            l_values: vec![T::zero_impl(); symbolic.len_val()],
+            l_values: Vec::new(),
             symbolic,
-            buffer: faer::dyn_stack::MemBuffer::new(req),
+            buffer: faer::dyn_stack::MemBuffer::new(faer::dyn_stack::StackReq::EMPTY),
             factored: false,
             plan: None,
         }
@@ -530,6 +528,15 @@ impl<T: faer::traits::ComplexField + Copy> SparseLlt<T> {
     pub fn factor(&mut self, a: &LowerCsc<T>) -> Result<(), NotPositiveDefinite> {
         use faer::linalg::cholesky::llt::factor::LltRegularization;
         self.factored = false;
+        if self.l_values.len() != self.symbolic.len_val() {
+            let par = parallelism();
+            let req = self
+                .symbolic
+                .factorize_numeric_llt_scratch::<T>(par, Default::default())
+                .or(self.symbolic.solve_in_place_scratch::<T>(8, par));
+            self.l_values = vec![T::zero_impl(); self.symbolic.len_val()];
+            self.buffer = faer::dyn_stack::MemBuffer::new(req);
+        }
         let stack = faer::dyn_stack::MemStack::new(&mut self.buffer);
         let result = self.symbolic.factorize_numeric_llt::<T>(
             &mut self.l_values,
@@ -572,9 +579,18 @@ impl<T: faer::traits::ComplexField + Copy> SparseLlt<T> {
     where
         T: FactorEntry + Sync,
     {
-        assert!(self.factored, "SparseLlt::solve_rows before a successful factor");
-        let n = self.symbolic.nrows();
         let r = b.ncols();
+        let n = self.symbolic.nrows();
+        self.solve_entries(&mut b.as_mut_slice()[..n * r], r, work);
+    }
+
+    /// As [`Self::solve_rows`] for $B$ of entries `S` stored row by row in `b` ($n r$ entries):
+    /// a real factor solves real right-hand sides in real arithmetic.
+    pub fn solve_entries<S: RhsEntry>(&mut self, b: &mut [S], r: usize, work: &mut Vec<S>)
+    where
+        T: FactorEntry<S> + Sync,
+    {
+        assert!(self.factored, "SparseLlt::solve_entries before a successful factor");
         let threads = threads();
         if self.plan.as_ref().is_none_or(|(t, _)| *t != threads) {
             let plan = match self.symbolic.raw() {
@@ -584,7 +600,7 @@ impl<T: faer::traits::ComplexField + Copy> SparseLlt<T> {
             self.plan = Some((threads, plan));
         }
         let plan = self.plan.as_ref().and_then(|(_, p)| p.as_ref());
-        triangular::solve_rows(&self.symbolic, &self.l_values, &mut b.as_mut_slice()[..n * r], r, work, plan);
+        triangular::solve_rows(&self.symbolic, &self.l_values, b, r, work, plan);
     }
 
     /// Number of nonzeros of the factor $L$.
@@ -594,6 +610,11 @@ impl<T: faer::traits::ComplexField + Copy> SparseLlt<T> {
 }
 
 impl<T> SparseLlt<T> {
+    /// The fill-reducing order the analysis used, new index to old (`None`: the identity).
+    pub fn order(&self) -> Option<&[usize]> {
+        self.symbolic.perm().map(|p| p.arrays().0)
+    }
+
     /// The shared symbolic analysis.
     pub fn symbolic_arc(
         &self,

@@ -20,8 +20,7 @@
 
 use faer::sparse::linalg::cholesky::supernodal::SymbolicSupernodalCholesky;
 
-use super::c64;
-use super::triangular::{backward_supernode, forward_supernode, update_rows, FactorEntry};
+use super::triangular::{backward_supernode, forward_supernode, update_rows, FactorEntry, RhsEntry};
 
 /// Factors with fewer entries are solved sequentially (a solve then takes well under a
 /// millisecond; forking would cost more than it saves).
@@ -217,17 +216,17 @@ impl BuildCtx<'_> {
 
 /// Rows of the solution shared by the tasks; each task writes only rows it owns (module docs).
 #[derive(Clone, Copy)]
-struct Rows<const R: usize>(*mut [c64; R], usize);
+struct Rows<S, const R: usize>(*mut [S; R], usize);
 
 // SAFETY: tasks touch disjoint rows, or read rows no task writes concurrently (module docs).
-unsafe impl<const R: usize> Send for Rows<R> {}
-unsafe impl<const R: usize> Sync for Rows<R> {}
+unsafe impl<S, const R: usize> Send for Rows<S, R> {}
+unsafe impl<S, const R: usize> Sync for Rows<S, R> {}
 
-impl<const R: usize> Rows<R> {
+impl<S, const R: usize> Rows<S, R> {
     /// The whole array. SAFETY: the caller guarantees no concurrent write to the rows it
     /// touches through this slice (the ownership rules of the module docs).
     #[allow(clippy::mut_from_ref)]
-    unsafe fn slice(&self) -> &mut [[c64; R]] {
+    unsafe fn slice(&self) -> &mut [[S; R]] {
         unsafe { std::slice::from_raw_parts_mut(self.0, self.1) }
     }
 }
@@ -237,7 +236,7 @@ struct Ctx<'a, T> {
     values: &'a [T],
 }
 
-impl<T: FactorEntry + Sync> Ctx<'_, T> {
+impl<T> Ctx<'_, T> {
     /// The dense block of supernode `sn`, its first column, its size and its pattern.
     fn block(&self, sn: usize) -> (&[T], usize, usize, &[usize]) {
         let (begin, end, val_ptr) = (self.s.supernode_begin(), self.s.supernode_end(), self.s.col_ptr_for_val());
@@ -245,7 +244,10 @@ impl<T: FactorEntry + Sync> Ctx<'_, T> {
     }
 
     /// Forward solve of the supernodes `nodes` (increasing), updating only the rows they own.
-    fn forward_nodes<const R: usize>(&self, x: &mut [[c64; R]], nodes: &[(usize, usize)]) {
+    fn forward_nodes<S: RhsEntry, const R: usize>(&self, x: &mut [[S; R]], nodes: &[(usize, usize)])
+    where
+        T: FactorEntry<S>,
+    {
         let mut tmp = Vec::new();
         for &(sn, own) in nodes {
             let (block, start, size, pattern) = self.block(sn);
@@ -254,7 +256,10 @@ impl<T: FactorEntry + Sync> Ctx<'_, T> {
     }
 
     /// The border updates of the (solved) supernodes `border`.
-    fn border<const R: usize>(&self, x: &mut [[c64; R]], border: &[(usize, usize, usize)]) {
+    fn border<S: RhsEntry, const R: usize>(&self, x: &mut [[S; R]], border: &[(usize, usize, usize)])
+    where
+        T: FactorEntry<S>,
+    {
         let mut tmp = Vec::new();
         for &(sn, a, b) in border {
             let (block, start, size, pattern) = self.block(sn);
@@ -264,7 +269,10 @@ impl<T: FactorEntry + Sync> Ctx<'_, T> {
 
     /// Forward solve of `task`'s subtree; pattern rows from `lo` on belong to its ancestors'
     /// tasks and are left to them.
-    fn forward<const R: usize>(&self, x: Rows<R>, task: &Task) {
+    fn forward<S: RhsEntry, const R: usize>(&self, x: Rows<S, R>, task: &Task)
+    where
+        T: FactorEntry<S> + Sync,
+    {
         if let Some(fork) = &task.fork {
             par_for(&fork.children, &|k| self.forward(x, k));
             // SAFETY: the children have joined; rows of this subtree below `lo` are this task's.
@@ -274,7 +282,10 @@ impl<T: FactorEntry + Sync> Ctx<'_, T> {
         self.forward_nodes(unsafe { x.slice() }, &task.nodes);
     }
 
-    fn backward_nodes<const R: usize>(&self, x: &mut [[c64; R]], nodes: &[(usize, usize)]) {
+    fn backward_nodes<S: RhsEntry, const R: usize>(&self, x: &mut [[S; R]], nodes: &[(usize, usize)])
+    where
+        T: FactorEntry<S>,
+    {
         let mut tmp = Vec::new();
         for &(sn, _) in nodes.iter().rev() {
             let (block, start, size, pattern) = self.block(sn);
@@ -283,7 +294,10 @@ impl<T: FactorEntry + Sync> Ctx<'_, T> {
     }
 
     /// Backward solve of `task`'s subtree (its ancestors' rows are final).
-    fn backward<const R: usize>(&self, x: Rows<R>, task: &Task) {
+    fn backward<S: RhsEntry, const R: usize>(&self, x: Rows<S, R>, task: &Task)
+    where
+        T: FactorEntry<S> + Sync,
+    {
         // SAFETY: writes only this task's own supernodes; reads finished ancestor rows.
         self.backward_nodes(unsafe { x.slice() }, &task.nodes);
         if let Some(fork) = &task.fork {
@@ -305,11 +319,11 @@ fn par_for(tasks: &[Task], f: &(dyn Fn(&Task) + Sync)) {
 }
 
 /// $x \leftarrow L^{-H}L^{-1}x$ (the permutation already applied) with the tasks of `plan`.
-pub(crate) fn solve<T: FactorEntry + Sync, const R: usize>(
+pub(crate) fn solve<S: RhsEntry, T: FactorEntry<S> + Sync, const R: usize>(
     plan: &Plan,
     s: &SymbolicSupernodalCholesky<usize>,
     values: &[T],
-    x: &mut [[c64; R]],
+    x: &mut [[S; R]],
 ) {
     let ctx = Ctx { s, values };
     let n = x.len();

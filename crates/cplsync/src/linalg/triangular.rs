@@ -13,14 +13,53 @@ use faer::sparse::linalg::cholesky::{SymbolicCholesky, SymbolicCholeskyRaw};
 use super::c64;
 use super::subtree::Plan;
 
-/// An entry of a Cholesky factor acting on complex right-hand sides.
-pub trait FactorEntry: Copy {
+/// An entry of a right-hand side: complex, or real (for a real factor whose right-hand sides
+/// are real).
+pub trait RhsEntry:
+    Copy + Default + Send + Sync + std::ops::Add<Output = Self> + std::ops::AddAssign + std::ops::SubAssign + std::ops::MulAssign<f64>
+{
+}
+impl RhsEntry for c64 {}
+impl RhsEntry for f64 {}
+
+/// An entry of a Cholesky factor acting on right-hand sides of entries `S`.
+pub trait FactorEntry<S: RhsEntry = c64>: Copy {
     /// $\bar l$.
     fn conj(self) -> Self;
     /// $\Re l$ (the diagonal of $L$ is real and positive).
     fn re(self) -> f64;
     /// $l x$.
-    fn mul(self, x: c64) -> c64;
+    fn mul(self, x: S) -> S;
+}
+
+impl FactorEntry<f64> for f64 {
+    #[inline(always)]
+    fn conj(self) -> Self {
+        self
+    }
+    #[inline(always)]
+    fn re(self) -> f64 {
+        self
+    }
+    #[inline(always)]
+    fn mul(self, x: f64) -> f64 {
+        self * x
+    }
+}
+
+impl FactorEntry<f64> for f32 {
+    #[inline(always)]
+    fn conj(self) -> Self {
+        self
+    }
+    #[inline(always)]
+    fn re(self) -> f64 {
+        self as f64
+    }
+    #[inline(always)]
+    fn mul(self, x: f64) -> f64 {
+        self as f64 * x
+    }
 }
 
 impl FactorEntry for f64 {
@@ -35,6 +74,22 @@ impl FactorEntry for f64 {
     #[inline(always)]
     fn mul(self, x: c64) -> c64 {
         c64::new(self * x.re, self * x.im)
+    }
+}
+
+impl FactorEntry for f32 {
+    #[inline(always)]
+    fn conj(self) -> Self {
+        self
+    }
+    #[inline(always)]
+    fn re(self) -> f64 {
+        self as f64
+    }
+    #[inline(always)]
+    fn mul(self, x: c64) -> c64 {
+        let l = self as f64;
+        c64::new(l * x.re, l * x.im)
     }
 }
 
@@ -56,19 +111,19 @@ impl FactorEntry for c64 {
 /// Solves $A X = B$ in place for $B$ stored row by row ($n \times r$, `b.len() = n r`), with the
 /// factor `values` of `symbolic`; `work` is scratch of any size.
 /// `plan` (for a supernodal factor) runs the solves on parallel subtrees ([`super::subtree`]).
-pub fn solve_rows<T: FactorEntry + Sync>(
+pub fn solve_rows<S: RhsEntry, T: FactorEntry<S> + Sync>(
     symbolic: &SymbolicCholesky<usize>,
     values: &[T],
-    b: &mut [c64],
+    b: &mut [S],
     r: usize,
-    work: &mut Vec<c64>,
+    work: &mut Vec<S>,
     plan: Option<&Plan>,
 ) {
     match r {
-        1 => solve_fixed::<T, 1>(symbolic, values, b, work, plan),
-        2 => solve_fixed::<T, 2>(symbolic, values, b, work, plan),
-        3 => solve_fixed::<T, 3>(symbolic, values, b, work, plan),
-        4 => solve_fixed::<T, 4>(symbolic, values, b, work, plan),
+        1 => solve_fixed::<S, T, 1>(symbolic, values, b, work, plan),
+        2 => solve_fixed::<S, T, 2>(symbolic, values, b, work, plan),
+        3 => solve_fixed::<S, T, 3>(symbolic, values, b, work, plan),
+        4 => solve_fixed::<S, T, 4>(symbolic, values, b, work, plan),
         _ => {
             // Wider blocks: four columns at a time.
             let n = symbolic.nrows();
@@ -91,14 +146,14 @@ pub fn solve_rows<T: FactorEntry + Sync>(
 }
 
 #[inline(always)]
-fn sub_mul<T: FactorEntry, const R: usize>(xi: &mut [c64; R], l: T, v: &[c64; R]) {
+fn sub_mul<S: RhsEntry, T: FactorEntry<S>, const R: usize>(xi: &mut [S; R], l: T, v: &[S; R]) {
     for k in 0..R {
         xi[k] -= l.mul(v[k]);
     }
 }
 
 #[inline(always)]
-fn scale<const R: usize>(xj: &mut [c64; R], d: f64) {
+fn scale<S: RhsEntry, const R: usize>(xj: &mut [S; R], d: f64) {
     for v in xj.iter_mut() {
         *v *= d;
     }
@@ -110,14 +165,14 @@ fn scale<const R: usize>(xj: &mut [c64; R], d: f64) {
 /// [`super::subtree`]). Each row receives its updates in increasing column order, as in a
 /// column-by-column solve.
 #[inline]
-pub(crate) fn forward_supernode<T: FactorEntry, const R: usize>(
-    x: &mut [[c64; R]],
+pub(crate) fn forward_supernode<S: RhsEntry, T: FactorEntry<S>, const R: usize>(
+    x: &mut [[S; R]],
     block: &[T],
     start: usize,
     size: usize,
     pattern: &[usize],
     own: usize,
-    tmp: &mut Vec<[c64; R]>,
+    tmp: &mut Vec<[S; R]>,
 ) {
     let ld = size + pattern.len();
     let diag = &mut x[start..start + size];
@@ -138,15 +193,15 @@ pub(crate) fn forward_supernode<T: FactorEntry, const R: usize>(
 /// that each column's update is a contiguous vector operation.
 #[inline]
 #[allow(clippy::too_many_arguments)]
-pub(crate) fn update_rows<T: FactorEntry, const R: usize>(
-    x: &mut [[c64; R]],
+pub(crate) fn update_rows<S: RhsEntry, T: FactorEntry<S>, const R: usize>(
+    x: &mut [[S; R]],
     block: &[T],
     start: usize,
     size: usize,
     ld: usize,
     rows: &[usize],
     offset: usize,
-    tmp: &mut Vec<[c64; R]>,
+    tmp: &mut Vec<[S; R]>,
 ) {
     if rows.is_empty() {
         return;
@@ -168,13 +223,13 @@ pub(crate) fn update_rows<T: FactorEntry, const R: usize>(
 /// The backward solve $L^Hx = y$ on one supernode (layout as in [`forward_supernode`]); the
 /// pattern rows (ancestors, already solved) are gathered once.
 #[inline]
-pub(crate) fn backward_supernode<T: FactorEntry, const R: usize>(
-    x: &mut [[c64; R]],
+pub(crate) fn backward_supernode<S: RhsEntry, T: FactorEntry<S>, const R: usize>(
+    x: &mut [[S; R]],
     block: &[T],
     start: usize,
     size: usize,
     pattern: &[usize],
-    tmp: &mut Vec<[c64; R]>,
+    tmp: &mut Vec<[S; R]>,
 ) {
     let ld = size + pattern.len();
     tmp.clear();
@@ -185,8 +240,22 @@ pub(crate) fn backward_supernode<T: FactorEntry, const R: usize>(
         for (xi, &l) in x[start + c + 1..start + size].iter().zip(&col[c + 1..size]) {
             sub_mul(&mut acc, l.conj(), xi);
         }
-        for (t, &l) in tmp.iter().zip(&col[size..]) {
-            sub_mul(&mut acc, l.conj(), t);
+        // The pattern part of the dot product in four independent partial sums (a single
+        // accumulator would wait on each multiply-add's latency).
+        let below = &col[size..];
+        let mut part = [[S::default(); R]; 4];
+        let (quads, rest) = tmp.as_chunks::<4>();
+        let (lquads, lrest) = below.as_chunks::<4>();
+        for (t4, l4) in quads.iter().zip(lquads) {
+            for u in 0..4 {
+                sub_mul(&mut part[u], l4[u].conj(), &t4[u]);
+            }
+        }
+        for (t, &l) in rest.iter().zip(lrest) {
+            sub_mul(&mut part[0], l.conj(), t);
+        }
+        for k in 0..R {
+            acc[k] += (part[0][k] + part[1][k]) + (part[2][k] + part[3][k]);
         }
         scale(&mut acc, 1.0 / col[c].re());
         x[start + c] = acc;
@@ -195,8 +264,8 @@ pub(crate) fn backward_supernode<T: FactorEntry, const R: usize>(
 
 /// $x_j \leftarrow L_{jj}^{-1}x_j$, then $x_i \mathrel{-}= L_{ij}x_j$ for the listed rows.
 #[inline(always)]
-fn forward_column<T: FactorEntry, const R: usize>(
-    x: &mut [[c64; R]],
+fn forward_column<S: RhsEntry, T: FactorEntry<S>, const R: usize>(
+    x: &mut [[S; R]],
     j: usize,
     diag: T,
     rows: impl Iterator<Item = usize>,
@@ -212,8 +281,8 @@ fn forward_column<T: FactorEntry, const R: usize>(
 
 /// $x_j \leftarrow L_{jj}^{-1}(x_j - \sum_i ar L_{ij}x_i)$ over the listed rows.
 #[inline(always)]
-fn backward_column<T: FactorEntry, const R: usize>(
-    x: &mut [[c64; R]],
+fn backward_column<S: RhsEntry, T: FactorEntry<S>, const R: usize>(
+    x: &mut [[S; R]],
     j: usize,
     diag: T,
     rows: impl Iterator<Item = usize>,
@@ -227,17 +296,17 @@ fn backward_column<T: FactorEntry, const R: usize>(
     x[j] = acc;
 }
 
-fn solve_fixed<T: FactorEntry + Sync, const R: usize>(
+fn solve_fixed<S: RhsEntry, T: FactorEntry<S> + Sync, const R: usize>(
     symbolic: &SymbolicCholesky<usize>,
     values: &[T],
-    b: &mut [c64],
-    work: &mut Vec<c64>,
+    b: &mut [S],
+    work: &mut Vec<S>,
     plan: Option<&Plan>,
 ) {
     let n = symbolic.nrows();
     debug_assert_eq!(b.len(), n * R);
     if work.len() != n * R {
-        work.resize(n * R, c64::new(0.0, 0.0));
+        work.resize(n * R, S::default());
     }
     let (x, _) = work.as_chunks_mut::<R>();
     let (bb, _) = b.as_chunks_mut::<R>();

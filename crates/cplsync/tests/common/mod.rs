@@ -518,19 +518,15 @@ pub fn remeasure(
     Problem { graph, truth: base.truth.clone(), spec: base.spec.clone(), seed }
 }
 
-/// Replays the staircase exactly as `solve` does (same data matrix, preconditioner, chordal
-/// start and options) to get at the final iterate $Y$ and its multipliers $\Lambda$, which
-/// `solve` does not return. Sequential: compare with `solve` run with `threads: Some(1)`.
+/// Replays the staircase exactly as `solve` does ([`cplsync::solver::replay_staircase`]) to get
+/// at the final iterate $Y$ and its multipliers $\Lambda$, which `solve` does not return.
+/// Sequential: compare with `solve` run with `threads: Some(1)`.
 pub fn replay_staircase(
     g: &PoseGraph,
     q: &cplsync::problem::DataMatrix,
     o: &cplsync::Options,
 ) -> cplsync::staircase::StaircaseResult {
-    let aug = cplsync::problem::Augmented::new(q).expect("augmented");
-    let pre = cplsync::factors::Factorizations::new(aug, o.preconditioner_shift * q.mean_scale(), o.shared_factor_nnz)
-        .expect("Q + delta I > 0");
-    let x0 = cplsync::init::chordal_rotations(g, q).expect("chordal");
-    cplsync::staircase::staircase(q, &x0, &pre, &o.staircase_options()).expect("staircase")
+    cplsync::solver::replay_staircase(g, q, o).expect("staircase")
 }
 
 /// The MLE objective of `poses` (by internal index) computed edge by edge from the README's
