@@ -253,6 +253,9 @@ pub struct Report {
     pub factor_shared: bool,
     /// Refactorizations of the preconditioner caused by that sharing.
     pub preconditioner_refactorizations: usize,
+    /// Whether the first level (rank 1) was preconditioned in tangent coordinates
+    /// ([`Options::tangent_preconditioner`], module [`crate::tangent`]).
+    pub tangent_preconditioner: bool,
     /// Seconds per phase.
     pub timings: Timings,
     /// One record per staircase level, with per-iteration traces.
@@ -310,8 +313,11 @@ fn solve_here(graph: &PoseGraph, options: &Options) -> Result<Solution> {
         Relaxation::Complex => {
             let (factors, tangent) = complex_preconditioners(&q, &x0, delta, options)?;
             timings.build = t_q + t.elapsed().as_secs_f64();
+            let used = tangent.is_some();
             let mut sdp = ComplexSdp { q: &q, factors: &factors, tangent: RefCell::new(tangent) };
-            solve_relaxation(graph, &mut sdp, &x0, options, timings, clock)
+            let mut solution = solve_relaxation(graph, &mut sdp, &x0, options, timings, clock)?;
+            solution.report.tangent_preconditioner = used;
+            Ok(solution)
         }
         Relaxation::Matrix => {
             let real = RealDataMatrix::new(graph, &q);
@@ -443,6 +449,7 @@ fn solve_relaxation(
         factor_nnz: sdp.factor_nnz(),
         factor_shared,
         preconditioner_refactorizations,
+        tangent_preconditioner: false,
         timings,
         levels: result.levels,
     };
