@@ -15,7 +15,8 @@ fn main() {
         a.factor(&vec![1e-5 * q.mean_scale(); n]).unwrap();
         let t_fac = t.elapsed().as_secs_f64();
         let t = Instant::now();
-        let mut tp = cplsync::tangent::TangentPreconditioner::new(&q, &x0, 1e-5 * q.mean_scale(), a.order()).unwrap();
+        let pattern = cplsync::tangent::TangentPattern::new(&a).unwrap();
+        let mut tp = cplsync::tangent::TangentPreconditioner::new(pattern, &a, &x0, 1e-5 * q.mean_scale()).unwrap();
         let t_tan = t.elapsed().as_secs_f64();
         let y = CMat::from_column(x0.clone());
         let v = CMat::from_column((0..n).map(|k| x0[k] * c64::new(0.0, (k as f64).sin())).collect());

@@ -5,6 +5,10 @@
 //! The rotational Laplacian has the pattern of the translational one, so the symbolic Cholesky
 //! analysis is shared.
 
+use std::sync::Arc;
+
+use faer::sparse::linalg::cholesky::SymbolicCholesky;
+
 use crate::error::{Error, Result};
 use crate::graph::PoseGraph;
 use crate::linalg::{c64, LowerCsc, SparseLlt};
@@ -12,6 +16,12 @@ use crate::problem::DataMatrix;
 
 /// Chordal estimate of the rotations, as unit complex numbers by internal index.
 pub fn chordal_rotations(graph: &PoseGraph, data: &DataMatrix) -> Result<Vec<c64>> {
+    chordal_rotations_with(graph, data.laplacian_symbolic())
+}
+
+/// As [`chordal_rotations`], with the symbolic analysis of the reduced Laplacian pattern
+/// ([`DataMatrix::laplacian_symbolic`]) given directly.
+pub fn chordal_rotations_with(graph: &PoseGraph, laplacian_symbolic: Arc<SymbolicCholesky<usize>>) -> Result<Vec<c64>> {
     let n = graph.n();
     let anchor = n - 1;
     let mut trip: Vec<(usize, usize, c64)> = Vec::with_capacity(n + graph.m() * 3);
@@ -39,7 +49,7 @@ pub fn chordal_rotations(graph: &PoseGraph, data: &DataMatrix) -> Result<Vec<c64
         }
     }
     let lap = LowerCsc::from_triplets(n - 1, trip);
-    let mut llt = SparseLlt::<c64>::with_symbolic(data.laplacian_symbolic());
+    let mut llt = SparseLlt::<c64>::with_symbolic(laplacian_symbolic);
     llt.factor(&lap).map_err(|_| {
         Error::Numerical("the rotational Laplacian of the chordal initialization is not positive definite".into())
     })?;

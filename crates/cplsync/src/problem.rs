@@ -405,6 +405,33 @@ pub(crate) fn laplacian_push<T: Copy>(
     }
 }
 
+/// $K(0)$ assembled, with its fill-reducing order, before the symbolic analysis
+/// ([`Self::analyze`]), which needs nothing else (so it can run on another thread).
+pub struct AugmentedPattern {
+    n: usize,
+    matrix: (LowerCsc<c64>, Vec<usize>),
+    order: Option<crate::ordering::Permutation>,
+}
+
+impl AugmentedPattern {
+    /// The pattern assembled with `data` ([`DataMatrix::build`]), or assembled now.
+    pub fn of(data: &DataMatrix) -> Self {
+        let matrix = data.augmented_pattern.borrow_mut().take().unwrap_or_else(|| {
+            Augmented::assemble_blocks(data.n(), data.reduced_laplacian(), data.coupling(), data.rotation_block())
+        });
+        AugmentedPattern { n: data.n(), matrix, order: data.orderings.augmented.clone() }
+    }
+
+    /// The symbolic analysis (shared by every shift) and the factorization object.
+    ///
+    /// # Errors
+    /// When faer's symbolic analysis fails.
+    pub fn analyze(self) -> Result<Augmented> {
+        let symbolic = SparseLlt::<c64>::analyze(&self.matrix.0, self.order.as_ref()).map_err(Error::Numerical)?;
+        Ok(Augmented::with_symbolic(self.matrix, symbolic, self.n))
+    }
+}
+
 /// The sparse Hermitian matrix of (P) with the anchored pose's translation removed and a
 /// diagonal shift on the rotation block,
 /// $$K(d) = \begin{bmatrix} L_\circ & \tilde V_\circ \\ \tilde V_\circ^H & M + \operatorname{diag}(d)\end{bmatrix},$$
@@ -431,13 +458,7 @@ impl Augmented {
     /// Assembles the pattern of $K$ (or takes the one assembled with `data`) and its symbolic
     /// analysis (shared by every shift).
     pub fn new(data: &DataMatrix) -> Result<Self> {
-        let pattern = data.augmented_pattern.borrow_mut().take();
-        let symbolic_source = pattern.unwrap_or_else(|| {
-            Self::assemble_blocks(data.n(), data.reduced_laplacian(), data.coupling(), data.rotation_block())
-        });
-        let symbolic = SparseLlt::<c64>::analyze(&symbolic_source.0, data.orderings.augmented.as_ref())
-            .map_err(Error::Numerical)?;
-        Ok(Self::with_symbolic(symbolic_source, symbolic, data.n()))
+        AugmentedPattern::of(data).analyze()
     }
 
     /// Poses $n$ (the rotation block's size).
@@ -540,6 +561,12 @@ impl Augmented {
     /// Nonzeros of the Cholesky factor.
     pub fn factor_nnz(&self) -> usize {
         self.llt.factor_nnz()
+    }
+
+    /// The lower triangle of $K(d)$ for the last shift $d$ factored (of $K(0)$ before any), and
+    /// the unshifted rotation diagonal $M_{ii}$ with its positions in its values.
+    pub(crate) fn lower(&self) -> (&LowerCsc<c64>, &[usize], &[c64]) {
+        (&self.matrix, &self.rot_diag, &self.base_diag)
     }
 
     /// The fill-reducing order of the analysis (new to old; `None`: the identity).

@@ -7,16 +7,16 @@ use std::time::Instant;
 use crate::error::{Error, Result};
 use crate::factors::Factorizations;
 use crate::graph::{Pose, PoseGraph};
-use crate::init::chordal_rotations;
+use crate::init::{chordal_rotations, chordal_rotations_with};
 use crate::linalg::CMat;
 use crate::optimizer::{trust_region, TrustRegionOptions};
 use crate::ordering::OrderingChoice;
-use crate::problem::{Augmented, DataMatrix};
+use crate::problem::{Augmented, AugmentedPattern, DataMatrix};
 use crate::real_problem::{RealAugmented, RealDataMatrix};
 use crate::relaxation::{ComplexSdp, RealSdp, Sdp};
 use crate::rounding;
 use crate::staircase::{Level, StaircaseOptions};
-use crate::tangent::TangentPreconditioner;
+use crate::tangent::{TangentPattern, TangentPreconditioner};
 
 /// Which convex relaxation of planar PGO is solved.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -302,24 +302,27 @@ fn solve_here(graph: &PoseGraph, options: &Options) -> Result<Solution> {
     let t = Instant::now();
     let q = DataMatrix::build(graph, options.ordering, options.relaxation == Relaxation::Complex)?;
     let t_q = t.elapsed().as_secs_f64();
-    // The chordal initialization before the augmented factorization: its own factor is then
-    // freed before the largest one is allocated (lower peak memory).
-    let t = Instant::now();
-    let x0 = chordal_rotations(graph, &q)?;
-    timings.init = t.elapsed().as_secs_f64();
-    let t = Instant::now();
     let delta = options.preconditioner_shift * q.mean_scale();
     match options.relaxation {
         Relaxation::Complex => {
-            let (factors, tangent) = complex_preconditioners(&q, &x0, delta, options)?;
-            timings.build = t_q + t.elapsed().as_secs_f64();
-            let used = tangent.is_some();
+            let t = Instant::now();
+            let start = ComplexStart::new(graph, &q, options)?;
+            // The chordal initialization may have run alongside the symbolic analyses: `init`
+            // is its own time, `build` the rest, so that the phases add up to the total.
+            timings.init = start.init_seconds;
+            timings.build = t_q + t.elapsed().as_secs_f64() - start.init_seconds;
+            let used = start.tangent.is_some();
+            let ComplexStart { x0, factors, tangent, .. } = start;
             let mut sdp = ComplexSdp { q: &q, factors: &factors, tangent: RefCell::new(tangent) };
             let mut solution = solve_relaxation(graph, &mut sdp, &x0, options, timings, clock)?;
             solution.report.tangent_preconditioner = used;
             Ok(solution)
         }
         Relaxation::Matrix => {
+            let t = Instant::now();
+            let x0 = chordal_rotations(graph, &q)?;
+            timings.init = t.elapsed().as_secs_f64();
+            let t = Instant::now();
             let real = RealDataMatrix::new(graph, &q);
             let factors = Factorizations::new(RealAugmented::new(graph, &q)?, delta, options.shared_factor_nnz)
                 .map_err(|_| Error::Numerical("Q + delta I (real relaxation) is not positive definite".into()))?;
@@ -329,28 +332,49 @@ fn solve_here(graph: &PoseGraph, options: &Options) -> Result<Solution> {
     }
 }
 
-/// The complex relaxation's preconditioners as [`solve`] sets them up: the tangent
-/// preconditioner at the chordal rotations `x0` for a first level of rank 1 (unless disabled),
-/// and $K(\delta\mathbf 1)$, factored only when first needed if the tangent one serves rank 1.
-/// Should $K_\theta$ fail to be positive definite (round-off only: $\Re(D^H\tilde QD) \succeq 0$),
-/// $K(\delta\mathbf 1)$ serves instead.
-fn complex_preconditioners(
-    q: &DataMatrix,
-    x0: &[crate::linalg::c64],
-    delta: f64,
-    options: &Options,
-) -> Result<(Factorizations<Augmented>, Option<TangentPreconditioner>)> {
-    let aug = Augmented::new(q)?;
-    let tangent = (options.tangent_preconditioner && options.initial_rank == 1)
-        .then(|| TangentPreconditioner::new(q, x0, delta, aug.order()).ok())
-        .flatten();
-    let factors = if tangent.is_some() {
-        Factorizations::deferred(aug, delta, options.shared_factor_nnz)
-    } else {
-        Factorizations::new(aug, delta, options.shared_factor_nnz)
-            .map_err(|_| Error::Numerical("Q + delta I is not positive definite".into()))?
-    };
-    Ok((factors, tangent))
+/// The start of the complex relaxation as [`solve`] sets it up: the chordal rotations $x_0$,
+/// the tangent preconditioner at $x_0$ for a first level of rank 1 (unless disabled), and
+/// $K(\delta\mathbf 1)$, factored only when first needed if the tangent one serves rank 1.
+struct ComplexStart {
+    x0: Vec<crate::linalg::c64>,
+    /// Seconds of the chordal initialization alone.
+    init_seconds: f64,
+    factors: Factorizations<Augmented>,
+    tangent: Option<TangentPreconditioner>,
+}
+
+impl ComplexStart {
+    /// With more than one thread, the chordal initialization runs alongside the symbolic
+    /// analyses of $K$ and $K_\theta$ (which do not depend on it); its factor is freed before
+    /// the largest ones are allocated. Should $K_\theta$ fail to be positive definite
+    /// (round-off only: $\Re(D^H\tilde QD) \succeq 0$), $K(\delta\mathbf 1)$ serves instead.
+    fn new(graph: &PoseGraph, q: &DataMatrix, options: &Options) -> Result<Self> {
+        let use_tangent = options.tangent_preconditioner && options.initial_rank == 1;
+        let laplacian = q.laplacian_symbolic();
+        let chordal = || {
+            let t = Instant::now();
+            let x0 = chordal_rotations_with(graph, laplacian);
+            (x0, t.elapsed().as_secs_f64())
+        };
+        let pattern = AugmentedPattern::of(q);
+        let analyses = || -> Result<(Augmented, Option<TangentPattern>)> {
+            let aug = pattern.analyze()?;
+            let pattern = if use_tangent { TangentPattern::new(&aug).ok() } else { None };
+            Ok((aug, pattern))
+        };
+        let ((x0, init_seconds), analysed) =
+            if crate::linalg::threads() > 1 { rayon::join(chordal, analyses) } else { (chordal(), analyses()) };
+        let (x0, (aug, pattern)) = (x0?, analysed?);
+        let delta = options.preconditioner_shift * q.mean_scale();
+        let tangent = pattern.and_then(|p| TangentPreconditioner::new(p, &aug, &x0, delta).ok());
+        let factors = if tangent.is_some() {
+            Factorizations::deferred(aug, delta, options.shared_factor_nnz)
+        } else {
+            Factorizations::new(aug, delta, options.shared_factor_nnz)
+                .map_err(|_| Error::Numerical("Q + delta I is not positive definite".into()))?
+        };
+        Ok(ComplexStart { x0, init_seconds, factors, tangent })
+    }
 }
 
 /// Runs the complex relaxation's staircase exactly as [`solve`] does (same data matrix `q`,
@@ -358,9 +382,7 @@ fn complex_preconditioners(
 /// iterate $Y$ and multipliers, which [`Solution`] does not carry. Bitwise the same as
 /// [`solve`]'s for the same thread count.
 pub fn replay_staircase(graph: &PoseGraph, q: &DataMatrix, options: &Options) -> Result<crate::staircase::StaircaseResult> {
-    let x0 = chordal_rotations(graph, q)?;
-    let delta = options.preconditioner_shift * q.mean_scale();
-    let (factors, tangent) = complex_preconditioners(q, &x0, delta, options)?;
+    let ComplexStart { x0, factors, tangent, .. } = ComplexStart::new(graph, q, options)?;
     crate::staircase::run(
         &mut ComplexSdp { q, factors: &factors, tangent: RefCell::new(tangent) },
         &x0,

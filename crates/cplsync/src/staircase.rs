@@ -108,6 +108,9 @@ pub fn run(sdp: &mut dyn Sdp, x0: &[c64], opts: &StaircaseOptions) -> Result<Sta
         };
         let point = result.point;
         sdp.end_level(r);
+        // The level's vectors are freed; give their pages back before the verification
+        // allocates its factor (the peak of a large solve).
+        crate::linalg::release_free_memory();
         let t1 = Instant::now();
         let ver_opts = VerifyOptions::for_cost(sdp.data(), point.cost, opts.eta_relative, opts.eta_floor);
         let ver = sdp.verify(&point, &ver_opts)?;

@@ -31,11 +31,66 @@
 //! shift is raised ([`factor_raising`]), and failing that the solver falls back to
 //! $(\tilde Q + \delta I)^{-1}$.
 
+use std::sync::Arc;
+
+use faer::sparse::linalg::cholesky::SymbolicCholesky;
+
 use crate::error::{Error, Result};
 use crate::factors::factor_raising;
 use crate::linalg::{c64, CMat, LowerCsc, SparseLlt};
 use crate::ordering::Permutation;
-use crate::problem::DataMatrix;
+use crate::problem::Augmented;
+
+/// The pattern of $K_\theta$ and its symbolic analysis, which do not depend on the rotations
+/// (so they can be computed while the chordal initialization runs).
+///
+/// Unknowns: $a_k$ at $k$, $b_k$ at $n-1+k$ ($k < n-1$), $\theta_i$ at $2(n-1)+i$. The
+/// pattern is read off the complex augmented matrix $K$ (translation $k$ at $k$, rotation $i$ at
+/// $n-1+i$): its translation column $k$ gives columns $a_k$ and $b_k$ (rows: the $L_\circ$ rows
+/// twice, then the coupled rotations as $\theta$ rows), its rotation column $j$ gives column
+/// $\theta_j$. Its fill-reducing order is $K$'s, expanded pose by pose (no second ordering).
+pub struct TangentPattern {
+    n: usize,
+    /// $K_\theta$ with zero values.
+    matrix: LowerCsc<f32>,
+    symbolic: Arc<SymbolicCholesky<usize>>,
+}
+
+impl TangentPattern {
+    /// The pattern of $K_\theta$ for the augmented matrix `aug` and its symbolic analysis.
+    ///
+    /// # Errors
+    /// When the symbolic analysis fails.
+    pub fn new(aug: &Augmented) -> Result<Self> {
+        let n = aug.n();
+        let (nt, th) = (n - 1, 2 * (n - 1));
+        let (k, _, _) = aug.lower();
+        let mut col_ptr = Vec::with_capacity(th + n + 1);
+        let mut row_idx = Vec::new();
+        col_ptr.push(0);
+        for shift in [0, nt] {
+            for j in 0..nt {
+                let (rows, _) = k.column(j);
+                row_idx.extend(rows.iter().map(|&r| if r < nt { shift + r } else { th + r - nt }));
+                col_ptr.push(row_idx.len());
+            }
+        }
+        for j in 0..n {
+            let (rows, _) = k.column(nt + j);
+            row_idx.extend(rows.iter().map(|&r| th + r - nt));
+            col_ptr.push(row_idx.len());
+        }
+        let nnz = row_idx.len();
+        let matrix = LowerCsc::from_parts(th + n, col_ptr, row_idx, vec![0.0f32; nnz]);
+        let order = aug.order().map(|fwd| {
+            let expanded =
+                fwd.iter().flat_map(|&old| if old < nt { vec![old, nt + old] } else { vec![th + old - nt] }).collect();
+            Permutation::from_fwd(expanded)
+        });
+        let symbolic = SparseLlt::<f32>::analyze(&matrix, order.as_ref()).map_err(Error::Numerical)?;
+        Ok(TangentPattern { n, matrix, symbolic })
+    }
+}
 
 /// $K_\theta$ of the module documentation, factored at the rotations it was built for.
 pub struct TangentPreconditioner {
@@ -47,64 +102,57 @@ pub struct TangentPreconditioner {
 }
 
 impl TangentPreconditioner {
-    /// Assembles and factors $K_\theta$ at rotations `x` (unit modulus) with the shift `delta`
-    /// (raised tenfold while $K_\theta$ is not numerically positive definite, as
-    /// [`factor_raising`] does). Unknowns: $a_k$ at $k$, $b_k$ at $n-1+k$ ($k < n-1$),
-    /// $\theta_i$ at $2(n-1)+i$.
-    ///
-    /// `augmented_order` is the fill-reducing order of the complex augmented matrix $K$
-    /// (new to old, unknowns as in [`crate::problem::Augmented`]: translation $k$, rotation
-    /// $n-1+i$); it is expanded pose by pose (translation $k$ to $a_k, b_k$; rotation $i$ to
-    /// $\theta_i$), so that no second ordering is computed. `None`: faer's AMD.
+    /// Fills `pattern` with the values of $K_\theta$ at rotations `x` (unit modulus), read off
+    /// the unshifted augmented matrix `aug` ($L_\circ$; $\tilde V_{ki} = \overline{K_{n-1+i,k}}$;
+    /// $M_{ij} = K_{n-1+i,n-1+j}$), and factors it with the shift `delta` (raised tenfold while
+    /// $K_\theta$ is not numerically positive definite, as [`factor_raising`] does).
     ///
     /// # Errors
-    /// When the symbolic analysis fails or no shift up to $10^4\delta$ makes $K_\theta$
-    /// positive definite.
-    pub fn new(q: &DataMatrix, x: &[c64], delta: f64, augmented_order: Option<&[usize]>) -> Result<Self> {
-        let n = q.n();
-        let nt = n - 1;
-        let th = 2 * nt;
-        let lap = q.reduced_laplacian().as_faer();
-        let (v, m) = (q.coupling(), q.rotation_block());
-        let mut trip: Vec<(usize, usize, f32)> = Vec::with_capacity(2 * lap.compute_nnz() + 2 * v.nnz() + m.nnz() + n);
-        // The two copies of L_o (real and imaginary parts of the translations).
-        for j in 0..nt {
-            for (i, &w) in lap.row_idx_of_col(j).zip(lap.val_of_col(j)) {
-                trip.push((i, j, w as f32));
-                trip.push((nt + i, nt + j, w as f32));
-            }
+    /// When no shift up to $10^4\delta$ makes $K_\theta$ positive definite, or `pattern` is not
+    /// `aug`'s.
+    pub fn new(pattern: TangentPattern, aug: &Augmented, x: &[c64], delta: f64) -> Result<Self> {
+        let TangentPattern { n, mut matrix, symbolic } = pattern;
+        let (nt, th) = (n - 1, 2 * (n - 1));
+        let (k, rot_diag, base_diag) = aug.lower();
+        if aug.n() != n || x.len() != n || matrix.n() != th + n {
+            return Err(Error::Numerical("tangent preconditioner: pattern and data disagree".into()));
         }
-        // Re(V D) and Im(V D): 2 Re(rho^H V D theta) = 2 sum a_k Re(V_ki x_i) theta_i + b_k Im(..).
-        for k in 0..nt {
-            let (cols, vals) = v.row(k);
-            for (&i, &val) in cols.iter().zip(vals) {
-                let w = val * x[i];
-                trip.push((th + i, k, w.re as f32));
-                trip.push((th + i, nt + k, w.im as f32));
-            }
-        }
-        // Re(D^H M D), every diagonal entry stored (the shift goes there).
-        let mut diagonal = Vec::with_capacity(n);
-        for i in 0..n {
-            trip.push((th + i, th + i, 0.0));
-            let (cols, vals) = m.row(i);
-            for (&j, &val) in cols.iter().zip(vals) {
-                if j <= i {
-                    trip.push((th + i, th + j, (x[i].conj() * val * x[j]).re as f32));
+        let mut val = std::mem::take(&mut matrix.val);
+        let mut out = 0;
+        // Columns a_k (real parts) and b_k (imaginary parts): L_o, then
+        // 2 Re(rho^H V D theta) = 2 sum_k a_k Re(V_ki x_i) theta_i + b_k Im(V_ki x_i) theta_i.
+        for part in [0, 1] {
+            for j in 0..nt {
+                let (rows, range) = k.column(j);
+                for (&r, kv) in rows.iter().zip(&k.val[range]) {
+                    val[out] = if r < nt {
+                        kv.re as f32
+                    } else {
+                        let w = kv.conj() * x[r - nt];
+                        (if part == 0 { w.re } else { w.im }) as f32
+                    };
+                    out += 1;
                 }
             }
         }
-        let mut matrix = LowerCsc::from_triplets(th + n, trip);
-        for i in 0..n {
-            let p = matrix.position(th + i, th + i).expect("diagonal is stored");
-            diagonal.push((p, matrix.val[p] as f64));
+        // Columns theta_j: Re(conj(x_i) M_ij x_j), the diagonal (stored first) unshifted.
+        let mut diagonal = Vec::with_capacity(n);
+        for j in 0..n {
+            let (rows, range) = k.column(nt + j);
+            let first = range.start;
+            for ((&r, kv), p) in rows.iter().zip(&k.val[range.clone()]).zip(range) {
+                let m = if p == rot_diag[j] { base_diag[j] } else { *kv };
+                let v = (x[r - nt].conj() * m * x[j]).re;
+                if p == first {
+                    diagonal.push((out, v));
+                }
+                val[out] = v as f32;
+                out += 1;
+            }
+            debug_assert_eq!(rows[0], nt + j, "the diagonal comes first");
         }
-        let order = augmented_order.map(|fwd| {
-            let expanded =
-                fwd.iter().flat_map(|&old| if old < nt { vec![old, nt + old] } else { vec![th + old - nt] }).collect();
-            Permutation::from_fwd(expanded)
-        });
-        let symbolic = SparseLlt::<f32>::analyze(&matrix, order.as_ref()).map_err(Error::Numerical)?;
+        debug_assert_eq!(out, val.len());
+        matrix.val = val;
         let mut llt = SparseLlt::<f32>::with_symbolic(symbolic);
         let delta = factor_raising(delta, |d| {
             for &(p, base) in &diagonal {

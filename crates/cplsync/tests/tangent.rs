@@ -6,7 +6,7 @@ use cplsync::init::chordal_rotations;
 use cplsync::linalg::{c64, CMat};
 use cplsync::problem::{Augmented, DataMatrix};
 use cplsync::simulate::{kappa_from_angular_rmse, simulate_city, CityOptions};
-use cplsync::tangent::TangentPreconditioner;
+use cplsync::tangent::{TangentPattern, TangentPreconditioner};
 use cplsync::{solve, Options, PoseGraph};
 use faer::linalg::solvers::Solve;
 use faer::Mat;
@@ -50,7 +50,7 @@ fn setup(g: &PoseGraph) -> (DataMatrix, Vec<c64>, f64, TangentPreconditioner) {
     let x0 = chordal_rotations(g, &q).unwrap();
     let delta = Options::default().preconditioner_shift * q.mean_scale();
     let aug = Augmented::new(&q).unwrap();
-    let t = TangentPreconditioner::new(&q, &x0, delta, aug.order()).unwrap();
+    let t = TangentPreconditioner::new(TangentPattern::new(&aug).unwrap(), &aug, &x0, delta).unwrap();
     (q, x0, delta, t)
 }
 

@@ -430,6 +430,22 @@ impl<T: Copy + Default + std::ops::AddAssign> LowerCsc<T> {
 }
 
 impl<T> LowerCsc<T> {
+    /// From compressed columns: `col_ptr` ($n+1$ offsets), row indices sorted and $\ge j$ in
+    /// column $j$, and aligned values (checked in debug builds).
+    pub(crate) fn from_parts(n: usize, col_ptr: Vec<usize>, row_idx: Vec<usize>, val: Vec<T>) -> Self {
+        debug_assert!(col_ptr.len() == n + 1 && col_ptr[n] == row_idx.len() && val.len() == row_idx.len());
+        debug_assert!((0..n).all(|j| {
+            let rows = &row_idx[col_ptr[j]..col_ptr[j + 1]];
+            rows.first().is_none_or(|&r| r >= j) && rows.windows(2).all(|w| w[0] < w[1]) && rows.iter().all(|&r| r < n)
+        }));
+        LowerCsc { n, col_ptr, row_idx, val }
+    }
+
+    /// Row indices of column $j$ and their positions in `val` (`col_ptr[j]..col_ptr[j+1]`).
+    pub(crate) fn column(&self, j: usize) -> (&[usize], std::ops::Range<usize>) {
+        let (a, b) = (self.col_ptr[j], self.col_ptr[j + 1]);
+        (&self.row_idx[a..b], a..b)
+    }
 
     /// Dimension.
     pub fn n(&self) -> usize {
@@ -452,6 +468,19 @@ impl<T> LowerCsc<T> {
             &self.row_idx,
         );
         faer::sparse::SparseColMatRef::new(symbolic, &self.val)
+    }
+}
+
+/// Returns freed heap memory to the operating system. glibc's allocator serves blocks below its
+/// (adaptive, up to 32 MB) mmap threshold from its heap and keeps them when they are freed, so
+/// after an optimizer level has freed its $n$-vectors the process still holds their pages: at
+/// $3\cdot10^5$ poses 230 MB of 660 MB. Called between phases, before the largest allocations.
+/// A no-op on other platforms.
+pub fn release_free_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: malloc_trim only releases free memory of the allocator's own heaps.
+    unsafe {
+        libc::malloc_trim(0);
     }
 }
 
