@@ -217,6 +217,10 @@ struct SolveArgs {
     /// Relaxation: complex (CPL-Sync, the default) or matrix (SE-Sync's real SDP, a baseline).
     #[arg(long, default_value = "complex", value_parser = ["complex", "matrix"])]
     relaxation: String,
+    /// Preconditioner of the first level (rank 1): tangent (tangent coordinates, factored at
+    /// the chordal rotations; the default) or complex ((Q + delta I)^-1, as at higher ranks).
+    #[arg(long, default_value = "tangent", value_parser = ["tangent", "complex"])]
+    preconditioner: String,
     /// Also draw the solution (trajectory and loop closures) to this .svg or .png file.
     #[arg(long, value_name = "FILE.svg|FILE.png")]
     plot: Option<PathBuf>,
@@ -484,6 +488,7 @@ fn run_solve(args: &SolveArgs) -> Result<ExitCode, Error> {
         eta_relative: args.tolerance,
         gradient_tolerance: args.gradient_tolerance,
         threads: args.threads,
+        tangent_preconditioner: args.preconditioner == "tangent",
         ordering: match args.ordering.as_str() {
             "amd" => OrderingChoice::Amd,
             "nd" => OrderingChoice::NestedDissection,

@@ -153,6 +153,30 @@ fn relaxation_matrix_certifies_the_same_optimum() {
 }
 
 #[test]
+fn both_rank1_preconditioners_certify_the_same_optimum() {
+    let dir = tmpdir("preconditioner");
+    let mut seen = Vec::new();
+    for preconditioner in ["tangent", "complex"] {
+        let report = dir.join(format!("{preconditioner}.json"));
+        let res = bin()
+            .arg("solve")
+            .arg(data("M3500.g2o"))
+            .args(["--preconditioner", preconditioner, "--require-certificate", "--report"])
+            .arg(&report)
+            .output()
+            .unwrap();
+        assert_eq!(res.status.code(), Some(0), "{preconditioner}: {}", String::from_utf8_lossy(&res.stderr));
+        let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+        assert_eq!(json["tangent_preconditioner"], preconditioner == "tangent");
+        seen.push((json["objective"].as_f64().unwrap(), json["inner_iterations"].as_u64().unwrap()));
+    }
+    assert!((seen[0].0 - seen[1].0).abs() <= 1e-9 * seen[0].0, "{seen:?}");
+    assert!(seen[0].1 < seen[1].1, "tCG with the tangent preconditioner vs the complex one: {seen:?}");
+    let res = bin().arg("solve").arg(data("MIT.g2o")).args(["--preconditioner", "jacobi"]).output().unwrap();
+    assert_eq!(res.status.code(), Some(2));
+}
+
+#[test]
 fn usage_errors_exit_2() {
     let res = bin().args(["solve"]).output().unwrap();
     assert_eq!(res.status.code(), Some(2));
