@@ -12,7 +12,7 @@ mod study;
 
 use clap::{Args, Parser, Subcommand};
 use cplsync::ordering::OrderingChoice;
-use cplsync::{io, Error, Options, Relaxation};
+use cplsync::{io, Error, Options, Rank1Preconditioner, Relaxation};
 
 #[derive(Parser)]
 #[command(name = "cplsync", version, about = "Certifiably correct planar pose-graph optimization (CPL-Sync)")]
@@ -218,8 +218,9 @@ struct SolveArgs {
     #[arg(long, default_value = "complex", value_parser = ["complex", "matrix"])]
     relaxation: String,
     /// Preconditioner of the first level (rank 1): tangent (tangent coordinates, factored at
-    /// the chordal rotations; the default) or complex ((Q + delta I)^-1, as at higher ranks).
-    #[arg(long, default_value = "tangent", value_parser = ["tangent", "complex"])]
+    /// the chordal rotations), complex ((Q + delta I)^-1, as at higher ranks), or auto (tangent
+    /// from 4000 poses).
+    #[arg(long, default_value = "auto", value_parser = ["auto", "tangent", "complex"])]
     preconditioner: String,
     /// Also draw the solution (trajectory and loop closures) to this .svg or .png file.
     #[arg(long, value_name = "FILE.svg|FILE.png")]
@@ -488,7 +489,11 @@ fn run_solve(args: &SolveArgs) -> Result<ExitCode, Error> {
         eta_relative: args.tolerance,
         gradient_tolerance: args.gradient_tolerance,
         threads: args.threads,
-        tangent_preconditioner: args.preconditioner == "tangent",
+        rank1_preconditioner: match args.preconditioner.as_str() {
+            "tangent" => Rank1Preconditioner::Tangent,
+            "complex" => Rank1Preconditioner::Complex,
+            _ => Rank1Preconditioner::Auto,
+        },
         ordering: match args.ordering.as_str() {
             "amd" => OrderingChoice::Amd,
             "nd" => OrderingChoice::NestedDissection,

@@ -6,8 +6,8 @@
 //! The preconditioner is $P = \tfrac12\operatorname{proj}_Y(\tilde Q + \delta I)^{-1}$, applied through
 //! one Cholesky factorization of the sparse augmented matrix (so it captures the translational
 //! part of $\tilde Q$, not only the rotational Laplacian), computed once for all ranks; at rank 1
-//! the tangent-coordinate preconditioner of [`crate::tangent`] replaces it (Hessians of
-//! condition about half as large).
+//! the tangent-coordinate preconditioner of [`crate::tangent`] can replace it (Hessians of
+//! condition about half as large; [`crate::Options::rank1_preconditioner`]).
 
 use std::cell::RefCell;
 

@@ -119,7 +119,7 @@ impl<A: ShiftableFactor> Factorizations<A> {
 
     /// As [`Self::new`], but $K(\delta\mathbf 1)$ is factored (and its storage allocated) only
     /// when [`Self::preconditioner`] is first called: never, when the rank-1 level uses the
-    /// tangent preconditioner ([`crate::tangent`]) and is certified.
+    /// tangent preconditioner ([`crate::tangent`]) and is certified there.
     pub fn deferred(aug: A, delta: f64, shared_above: usize) -> Self {
         let verifier = (aug.factor_nnz() <= shared_above).then(|| RefCell::new(aug.sibling()));
         Factorizations {

@@ -42,4 +42,4 @@ pub mod verify;
 pub use certify::{certify, CertifyReport};
 pub use error::{Error, Result};
 pub use graph::{Edge, Pose, PoseGraph, Weights};
-pub use solver::{solve, Options, Relaxation, Report, Solution, Timings};
+pub use solver::{solve, Options, Rank1Preconditioner, Relaxation, Report, Solution, Timings};

@@ -31,6 +31,28 @@ pub enum Relaxation {
     Matrix,
 }
 
+/// The preconditioner of a first staircase level of rank 1.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Rank1Preconditioner {
+    /// [`Self::Tangent`] from [`TANGENT_MIN_POSES`] poses, [`Self::Complex`] below. The default.
+    #[default]
+    Auto,
+    /// $\tfrac12\Re(D_0^H(\tilde Q+\delta I)D_0)^{-1}$ in tangent coordinates, factored at the
+    /// chordal rotations $x_0$ (module [`crate::tangent`]): Hessians of about half the condition
+    /// number, for one real factorization of size $3n$ instead of the complex one of size $2n$.
+    Tangent,
+    /// $\tfrac12\operatorname{proj}(\tilde Q+\delta I)^{-1}$, as at higher ranks.
+    Complex,
+}
+
+/// From this many poses [`Rank1Preconditioner::Auto`] uses the tangent preconditioner. Below,
+/// its extra factorization costs more than its saved iterations (CPU seconds, one thread,
+/// tangent vs complex: Cities of 1000/2000/3000/5000 poses 0.0130/0.0230/0.0349/0.0645 vs
+/// 0.0111/0.0213/0.0335/0.0738; CSAIL 0.0088 vs 0.0071, M3500 0.0416 vs 0.0462, city10000 0.147
+/// vs 0.227; tCG iterations drop on every graph, e.g. M3500 34 -> 14, city10000 35 -> 6).
+pub const TANGENT_MIN_POSES: usize = 4000;
+
 /// Solver options. Every tolerance is relative to the problem's scale, so that scaling all
 /// weights by a constant changes nothing.
 #[derive(Clone, Debug)]
@@ -78,13 +100,10 @@ pub struct Options {
     /// $2\cdot10^4$ to $10^6$ poses: 1e-4 397, 1e-5 358, 1e-6 358, 1e-7 and 1e-8 about the
     /// same; kitti_05 25 -> 11, CSAIL 12 -> 6, the $10^6$-pose City 76 -> 63).
     pub preconditioner_shift: f64,
-    /// Precondition the first level (rank 1) in tangent coordinates, with
-    /// $\tfrac12\Re(D_0^H(\tilde Q+\delta I)D_0)^{-1}$ factored at the chordal rotations $x_0$
-    /// (module [`crate::tangent`]), instead of with $\tfrac12\operatorname{proj}(\tilde Q+\delta I)^{-1}$.
-    /// Default `true`: tCG iterations M3500 34 -> 14, city10000 35 -> 6, intel 15 -> 6, a
-    /// $3\cdot10^5$-pose City 28 -> 14, the $10^6$-pose City 63 -> 44. Only used when
-    /// `initial_rank` is 1; higher ranks always use $K(\delta\mathbf 1)$.
-    pub tangent_preconditioner: bool,
+    /// Preconditioner of the first level when it has rank 1 (higher ranks always use
+    /// $\tfrac12\operatorname{proj}(\tilde Q+\delta I)^{-1}$). Default
+    /// [`Rank1Preconditioner::Auto`].
+    pub rank1_preconditioner: Rank1Preconditioner,
     /// Above this many nonzeros of the augmented matrix's Cholesky factor, the preconditioner
     /// and the certificate share one factor storage (module [`crate::factors`]): half the
     /// memory, at the price of refactoring the preconditioner after a verification that is not
@@ -116,7 +135,7 @@ impl Default for Options {
             gap_tolerance: 1e-6,
             max_relative_bound: 1e-4,
             preconditioner_shift: 1e-5,
-            tangent_preconditioner: true,
+            rank1_preconditioner: Rank1Preconditioner::Auto,
             shared_factor_nnz: 1 << 24,
             ordering: OrderingChoice::Auto,
             threads: None,
@@ -254,7 +273,7 @@ pub struct Report {
     /// Refactorizations of the preconditioner caused by that sharing.
     pub preconditioner_refactorizations: usize,
     /// Whether the first level (rank 1) was preconditioned in tangent coordinates
-    /// ([`Options::tangent_preconditioner`], module [`crate::tangent`]).
+    /// ([`Options::rank1_preconditioner`], module [`crate::tangent`]).
     pub tangent_preconditioner: bool,
     /// Seconds per phase.
     pub timings: Timings,
@@ -349,7 +368,12 @@ impl ComplexStart {
     /// the largest ones are allocated. Should $K_\theta$ fail to be positive definite
     /// (round-off only: $\Re(D^H\tilde QD) \succeq 0$), $K(\delta\mathbf 1)$ serves instead.
     fn new(graph: &PoseGraph, q: &DataMatrix, options: &Options) -> Result<Self> {
-        let use_tangent = options.tangent_preconditioner && options.initial_rank == 1;
+        let use_tangent = options.initial_rank == 1
+            && match options.rank1_preconditioner {
+                Rank1Preconditioner::Auto => graph.n() >= TANGENT_MIN_POSES,
+                Rank1Preconditioner::Tangent => true,
+                Rank1Preconditioner::Complex => false,
+            };
         let laplacian = q.laplacian_symbolic();
         let chordal = || {
             let t = Instant::now();

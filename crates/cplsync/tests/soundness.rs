@@ -215,6 +215,11 @@ fn make_case(seed: u64) -> Case {
         1 => Options { initial_rank: 2, max_rank: 2, threads: Some(1), ..Default::default() },
         _ => Options { threads: Some(1), ..Default::default() },
     };
+    // Half the problems (odd seeds) with the tangent preconditioner at rank 1, which `Auto`
+    // keeps for large graphs: it changes the iterates, never what may be certified.
+    if seed % 2 == 1 {
+        options.rank1_preconditioner = cplsync::Rank1Preconditioner::Tangent;
+    }
     // ... and sometimes other tolerances (`--tolerance`, the floor, the gap), which move the
     // boundary the certificate is decided at.
     match rng.gen_range(0..10) {
@@ -228,10 +233,11 @@ fn make_case(seed: u64) -> Case {
         _ => (format!("sigma_t {st}"), format!(" sigma_r {sr:.4}")),
     };
     let label = format!(
-        "seed {seed} n={n} m={} {topology:?} {model:?} {kind:?} {sig_t}{sig_r} ranks {}..{} eta_rel {:e} floor {:e} gap {:e}",
+        "seed {seed} n={n} m={} {topology:?} {model:?} {kind:?} {sig_t}{sig_r} ranks {}..{} rank-1 {:?} eta_rel {:e} floor {:e} gap {:e}",
         problem.graph.m(),
         options.initial_rank,
         options.max_rank,
+        options.rank1_preconditioner,
         options.eta_relative,
         options.eta_floor,
         options.gap_tolerance

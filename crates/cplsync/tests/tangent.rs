@@ -7,6 +7,7 @@ use cplsync::linalg::{c64, CMat};
 use cplsync::problem::{Augmented, DataMatrix};
 use cplsync::simulate::{kappa_from_angular_rmse, simulate_city, CityOptions};
 use cplsync::tangent::{TangentPattern, TangentPreconditioner};
+use cplsync::Rank1Preconditioner::{Auto, Complex, Tangent};
 use cplsync::{solve, Options, PoseGraph};
 use faer::linalg::solvers::Solve;
 use faer::Mat;
@@ -144,9 +145,8 @@ fn tangent_preconditioner_changes_only_the_work() {
         ("noisy city", city(1500, 15, 0.1, 9)),
     ];
     for (label, g) in &graphs {
-        let with = solve(g, &Options { threads: Some(1), ..Default::default() }).unwrap().report;
-        let without =
-            solve(g, &Options { threads: Some(1), tangent_preconditioner: false, ..Default::default() }).unwrap().report;
+        let with = solve(g, &Options { threads: Some(1), rank1_preconditioner: Tangent, ..Default::default() }).unwrap().report;
+        let without = solve(g, &Options { threads: Some(1), rank1_preconditioner: Complex, ..Default::default() }).unwrap().report;
         assert!(with.tangent_preconditioner && !without.tangent_preconditioner);
         assert!(with.certified && without.certified, "{label}");
         assert_eq!((with.rank, without.rank), (1, 1), "{label}");
@@ -164,16 +164,29 @@ fn tangent_preconditioner_changes_only_the_work() {
     }
 }
 
+/// [`Auto`] picks the tangent preconditioner from `TANGENT_MIN_POSES` poses only.
+#[test]
+fn auto_uses_the_tangent_preconditioner_on_large_graphs_only() {
+    for (g, want) in [(bundled("CSAIL.g2o"), false), (bundled("city10000.g2o"), true)] {
+        assert!(cplsync::solver::TANGENT_MIN_POSES > 1045 && cplsync::solver::TANGENT_MIN_POSES <= 10000);
+        let r = solve(&g, &Options { rank1_preconditioner: Auto, ..Default::default() }).unwrap().report;
+        assert_eq!(r.tangent_preconditioner, want, "n = {}", g.n());
+        assert!(r.certified);
+    }
+}
+
 /// From rank 2 on (and when the staircase starts above rank 1), $K(\delta\mathbf 1)$ preconditions:
 /// a high-noise City that climbs the staircase is solved with the tangent preconditioner at
 /// rank 1 and the complex one above, and its report says so.
 #[test]
 fn higher_ranks_use_the_complex_preconditioner() {
     let g = city(300, 8, 0.6, 21);
-    let r = solve(&g, &Options { threads: Some(1), ..Default::default() }).unwrap().report;
+    let r = solve(&g, &Options { threads: Some(1), rank1_preconditioner: Tangent, ..Default::default() }).unwrap().report;
     assert!(r.tangent_preconditioner);
     assert!(r.levels.len() >= 2, "this City climbs the staircase (levels {})", r.levels.len());
-    let from2 = solve(&g, &Options { threads: Some(1), initial_rank: 2, ..Default::default() }).unwrap().report;
+    let from2 = solve(&g, &Options { threads: Some(1), initial_rank: 2, rank1_preconditioner: Tangent, ..Default::default() })
+        .unwrap()
+        .report;
     assert!(!from2.tangent_preconditioner);
     assert!(r.certified && from2.certified);
     assert!((r.objective - from2.objective).abs() <= 1e-9 * r.objective, "{} vs {}", r.objective, from2.objective);
