@@ -133,6 +133,13 @@ impl DataMatrix {
         let Parts { m_rot, v, vh, laplacian: laplacian_csc } = parts;
         let laplacian_symbolic =
             SparseLlt::<f64>::analyze(&laplacian_csc, orderings.laplacian.as_ref()).map_err(Error::Numerical)?;
+        // With AMD, K takes L's minimum-degree order, pose by pose (ordering::augmented_order).
+        let mut orderings = orderings;
+        if orderings.augmented.is_none() {
+            if let Some(perm) = laplacian_symbolic.perm() {
+                orderings.augmented = Some(crate::ordering::augmented_order(perm.arrays().0, n));
+            }
+        }
         let mut laplacian = SparseLlt::<f64>::with_symbolic(laplacian_symbolic.clone());
         laplacian.factor(&laplacian_csc).map_err(|_| {
             Error::Numerical(
