@@ -48,9 +48,9 @@ pub enum Rank1Preconditioner {
 
 /// From this many poses [`Rank1Preconditioner::Auto`] uses the tangent preconditioner. Below,
 /// its extra factorization costs more than its saved iterations (CPU seconds, one thread,
-/// tangent vs complex: Cities of 1000/2000/3000/5000 poses 0.0130/0.0230/0.0349/0.0645 vs
-/// 0.0111/0.0213/0.0335/0.0738; CSAIL 0.0088 vs 0.0071, M3500 0.0416 vs 0.0462, city10000 0.147
-/// vs 0.227; tCG iterations drop on every graph, e.g. M3500 34 -> 14, city10000 35 -> 6).
+/// tangent vs complex: Cities of 1000/2000/3000/5000 poses 0.0107/0.0214/0.0304/0.0549 vs
+/// 0.0093/0.0181/0.0295/0.0615; CSAIL 0.0071 vs 0.0059, M3500 0.0354 vs 0.0421, manhattan
+/// 0.0348 vs 0.0286; tCG iterations drop on every graph, e.g. M3500 34 -> 14, city10000 35 -> 6).
 pub const TANGENT_MIN_POSES: usize = 4000;
 
 /// Solver options. Every tolerance is relative to the problem's scale, so that scaling all
