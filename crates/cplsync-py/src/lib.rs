@@ -15,7 +15,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use cplsync::io::Format;
-use cplsync::{CertifyReport, Error, Options, Pose, Relaxation, Weights};
+use cplsync::{CertifyReport, Error, Options, Pose, Rank1Preconditioner, Relaxation, Weights};
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArrayDyn};
 use pyo3::exceptions::{
@@ -712,6 +712,10 @@ fn positive(value: i64, name: &str) -> PyResult<usize> {
 ///         timings.
 ///     relaxation: ``"complex"`` (CPL-Sync's complex SDP, the default) or ``"matrix"`` (SE-Sync's
 ///         real SDP on St(2, r)^n: the same problem, a looser relaxation; a baseline).
+///     preconditioner: how a first level of rank 1 preconditions its inner CG: ``"tangent"``
+///         (tangent coordinates, factored at the chordal rotations), ``"complex"``
+///         ((Q + delta I)^-1, as at higher ranks) or ``"auto"`` (the default: tangent from 4000
+///         poses). The report's ``tangent_preconditioner`` says which was used.
 ///
 /// Returns:
 ///     Result. A solve that ends without a certificate still returns (``certified`` is False
@@ -721,7 +725,7 @@ fn positive(value: i64, name: &str) -> PyResult<usize> {
 ///     ValueError: invalid options.
 ///     RuntimeError: a numerical failure.
 #[pyfunction]
-#[pyo3(signature = (graph, *, rank=1, max_rank=10, tolerance=1e-7, threads=None, verbose=false, relaxation="complex"))]
+#[pyo3(signature = (graph, *, rank=1, max_rank=10, tolerance=1e-7, threads=None, verbose=false, relaxation="complex", preconditioner="auto"))]
 #[allow(clippy::too_many_arguments)]
 fn solve(
     py: Python<'_>,
@@ -732,6 +736,7 @@ fn solve(
     threads: Option<i64>,
     verbose: bool,
     relaxation: &str,
+    preconditioner: &str,
 ) -> PyResult<SolveResult> {
     let g = graph.get();
     let relaxation = match relaxation {
@@ -743,8 +748,19 @@ fn solve(
             )))
         }
     };
+    let rank1_preconditioner = match preconditioner {
+        "auto" => Rank1Preconditioner::Auto,
+        "tangent" => Rank1Preconditioner::Tangent,
+        "complex" => Rank1Preconditioner::Complex,
+        other => {
+            return Err(PyValueError::new_err(format!(
+                "preconditioner must be \"auto\", \"tangent\" or \"complex\" (got {other:?})"
+            )))
+        }
+    };
     let options = Options {
         relaxation,
+        rank1_preconditioner,
         initial_rank: positive(rank, "rank")?,
         max_rank: positive(max_rank, "max_rank")?,
         eta_relative: tolerance,

@@ -357,6 +357,21 @@ def test_matrix_relaxation_certifies_the_same_optimum(name, solved):
     np.testing.assert_array_equal(explicit.poses, c.poses)
 
 
+def test_rank1_preconditioners_certify_the_same_optimum():
+    graph = cplsync.read(DATA / "M3500.g2o")
+    t = cplsync.solve(graph, preconditioner="tangent", threads=1)
+    c = cplsync.solve(graph, preconditioner="complex", threads=1)
+    a = cplsync.solve(graph, threads=1)
+    assert t.certified and c.certified
+    assert t.report["tangent_preconditioner"] and not c.report["tangent_preconditioner"]
+    # Auto: the complex one below 4000 poses (M3500 has 3500), bitwise.
+    assert a.objective == c.objective
+    assert t.objective == pytest.approx(c.objective, rel=1e-9)
+    assert t.report["inner_iterations"] < c.report["inner_iterations"]
+    with pytest.raises(ValueError, match="preconditioner"):
+        cplsync.solve(graph, preconditioner="jacobi")
+
+
 def test_bad_relaxation():
     with pytest.raises(ValueError, match="relaxation"):
         cplsync.solve(square(), relaxation="quaternion")

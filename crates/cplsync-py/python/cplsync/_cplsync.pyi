@@ -145,11 +145,14 @@ def solve(
     threads: Optional[int] = None,
     verbose: bool = False,
     relaxation: Literal["complex", "matrix"] = "complex",
+    preconditioner: Literal["auto", "tangent", "complex"] = "auto",
 ) -> Result:
     """Solves to certified global optimality, with the GIL released. ``threads``: threads for
     the sparse linear algebra (None = all cores). ``verbose``: print the CLI's ``-v`` summary to
     sys.stderr. ``relaxation``: "complex" (CPL-Sync, default) or "matrix" (SE-Sync's real SDP on
-    St(2, r)^n, a looser baseline)."""
+    St(2, r)^n, a looser baseline). ``preconditioner``: of a first level of rank 1, "tangent"
+    (tangent coordinates), "complex" ((Q + delta I)^-1) or "auto" (default: tangent from 4000
+    poses)."""
 
 def certify(graph: PoseGraph, poses: _Floats, *, tolerance: float = 1e-7) -> Certificate:
     """Certifies (n, 3) poses in the order of ``graph.ids``, or bounds their suboptimality."""
