@@ -321,7 +321,6 @@ fn solve_here(graph: &PoseGraph, options: &Options) -> Result<Solution> {
     let t = Instant::now();
     let q = DataMatrix::build(graph, options.ordering, options.relaxation == Relaxation::Complex)?;
     let t_q = t.elapsed().as_secs_f64();
-    let delta = options.preconditioner_shift * q.mean_scale();
     match options.relaxation {
         Relaxation::Complex => {
             let t = Instant::now();
@@ -342,6 +341,7 @@ fn solve_here(graph: &PoseGraph, options: &Options) -> Result<Solution> {
             let x0 = chordal_rotations(graph, &q)?;
             timings.init = t.elapsed().as_secs_f64();
             let t = Instant::now();
+            let delta = options.preconditioner_shift * q.mean_scale();
             let real = RealDataMatrix::new(graph, &q);
             let factors = Factorizations::new(RealAugmented::new(graph, &q)?, delta, options.shared_factor_nnz)
                 .map_err(|_| Error::Numerical("Q + delta I (real relaxation) is not positive definite".into()))?;

@@ -32,66 +32,28 @@ pub trait FactorEntry<S: RhsEntry = c64>: Copy {
     fn mul(self, x: S) -> S;
 }
 
-impl FactorEntry<f64> for f64 {
-    #[inline(always)]
-    fn conj(self) -> Self {
-        self
-    }
-    #[inline(always)]
-    fn re(self) -> f64 {
-        self
-    }
-    #[inline(always)]
-    fn mul(self, x: f64) -> f64 {
-        self * x
-    }
+/// A real factor entry acts on real and complex right-hand sides alike ($lx$ scales $x$).
+macro_rules! real_factor_entry {
+    ($t:ty) => {
+        impl<S: RhsEntry> FactorEntry<S> for $t {
+            #[inline(always)]
+            fn conj(self) -> Self {
+                self
+            }
+            #[inline(always)]
+            fn re(self) -> f64 {
+                self as f64
+            }
+            #[inline(always)]
+            fn mul(self, mut x: S) -> S {
+                x *= self as f64;
+                x
+            }
+        }
+    };
 }
-
-impl FactorEntry<f64> for f32 {
-    #[inline(always)]
-    fn conj(self) -> Self {
-        self
-    }
-    #[inline(always)]
-    fn re(self) -> f64 {
-        self as f64
-    }
-    #[inline(always)]
-    fn mul(self, x: f64) -> f64 {
-        self as f64 * x
-    }
-}
-
-impl FactorEntry for f64 {
-    #[inline(always)]
-    fn conj(self) -> Self {
-        self
-    }
-    #[inline(always)]
-    fn re(self) -> f64 {
-        self
-    }
-    #[inline(always)]
-    fn mul(self, x: c64) -> c64 {
-        c64::new(self * x.re, self * x.im)
-    }
-}
-
-impl FactorEntry for f32 {
-    #[inline(always)]
-    fn conj(self) -> Self {
-        self
-    }
-    #[inline(always)]
-    fn re(self) -> f64 {
-        self as f64
-    }
-    #[inline(always)]
-    fn mul(self, x: c64) -> c64 {
-        let l = self as f64;
-        c64::new(l * x.re, l * x.im)
-    }
-}
+real_factor_entry!(f64);
+real_factor_entry!(f32);
 
 impl FactorEntry for c64 {
     #[inline(always)]
