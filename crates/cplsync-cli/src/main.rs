@@ -11,7 +11,7 @@ mod plot;
 mod study;
 
 use clap::{Args, Parser, Subcommand};
-use cplsync::ordering::OrderingChoice;
+use cplsync::model::ordering::OrderingChoice;
 use cplsync::{io, Error, Options, Rank1Preconditioner, Relaxation};
 
 #[derive(Parser)]

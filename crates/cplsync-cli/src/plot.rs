@@ -122,7 +122,7 @@ pub fn check_output(path: &Path) -> Result<(), Error> {
 pub fn objective(graph: &PoseGraph, poses: &[Pose]) -> f64 {
     let x: Vec<_> = poses.iter().map(|p| p.rotation()).collect();
     let rho: Vec<_> = poses.iter().map(|p| p.translation()).collect();
-    cplsync::rounding::objective(graph, &rho, &x)
+    cplsync::relaxation::rounding::objective(graph, &rho, &x)
 }
 
 /// A number with `digits` significant digits, plain when moderate, else in scientific notation.

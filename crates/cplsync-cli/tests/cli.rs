@@ -76,7 +76,7 @@ fn solves_a_bundled_dataset_and_writes_outputs() {
     let poses: Vec<_> = g.initial().iter().map(|p| p.expect("every pose written")).collect();
     let rho: Vec<_> = poses.iter().map(|p| p.translation()).collect();
     let x: Vec<_> = poses.iter().map(|p| p.rotation()).collect();
-    let f2 = cplsync::rounding::objective(&g, &rho, &x);
+    let f2 = cplsync::relaxation::rounding::objective(&g, &rho, &x);
     assert!((f2 - f).abs() <= 1e-9 * f, "{f2} vs {f}");
 }
 

@@ -1,12 +1,12 @@
 use cplsync::linalg::{c64, CMat};
-use cplsync::problem::{Augmented, DataMatrix};
+use cplsync::model::problem::{Augmented, DataMatrix};
 use std::time::Instant;
 fn main() {
     for path in std::env::args().skip(1) {
         let (g, _) = cplsync::io::read_graph(std::path::Path::new(&path)).unwrap();
         let n = g.n();
         let t = Instant::now();
-        let choice = match std::env::var("ORD").as_deref() { Ok("nd") => cplsync::ordering::OrderingChoice::NestedDissection, _ => cplsync::ordering::OrderingChoice::Amd };
+        let choice = match std::env::var("ORD").as_deref() { Ok("nd") => cplsync::model::ordering::OrderingChoice::NestedDissection, _ => cplsync::model::ordering::OrderingChoice::Amd };
         let q = DataMatrix::with_ordering(&g, choice).unwrap();
         let t_q = t.elapsed().as_secs_f64();
         let t = Instant::now();

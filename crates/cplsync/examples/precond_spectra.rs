@@ -46,11 +46,11 @@ fn main() {
     let path = std::env::args().nth(1).unwrap();
     let (g, _) = cplsync::io::read_graph(std::path::Path::new(&path)).unwrap();
     let n = g.n();
-    let q = cplsync::problem::DataMatrix::new(&g).unwrap();
-    let x0 = cplsync::init::chordal_rotations(&g, &q).unwrap();
+    let q = cplsync::model::problem::DataMatrix::new(&g).unwrap();
+    let x0 = cplsync::relaxation::chordal::chordal_rotations(&g, &q).unwrap();
     let s = cplsync::solve(&g, &cplsync::Options::default()).unwrap();
     let xs: Vec<c64> = s.poses.iter().map(|p| p.rotation()).collect();
-    let qd = cplsync::problem::DataMatrix::dense_reference(&g);
+    let qd = cplsync::model::problem::DataMatrix::dense_reference(&g);
     let delta = 1e-5 * q.mean_scale();
     // Lambda at x*
     let qx: Vec<c64> = (0..n).map(|i| (0..n).map(|j| qd[(i, j)] * xs[j]).sum()).collect();

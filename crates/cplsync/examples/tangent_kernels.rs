@@ -1,5 +1,5 @@
 use cplsync::linalg::{c64, CMat};
-use cplsync::problem::{Augmented, DataMatrix};
+use cplsync::model::problem::{Augmented, DataMatrix};
 use std::time::Instant;
 fn main() {
     let threads: usize = std::env::var("T").ok().and_then(|s| s.parse().ok()).unwrap_or(2);
@@ -9,14 +9,14 @@ fn main() {
         let (g, _) = cplsync::io::read_graph(std::path::Path::new(&path)).unwrap();
         let n = g.n();
         let q = DataMatrix::new(&g).unwrap();
-        let x0 = cplsync::init::chordal_rotations(&g, &q).unwrap();
+        let x0 = cplsync::relaxation::chordal::chordal_rotations(&g, &q).unwrap();
         let mut a = Augmented::new(&q).unwrap();
         let t = Instant::now();
         a.factor(&vec![1e-5 * q.mean_scale(); n]).unwrap();
         let t_fac = t.elapsed().as_secs_f64();
         let t = Instant::now();
-        let pattern = cplsync::tangent::TangentPattern::new(&a).unwrap();
-        let mut tp = cplsync::tangent::TangentPreconditioner::new(pattern, &a, &x0, 1e-5 * q.mean_scale()).unwrap();
+        let pattern = cplsync::relaxation::tangent::TangentPattern::new(&a).unwrap();
+        let mut tp = cplsync::relaxation::tangent::TangentPreconditioner::new(pattern, &a, &x0, 1e-5 * q.mean_scale()).unwrap();
         let t_tan = t.elapsed().as_secs_f64();
         let y = CMat::from_column(x0.clone());
         let v = CMat::from_column((0..n).map(|k| x0[k] * c64::new(0.0, (k as f64).sin())).collect());

@@ -15,12 +15,12 @@
 //! `objective_optimal_translations` is $x^H\tilde Q x$.
 
 use crate::error::{Error, Result};
-use crate::graph::{Pose, PoseGraph};
+use crate::model::graph::{Pose, PoseGraph};
 use crate::linalg::{c64, CMat};
-use crate::problem::{Augmented, DataMatrix};
-use crate::rounding;
+use crate::model::problem::{Augmented, DataMatrix};
+use crate::relaxation::rounding;
 use crate::solver::Options;
-use crate::verify::{verify, VerifyOptions};
+use crate::relaxation::verify::{verify, VerifyOptions};
 
 /// The verdict on a set of poses.
 #[derive(Clone, Debug, serde::Serialize)]

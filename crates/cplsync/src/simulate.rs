@@ -5,14 +5,14 @@
 //! the translational RMSE is $\sqrt{2/\tau}$; $\tau = 88.89$ gives 0.15 m), rotations with von
 //! Mises noise of concentration $\kappa$ (density $\propto \exp(-\tfrac\kappa2|x - x_0|^2)$).
 //! The file's information matrices are $\operatorname{diag}(\tau, \tau, \kappa/2)$, so that the
-//! solver's weights are exactly $\kappa$ and $\tau$ (module [`crate::graph`]).
+//! solver's weights are exactly $\kappa$ and $\tau$ (module [`crate::model::graph`]).
 //! Deterministic per seed (ChaCha8).
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::error::{Error, Result};
-use crate::graph::{Pose, PoseGraph, Weights};
+use crate::model::graph::{Pose, PoseGraph, Weights};
 use crate::linalg::c64;
 
 /// Parameters of the city simulator.
@@ -260,7 +260,7 @@ mod tests {
         let s = simulate_city(&opts).unwrap();
         let rho: Vec<_> = s.truth.iter().map(|p| p.translation()).collect();
         let x: Vec<_> = s.truth.iter().map(|p| p.rotation()).collect();
-        let f = crate::rounding::objective(&s.graph, &rho, &x);
+        let f = crate::relaxation::rounding::objective(&s.graph, &rho, &x);
         // residuals ~ 1e-6, weights 1e12: f ~ m * 1
         assert!(f < 10.0 * s.graph.m() as f64, "{f}");
     }

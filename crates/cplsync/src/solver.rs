@@ -5,31 +5,19 @@ use std::cell::RefCell;
 use std::time::Instant;
 
 use crate::error::{Error, Result};
-use crate::factors::Factorizations;
-use crate::graph::{Pose, PoseGraph};
-use crate::init::{chordal_rotations, chordal_rotations_with};
+use crate::relaxation::factors::Factorizations;
+use crate::model::graph::{Pose, PoseGraph};
+use crate::relaxation::chordal::{chordal_rotations, chordal_rotations_with};
 use crate::linalg::CMat;
-use crate::optimizer::{trust_region, TrustRegionOptions};
-use crate::ordering::OrderingChoice;
-use crate::problem::{Augmented, AugmentedPattern, DataMatrix};
-use crate::real_problem::{RealAugmented, RealDataMatrix};
-use crate::relaxation::{ComplexSdp, RealSdp, Sdp};
-use crate::rounding;
-use crate::staircase::{Level, StaircaseOptions};
-use crate::tangent::{TangentPattern, TangentPreconditioner};
-
-/// Which convex relaxation of planar PGO is solved.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Relaxation {
-    /// CPL-Sync's complex SDP: rotations as unit complex numbers, staircase on the complex
-    /// oblique manifold $\mathrm{OB}(r, n)$ (the paper's method). The default.
-    #[default]
-    Complex,
-    /// SE-Sync's real SDP: rotations as $2\times 2$ matrices, the $2n\times 2n$ real data
-    /// matrix, staircase on $\mathrm{St}(2, r)^n$. A baseline: its relaxation is looser.
-    Matrix,
-}
+use crate::relaxation::optimizer::{trust_region, TrustRegionOptions};
+use crate::model::ordering::OrderingChoice;
+use crate::model::problem::{Augmented, AugmentedPattern, DataMatrix};
+use crate::model::real_problem::{RealAugmented, RealDataMatrix};
+use crate::relaxation::sdp::{ComplexSdp, RealSdp, Sdp};
+pub use crate::relaxation::Relaxation;
+use crate::relaxation::rounding;
+use crate::relaxation::staircase::{Level, StaircaseOptions};
+use crate::relaxation::tangent::{TangentPattern, TangentPreconditioner};
 
 /// The preconditioner of a first staircase level of rank 1.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -39,7 +27,7 @@ pub enum Rank1Preconditioner {
     #[default]
     Auto,
     /// $\tfrac12\Re(D_0^H(\tilde Q+\delta I)D_0)^{-1}$ in tangent coordinates, factored at the
-    /// chordal rotations $x_0$ (module [`crate::tangent`]): Hessians of about half the condition
+    /// chordal rotations $x_0$ (module [`crate::relaxation::tangent`]): Hessians of about half the condition
     /// number, for one real factorization of size $3n$ instead of the complex one of size $2n$.
     Tangent,
     /// $\tfrac12\operatorname{proj}(\tilde Q+\delta I)^{-1}$, as at higher ranks.
@@ -59,7 +47,7 @@ pub const TANGENT_MIN_POSES: usize = 4000;
 pub struct Options {
     /// The relaxation solved. Default [`Relaxation::Complex`]. Both give the same kind of
     /// [`Report`]; for [`Relaxation::Matrix`], `lower_bound` is the real SDP's value and
-    /// `dual_bound` $= \operatorname{tr}\Lambda + 2n\min(\underline\lambda, 0)$. ([`crate::certify`]
+    /// `dual_bound` $= \operatorname{tr}\Lambda + 2n\min(\underline\lambda, 0)$. ([`crate::certify()`]
     /// always uses the complex relaxation, the tighter one.)
     pub relaxation: Relaxation,
     /// First rank of the staircase, $r_0$. Default 1 (the problem (QP) itself; for
@@ -105,7 +93,7 @@ pub struct Options {
     /// [`Rank1Preconditioner::Auto`].
     pub rank1_preconditioner: Rank1Preconditioner,
     /// Above this many nonzeros of the augmented matrix's Cholesky factor, the preconditioner
-    /// and the certificate share one factor storage (module [`crate::factors`]): half the
+    /// and the certificate share one factor storage (module [`crate::relaxation::factors`]): half the
     /// memory, at the price of refactoring the preconditioner after a verification that is not
     /// the last. Default $2^{24}$ (268 MB of complex entries; reached near $2\cdot10^5$ City
     /// poses). 0 always shares; `usize::MAX` never does.
@@ -213,7 +201,7 @@ pub struct Timings {
 }
 
 /// The certificate and bounds of a solution. All objective values use the convention of
-/// REFERENCE.tsv (module [`crate::graph`]).
+/// REFERENCE.tsv (module [`crate::model::graph`]).
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct Report {
     /// The relaxation solved.
@@ -273,7 +261,7 @@ pub struct Report {
     /// Refactorizations of the preconditioner caused by that sharing.
     pub preconditioner_refactorizations: usize,
     /// Whether the first level (rank 1) was preconditioned in tangent coordinates
-    /// ([`Options::rank1_preconditioner`], module [`crate::tangent`]).
+    /// ([`Options::rank1_preconditioner`], module [`crate::relaxation::tangent`]).
     pub tangent_preconditioner: bool,
     /// Seconds per phase.
     pub timings: Timings,
@@ -405,9 +393,9 @@ impl ComplexStart {
 /// chordal start, preconditioners and options), for tests and studies that need its final
 /// iterate $Y$ and multipliers, which [`Solution`] does not carry. Bitwise the same as
 /// [`solve`]'s for the same thread count.
-pub fn replay_staircase(graph: &PoseGraph, q: &DataMatrix, options: &Options) -> Result<crate::staircase::StaircaseResult> {
+pub fn replay_staircase(graph: &PoseGraph, q: &DataMatrix, options: &Options) -> Result<crate::relaxation::staircase::StaircaseResult> {
     let ComplexStart { x0, factors, tangent, .. } = ComplexStart::new(graph, q, options)?;
-    crate::staircase::run(
+    crate::relaxation::staircase::run(
         &mut ComplexSdp { q, factors: &factors, tangent: RefCell::new(tangent) },
         &x0,
         &options.staircase_options(),
@@ -428,7 +416,7 @@ fn solve_relaxation(
     let q = sdp.data();
     let n = q.n();
     let opts = options.staircase_options();
-    let result = crate::staircase::run(sdp, x0, &opts)?;
+    let result = crate::relaxation::staircase::run(sdp, x0, &opts)?;
     timings.optimize = result.optimize_seconds;
     timings.verify = result.verify_seconds;
 
@@ -449,7 +437,7 @@ fn solve_relaxation(
             let manifold = sdp.manifold(base);
             let start = cost.evaluate(sdp.embed(&x, base));
             let tr = TrustRegionOptions {
-                gradient_tolerance: crate::staircase::gradient_tolerance(q, start.cost, &opts),
+                gradient_tolerance: crate::relaxation::staircase::gradient_tolerance(q, start.cost, &opts),
                 ..opts.trust_region.clone()
             };
             let refined = trust_region(cost.as_ref(), manifold.as_ref(), start, &tr);

@@ -48,7 +48,7 @@ fn every_bundled_dataset_is_certified_at_the_reference_optimum() {
         // The returned poses evaluate to the reported objective.
         let rho: Vec<_> = sol.poses.iter().map(|p| p.translation()).collect();
         let x: Vec<_> = sol.poses.iter().map(|p| p.rotation()).collect();
-        let f = cplsync::rounding::objective(&graph, &rho, &x);
+        let f = cplsync::relaxation::rounding::objective(&graph, &rho, &x);
         assert!((f - r.objective).abs() <= 1e-9 * r.objective, "{name}: {f} vs {}", r.objective);
     }
 }

@@ -367,8 +367,8 @@ fn chordal_initialization_already_optimal() {
             (sample_weights(rng, WeightKind::Mixed, (0.5, 100.0)), 0.0, 0.0)
         });
         let g = &p.graph;
-        let q = cplsync::problem::DataMatrix::new(g).unwrap();
-        let x0 = cplsync::init::chordal_rotations(g, &q).unwrap();
+        let q = cplsync::model::problem::DataMatrix::new(g).unwrap();
+        let x0 = cplsync::relaxation::chordal::chordal_rotations(g, &q).unwrap();
         let xt = p.true_rotations();
         let phase = x0[0] * xt[0].conj();
         let init_err = x0.iter().zip(&xt).map(|(a, b)| (a - phase * b).norm()).fold(0.0, f64::max);

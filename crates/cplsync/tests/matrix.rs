@@ -14,18 +14,18 @@ mod common;
 
 
 use common::*;
-use cplsync::cost::StiefelCost;
-use cplsync::factors::Factorizations;
-use cplsync::init::chordal_rotations;
+use cplsync::relaxation::cost::StiefelCost;
+use cplsync::relaxation::factors::Factorizations;
+use cplsync::relaxation::chordal::chordal_rotations;
 use cplsync::linalg::{c64, CMat};
-use cplsync::manifold::{stiefel, Manifold, Stiefel};
-use cplsync::optimizer::Objective;
-use cplsync::problem::DataMatrix;
-use cplsync::real_problem::{pack, unpack, RealAugmented, RealDataMatrix};
+use cplsync::relaxation::manifold::{stiefel, Manifold, Stiefel};
+use cplsync::relaxation::optimizer::Objective;
+use cplsync::model::problem::DataMatrix;
+use cplsync::model::real_problem::{pack, unpack, RealAugmented, RealDataMatrix};
 use cplsync::relaxation::RealSdp;
 use cplsync::simulate::{kappa_from_angular_rmse, simulate_city, CityOptions};
-use cplsync::staircase::run;
-use cplsync::verify::{verify_schur, RealSchur, VerifyOptions};
+use cplsync::relaxation::staircase::run;
+use cplsync::relaxation::verify::{verify_schur, RealSchur, VerifyOptions};
 use cplsync::{solve, Options, PoseGraph, Relaxation};
 use faer::Mat;
 use rand::rngs::StdRng;
@@ -156,7 +156,7 @@ fn real_q_matches_dense_se_sync_matrix_and_complex_cost_at_rotations() {
             let mut qx = CMat::zeros(n, 1);
             let f_complex = q.evaluate(&CMat::from_column(x.clone()), &mut qx);
             let rho = q.translations(&x);
-            let f_mle = cplsync::rounding::objective(g, &rho, &x);
+            let f_mle = cplsync::relaxation::rounding::objective(g, &rho, &x);
             let floor = 1e-14 * q.scale() * n as f64;
             let e = (f_real - f_complex).abs() / (f_complex.abs() + floor);
             let e2 = (f_real - f_mle).abs() / (f_mle.abs() + floor);
@@ -498,7 +498,7 @@ fn every_bundled_dataset_is_certified_at_the_same_optimum_by_both_relaxations() 
         assert!(rm.relative_suboptimality_bound < 1e-4);
         // the returned poses evaluate to the reported objective and agree with the complex ones
         let (rho, x) = complex_poses(&m.poses);
-        let f = cplsync::rounding::objective(&graph, &rho, &x);
+        let f = cplsync::relaxation::rounding::objective(&graph, &rho, &x);
         assert!((f - rm.objective).abs() <= 1e-9 * rm.objective);
         let (dt, dr) = aligned_error(&m.poses, &c.poses);
         assert!(dt < 1e-4 && dr < 1e-5, "{name}: poses differ by {dt} m, {dr} rad");

@@ -10,16 +10,16 @@ mod common;
 
 
 use common::*;
-use cplsync::cost::PgoCost;
-use cplsync::factors::Factorizations;
-use cplsync::init::chordal_rotations;
+use cplsync::relaxation::cost::PgoCost;
+use cplsync::relaxation::factors::Factorizations;
+use cplsync::relaxation::chordal::chordal_rotations;
 use cplsync::linalg::{c64, re_dot, CMat};
-use cplsync::manifold::Oblique;
-use cplsync::optimizer::{trust_region, Objective, TrustRegionOptions};
-use cplsync::problem::{Augmented, DataMatrix};
-use cplsync::rounding;
-use cplsync::staircase::StaircaseResult;
-use cplsync::verify::{verify, VerifyOptions};
+use cplsync::relaxation::manifold::Oblique;
+use cplsync::relaxation::optimizer::{trust_region, Objective, TrustRegionOptions};
+use cplsync::model::problem::{Augmented, DataMatrix};
+use cplsync::relaxation::rounding;
+use cplsync::relaxation::staircase::StaircaseResult;
+use cplsync::relaxation::verify::{verify, VerifyOptions};
 use cplsync::{solve, Error, Options, PoseGraph, Weights};
 use faer::linalg::solvers::DenseSolveCore;
 use faer::Mat;
@@ -538,7 +538,7 @@ fn check_verification(
         if v.lambda_min < dense_min - 1e-10 * scale {
             stats.failures.push(format!("{label}: Rayleigh quotient {:.6e} below lambda_min {:.6e}", v.lambda_min, dense_min));
         }
-        let (rq, res) = cplsync::verify::rayleigh(q, lambda, &v.eigenvector);
+        let (rq, res) = cplsync::relaxation::verify::rayleigh(q, lambda, &v.eigenvector);
         if (rq - v.lambda_min).abs() > 1e-10 * scale || (res - v.residual).abs() > 1e-8 * scale {
             stats.failures.push(format!("{label}: reported eigenpair inconsistent with its vector"));
         }
@@ -566,7 +566,7 @@ fn check_verification(
 fn etas_for(q: &DataMatrix, cost: f64, dense_min: f64) -> Vec<f64> {
     let scale = q.scale();
     let so = Options::default().staircase_options();
-    let mut etas = vec![cplsync::staircase::eta(q, cost, &so), 1e-6 * scale, 1e-2 * scale];
+    let mut etas = vec![cplsync::relaxation::staircase::eta(q, cost, &so), 1e-6 * scale, 1e-2 * scale];
     if dense_min < 0.0 {
         // on either side of the boundary, outside the ambiguous band
         etas.push(-dense_min + 1e-7 * scale);

@@ -58,11 +58,11 @@ use std::fmt::Write as _;
 use std::time::Instant;
 
 use common::*;
-use cplsync::cost::PgoCost;
-use cplsync::factors::Factorizations;
+use cplsync::relaxation::cost::PgoCost;
+use cplsync::relaxation::factors::Factorizations;
 use cplsync::linalg::{c64, CMat};
-use cplsync::optimizer::{trust_region, Objective, TrustRegionOptions};
-use cplsync::problem::{Augmented, DataMatrix};
+use cplsync::relaxation::optimizer::{trust_region, Objective, TrustRegionOptions};
+use cplsync::model::problem::{Augmented, DataMatrix};
 use cplsync::{certify, solve, Options, Pose, PoseGraph, Weights};
 use faer::Mat;
 use rand::rngs::StdRng;
@@ -855,7 +855,7 @@ fn harness_families_are_as_documented() {
         let g = &c.problem.graph;
         match g.validate() {
             Ok(()) => {}
-            // Weight spreads beyond cplsync::graph::MAX_WEIGHT_RATIO are rejected by design.
+            // Weight spreads beyond cplsync::model::graph::MAX_WEIGHT_RATIO are rejected by design.
             Err(cplsync::Error::InvalidGraph { message, .. }) if message.contains("weights span") => {}
             Err(e) => panic!("{}: {e}", c.label),
         }

@@ -2,11 +2,11 @@
 //! dense formula $\tfrac12\Re(D_0^H(\tilde Q+\delta I)D_0)^{-1}$, its symmetry and definiteness
 //! in the manifold's metric, and what it changes in a solve (nothing but the work).
 
-use cplsync::init::chordal_rotations;
+use cplsync::relaxation::chordal::chordal_rotations;
 use cplsync::linalg::{c64, CMat};
-use cplsync::problem::{Augmented, DataMatrix};
+use cplsync::model::problem::{Augmented, DataMatrix};
 use cplsync::simulate::{kappa_from_angular_rmse, simulate_city, CityOptions};
-use cplsync::tangent::{TangentPattern, TangentPreconditioner};
+use cplsync::relaxation::tangent::{TangentPattern, TangentPreconditioner};
 use cplsync::Rank1Preconditioner::{Auto, Complex, Tangent};
 use cplsync::{solve, Options, PoseGraph};
 use faer::linalg::solvers::Solve;

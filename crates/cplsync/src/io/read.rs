@@ -8,7 +8,7 @@ use std::str::SplitWhitespace;
 
 use super::Format;
 use crate::error::{Error, Result};
-use crate::graph::{Pose, PoseGraph, Weights};
+use crate::model::graph::{Pose, PoseGraph, Weights};
 
 /// The longest line accepted, in bytes, not counting the line ending (1 MiB).
 pub const MAX_LINE_BYTES: usize = 1 << 20;

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use crate::error::{Error, Result};
-use crate::graph::{Pose, PoseGraph};
+use crate::model::graph::{Pose, PoseGraph};
 
 /// Path named in [`Error::Io`] by [`write_g2o`], which does not know where its output goes.
 /// [`write_atomic`] replaces it by the real path.

@@ -4,7 +4,7 @@
 //! The inner product on $\mathbb{C}^{n\times r}$ is the real one of the paper,
 //! $\langle A, B\rangle = \Re\operatorname{tr}(A^H B)$.
 
-pub use faer::c64;
+pub use crate::base::c64;
 
 mod subtree;
 mod triangular;
@@ -44,7 +44,7 @@ fn par_rows(n: usize) -> bool {
 }
 
 /// `f(first_row, chunk)` over chunks of [`PAR_ROWS`] rows of `data` (`r` entries per row), in
-/// parallel when [`par_rows`] allows.
+/// parallel when `par_rows` allows.
 pub fn for_row_chunks<T: Send>(data: &mut [T], r: usize, f: impl Fn(usize, &mut [T]) + Sync + Send) {
     use rayon::prelude::*;
     let r = r.max(1);
@@ -505,7 +505,7 @@ impl<T: faer::traits::ComplexField + Copy> SparseLlt<T> {
     /// `order` is a custom fill-reducing permutation; `None` uses faer's AMD.
     pub fn analyze<U: Copy + std::ops::AddAssign>(
         a: &LowerCsc<U>,
-        order: Option<&crate::ordering::Permutation>,
+        order: Option<&crate::base::Permutation>,
     ) -> Result<std::sync::Arc<faer::sparse::linalg::cholesky::SymbolicCholesky<usize>>, String>
     {
         use faer::sparse::linalg::cholesky::{
@@ -601,9 +601,9 @@ impl<T: faer::traits::ComplexField + Copy> SparseLlt<T> {
     }
 
     /// Solves $A X = B$ in place for $B \in \mathbb{C}^{n\times r}$ stored row by row (the
-    /// first $n$ rows of `b`; any further rows are left alone; see [`triangular`]), on
+    /// first $n$ rows of `b`; any further rows are left alone; see module `triangular`), on
     /// parallel subtrees of a large supernodal factor when [`parallelism`] allows more than one
-    /// thread ([`subtree`]). Panics if called before a successful [`Self::factor`].
+    /// thread (module `subtree`). Panics if called before a successful [`Self::factor`].
     pub fn solve_rows(&mut self, b: &mut CMat, work: &mut Vec<c64>)
     where
         T: FactorEntry + Sync,

@@ -1,6 +1,6 @@
 //! Shared helpers of the numerical integration tests: a deterministic random pose-graph
 //! generator with ground truth, and small dense linear-algebra helpers built directly from the
-//! paper's definitions (independently of `cplsync::problem`).
+//! paper's definitions (independently of `cplsync::model::problem`).
 
 #![allow(dead_code)]
 
@@ -292,7 +292,7 @@ pub fn cz(re: f64) -> c64 {
 pub fn random_point(rng: &mut StdRng, n: usize, r: usize) -> CMat {
     let data: Vec<c64> = (0..n * r).map(|_| c64::new(normal(rng), normal(rng))).collect();
     let mut y = CMat::from_rows(n, r, data);
-    cplsync::manifold::Oblique::new(n, r).normalize_rows(&mut y);
+    cplsync::relaxation::manifold::Oblique::new(n, r).normalize_rows(&mut y);
     y
 }
 
@@ -371,7 +371,7 @@ pub fn quad(q: &Mat<c64>, x: &[c64]) -> f64 {
     s.re
 }
 
-/// The data matrix from Eq. 16 (Appendix A), built independently of `cplsync::problem`:
+/// The data matrix from Eq. 16 (Appendix A), built independently of `cplsync::model::problem`:
 /// $\tilde Q = B_3^H B_3 + B_2^H \Pi B_2$ with $B_2 = \Omega^{1/2}\tilde T$,
 /// $\Pi = I - U U^H$, $U$ an orthonormal basis of range($B_1$) = range($\Omega^{1/2}A^T$) from an SVD.
 /// Edge e = (i, j) (j measured in the frame of i): $[\tilde T]_{e,i} = -\tilde\rho_e$ (tail),
@@ -459,7 +459,7 @@ pub fn complex_poses(p: &[Pose]) -> (Vec<c64>, Vec<c64>) {
 
 // ---------------------------------------------------------------------------------------------
 // Appended for soundness.rs / degenerate.rs: topologies beyond `Spec`, per-edge weight and noise
-// models, the staircase replay, and an objective computed without `cplsync::rounding`.
+// models, the staircase replay, and an objective computed without `cplsync::relaxation::rounding`.
 // ---------------------------------------------------------------------------------------------
 
 /// Public access to the generator's weight sampler (the same distribution `generate` uses).
@@ -523,15 +523,15 @@ pub fn remeasure(
 /// Sequential: compare with `solve` run with `threads: Some(1)`.
 pub fn replay_staircase(
     g: &PoseGraph,
-    q: &cplsync::problem::DataMatrix,
+    q: &cplsync::model::problem::DataMatrix,
     o: &cplsync::Options,
-) -> cplsync::staircase::StaircaseResult {
+) -> cplsync::relaxation::staircase::StaircaseResult {
     cplsync::solver::replay_staircase(g, q, o).expect("staircase")
 }
 
 /// The MLE objective of `poses` (by internal index) computed edge by edge from the README's
 /// SE(2) matrix form, $\sum_e I_{33}\|R_j - R_iR_{ij}\|_F^2 + \tau_e\|t_j - t_i - R_it_{ij}\|^2$,
-/// independently of `cplsync::rounding`.
+/// independently of `cplsync::relaxation::rounding`.
 pub fn objective_matrix_form(g: &PoseGraph, poses: &[Pose]) -> f64 {
     let rot = |t: f64| [[t.cos(), -t.sin()], [t.sin(), t.cos()]];
     let mut f = 0.0;
@@ -562,9 +562,9 @@ pub fn dense_cost(q: &Mat<c64>, y: &CMat) -> f64 {
     re_inner(&ym, &(q * &ym))
 }
 
-/// The implicit $\tilde Q$ of `cplsync::problem::DataMatrix` as a dense matrix (applied to the
+/// The implicit $\tilde Q$ of `cplsync::model::problem::DataMatrix` as a dense matrix (applied to the
 /// identity), to estimate how accurately two independent constructions agree.
-pub fn implicit_q_dense(q: &cplsync::problem::DataMatrix) -> Mat<c64> {
+pub fn implicit_q_dense(q: &cplsync::model::problem::DataMatrix) -> Mat<c64> {
     let n = q.n();
     let mut eye = CMat::zeros(n, n);
     for i in 0..n {
@@ -580,7 +580,7 @@ pub fn implicit_q_dense(q: &cplsync::problem::DataMatrix) -> Mat<c64> {
 /// with the rotation block shifted by $\sigma I - \operatorname{diag}(\lambda)$. Built from the
 /// residuals alone, $P = \sum_e \tau_e a_ea_e^H + \kappa_e b_eb_e^H$ with
 /// $a_e^Hz = \rho_j - \rho_i - \tilde\rho_e x_i$ and $b_e^Hz = x_i\tilde x_e - x_j$, independently of
-/// `cplsync::problem`. Its Schur complement onto the rotations is $S + \sigma I$ and its
+/// `cplsync::model::problem`. Its Schur complement onto the rotations is $S + \sigma I$ and its
 /// translational block is positive definite, so (Sylvester's law of inertia) $K(\sigma)$ has as
 /// many negative eigenvalues as $S + \sigma I$: $K(\sigma) \succ 0 \iff S + \sigma I \succ 0$.
 pub fn dense_augmented(g: &PoseGraph, lambda: &[f64], sigma: f64) -> Mat<c64> {

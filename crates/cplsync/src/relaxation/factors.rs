@@ -1,9 +1,9 @@
 //! The two uses of the augmented matrix's Cholesky factorization, and where they are stored.
 //!
 //! The optimizer's preconditioner at ranks $r \ge 2$ (and at rank 1 when the tangent
-//! preconditioner of [`crate::tangent`] is not used) needs $K(\delta\mathbf 1)$, i.e.
+//! preconditioner of [`crate::relaxation::tangent`] is not used) needs $K(\delta\mathbf 1)$, i.e.
 //! $(\tilde Q + \delta I)^{-1}$, factored once for all ranks, when first needed; the certificate factors $K(\sigma\mathbf 1 - \operatorname{diag}\Lambda)$
-//! at every verification (module [`crate::verify`]). Both have the same pattern and share one
+//! at every verification (module [`crate::relaxation::verify`]). Both have the same pattern and share one
 //! symbolic analysis. Their numeric factors are the largest objects of a solve (at $10^6$ poses,
 //! $10^8$ complex nonzeros, 1.7 GB each), so above [`Options::shared_factor_nnz`] nonzeros
 //! ([`crate::Options`]) they share **one** storage: a verification overwrites the
@@ -16,8 +16,8 @@
 use std::cell::{Cell, RefCell, RefMut};
 
 use crate::linalg::NotPositiveDefinite;
-use crate::problem::Augmented;
-use crate::real_problem::RealAugmented;
+use crate::model::problem::Augmented;
+use crate::model::real_problem::RealAugmented;
 
 /// An augmented matrix that can be factored at a uniform rotational shift, for the
 /// preconditioner.
@@ -119,7 +119,7 @@ impl<A: ShiftableFactor> Factorizations<A> {
 
     /// As [`Self::new`], but $K(\delta\mathbf 1)$ is factored (and its storage allocated) only
     /// when [`Self::preconditioner`] is first called: never, when the rank-1 level uses the
-    /// tangent preconditioner ([`crate::tangent`]) and is certified there.
+    /// tangent preconditioner ([`crate::relaxation::tangent`]) and is certified there.
     pub fn deferred(aug: A, delta: f64, shared_above: usize) -> Self {
         let verifier = (aug.factor_nnz() <= shared_above).then(|| RefCell::new(aug.sibling()));
         Factorizations {

@@ -1,10 +1,10 @@
 //! The real data matrix of SE-Sync's relaxation of the same planar problem (Rosen et al., Eq. 13-16
-//! in 2D), applied implicitly in the storage of [`crate::manifold::stiefel`], and the sparse real
+//! in 2D), applied implicitly in the storage of [`crate::relaxation::manifold::stiefel`], and the sparse real
 //! augmented matrix whose Schur complement is $Q - \Lambda + \sigma I$.
 //!
 //! # The problem
 //! With rotations $R_i \in SO(2)$ and translations $t_i \in \mathbb{R}^2$, the MLE of
-//! [`crate::graph`] is
+//! [`crate::model::graph`] is
 //! $$f = \sum_e \tfrac{\kappa_e}{2}\|R_j - R_i\tilde R_{ij}\|_F^2 + \tau_e\|t_j - t_i - R_i\tilde t_{ij}\|^2,$$
 //! the same value as the complex form because $|x_i\tilde x_{ij} - x_j|^2 = \tfrac12\|R_i\tilde R_{ij} - R_j\|_F^2$.
 //! So SE-Sync's rotational weight is $\kappa_e/2$ (our $\kappa_e = 2I_{33}$). Eliminating the
@@ -36,10 +36,10 @@ use std::sync::Arc;
 use faer::sparse::linalg::cholesky::SymbolicCholesky;
 
 use crate::error::{Error, Result};
-use crate::graph::PoseGraph;
+use crate::model::graph::PoseGraph;
 use crate::linalg::{c64, CMat, Csr, LowerCsc, NotPositiveDefinite, SparseLlt};
-use crate::ordering::Permutation;
-use crate::problem::DataMatrix;
+use crate::base::Permutation;
+use crate::model::problem::DataMatrix;
 
 /// SE-Sync's real data matrix $Q \in \mathbb{S}^{2n}$ of one pose graph, applied implicitly.
 pub struct RealDataMatrix<'a> {
@@ -141,7 +141,7 @@ impl<'a> RealDataMatrix<'a> {
                 v[(j, 2 * i + a)] -= e.tau * t[a];
             }
         }
-        let pinv = crate::problem::laplacian_pseudo_inverse(&lw);
+        let pinv = crate::model::problem::laplacian_pseudo_inverse(&lw);
         &m - v.transpose() * &pinv * &v
     }
 }
@@ -163,7 +163,7 @@ pub fn unpack(y: &[c64]) -> Vec<f64> {
 /// of size $(n - 1) + 2n$, unknowns (translations, then $(a_i, b_i)$ pose by pose). Its Schur
 /// complement is $Q + \operatorname{blkdiag}(D)$ and $L_\circ \succ 0$, so (Haynsworth) one
 /// Cholesky factorization with $D_i = \sigma I - \Lambda_i$ decides $Q - \Lambda + \sigma I \succ 0$,
-/// exactly as [`crate::problem::Augmented`] does for the complex matrix.
+/// exactly as [`crate::model::problem::Augmented`] does for the complex matrix.
 pub struct RealAugmented {
     n: usize,
     base: Vec<f64>,

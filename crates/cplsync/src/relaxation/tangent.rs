@@ -36,10 +36,10 @@ use std::sync::Arc;
 use faer::sparse::linalg::cholesky::SymbolicCholesky;
 
 use crate::error::{Error, Result};
-use crate::factors::factor_raising;
+use crate::relaxation::factors::factor_raising;
 use crate::linalg::{c64, CMat, LowerCsc, SparseLlt};
-use crate::ordering::Permutation;
-use crate::problem::Augmented;
+use crate::base::Permutation;
+use crate::model::problem::Augmented;
 
 /// The pattern of $K_\theta$ and its symbolic analysis, which do not depend on the rotations
 /// (so they can be computed while the chordal initialization runs).

@@ -10,7 +10,7 @@
 use std::time::Instant;
 
 use crate::linalg::CMat;
-use crate::manifold::Manifold;
+use crate::relaxation::manifold::Manifold;
 
 /// A point with everything the optimizer needs: cost, Riemannian gradient, and the Lagrange
 /// multipliers $\Lambda = \Re\operatorname{ddiag}(\tilde Q Y Y^H)$ on which the Hessian depends.
@@ -31,7 +31,7 @@ pub struct Point {
 pub trait Objective {
     /// Evaluates cost, gradient and multipliers at `y` (on the manifold).
     fn evaluate(&self, y: CMat) -> Point;
-    /// $\mathrm{out} \leftarrow \operatorname{Hess} F(Y)[v]$ for tangent `v`.
+    /// $\mathrm{out} \leftarrow \operatorname{Hess} F(Y)\[v\]$ for tangent `v`.
     fn hessian(&self, at: &Point, v: &CMat, out: &mut CMat);
     /// $\mathrm{out} \leftarrow P v$: a symmetric positive-definite approximation of the inverse
     /// Hessian on the tangent space (the result must be tangent).

@@ -7,7 +7,8 @@
 //! the reduced Laplacian $L_\circ$ (the anchor pose removed) and the augmented matrix $K$, whose
 //! unknowns are interleaved pose by pose (translation, then rotation).
 
-use crate::graph::PoseGraph;
+pub use crate::base::Permutation;
+use crate::model::graph::PoseGraph;
 
 /// Which fill-reducing ordering to use.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
@@ -24,33 +25,13 @@ pub enum OrderingChoice {
 /// Below this many poses, AMD is used by [`OrderingChoice::Auto`].
 pub const NESTED_DISSECTION_MIN_POSES: usize = 50_000;
 
-/// A symmetric permutation: `fwd[new] = old`, `inv[old] = new`.
-#[derive(Clone, Debug)]
-pub struct Permutation {
-    /// New index to old index.
-    pub fwd: Vec<usize>,
-    /// Old index to new index.
-    pub inv: Vec<usize>,
-}
-
-impl Permutation {
-    /// From the new-to-old map.
-    pub(crate) fn from_fwd(fwd: Vec<usize>) -> Self {
-        let mut inv = vec![0; fwd.len()];
-        for (new, &old) in fwd.iter().enumerate() {
-            inv[old] = new;
-        }
-        Permutation { fwd, inv }
-    }
-}
-
 /// Orders for $L_\circ$ and $K$ (`None`: let faer use AMD).
 #[derive(Clone, Debug, Default)]
 pub struct Orderings {
     /// Order of the reduced Laplacian (size $n - 1$).
     pub laplacian: Option<Permutation>,
     /// Order of the augmented matrix (size $2n - 1$); with AMD, derived from the Laplacian's
-    /// ([`augmented_order`]) once that is analysed.
+    /// (`augmented_order`) once that is analysed.
     pub augmented: Option<Permutation>,
 }
 
@@ -77,7 +58,7 @@ pub fn orderings(graph: &PoseGraph, choice: OrderingChoice) -> Orderings {
 /// The order of the augmented matrix $K$ from an elimination order of the poses (`poses`, new
 /// to old, the anchor $n-1$ anywhere or absent: then it comes last): pose by pose, translation
 /// (unknown $p$, absent for the anchor) then rotation (unknown $n-1+p$). With AMD the poses'
-/// order is the one faer's AMD chose for $L_\circ$ ([`crate::problem::DataMatrix`]): one
+/// order is the one faer's AMD chose for $L_\circ$ ([`crate::model::problem::DataMatrix`]): one
 /// minimum-degree ordering instead of a second one on $K$ (build of M3500 13.0 -> 10.3 ms,
 /// city10000 69 -> 60 ms; factor within 10% of AMD's on $K$).
 pub(crate) fn augmented_order(poses: &[usize], n: usize) -> Permutation {

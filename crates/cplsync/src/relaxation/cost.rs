@@ -6,19 +6,19 @@
 //! The preconditioner is $P = \tfrac12\operatorname{proj}_Y(\tilde Q + \delta I)^{-1}$, applied through
 //! one Cholesky factorization of the sparse augmented matrix (so it captures the translational
 //! part of $\tilde Q$, not only the rotational Laplacian), computed once for all ranks; at rank 1
-//! the tangent-coordinate preconditioner of [`crate::tangent`] can replace it (Hessians of
+//! the tangent-coordinate preconditioner of [`crate::relaxation::tangent`] can replace it (Hessians of
 //! condition about half as large; [`crate::Options::rank1_preconditioner`]).
 
 use std::cell::RefCell;
 
 use crate::linalg::{re_dot, CMat};
-use crate::manifold::{stiefel, Manifold, Oblique, Stiefel};
-use crate::optimizer::{Objective, Point};
-use crate::factors::Factorizations;
-use crate::problem::{Augmented, DataMatrix};
-use crate::real_problem::{RealAugmented, RealDataMatrix};
-use crate::tangent::TangentPreconditioner;
-use crate::verify::apply_s;
+use crate::relaxation::manifold::{stiefel, Manifold, Oblique, Stiefel};
+use crate::relaxation::optimizer::{Objective, Point};
+use crate::relaxation::factors::Factorizations;
+use crate::model::problem::{Augmented, DataMatrix};
+use crate::model::real_problem::{RealAugmented, RealDataMatrix};
+use crate::relaxation::tangent::TangentPreconditioner;
+use crate::relaxation::verify::apply_s;
 
 /// $F(Y) = \operatorname{tr}(\tilde Q YY^H)$ at a fixed rank.
 pub struct PgoCost<'a> {
@@ -35,7 +35,7 @@ impl<'a> PgoCost<'a> {
         PgoCost { q, manifold: Oblique::new(q.n(), r), preconditioner, tangent: None }
     }
 
-    /// At rank 1, preconditions with `tangent` ([`crate::tangent`]) while it holds one
+    /// At rank 1, preconditions with `tangent` ([`crate::relaxation::tangent`]) while it holds one
     /// (and with $K(\delta\mathbf 1)$ once it is emptied).
     pub fn with_tangent(mut self, tangent: &'a RefCell<Option<TangentPreconditioner>>) -> Self {
         if self.manifold.rank() == 1 {

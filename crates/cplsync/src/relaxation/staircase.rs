@@ -1,7 +1,7 @@
 //! The Riemannian staircase (Algorithm 1): solve (r-SDP) by trust regions at rank $r$, verify
 //! $S = \tilde Q - \Lambda \succeq -\eta I$, and when it fails escape the saddle along the
 //! eigenvector $v$ of $\lambda_{\min}(S) < 0$ into rank $r + 1$: from $[Y, 0]$, the direction
-//! $[0, v]$ is tangent with curvature $2\lambda_{\min} < 0$, so $R_{[Y,0]}(\alpha[0, v])$ decreases
+//! $[0, v]$ is tangent with curvature $2\lambda_{\min} < 0$, so $R_{\[Y,0\]}(\alpha[0, v])$ decreases
 //! the cost for small $\alpha$ (backtracking from $\alpha = \sqrt n$).
 //!
 //! Written once for both relaxations through [`Sdp`] ([`run`]); [`staircase`] is the complex one.
@@ -9,12 +9,12 @@
 use std::time::Instant;
 
 use crate::error::Result;
-use crate::factors::Factorizations;
+use crate::relaxation::factors::Factorizations;
 use crate::linalg::{c64, CMat};
-use crate::optimizer::{trust_region, IterationRecord, Point, StopReason, TrustRegionOptions};
-use crate::problem::{Augmented, DataMatrix};
-use crate::relaxation::{ComplexSdp, Sdp};
-use crate::verify::{Verification, VerifyOptions};
+use crate::relaxation::optimizer::{trust_region, IterationRecord, Point, StopReason, TrustRegionOptions};
+use crate::model::problem::{Augmented, DataMatrix};
+use crate::relaxation::sdp::{ComplexSdp, Sdp};
+use crate::relaxation::verify::{Verification, VerifyOptions};
 
 /// Tolerances of the staircase, all relative to the problem's scale.
 #[derive(Clone, Debug)]

@@ -3,7 +3,7 @@
 //!
 //! # How the certificate is decided
 //! $S$ is dense, but it is the Schur complement of the sparse augmented matrix $K(d)$ of
-//! [`crate::problem::Augmented`] with $d = \sigma\mathbf 1 - \operatorname{diag}\Lambda$. Because the
+//! [`crate::model::problem::Augmented`] with $d = \sigma\mathbf 1 - \operatorname{diag}\Lambda$. Because the
 //! translational block $L_\circ$ is positive definite, $K(d) \succ 0 \iff S + \sigma I \succ 0$
 //! exactly (no loss from tiny translational eigenvalues, since the translational block is not
 //! shifted). So a successful sparse Cholesky factorization of $K(d)$ at $\sigma = \eta$ **proves**
@@ -23,14 +23,14 @@
 //! The procedure only needs "factor $S + \sigma I$", "solve with it" and "apply $S$": the
 //! [`ShiftedSchur`] trait. [`ComplexSchur`] implements it for the complex $S$ (Hermitian,
 //! $n\times n$); [`RealSchur`] for the real $S = Q - \operatorname{blkdiag}(\Lambda)$ of SE-Sync's
-//! relaxation ($2n\times 2n$, through [`crate::real_problem::RealAugmented`]), on whose
+//! relaxation ($2n\times 2n$, through [`crate::model::real_problem::RealAugmented`]), on whose
 //! complexification $\mathbb{C}^{2n}$ the same Hermitian Lanczos iteration runs unchanged.
 
 use crate::error::{Error, Result};
 use crate::linalg::{c64, CMat, NotPositiveDefinite};
-use crate::manifold::stiefel;
-use crate::problem::{Augmented, DataMatrix};
-use crate::real_problem::{pack, unpack, RealAugmented, RealDataMatrix};
+use crate::relaxation::manifold::stiefel;
+use crate::model::problem::{Augmented, DataMatrix};
+use crate::model::real_problem::{pack, unpack, RealAugmented, RealDataMatrix};
 
 /// Outcome of verifying one iterate.
 #[derive(Clone, Debug)]
@@ -47,7 +47,7 @@ pub struct Verification {
     /// Residual $\|S v - \lambda v\|$ of the eigenpair (unit $v$).
     pub residual: f64,
     /// The (unit) eigenvector of $\lambda_{\min}$, in the layout of one column of $Y$ (for the
-    /// real relaxation: $v \in \mathbb{R}^{2n}$ packed by [`crate::real_problem::pack`]).
+    /// real relaxation: $v \in \mathbb{R}^{2n}$ packed by [`crate::model::real_problem::pack`]).
     pub eigenvector: Vec<c64>,
     /// Numeric factorizations performed.
     pub factorizations: usize,

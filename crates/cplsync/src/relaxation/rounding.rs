@@ -1,8 +1,8 @@
 //! Rounding (Algorithm 2), translations (Eq. 12), the gauge of the output, and the objective.
 
-use crate::graph::{Pose, PoseGraph};
+use crate::model::graph::{Pose, PoseGraph};
 use crate::linalg::{c64, CMat};
-use crate::problem::DataMatrix;
+use crate::model::problem::DataMatrix;
 
 /// Algorithm 2: the left singular vector of $Y$ for its largest singular value, each entry
 /// normalized to $|x_i| = 1$. Computed as $x = Yu$ with $u$ the top eigenvector of the
@@ -33,7 +33,7 @@ pub fn round_rotations(y: &CMat) -> Vec<c64> {
 }
 
 /// SE-Sync's rounding (Rosen et al., Algorithm 2) of a factor $Y \in \mathrm{St}(2, r)^n$ in the
-/// storage of [`crate::manifold::stiefel`]: project onto the top-2 left singular subspace of
+/// storage of [`crate::relaxation::manifold::stiefel`]: project onto the top-2 left singular subspace of
 /// $Y = [Y_1\cdots Y_n] \in \mathbb{R}^{r\times 2n}$ ($U_2$, top eigenvectors of
 /// $YY^T = \sum_i Y_iY_i^T = \Re(Y^HY)$), giving $M_i = U_2^TY_i \in \mathbb{R}^{2\times 2}$;
 /// if most $M_i$ have $\det M_i < 0$, reflect them all ($M_i \leftarrow \operatorname{diag}(1, -1)M_i$);

@@ -120,7 +120,7 @@ mod tests {
             seed in prop::collection::vec(-1.0f64..1.0, 16..64)
         ) {
             let m = Oblique::new(n, r);
-            if let Err(e) = crate::manifold::axioms::check(&m, &seed) {
+            if let Err(e) = crate::relaxation::manifold::axioms::check(&m, &seed) {
                 prop_assert!(false, "{}", e);
             }
         }

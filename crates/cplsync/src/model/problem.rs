@@ -18,9 +18,9 @@ use std::sync::Arc;
 use faer::sparse::linalg::cholesky::SymbolicCholesky;
 
 use crate::error::{Error, Result};
-use crate::graph::PoseGraph;
+use crate::model::graph::PoseGraph;
 use crate::linalg::{c64, CMat, Csr, LowerCsc, SparseLlt};
-use crate::ordering::{orderings, OrderingChoice, Orderings};
+use crate::model::ordering::{orderings, OrderingChoice, Orderings};
 
 const ZERO: c64 = c64 { re: 0.0, im: 0.0 };
 
@@ -137,7 +137,7 @@ impl DataMatrix {
         let mut orderings = orderings;
         if orderings.augmented.is_none() {
             if let Some(perm) = laplacian_symbolic.perm() {
-                orderings.augmented = Some(crate::ordering::augmented_order(perm.arrays().0, n));
+                orderings.augmented = Some(crate::model::ordering::augmented_order(perm.arrays().0, n));
             }
         }
         let mut laplacian = SparseLlt::<f64>::with_symbolic(laplacian_symbolic.clone());
@@ -282,7 +282,7 @@ impl DataMatrix {
     }
 
     /// The same edge-residual evaluation for the real relaxation
-    /// ([`crate::real_problem::RealDataMatrix::evaluate`]): weights $\kappa_e/2$ and real
+    /// ([`crate::model::real_problem::RealDataMatrix::evaluate`]): weights $\kappa_e/2$ and real
     /// translations $P = -L_\circ^{-1}\Re(\tilde V Y)$, $b_e = \Re(p_j - p_i - \tilde\rho_{ij}y_i)$.
     pub(crate) fn evaluate_real(&self, y: &CMat, qy: &mut CMat) -> f64 {
         self.evaluate_residuals::<true>(y, qy)
@@ -417,11 +417,11 @@ pub(crate) fn laplacian_push<T: Copy>(
 pub struct AugmentedPattern {
     n: usize,
     matrix: (LowerCsc<c64>, Vec<usize>),
-    order: Option<crate::ordering::Permutation>,
+    order: Option<crate::model::ordering::Permutation>,
 }
 
 impl AugmentedPattern {
-    /// The pattern assembled with `data` ([`DataMatrix::build`]), or assembled now.
+    /// The pattern assembled with `data` (`DataMatrix::build`), or assembled now.
     pub fn of(data: &DataMatrix) -> Self {
         let matrix = data.augmented_pattern.borrow_mut().take().unwrap_or_else(|| {
             Augmented::assemble_blocks(data.n(), data.reduced_laplacian(), data.coupling(), data.rotation_block())

@@ -10,9 +10,9 @@ use std::sync::Arc;
 use faer::sparse::linalg::cholesky::SymbolicCholesky;
 
 use crate::error::{Error, Result};
-use crate::graph::PoseGraph;
+use crate::model::graph::PoseGraph;
 use crate::linalg::{c64, LowerCsc, SparseLlt};
-use crate::problem::DataMatrix;
+use crate::model::problem::DataMatrix;
 
 /// Chordal estimate of the rotations, as unit complex numbers by internal index.
 pub fn chordal_rotations(graph: &PoseGraph, data: &DataMatrix) -> Result<Vec<c64>> {

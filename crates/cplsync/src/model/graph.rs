@@ -14,7 +14,7 @@
 use std::collections::HashMap;
 
 use crate::error::{Error, Result};
-use crate::linalg::c64;
+use crate::base::c64;
 
 /// A planar pose $(x, y, \theta)$: position in metres, heading in radians.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]

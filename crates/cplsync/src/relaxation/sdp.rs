@@ -17,18 +17,30 @@
 
 use std::cell::RefCell;
 
-use crate::cost::{PgoCost, StiefelCost};
+use crate::relaxation::cost::{PgoCost, StiefelCost};
 use crate::error::Result;
-use crate::factors::Factorizations;
+use crate::relaxation::factors::Factorizations;
 use crate::linalg::{c64, CMat};
-use crate::manifold::{Manifold, Oblique, Stiefel};
-use crate::optimizer::{Objective, Point};
-use crate::problem::{Augmented, DataMatrix};
-use crate::real_problem::{unpack, RealAugmented, RealDataMatrix};
-use crate::rounding;
-use crate::solver::Relaxation;
-use crate::tangent::TangentPreconditioner;
-use crate::verify::{verify, verify_schur, RealSchur, Verification, VerifyOptions};
+use crate::relaxation::manifold::{Manifold, Oblique, Stiefel};
+use crate::relaxation::optimizer::{Objective, Point};
+use crate::model::problem::{Augmented, DataMatrix};
+use crate::model::real_problem::{unpack, RealAugmented, RealDataMatrix};
+use crate::relaxation::rounding;
+use crate::relaxation::tangent::TangentPreconditioner;
+use crate::relaxation::verify::{verify, verify_schur, RealSchur, Verification, VerifyOptions};
+
+/// Which convex relaxation of planar PGO is solved.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Relaxation {
+    /// CPL-Sync's complex SDP: rotations as unit complex numbers, staircase on the complex
+    /// oblique manifold $\mathrm{OB}(r, n)$ (the paper's method). The default.
+    #[default]
+    Complex,
+    /// SE-Sync's real SDP: rotations as $2\times 2$ matrices, the $2n\times 2n$ real data
+    /// matrix, staircase on $\mathrm{St}(2, r)^n$. A baseline: its relaxation is looser.
+    Matrix,
+}
 
 /// A relaxation solved by the Riemannian staircase.
 pub trait Sdp {
@@ -52,7 +64,7 @@ pub trait Sdp {
     /// Nonzeros of the verification's Cholesky factor.
     fn factor_nnz(&self) -> usize;
     /// Whether preconditioner and certificate share one factor storage, and how often the
-    /// preconditioner was refactored because of it (module [`crate::factors`]).
+    /// preconditioner was refactored because of it (module [`crate::relaxation::factors`]).
     fn factor_sharing(&self) -> (bool, usize);
 
     /// Which relaxation this is (for the report).
@@ -69,7 +81,7 @@ pub struct ComplexSdp<'a> {
     pub q: &'a DataMatrix,
     /// $K(\delta\mathbf 1)$ factored (preconditioner) and the certificate's factor storage.
     pub factors: &'a Factorizations<Augmented>,
-    /// The tangent preconditioner of the first rank-1 level ([`crate::tangent`]), if built;
+    /// The tangent preconditioner of the first rank-1 level ([`crate::relaxation::tangent`]), if built;
     /// emptied when that level ends ([`Sdp::end_level`]), which frees its factor before the
     /// certificate's is allocated.
     pub tangent: RefCell<Option<TangentPreconditioner>>,
