@@ -215,6 +215,18 @@ def run_once(argv, cwd, env, timeout, out_path):
             return {"status": "fail", "detail": "cannot start: %s" % e, "cpu": None,
                     "wall": None, "rss_mb": None, "rc": None}
         pid = pgid = p.pid
+    try:
+        return _wait(pid, pgid, p, t0, timeout)
+    except KeyboardInterrupt:  # don't leave the solver running (it is in its own session)
+        try:
+            os.killpg(pgid, signal.SIGKILL)
+            os.wait4(pid, 0)
+        except OSError:
+            pass
+        raise
+
+
+def _wait(pid, pgid, p, t0, timeout):
     timed_out = False
     remaining = max(0.0, timeout - (time.monotonic() - t0))
     # pidfd: wait with a timeout, without polling and without a kill race (the
@@ -354,7 +366,7 @@ def main():
     ap.add_argument("--se-sync-cmd", default=os.environ.get("SE_SYNC_CMD", "{exe} {graph}"),
                     help="command template for C++ SE-Sync (env SE_SYNC_CMD; default %(default)r)")
     ap.add_argument("--skip", action="append", default=[], choices=["cpl-sync", "se-sync"],
-                    help="leave a peer out (it is then listed as 'not run')")
+                    help="leave a peer out of the run and the table")
     ap.add_argument("--env", action="append", default=[], metavar="KEY=VALUE",
                     help="extra environment variable for every child")
     ap.add_argument("--log", default=None,

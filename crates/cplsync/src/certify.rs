@@ -43,16 +43,22 @@ pub struct CertifyReport {
     pub lambda_min_lower_bound: f64,
     /// The certificate tolerance $\eta$ (as in `solve`).
     pub eta: f64,
-    /// Valid lower bound on the optimum $f^*$: $\operatorname{tr}\Lambda + n\min(\underline\lambda, 0)$.
+    /// Valid lower bound on the optimum $f^*$:
+    /// $\max(\operatorname{tr}\Lambda + n\min(\underline\lambda, 0),\ 0)$ ($f \ge 0$ always).
     pub dual_bound: f64,
     /// `objective - dual_bound` $\ge f(\text{poses}) - f^*$: the certified gap.
     pub suboptimality_bound: f64,
-    /// `suboptimality_bound / objective`.
+    /// `suboptimality_bound / objective` (0 when the bound is 0); meaningless when the
+    /// objective is at or below `round_off_level`.
     pub relative_suboptimality_bound: f64,
+    /// The round-off level of the test, as in [`crate::Report::round_off_level`].
+    pub round_off_level: f64,
     /// True iff $S \succeq -\eta I$ was proven (the rotations are optimal within $n\eta$) and the
     /// given translations are optimal for them ($f - x^H\tilde Qx \le \epsilon_{\text{gap}} f + n\eta$):
     /// the given poses are globally optimal within `suboptimality_bound`.
     pub certified: bool,
+    /// The objective certified ([`crate::solver::OBJECTIVE_MODEL`]).
+    pub objective_model: &'static str,
 }
 
 /// Certifies `poses` (by internal index, i.e. in the order of `graph.ids()`).
@@ -94,7 +100,7 @@ pub fn certify(graph: &PoseGraph, poses: &[Pose], options: &Options) -> Result<C
     let ver = verify(&q, &mut aug, &lambda, &seed, &ver_opts)?;
     // tr(Lambda) = x^H Q x = f_rot in exact arithmetic; f_rot (a sum of squared residuals) is the
     // accurate way to compute it, the sum of the Lambda_ii cancels terms of the data's scale.
-    let dual_bound = f_rot + n as f64 * ver.lambda_min_lower_bound.min(0.0);
+    let dual_bound = (f_rot + n as f64 * ver.lambda_min_lower_bound.min(0.0)).max(0.0);
     let suboptimality_bound = (objective - dual_bound).max(0.0);
     // As in `solve`: S >= -eta I proven, and the given translations optimal for the rotations.
     let certified = ver.psd
@@ -112,7 +118,9 @@ pub fn certify(graph: &PoseGraph, poses: &[Pose], options: &Options) -> Result<C
         eta,
         dual_bound,
         suboptimality_bound,
-        relative_suboptimality_bound: if objective > 0.0 { suboptimality_bound / objective } else { 0.0 },
+        relative_suboptimality_bound: crate::solver::relative(suboptimality_bound, objective),
+        round_off_level: crate::solver::round_off_level(n, &q),
         certified,
+        objective_model: crate::solver::OBJECTIVE_MODEL,
     })
 }

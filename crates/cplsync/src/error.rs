@@ -44,6 +44,9 @@ pub enum Error {
     /// An option is out of its documented range.
     #[error("invalid option: {0}")]
     InvalidOptions(String),
+    /// The caller interrupted the computation ([`crate::Options::interrupt`]).
+    #[error("interrupted")]
+    Interrupted,
     /// A numerical kernel failed (e.g. a factorization of a matrix that must be positive
     /// definite was not). This indicates a bug or an input at the edge of double precision.
     #[error("numerical failure: {0}")]

@@ -2,8 +2,11 @@
 //! verification, rounding and translations, with the certificate and a report.
 
 use std::cell::RefCell;
+use std::sync::{Arc, OnceLock};
 use std::time::Instant;
 
+pub use crate::base::Callback;
+use crate::base::{Halt, HaltCheck};
 use crate::error::{Error, Result};
 use crate::relaxation::factors::Factorizations;
 use crate::model::graph::{Pose, PoseGraph};
@@ -16,7 +19,7 @@ use crate::model::real_problem::{RealAugmented, RealDataMatrix};
 use crate::relaxation::sdp::{ComplexSdp, RealSdp, Sdp};
 pub use crate::relaxation::Relaxation;
 use crate::relaxation::rounding;
-use crate::relaxation::staircase::{Level, StaircaseOptions};
+use crate::relaxation::staircase::{Level, Progress, StaircaseOptions};
 use crate::relaxation::tangent::{TangentPattern, TangentPreconditioner};
 
 /// The preconditioner of a first staircase level of rank 1.
@@ -109,7 +112,27 @@ pub struct Options {
     pub max_iterations: usize,
     /// Maximum tCG iterations per trust-region iteration. Default 1000.
     pub max_inner_iterations: usize,
+    /// Wall-clock budget in seconds for [`solve`], counted from its start. When it runs out
+    /// (polled between iterations, tCG steps and factorizations), the solver stops
+    /// optimizing, skips the verification it has not done, and returns the best poses so far
+    /// with an uncertified report (`halted: time_limit`; the only lower bound then is
+    /// $f^* \ge 0$). Default `None` (no limit).
+    pub time_limit: Option<f64>,
+    /// Polled as often as the time limit: returning `true` aborts [`solve`] with
+    /// [`Error::Interrupted`] (Python's Ctrl-C). Set with [`Options::with_interrupt`].
+    /// Default `None`.
+    pub interrupt: Option<Callback<dyn Fn() -> bool + Send + Sync>>,
+    /// Receives every trust-region iteration and staircase level as it ends (the CLI's
+    /// `-v` streams them). Set with [`Options::with_progress`]. Default `None`.
+    pub progress: Option<Callback<dyn Fn(&Progress) + Send + Sync>>,
 }
+
+/// The objective every report certifies, for the summaries and the JSON reports: the
+/// isotropic model of the CPL-Sync and SE-Sync papers, not g2o's full-information $\chi^2$.
+pub const OBJECTIVE_MODEL: &str = "isotropic model of the CPL-Sync/SE-Sync papers: \
+    f = sum_e kappa_e |x_i x_ij - x_j|^2 + tau_e |rho_j - rho_i - x_i rho_ij|^2 with \
+    kappa_e = 2 I33, tau_e = 2 / tr(I_xy^-1) (cross terms and anisotropy dropped; \
+    not the file's chi-square)";
 
 impl Default for Options {
     fn default() -> Self {
@@ -129,13 +152,38 @@ impl Default for Options {
             threads: None,
             max_iterations: 500,
             max_inner_iterations: 1000,
+            time_limit: None,
+            interrupt: None,
+            progress: None,
         }
     }
 }
 
 impl Options {
-    /// The staircase's share of these options (what [`solve`] runs Algorithm 1 with).
+    /// These options with an interrupt check ([`Options::interrupt`]).
+    pub fn with_interrupt(mut self, f: impl Fn() -> bool + Send + Sync + 'static) -> Self {
+        self.interrupt = Some(Callback(Arc::new(f)));
+        self
+    }
+
+    /// These options with a progress sink ([`Options::progress`]).
+    pub fn with_progress(mut self, f: impl Fn(&Progress) + Send + Sync + 'static) -> Self {
+        self.progress = Some(Callback(Arc::new(f)));
+        self
+    }
+
+    /// The staircase's share of these options (what [`solve`] runs Algorithm 1 with), with the
+    /// interrupt check but no time limit (see [`Options::staircase_options_from`]).
     pub fn staircase_options(&self) -> StaircaseOptions {
+        self.staircase_options_with(self.halt_check(None))
+    }
+
+    /// [`Options::staircase_options`] with the time limit counted from `start`.
+    pub fn staircase_options_from(&self, start: Instant) -> StaircaseOptions {
+        self.staircase_options_with(self.halt_check(Some(start)))
+    }
+
+    fn staircase_options_with(&self, halt: HaltCheck) -> StaircaseOptions {
         StaircaseOptions {
             initial_rank: self.initial_rank,
             max_rank: self.max_rank,
@@ -145,9 +193,37 @@ impl Options {
             trust_region: TrustRegionOptions {
                 max_iterations: self.max_iterations,
                 max_inner_iterations: self.max_inner_iterations,
+                halt,
                 ..Default::default()
             },
+            progress: self.progress.clone(),
         }
+    }
+
+    /// The check polled by the solver: [`Halt::Interrupted`] once [`Options::interrupt`]
+    /// returned true, [`Halt::TimeLimit`] once [`Options::time_limit`] seconds have passed
+    /// since `start` (no limit without a start). The first answer is latched, so that every
+    /// later poll sees the same reason.
+    fn halt_check(&self, start: Option<Instant>) -> HaltCheck {
+        let deadline = start.zip(self.time_limit).map(|(t, limit)| (t, limit));
+        let interrupt = self.interrupt.clone();
+        if deadline.is_none() && interrupt.is_none() {
+            return HaltCheck::default();
+        }
+        let latched = Arc::new(OnceLock::new());
+        HaltCheck::new(move || {
+            if let Some(h) = latched.get() {
+                return Some(*h);
+            }
+            let halt = if interrupt.as_ref().is_some_and(|f| (f.0)()) {
+                Halt::Interrupted
+            } else if deadline.is_some_and(|(t, limit)| t.elapsed().as_secs_f64() >= limit) {
+                Halt::TimeLimit
+            } else {
+                return None;
+            };
+            Some(*latched.get_or_init(|| halt))
+        })
     }
 
     /// Checks every option against its documented range.
@@ -176,6 +252,11 @@ impl Options {
         }
         if self.threads == Some(0) {
             return bad("threads must be positive");
+        }
+        if let Some(limit) = self.time_limit {
+            if !(limit >= 0.0) {
+                return Err(Error::InvalidOptions(format!("time_limit must be non-negative (got {limit})")));
+            }
         }
         Ok(())
     }
@@ -218,14 +299,19 @@ pub struct Report {
     /// $f_{\text{SDP}} = \operatorname{tr}(\tilde Q YY^H)$ of the final staircase iterate: the
     /// optimum's lower bound once certified, up to $n\eta$ (`dual_bound` is the rigorous one).
     pub lower_bound: f64,
-    /// $\operatorname{tr}(\Lambda) + n\min(\underline\lambda, 0)$ with $\underline\lambda$ the
+    /// $\max(\operatorname{tr}(\Lambda) + n\min(\underline\lambda, 0),\ 0)$ with $\underline\lambda$ the
     /// proven lower bound on $\lambda_{\min}(S)$: a lower bound on the optimum that holds for
-    /// any iterate, certified or not.
+    /// any iterate, certified or not ($f^* \ge 0$ because $f$ is a sum of squares).
     pub dual_bound: f64,
     /// `objective - dual_bound` $\ge f(\hat x) - f^*$.
     pub suboptimality_bound: f64,
-    /// `suboptimality_bound / objective`.
+    /// `suboptimality_bound / objective` (0 when the bound is 0). Meaningless when the
+    /// objective is at or below `round_off_level`: read `suboptimality_bound` then.
     pub relative_suboptimality_bound: f64,
+    /// $10^3\varepsilon\, n s$ ($s$ the largest diagonal entry of the data): the scale below
+    /// which the certificate cannot resolve objective values. An objective at or below it (a
+    /// tree, a noise-free graph) is optimal up to round-off; its relative bound is undefined.
+    pub round_off_level: f64,
     /// $\lambda_{\min}(S)$ (estimate: Rayleigh quotient of the computed eigenvector).
     pub lambda_min: f64,
     /// Proven lower bound on $\lambda_{\min}(S)$ (from a successful Cholesky factorization).
@@ -263,6 +349,14 @@ pub struct Report {
     /// Whether the first level (rank 1) was preconditioned in tangent coordinates
     /// ([`Options::rank1_preconditioner`], module [`crate::relaxation::tangent`]).
     pub tangent_preconditioner: bool,
+    /// `time_limit` when [`Options::time_limit`] stopped the solve early (the poses are then
+    /// the best iterate's rounding, not certified, and `dual_bound` is only $f^* \ge 0$ unless
+    /// an earlier level's test proved more); `None` otherwise.
+    pub halted: Option<Halt>,
+    /// Threads used ([`effective_threads`]).
+    pub threads: usize,
+    /// The objective certified: [`OBJECTIVE_MODEL`].
+    pub objective_model: &'static str,
     /// Seconds per phase.
     pub timings: Timings,
     /// One record per staircase level, with per-iteration traces.
@@ -287,28 +381,56 @@ impl Solution {
     }
 }
 
-/// Solves `graph` to global optimality when the relaxation is tight, and says how far from
-/// optimal the returned poses can be in any case.
-pub fn solve(graph: &PoseGraph, options: &Options) -> Result<Solution> {
-    options.check()?;
-    let threads = options.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |k| k.get()));
-    if threads <= 1 {
-        return crate::linalg::with_parallelism(1, || solve_here(graph, options));
-    }
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()
-        .map_err(|e| Error::InvalidOptions(format!("cannot start {threads} threads: {e}")))?;
-    pool.install(|| crate::linalg::with_parallelism(threads, || solve_here(graph, options)))
+/// The number of cores of this machine (at least 1).
+pub fn available_cores() -> usize {
+    std::thread::available_parallelism().map_or(1, |k| k.get())
 }
 
-fn solve_here(graph: &PoseGraph, options: &Options) -> Result<Solution> {
+/// The thread count [`solve`] uses for [`Options::threads`]: the request clamped to
+/// [`available_cores`] (more threads than cores only add contention; a huge request would
+/// otherwise start that many threads), all cores by default.
+pub fn effective_threads(requested: Option<usize>) -> usize {
+    let cores = available_cores();
+    requested.unwrap_or(cores).clamp(1, cores)
+}
+
+/// Solves `graph` to global optimality when the relaxation is tight, and says how far from
+/// optimal the returned poses can be in any case.
+///
+/// # Errors
+/// [`Error::InvalidOptions`] for options out of range, [`Error::InvalidGraph`] for a graph
+/// that cannot be solved, [`Error::Interrupted`] when [`Options::interrupt`] asked to stop,
+/// [`Error::Numerical`] for data beyond double precision.
+pub fn solve(graph: &PoseGraph, options: &Options) -> Result<Solution> {
+    let start = Instant::now();
+    options.check()?;
+    let threads = effective_threads(options.threads);
+    let mut solution = if threads <= 1 {
+        crate::linalg::with_parallelism(1, || solve_here(graph, options, start))
+    } else {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .map_err(|e| Error::InvalidOptions(format!("cannot start {threads} threads: {e}")))?;
+        pool.install(|| crate::linalg::with_parallelism(threads, || solve_here(graph, options, start)))
+    }?;
+    solution.report.threads = threads;
+    Ok(solution)
+}
+
+fn solve_here(graph: &PoseGraph, options: &Options, start: Instant) -> Result<Solution> {
     let clock = Instant::now();
     let mut timings = Timings::default();
+    let opts = options.staircase_options_from(start);
+    let interrupted = || match opts.trust_region.halt.poll() {
+        Some(Halt::Interrupted) => Err(Error::Interrupted),
+        _ => Ok(()),
+    };
 
     let t = Instant::now();
     let q = DataMatrix::build(graph, options.ordering, options.relaxation == Relaxation::Complex)?;
     let t_q = t.elapsed().as_secs_f64();
+    interrupted()?;
     match options.relaxation {
         Relaxation::Complex => {
             let t = Instant::now();
@@ -317,10 +439,11 @@ fn solve_here(graph: &PoseGraph, options: &Options) -> Result<Solution> {
             // is its own time, `build` the rest, so that the phases add up to the total.
             timings.init = start.init_seconds;
             timings.build = t_q + t.elapsed().as_secs_f64() - start.init_seconds;
+            interrupted()?;
             let used = start.tangent.is_some();
             let ComplexStart { x0, factors, tangent, .. } = start;
             let mut sdp = ComplexSdp { q: &q, factors: &factors, tangent: RefCell::new(tangent) };
-            let mut solution = solve_relaxation(graph, &mut sdp, &x0, options, timings, clock)?;
+            let mut solution = solve_relaxation(graph, &mut sdp, &x0, options, &opts, timings, clock)?;
             solution.report.tangent_preconditioner = used;
             Ok(solution)
         }
@@ -334,7 +457,9 @@ fn solve_here(graph: &PoseGraph, options: &Options) -> Result<Solution> {
             let factors = Factorizations::new(RealAugmented::new(graph, &q)?, delta, options.shared_factor_nnz)
                 .map_err(|_| Error::Numerical("Q + delta I (real relaxation) is not positive definite".into()))?;
             timings.build = t_q + t.elapsed().as_secs_f64();
-            solve_relaxation(graph, &mut RealSdp { q: &real, factors: &factors }, &x0, options, timings, clock)
+            interrupted()?;
+            let mut sdp = RealSdp { q: &real, factors: &factors };
+            solve_relaxation(graph, &mut sdp, &x0, options, &opts, timings, clock)
         }
     }
 }
@@ -405,18 +530,19 @@ pub fn replay_staircase(graph: &PoseGraph, q: &DataMatrix, options: &Options) ->
 /// Algorithm 3 after the data are built and the chordal rotations `x0` computed: staircase,
 /// rounding (with a local refinement at the smallest rank when the relaxation is not tight),
 /// translations, and the certificate, for either relaxation.
+#[allow(clippy::too_many_arguments)]
 fn solve_relaxation(
     graph: &PoseGraph,
     sdp: &mut dyn Sdp,
     x0: &[crate::linalg::c64],
     options: &Options,
+    opts: &StaircaseOptions,
     mut timings: Timings,
     clock: Instant,
 ) -> Result<Solution> {
     let q = sdp.data();
     let n = q.n();
-    let opts = options.staircase_options();
-    let result = crate::relaxation::staircase::run(sdp, x0, &opts)?;
+    let result = crate::relaxation::staircase::run(sdp, x0, opts)?;
     timings.optimize = result.optimize_seconds;
     timings.verify = result.verify_seconds;
 
@@ -437,10 +563,13 @@ fn solve_relaxation(
             let manifold = sdp.manifold(base);
             let start = cost.evaluate(sdp.embed(&x, base));
             let tr = TrustRegionOptions {
-                gradient_tolerance: crate::relaxation::staircase::gradient_tolerance(q, start.cost, &opts),
+                gradient_tolerance: crate::relaxation::staircase::gradient_tolerance(q, start.cost, opts),
                 ..opts.trust_region.clone()
             };
             let refined = trust_region(cost.as_ref(), manifold.as_ref(), start, &tr);
+            if refined.stop == crate::relaxation::optimizer::StopReason::Interrupted {
+                return Err(Error::Interrupted);
+            }
             if refined.point.cost < rounded_cost {
                 x = sdp.round(&refined.point.y);
                 polished = true;
@@ -451,11 +580,13 @@ fn solve_relaxation(
     let objective = rounding::objective(graph, &rho, &x);
     let poses = rounding::to_poses(&rho, &x);
     timings.round = t.elapsed().as_secs_f64();
-    // tr(Lambda) = F(Y) = f_sdp, and tr X = sdp.trace() for every feasible X (module relaxation).
-    let dual_bound = f_sdp + sdp.trace() * ver.lambda_min_lower_bound.min(0.0);
+    // tr(Lambda) = F(Y) = f_sdp, and tr X = sdp.trace() for every feasible X (module
+    // relaxation::sdp); and f* >= 0, since f is a sum of squares.
+    let dual_bound = (f_sdp + sdp.trace() * ver.lambda_min_lower_bound.min(0.0)).max(0.0);
     let suboptimality_bound = (objective - dual_bound).max(0.0);
     let tight = objective - f_sdp <= options.gap_tolerance * objective.abs() + sdp.trace() * ver.eta;
     let certified = ver.psd && tight && meaningful(suboptimality_bound, objective, n, q, options);
+    let round_off = round_off_level(n, q);
     timings.total = clock.elapsed().as_secs_f64();
     let (factor_shared, preconditioner_refactorizations) = sdp.factor_sharing();
     let report = Report {
@@ -467,7 +598,8 @@ fn solve_relaxation(
         lower_bound: f_sdp,
         dual_bound,
         suboptimality_bound,
-        relative_suboptimality_bound: if objective > 0.0 { suboptimality_bound / objective } else { 0.0 },
+        relative_suboptimality_bound: relative(suboptimality_bound, objective),
+        round_off_level: round_off,
         lambda_min: ver.lambda_min,
         lambda_min_lower_bound: ver.lambda_min_lower_bound,
         lambda_min_residual: ver.residual,
@@ -484,6 +616,9 @@ fn solve_relaxation(
         factor_shared,
         preconditioner_refactorizations,
         tangent_preconditioner: false,
+        halted: ver.halted,
+        threads: crate::linalg::threads(),
+        objective_model: OBJECTIVE_MODEL,
         timings,
         levels: result.levels,
     };
@@ -493,7 +628,24 @@ fn solve_relaxation(
 /// Whether a proven bound is tight enough to call the poses globally optimal (see
 /// [`Options::max_relative_bound`]).
 pub(crate) fn meaningful(bound: f64, objective: f64, n: usize, q: &DataMatrix, options: &Options) -> bool {
-    bound <= options.max_relative_bound * objective.abs() + 1e3 * f64::EPSILON * n as f64 * q.scale()
+    bound <= options.max_relative_bound * objective.abs() + round_off_level(n, q)
+}
+
+/// $10^3\varepsilon\, n s$: the round-off level of the certificate's test for $n$ poses and data
+/// scale $s$. Objectives below it cannot be resolved, so a bound relative to them means nothing.
+pub(crate) fn round_off_level(n: usize, q: &DataMatrix) -> f64 {
+    1e3 * f64::EPSILON * n as f64 * q.scale()
+}
+
+/// `bound / objective`, 0 when both are 0 and infinite when only the objective is.
+pub(crate) fn relative(bound: f64, objective: f64) -> f64 {
+    if bound <= 0.0 {
+        0.0
+    } else if objective > 0.0 {
+        bound / objective
+    } else {
+        f64::INFINITY
+    }
 }
 
 /// $x^H\tilde Qx$.

@@ -2,8 +2,44 @@
 
 use std::fmt::Write as _;
 
+use crate::base::Halt;
 use crate::certify::CertifyReport;
 use crate::solver::Report;
+
+/// The bound part of a summary: absolute and relative bound, honest about objectives at the
+/// round-off level (relative bound undefined) and about certificates whose bound is dominated
+/// by round-off (relative bound above the usual 1e-4).
+fn bound_text(bound: f64, relative: f64, objective: f64, round_off: f64) -> String {
+    if objective <= round_off {
+        format!(
+            "{bound:.3e} absolute (relative bound undefined: the objective {objective:.3e} is at the \
+             data's round-off level {round_off:.1e})"
+        )
+    } else {
+        format!("{bound:.3e} ({relative:.2e} relative)")
+    }
+}
+
+/// The verdict line's first words, with a warning when a certificate's relative bound is
+/// large (the round-off term of the test dominated it).
+fn verdict(certified: bool, relative: f64, objective: f64, round_off: f64, halted: Option<Halt>) -> String {
+    match (certified, halted) {
+        (_, Some(Halt::TimeLimit)) => {
+            "NOT certified: stopped by the time limit (the best poses so far; nothing beyond the bounds above is proven)".into()
+        }
+        (_, Some(Halt::Interrupted)) => "NOT certified: interrupted".into(),
+        (true, None) if objective > round_off && relative > 1e-2 => format!(
+            "CERTIFIED only up to the data's round-off level {round_off:.1e} (WARNING: the bound is {relative:.2e} \
+             of the objective: read it as an absolute bound)"
+        ),
+        (true, None) => "CERTIFIED globally optimal".into(),
+        (false, None) => "NOT certified".into(),
+    }
+}
+
+/// One line saying which objective was certified.
+const MODEL_LINE: &str = "  objective model: isotropic (CPL-Sync/SE-Sync papers: kappa = 2 I33, tau = 2/tr(I_xy^-1)), \
+     not the file's full-information chi-square";
 
 impl Report {
     /// A short summary: bounds, certificate, timings; with `verbose`, first one line per
@@ -50,9 +86,8 @@ impl Report {
         );
         let _ = writeln!(
             s,
-            "  suboptimality <= {:.3e} ({:.2e} relative)   lambda_min {:.3e} (proven >= {:.3e}, eta {:.2e})",
-            self.suboptimality_bound,
-            self.relative_suboptimality_bound,
+            "  suboptimality <= {}   lambda_min {:.3e} (proven >= {:.3e}, eta {:.2e})",
+            bound_text(self.suboptimality_bound, self.relative_suboptimality_bound, self.objective, self.round_off_level),
             self.lambda_min,
             self.lambda_min_lower_bound,
             self.eta
@@ -60,12 +95,13 @@ impl Report {
         let _ = writeln!(
             s,
             "  {}   rank {}{}, {} iterations ({} tCG)",
-            if self.certified { "CERTIFIED globally optimal" } else { "NOT certified" },
+            verdict(self.certified, self.relative_suboptimality_bound, self.objective, self.round_off_level, self.halted),
             self.rank,
             if self.relaxation == crate::Relaxation::Matrix { " (matrix relaxation)" } else { "" },
             self.iterations,
             self.inner_iterations
         );
+        let _ = writeln!(s, "{MODEL_LINE}");
         let t = &self.timings;
         let _ = writeln!(
             s,
@@ -93,11 +129,11 @@ impl CertifyReport {
         );
         let _ = writeln!(
             s,
-            "  {}   gap <= {:.3e} ({:.2e} relative)",
-            if self.certified { "CERTIFIED globally optimal" } else { "NOT certified" },
-            self.suboptimality_bound,
-            self.relative_suboptimality_bound
+            "  {}   gap <= {}",
+            verdict(self.certified, self.relative_suboptimality_bound, self.objective, self.round_off_level, None),
+            bound_text(self.suboptimality_bound, self.relative_suboptimality_bound, self.objective, self.round_off_level)
         );
+        let _ = writeln!(s, "{MODEL_LINE}");
         s
     }
 }

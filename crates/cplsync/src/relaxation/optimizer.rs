@@ -7,8 +7,10 @@
 //! approximately over $\|\eta\|_{P^{-1}} \le \Delta$ by tCG; the step is accepted when
 //! $\rho = \frac{F(Y) - F(R_Y(\eta))}{m(0) - m(\eta)} > \rho'$, and $\Delta$ is adapted to $\rho$.
 
+use std::sync::Arc;
 use std::time::Instant;
 
+use crate::base::{Halt, HaltCheck};
 use crate::linalg::CMat;
 use crate::relaxation::manifold::Manifold;
 
@@ -43,8 +45,12 @@ pub trait Objective {
     }
 }
 
+/// Receives each outer iteration's record as soon as it is done: `(iteration, record)`,
+/// iterations counted from 1.
+pub type IterationObserver = Arc<dyn Fn(usize, &IterationRecord) + Send + Sync>;
+
 /// Parameters of the trust-region method.
-#[derive(Clone, Debug)]
+#[derive(Clone)]
 pub struct TrustRegionOptions {
     /// Stop when $\|\operatorname{grad} F\|_F$ is at most this (absolute; the staircase sets it
     /// relative to the problem's scale).
@@ -70,6 +76,29 @@ pub struct TrustRegionOptions {
     pub inner_kappa: f64,
     /// The $\theta$ above. Default 2.
     pub inner_theta: f64,
+    /// Polled before every outer and every tCG iteration: when it asks to halt, the run
+    /// returns its current (accepted) iterate with [`StopReason::Interrupted`] or
+    /// [`StopReason::TimeLimit`]. Default: never.
+    pub halt: HaltCheck,
+    /// Called after every outer iteration. Default: none.
+    pub observer: Option<IterationObserver>,
+}
+
+impl std::fmt::Debug for TrustRegionOptions {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("TrustRegionOptions")
+            .field("gradient_tolerance", &self.gradient_tolerance)
+            .field("relative_decrease_tolerance", &self.relative_decrease_tolerance)
+            .field("max_iterations", &self.max_iterations)
+            .field("max_inner_iterations", &self.max_inner_iterations)
+            .field("initial_radius", &self.initial_radius)
+            .field("acceptance_ratio", &self.acceptance_ratio)
+            .field("inner_kappa", &self.inner_kappa)
+            .field("inner_theta", &self.inner_theta)
+            .field("halt", &self.halt)
+            .field("observer", &self.observer.as_ref().map(|_| "<observer>"))
+            .finish()
+    }
 }
 
 impl Default for TrustRegionOptions {
@@ -83,6 +112,8 @@ impl Default for TrustRegionOptions {
             acceptance_ratio: 0.05,
             inner_kappa: 0.1,
             inner_theta: 2.0,
+            halt: HaltCheck::default(),
+            observer: None,
         }
     }
 }
@@ -99,6 +130,19 @@ pub enum StopReason {
     RadiusCollapsed,
     /// The iteration limit was reached.
     MaxIterations,
+    /// The caller interrupted the run ([`Halt::Interrupted`]).
+    Interrupted,
+    /// The time limit passed ([`Halt::TimeLimit`]).
+    TimeLimit,
+}
+
+impl From<Halt> for StopReason {
+    fn from(h: Halt) -> Self {
+        match h {
+            Halt::Interrupted => StopReason::Interrupted,
+            Halt::TimeLimit => StopReason::TimeLimit,
+        }
+    }
 }
 
 /// Why tCG stopped.
@@ -113,6 +157,8 @@ pub enum InnerStop {
     Boundary,
     /// Inner iteration limit.
     MaxIterations,
+    /// Halted ([`TrustRegionOptions::halt`]); the step is discarded.
+    Halted,
 }
 
 /// One outer iteration, for the trace.
@@ -309,6 +355,10 @@ fn truncated_cg(
     let mut stop = InnerStop::MaxIterations;
     let mut iterations = 0;
     for _ in 0..opts.max_inner_iterations {
+        if opts.halt.poll().is_some() {
+            stop = InnerStop::Halted;
+            break;
+        }
         iterations += 1;
         f.hessian(at, &delta, &mut hd);
         let d_hd = delta.inner(&hd);
@@ -389,12 +439,23 @@ pub fn trust_region(
             stop = StopReason::GradientTolerance;
             break;
         }
+        if let Some(halt) = opts.halt.poll() {
+            stop = halt.into();
+            break;
+        }
         iterations += 1;
         let tcg = match &record {
             Some(rec) if radius < rec.radius => rec.replay(radius, &mut spare),
             _ => truncated_cg(f, manifold, &x, radius, opts, grad_ref, &mut record, &mut spare),
         };
         inner_total += tcg.iterations;
+        if tcg.stop == InnerStop::Halted {
+            // Whatever asked tCG to stop asks the outer loop too (polled again next round).
+            spare.0.push(tcg.eta);
+            spare.0.push(tcg.h_eta);
+            stop = opts.halt.poll().map_or(StopReason::Interrupted, StopReason::from);
+            break;
+        }
         let model_decrease = -(x.grad.inner(&tcg.eta) + 0.5 * tcg.eta.inner(&tcg.h_eta));
         let candidate = f.evaluate(manifold.retract(&x.y, &tcg.eta));
         // Regularized ratio (guards against round-off when both decreases are tiny).
@@ -433,6 +494,9 @@ pub fn trust_region(
             accepted,
             elapsed: clock.elapsed().as_secs_f64(),
         });
+        if let (Some(observe), Some(record)) = (&opts.observer, trace.last()) {
+            observe(iterations, record);
+        }
         spare.0.push(tcg.eta);
         spare.0.push(tcg.h_eta);
         if small_decreases >= 3 {

@@ -6,15 +6,36 @@
 //!
 //! Written once for both relaxations through [`Sdp`] ([`run`]); [`staircase`] is the complex one.
 
+use std::sync::Arc;
 use std::time::Instant;
 
-use crate::error::Result;
+use crate::base::{Callback, Halt};
+use crate::error::{Error, Result};
 use crate::relaxation::factors::Factorizations;
 use crate::linalg::{c64, CMat};
 use crate::relaxation::optimizer::{trust_region, IterationRecord, Point, StopReason, TrustRegionOptions};
 use crate::model::problem::{Augmented, DataMatrix};
 use crate::relaxation::sdp::{ComplexSdp, Sdp};
 use crate::relaxation::verify::{Verification, VerifyOptions};
+
+/// What the staircase reports while it runs ([`StaircaseOptions::progress`]).
+#[derive(Clone, Copy, Debug)]
+pub enum Progress<'a> {
+    /// A trust-region iteration at `rank` has ended (`iteration` counts from 1 per level).
+    Iteration {
+        /// The level's rank.
+        rank: usize,
+        /// Iteration number within the level.
+        iteration: usize,
+        /// Its record.
+        record: &'a IterationRecord,
+    },
+    /// A level has ended (trust region and verification); its trace is complete.
+    Level(&'a Level),
+}
+
+/// Receives [`Progress`] events as they happen.
+pub type ProgressSink = Callback<dyn Fn(&Progress) + Send + Sync>;
 
 /// Tolerances of the staircase, all relative to the problem's scale.
 #[derive(Clone, Debug)]
@@ -30,8 +51,11 @@ pub struct StaircaseOptions {
     pub eta_relative: f64,
     /// Absolute floor of $\eta$ relative to $s$.
     pub eta_floor: f64,
-    /// Trust-region parameters (the gradient tolerance is overwritten per level).
+    /// Trust-region parameters (the gradient tolerance and the observer are set per level;
+    /// its `halt` check also stops the staircase and its verifications).
     pub trust_region: TrustRegionOptions,
+    /// Receives every iteration and level as it ends. Default: none.
+    pub progress: Option<ProgressSink>,
 }
 
 /// What happened at one rank.
@@ -103,17 +127,33 @@ pub fn run(sdp: &mut dyn Sdp, x0: &[c64], opts: &StaircaseOptions) -> Result<Sta
             let t0 = Instant::now();
             let mut tr_opts = opts.trust_region.clone();
             tr_opts.gradient_tolerance = gradient_tolerance(sdp.data(), start.cost, opts);
+            if let Some(sink) = &opts.progress {
+                let sink = sink.clone();
+                tr_opts.observer = Some(Arc::new(move |iteration, record| {
+                    (sink.0)(&Progress::Iteration { rank: r, iteration, record })
+                }));
+            }
             let result = trust_region(cost.as_ref(), manifold.as_ref(), start, &tr_opts);
             (result, tr_opts.gradient_tolerance, t0.elapsed().as_secs_f64())
         };
         let point = result.point;
         sdp.end_level(r);
+        if result.stop == StopReason::Interrupted {
+            return Err(Error::Interrupted);
+        }
         // The level's vectors are freed; give their pages back before the verification
         // allocates its factor (the peak of a large solve).
         crate::linalg::release_free_memory();
         let t1 = Instant::now();
-        let ver_opts = VerifyOptions::for_cost(sdp.data(), point.cost, opts.eta_relative, opts.eta_floor);
-        let ver = sdp.verify(&point, &ver_opts)?;
+        let mut ver_opts = VerifyOptions::for_cost(sdp.data(), point.cost, opts.eta_relative, opts.eta_floor);
+        ver_opts.halt = opts.trust_region.halt.clone();
+        let ver = match result.stop {
+            StopReason::TimeLimit => Verification::skipped(ver_opts.eta, Halt::TimeLimit),
+            _ => sdp.verify(&point, &ver_opts)?,
+        };
+        if ver.halted == Some(Halt::Interrupted) {
+            return Err(Error::Interrupted);
+        }
         let verify_seconds = t1.elapsed().as_secs_f64();
         t_opt += optimize_seconds;
         t_ver += verify_seconds;
@@ -131,7 +171,10 @@ pub fn run(sdp: &mut dyn Sdp, x0: &[c64], opts: &StaircaseOptions) -> Result<Sta
             verify_seconds,
             trace: result.trace,
         });
-        if ver.psd || r >= opts.max_rank || ver.lambda_min >= 0.0 {
+        if let (Some(sink), Some(level)) = (&opts.progress, levels.last()) {
+            (sink.0)(&Progress::Level(level));
+        }
+        if ver.psd || r >= opts.max_rank || ver.lambda_min >= 0.0 || ver.halted.is_some() {
             return Ok(StaircaseResult { point, verification: ver, levels, optimize_seconds: t_opt, verify_seconds: t_ver });
         }
         let t2 = Instant::now();

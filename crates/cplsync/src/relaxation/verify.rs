@@ -26,6 +26,7 @@
 //! relaxation ($2n\times 2n$, through [`crate::model::real_problem::RealAugmented`]), on whose
 //! complexification $\mathbb{C}^{2n}$ the same Hermitian Lanczos iteration runs unchanged.
 
+use crate::base::{Halt, HaltCheck};
 use crate::error::{Error, Result};
 use crate::linalg::{c64, CMat, NotPositiveDefinite};
 use crate::relaxation::manifold::stiefel;
@@ -53,6 +54,26 @@ pub struct Verification {
     pub factorizations: usize,
     /// Lanczos iterations performed.
     pub lanczos_iterations: usize,
+    /// Set when the verification was skipped or cut short ([`VerifyOptions::halt`]): nothing
+    /// is proven then (`psd` false, `lambda_min_lower_bound` $-\infty$).
+    pub halted: Option<Halt>,
+}
+
+impl Verification {
+    /// The verification of a point that was not verified (time limit): nothing proven.
+    pub fn skipped(eta: f64, why: Halt) -> Self {
+        Verification {
+            psd: false,
+            eta,
+            lambda_min: f64::NAN,
+            lambda_min_lower_bound: f64::NEG_INFINITY,
+            residual: f64::NAN,
+            eigenvector: Vec::new(),
+            factorizations: 0,
+            lanczos_iterations: 0,
+            halted: Some(why),
+        }
+    }
 }
 
 /// Parameters of the verification.
@@ -76,6 +97,10 @@ pub struct VerifyOptions {
     /// Smallest shift worth testing: below it the backward error of the factorization is not
     /// negligible. Default 0 (the solver sets $\epsilon_{\text{floor}}$ times the data scale).
     pub min_shift: f64,
+    /// Polled before every factorization after the first: when it asks to halt, the
+    /// verification stops with nothing proven beyond what the first test showed
+    /// ([`Verification::halted`]). Default: never.
+    pub halt: HaltCheck,
 }
 
 impl VerifyOptions {
@@ -97,6 +122,7 @@ impl VerifyOptions {
             lanczos_max_restarts: 20,
             tightening_steps: 0,
             min_shift: 0.0,
+            halt: HaltCheck::default(),
         }
     }
 }
@@ -260,6 +286,9 @@ pub fn verify_schur(
         let mut lo = eta;
         let mut hi_factored = false;
         while hi / lo > 1.25 && factorizations < 64 {
+            if let Some(why) = opts.halt.poll() {
+                return Ok(Verification { factorizations, ..Verification::skipped(eta, why) });
+            }
             let mid = (hi * lo).sqrt();
             factorizations += 1;
             if op.factor(lambda, mid).is_ok() {
@@ -315,6 +344,7 @@ pub fn verify_schur(
         eigenvector: op.to_column(eigenvector),
         factorizations,
         lanczos_iterations: iters,
+        halted: None,
     })
 }
 
