@@ -491,11 +491,11 @@ fn check_case(seed: u64, stats: &mut Stats) {
     let f_feasible = f_truth.min(f_local);
     let tol = 1e-9 * f_feasible.abs() + band * nf + 1e-15 * p.weight_sum();
     // The dual bound is a lower bound on every feasible objective, and no better than the
-    // exact dual value at the same multipliers.
+    // exact dual value at the same multipliers or the trivial bound f* >= 0, whichever is larger.
     if r.dual_bound > f_feasible + tol {
         stats.failures.push(format!("{label}: dual bound {:e} above a feasible objective {f_feasible:e}", r.dual_bound));
     }
-    let exact_dual = f_sdp_dense + nf * dense_min.min(0.0);
+    let exact_dual = (f_sdp_dense + nf * dense_min.min(0.0)).max(0.0);
     if r.dual_bound > exact_dual + tol + nf * band {
         stats.failures.push(format!("{label}: dual bound {:e} above the exact dual value {exact_dual:e}", r.dual_bound));
     }
