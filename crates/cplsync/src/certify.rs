@@ -105,7 +105,7 @@ pub fn certify(graph: &PoseGraph, poses: &[Pose], options: &Options) -> Result<C
     // As in `solve`: S >= -eta I proven, and the given translations optimal for the rotations.
     let certified = ver.psd
         && objective - f_rot <= options.gap_tolerance * objective.abs() + n as f64 * eta
-        && crate::solver::meaningful(suboptimality_bound, objective, n, &q, options);
+        && crate::solver::meaningful(suboptimality_bound, objective, crate::solver::round_off_level(n, q.scale()), options);
     Ok(CertifyReport {
         n,
         m: graph.m(),
@@ -119,7 +119,7 @@ pub fn certify(graph: &PoseGraph, poses: &[Pose], options: &Options) -> Result<C
         dual_bound,
         suboptimality_bound,
         relative_suboptimality_bound: crate::solver::relative(suboptimality_bound, objective),
-        round_off_level: crate::solver::round_off_level(n, &q),
+        round_off_level: crate::solver::round_off_level(n, q.scale()),
         certified,
         objective_model: crate::solver::OBJECTIVE_MODEL,
     })

@@ -14,7 +14,9 @@ use crate::relaxation::chordal::{chordal_rotations, chordal_rotations_with};
 use crate::linalg::CMat;
 use crate::relaxation::optimizer::{trust_region, TrustRegionOptions};
 use crate::model::ordering::OrderingChoice;
-use crate::model::problem::{Augmented, AugmentedPattern, DataMatrix};
+use crate::base::c64;
+use crate::model::problem::{data_scale, Augmented, AugmentedPattern, DataMatrix};
+use crate::model::reduce::Core;
 use crate::model::real_problem::{RealAugmented, RealDataMatrix};
 use crate::relaxation::sdp::{ComplexSdp, RealSdp, Sdp};
 pub use crate::relaxation::Relaxation;
@@ -63,8 +65,9 @@ pub struct Options {
     /// Highest rank tried before giving up on a certificate. Default 10.
     pub max_rank: usize,
     /// Relative gradient tolerance $\epsilon_g$ of each trust-region solve: stop when
-    /// $\|\operatorname{grad}F(Y)\|_F \le \epsilon_g\, F(Y)/\sqrt n$ (about the relative residual
-    /// of the first-order condition $SY = 0$). Default `1e-7`.
+    /// $\|\operatorname{grad}F(Y)\|_F \le \max(\epsilon_g\, F(Y)/\sqrt n,\ 100\varepsilon\, s\sqrt n)$
+    /// at the current iterate (about the relative residual of the first-order condition
+    /// $SY = 0$, floored at the round-off level of the gradient). Default `1e-7`.
     pub gradient_tolerance: f64,
     /// Relative certificate tolerance $\epsilon_\eta$: the solution is certified when
     /// $\lambda_{\min}(S) \ge -\eta$ with $\eta = \max(\epsilon_\eta F/n,\ \epsilon_{\text{floor}}\, s)$,
@@ -355,12 +358,64 @@ pub struct Report {
     pub halted: Option<Halt>,
     /// Threads used ([`effective_threads`]).
     pub threads: usize,
+    /// Poses of the graph's trees (dangling branches), pruned before solving and placed by
+    /// composition, which is exact (module [`crate::model::reduce`]): `n - pruned` poses were
+    /// solved, and every other field but `n`, `m`, the objective and the bounds describes
+    /// that core.
+    pub pruned: usize,
+    /// The pinned certificate of the returned rotations ([`crate::relaxation::pinned`]), run
+    /// when the plain test failed while $\lambda_{\min}(S) \ge -\eta$ (round-off along long loops);
+    /// `dual_bound` is the larger of the two bounds.
+    pub pinned: Option<crate::relaxation::pinned::PinnedCertificate>,
     /// The objective certified: [`OBJECTIVE_MODEL`].
     pub objective_model: &'static str,
     /// Seconds per phase.
     pub timings: Timings,
     /// One record per staircase level, with per-iteration traces.
     pub levels: Vec<Level>,
+}
+
+impl Report {
+    /// The report of a tree (a connected graph without loops), whose core is one pose: every
+    /// measurement is met exactly by composition, $f^* = 0$, and the only "test" is the
+    /// trivial $S = 0$ of the one-pose core. [`solve_pruned`] fills in the objective.
+    fn of_tree(graph: &PoseGraph) -> Report {
+        Report {
+            relaxation: Relaxation::Complex,
+            n: graph.n(),
+            m: graph.m(),
+            objective: 0.0,
+            rounded_objective: 0.0,
+            lower_bound: 0.0,
+            dual_bound: 0.0,
+            suboptimality_bound: 0.0,
+            relative_suboptimality_bound: 0.0,
+            round_off_level: 0.0,
+            lambda_min: 0.0,
+            lambda_min_lower_bound: 0.0,
+            lambda_min_residual: 0.0,
+            eta: 0.0,
+            certified: true,
+            rank: 1,
+            iterations: 0,
+            inner_iterations: 0,
+            gradient_norm: 0.0,
+            verify_factorizations: 0,
+            lanczos_iterations: 0,
+            polished: false,
+            factor_nnz: 0,
+            factor_shared: false,
+            preconditioner_refactorizations: 0,
+            tangent_preconditioner: false,
+            halted: None,
+            threads: crate::linalg::threads(),
+            pruned: 0,
+            pinned: None,
+            objective_model: OBJECTIVE_MODEL,
+            timings: Timings::default(),
+            levels: Vec::new(),
+        }
+    }
 }
 
 /// A solved pose graph.
@@ -404,18 +459,65 @@ pub fn effective_threads(requested: Option<usize>) -> usize {
 pub fn solve(graph: &PoseGraph, options: &Options) -> Result<Solution> {
     let start = Instant::now();
     options.check()?;
+    graph.validate()?;
     let threads = effective_threads(options.threads);
     let mut solution = if threads <= 1 {
-        crate::linalg::with_parallelism(1, || solve_here(graph, options, start))
+        crate::linalg::with_parallelism(1, || solve_pruned(graph, options, start))
     } else {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .build()
             .map_err(|e| Error::InvalidOptions(format!("cannot start {threads} threads: {e}")))?;
-        pool.install(|| crate::linalg::with_parallelism(threads, || solve_here(graph, options, start)))
+        pool.install(|| crate::linalg::with_parallelism(threads, || solve_pruned(graph, options, start)))
     }?;
     solution.report.threads = threads;
     Ok(solution)
+}
+
+/// Solves the graph's 2-core ([`Core`]: its trees pruned, which changes neither $f^*$ nor the
+/// other poses' optimum) and places the pruned poses by composition; the core's certificate
+/// holds for the whole graph.
+fn solve_pruned(graph: &PoseGraph, options: &Options, start: Instant) -> Result<Solution> {
+    let t = Instant::now();
+    let Some(core) = Core::of(graph) else {
+        return solve_here(graph, options, start);
+    };
+    let prune_seconds = t.elapsed().as_secs_f64();
+    let core_solution = if core.graph.n() == 1 {
+        None
+    } else {
+        Some(solve_here(&core.graph, options, start)?)
+    };
+    let (rho_core, x_core): (Vec<c64>, Vec<c64>) = match &core_solution {
+        Some(s) => s.poses.iter().map(|p| (p.translation(), p.rotation())).unzip(),
+        None => (vec![c64::new(0.0, 0.0)], vec![c64::new(1.0, 0.0)]),
+    };
+    let t = Instant::now();
+    let (mut rho, mut x) = core.extend(graph, &rho_core, &x_core);
+    rounding::gauge(graph, &mut rho, &mut x);
+    let objective = rounding::objective(graph, &rho, &x);
+    let poses = rounding::to_poses(&rho, &x);
+    let place_seconds = t.elapsed().as_secs_f64();
+    let mut report = match core_solution {
+        Some(s) => s.report,
+        None => Report::of_tree(graph),
+    };
+    // The core's objective, bounds and test stand; the pruned measurements add only the
+    // round-off of the compositions to the objective.
+    report.rounded_objective += objective - report.objective;
+    report.objective = objective;
+    report.suboptimality_bound = (objective - report.dual_bound).max(0.0);
+    report.relative_suboptimality_bound = relative(report.suboptimality_bound, objective);
+    report.round_off_level = report.round_off_level.max(round_off_level(graph.n(), data_scale(graph)));
+    report.certified = report.certified
+        && meaningful(report.suboptimality_bound, objective, report.round_off_level, options);
+    report.n = graph.n();
+    report.m = graph.m();
+    report.pruned = core.pruned();
+    report.timings.build += prune_seconds;
+    report.timings.round += place_seconds;
+    report.timings.total = start.elapsed().as_secs_f64();
+    Ok(Solution { ids: graph.ids().to_vec(), poses, report })
 }
 
 fn solve_here(graph: &PoseGraph, options: &Options, start: Instant) -> Result<Solution> {
@@ -563,7 +665,8 @@ fn solve_relaxation(
             let manifold = sdp.manifold(base);
             let start = cost.evaluate(sdp.embed(&x, base));
             let tr = TrustRegionOptions {
-                gradient_tolerance: crate::relaxation::staircase::gradient_tolerance(q, start.cost, opts),
+                gradient_tolerance: crate::relaxation::staircase::gradient_floor(q),
+                relative_gradient_tolerance: opts.gradient_tolerance,
                 ..opts.trust_region.clone()
             };
             let refined = trust_region(cost.as_ref(), manifold.as_ref(), start, &tr);
@@ -576,17 +679,30 @@ fn solve_relaxation(
             }
         }
     }
-    let (rho, x) = rounding::poses(graph, q, &x);
-    let objective = rounding::objective(graph, &rho, &x);
-    let poses = rounding::to_poses(&rho, &x);
+    let (rho, x_gauged) = rounding::poses(graph, q, &x);
+    let objective = rounding::objective(graph, &rho, &x_gauged);
+    let poses = rounding::to_poses(&rho, &x_gauged);
     timings.round = t.elapsed().as_secs_f64();
     // tr(Lambda) = F(Y) = f_sdp, and tr X = sdp.trace() for every feasible X (module
     // relaxation::sdp); and f* >= 0, since f is a sum of squares.
-    let dual_bound = (f_sdp + sdp.trace() * ver.lambda_min_lower_bound.min(0.0)).max(0.0);
-    let suboptimality_bound = (objective - dual_bound).max(0.0);
+    let plain_bound = (f_sdp + sdp.trace() * ver.lambda_min_lower_bound.min(0.0)).max(0.0);
     let tight = objective - f_sdp <= options.gap_tolerance * objective.abs() + sdp.trace() * ver.eta;
-    let certified = ver.psd && tight && meaningful(suboptimality_bound, objective, n, q, options);
-    let round_off = round_off_level(n, q);
+    let round_off = round_off_level(n, q.scale());
+    let plain = ver.psd && tight && meaningful((objective - plain_bound).max(0.0), objective, round_off, options);
+    // When the plain test failed although S looks positive semidefinite at the tolerance
+    // (round-off along long loops), certify the rounded rotations with one rotation pinned.
+    let t = Instant::now();
+    let pinned = if !plain && ver.halted.is_none() && ver.lambda_min >= -ver.eta {
+        sdp.certify_pinned(&x, ver.eta, &opts.trust_region.halt)
+    } else {
+        None
+    };
+    timings.verify += t.elapsed().as_secs_f64();
+    let pinned_bound = pinned.as_ref().map_or(f64::NEG_INFINITY, |p| p.dual_bound);
+    let dual_bound = plain_bound.max(pinned_bound);
+    let suboptimality_bound = (objective - dual_bound).max(0.0);
+    let certified = (plain || pinned.as_ref().is_some_and(|p| p.proven))
+        && meaningful(suboptimality_bound, objective, round_off, options);
     timings.total = clock.elapsed().as_secs_f64();
     let (factor_shared, preconditioner_refactorizations) = sdp.factor_sharing();
     let report = Report {
@@ -618,6 +734,8 @@ fn solve_relaxation(
         tangent_preconditioner: false,
         halted: ver.halted,
         threads: crate::linalg::threads(),
+        pruned: 0,
+        pinned,
         objective_model: OBJECTIVE_MODEL,
         timings,
         levels: result.levels,
@@ -626,15 +744,16 @@ fn solve_relaxation(
 }
 
 /// Whether a proven bound is tight enough to call the poses globally optimal (see
-/// [`Options::max_relative_bound`]).
-pub(crate) fn meaningful(bound: f64, objective: f64, n: usize, q: &DataMatrix, options: &Options) -> bool {
-    bound <= options.max_relative_bound * objective.abs() + round_off_level(n, q)
+/// [`Options::max_relative_bound`]); `round_off` is [`round_off_level`].
+pub(crate) fn meaningful(bound: f64, objective: f64, round_off: f64, options: &Options) -> bool {
+    bound <= options.max_relative_bound * objective.abs() + round_off
 }
 
 /// $10^3\varepsilon\, n s$: the round-off level of the certificate's test for $n$ poses and data
-/// scale $s$. Objectives below it cannot be resolved, so a bound relative to them means nothing.
-pub(crate) fn round_off_level(n: usize, q: &DataMatrix) -> f64 {
-    1e3 * f64::EPSILON * n as f64 * q.scale()
+/// scale $s$ ([`DataMatrix::scale`]). Objectives below it cannot be resolved, so a bound
+/// relative to them means nothing.
+pub(crate) fn round_off_level(n: usize, scale: f64) -> f64 {
+    1e3 * f64::EPSILON * n as f64 * scale
 }
 
 /// `bound / objective`, 0 when both are 0 and infinite when only the objective is.

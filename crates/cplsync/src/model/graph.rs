@@ -279,6 +279,13 @@ impl PoseGraph {
         Ok(index)
     }
 
+    /// Appends a measurement that is already checked and weighted (an edge of another graph,
+    /// re-indexed): no validation, weights kept bitwise.
+    pub(crate) fn push_edge(&mut self, edge: Edge) {
+        debug_assert!(edge.i < self.n() && edge.j < self.n() && edge.i != edge.j);
+        self.edges.push(edge);
+    }
+
     /// Checks that the graph can be solved: at least one edge, weights within
     /// [`MAX_WEIGHT_RATIO`] of each other, and connected.
     pub fn validate(&self) -> Result<()> {

@@ -83,6 +83,17 @@ impl Parts {
     }
 }
 
+/// The largest diagonal entry of $M = L(\tilde G^x) + \tilde\Sigma$ ([`DataMatrix::scale`])
+/// computed from the measurements alone, without assembling anything.
+pub fn data_scale(graph: &PoseGraph) -> f64 {
+    let mut diagonal = vec![0.0f64; graph.n()];
+    for e in graph.edges() {
+        diagonal[e.i] += e.kappa + e.tau * e.translation().norm_sqr();
+        diagonal[e.j] += e.kappa;
+    }
+    diagonal.into_iter().fold(0.0, f64::max)
+}
+
 /// One measurement in the form the residuals need.
 #[derive(Clone, Copy, Debug)]
 struct EdgeTerm {
@@ -549,6 +560,43 @@ impl Augmented {
             self.matrix.val[p] = b + c64::new(d, 0.0);
         }
         self.llt.factor(&self.matrix)
+    }
+
+    /// Factors $K(d)$ with the rotation of pose `pinned` removed (its row and column replaced by
+    /// the identity's, which keeps the pattern and the symbolic analysis): `Ok` proves that the
+    /// principal submatrix $(\tilde Q + \operatorname{diag}(d))_{-a,-a}$ without row and column
+    /// $a$ = `pinned` is positive definite. Pinning one rotation removes the global rotation,
+    /// whose null vector of $S$ carries translations as long as the graph (module
+    /// [`crate::relaxation::verify`], the pinned certificate). The factorization cannot be used
+    /// for solves with $K(d)$.
+    pub fn factor_pinned(&mut self, shift: &[f64], pinned: usize) -> std::result::Result<(), crate::linalg::NotPositiveDefinite> {
+        debug_assert_eq!(shift.len(), self.n);
+        for ((&p, &b), &d) in self.rot_diag.iter().zip(&self.base_diag).zip(shift) {
+            self.matrix.val[p] = b + c64::new(d, 0.0);
+        }
+        let k = self.n - 1 + pinned;
+        // Entries of row k (in columns j < k) and of column k, with their values to restore.
+        let mut saved: Vec<(usize, c64)> = Vec::new();
+        for j in 0..=k {
+            let (rows, range) = self.matrix.column(j);
+            if j < k {
+                if let Ok(at) = rows.binary_search(&k) {
+                    saved.push((range.start + at, ZERO));
+                }
+            } else {
+                saved.extend(range.map(|p| (p, ZERO)));
+            }
+        }
+        let diag = self.rot_diag[pinned];
+        for (p, old) in &mut saved {
+            *old = self.matrix.val[*p];
+            self.matrix.val[*p] = if *p == diag { c64::new(1.0, 0.0) } else { ZERO };
+        }
+        let result = self.llt.factor(&self.matrix);
+        for (p, old) in saved {
+            self.matrix.val[p] = old;
+        }
+        result
     }
 
     /// $B \leftarrow (\tilde Q + \operatorname{diag}(d))^{-1} B$ with the last factored $d$: the

@@ -12,6 +12,7 @@
 //! | [`optimizer`] | Riemannian trust regions with truncated CG |
 //! | [`staircase`] | Algorithm 1, with saddle escapes |
 //! | [`verify`] | Lemmas 1-3: the Cholesky certificate and $\lambda_{\min}(S)$ |
+//! | [`pinned`] | the certificate of rotations with one rotation pinned, for long loops |
 //! | [`rounding`] | Algorithm 2, translations (Eq. 12), gauge, the objective |
 
 pub mod chordal;
@@ -19,6 +20,7 @@ pub mod cost;
 pub mod factors;
 pub mod manifold;
 pub mod optimizer;
+pub mod pinned;
 pub mod rounding;
 pub mod sdp;
 pub mod staircase;

@@ -52,9 +52,14 @@ pub type IterationObserver = Arc<dyn Fn(usize, &IterationRecord) + Send + Sync>;
 /// Parameters of the trust-region method.
 #[derive(Clone)]
 pub struct TrustRegionOptions {
-    /// Stop when $\|\operatorname{grad} F\|_F$ is at most this (absolute; the staircase sets it
-    /// relative to the problem's scale).
+    /// Stop when $\|\operatorname{grad} F\|_F$ is at most this absolute floor or
+    /// [`Self::relative_gradient_tolerance`]$\cdot|F(Y)|/\sqrt n$ at the current iterate,
+    /// whichever is larger ([`Self::tolerance_at`]; the staircase sets the floor at the
+    /// round-off level of the gradient).
     pub gradient_tolerance: f64,
+    /// The relative part of the stopping rule above (relative to the *current* cost, so that a
+    /// start far above the optimum does not loosen it). Default 0.
+    pub relative_gradient_tolerance: f64,
     /// Stop when an accepted step decreases the cost by less than this fraction of $|F|$.
     /// Default `1e-14`.
     pub relative_decrease_tolerance: f64,
@@ -84,10 +89,19 @@ pub struct TrustRegionOptions {
     pub observer: Option<IterationObserver>,
 }
 
+impl TrustRegionOptions {
+    /// The gradient tolerance at a point of cost `cost` on a manifold of `n` rows:
+    /// $\max(\epsilon_{\text{abs}},\ \epsilon_{\text{rel}}|F|/\sqrt n)$.
+    pub fn tolerance_at(&self, cost: f64, n: usize) -> f64 {
+        self.gradient_tolerance.max(self.relative_gradient_tolerance * cost.abs() / (n as f64).sqrt())
+    }
+}
+
 impl std::fmt::Debug for TrustRegionOptions {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("TrustRegionOptions")
             .field("gradient_tolerance", &self.gradient_tolerance)
+            .field("relative_gradient_tolerance", &self.relative_gradient_tolerance)
             .field("relative_decrease_tolerance", &self.relative_decrease_tolerance)
             .field("max_iterations", &self.max_iterations)
             .field("max_inner_iterations", &self.max_inner_iterations)
@@ -105,6 +119,7 @@ impl Default for TrustRegionOptions {
     fn default() -> Self {
         TrustRegionOptions {
             gradient_tolerance: 1e-8,
+            relative_gradient_tolerance: 0.0,
             relative_decrease_tolerance: 1e-14,
             max_iterations: 500,
             max_inner_iterations: 1000,
@@ -350,7 +365,7 @@ fn truncated_cg(
     // Eisenstat-Walker forcing, but never more accurate than the outer tolerance needs: the
     // gradient at the new point is about the tCG residual.
     let forcing = opts.inner_kappa.min((r0 / grad_ref.max(f64::MIN_POSITIVE)).powf(opts.inner_theta));
-    let target = (r0 * forcing).max(0.5 * opts.gradient_tolerance);
+    let target = (r0 * forcing).max(0.5 * opts.tolerance_at(at.cost, n));
     let radius2 = radius * radius;
     let mut stop = InnerStop::MaxIterations;
     let mut iterations = 0;
@@ -434,8 +449,9 @@ pub fn trust_region(
     let mut stop = StopReason::MaxIterations;
     let mut iterations = 0;
     let mut small_decreases = 0;
+    let n = manifold.n();
     while iterations < opts.max_iterations {
-        if grad_norm <= opts.gradient_tolerance {
+        if grad_norm <= opts.tolerance_at(x.cost, n) {
             stop = StopReason::GradientTolerance;
             break;
         }
@@ -508,7 +524,7 @@ pub fn trust_region(
             break;
         }
     }
-    if iterations >= opts.max_iterations && grad_norm <= opts.gradient_tolerance {
+    if iterations >= opts.max_iterations && grad_norm <= opts.tolerance_at(x.cost, n) {
         stop = StopReason::GradientTolerance;
     }
     TrustRegionResult { point: x, iterations, inner_iterations: inner_total, stop, trace }

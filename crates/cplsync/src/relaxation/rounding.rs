@@ -90,12 +90,19 @@ pub fn objective(graph: &PoseGraph, rho: &[c64], x: &[c64]) -> f64 {
         .sum()
 }
 
-/// Optimal translations (Eq. 12) for rotations `x`, then both moved by one rigid motion so that
-/// the gauge pose (the fixed pose, else the first pose) sits at its initial estimate (identity
-/// when it has none). The objective is invariant under this motion.
+/// Optimal translations (Eq. 12) for rotations `x`, then both moved into the graph's gauge
+/// ([`gauge`]).
 pub fn poses(graph: &PoseGraph, data: &DataMatrix, x: &[c64]) -> (Vec<c64>, Vec<c64>) {
     let mut rho = data.translations(x);
     let mut x = x.to_vec();
+    gauge(graph, &mut rho, &mut x);
+    (rho, x)
+}
+
+/// Moves poses by one rigid motion so that the gauge pose (the fixed pose, else the first
+/// pose) sits at its initial estimate (identity when it has none). The objective is invariant
+/// under this motion.
+pub fn gauge(graph: &PoseGraph, rho: &mut [c64], x: &mut [c64]) {
     let k = graph.fixed().unwrap_or(0);
     let target = graph.initial()[k].unwrap_or(Pose::IDENTITY);
     let xg = target.rotation() * x[k].conj();
@@ -104,7 +111,6 @@ pub fn poses(graph: &PoseGraph, data: &DataMatrix, x: &[c64]) -> (Vec<c64>, Vec<
         *r = xg * *r + rg;
         *z *= xg;
     }
-    (rho, x)
 }
 
 /// Poses from complex translations and rotations.

@@ -17,7 +17,9 @@
 
 use std::cell::RefCell;
 
+use crate::base::HaltCheck;
 use crate::relaxation::cost::{PgoCost, StiefelCost};
+use crate::relaxation::pinned::{certify_pinned, PinnedCertificate};
 use crate::error::Result;
 use crate::relaxation::factors::Factorizations;
 use crate::linalg::{c64, CMat};
@@ -73,6 +75,12 @@ pub trait Sdp {
     /// Called when the trust-region solve at rank `r` has ended, before its verification: a
     /// preconditioner used only for that level can be freed here. Default: nothing.
     fn end_level(&self, _r: usize) {}
+
+    /// The pinned certificate of rotations `x` ([`crate::relaxation::pinned`]), where the
+    /// relaxation supports it. Default: none.
+    fn certify_pinned(&self, _x: &[c64], _eta: f64, _halt: &HaltCheck) -> Option<PinnedCertificate> {
+        None
+    }
 }
 
 /// CPL-Sync's complex relaxation.
@@ -131,6 +139,10 @@ impl Sdp for ComplexSdp<'_> {
 
     fn end_level(&self, _r: usize) {
         self.tangent.borrow_mut().take();
+    }
+
+    fn certify_pinned(&self, x: &[c64], eta: f64, halt: &HaltCheck) -> Option<PinnedCertificate> {
+        Some(certify_pinned(self.q, &mut self.factors.verifier(), x, eta, halt))
     }
 }
 

@@ -45,7 +45,10 @@ pub struct StaircaseOptions {
     /// Last rank tried.
     pub max_rank: usize,
     /// Relative gradient tolerance: stop a level when
-    /// $\|\operatorname{grad}F\|_F \le \epsilon_g \max(F/\sqrt n, 10^{-12}\,s\sqrt n)$, $s$ = [`DataMatrix::scale`].
+    /// $\|\operatorname{grad}F\|_F \le \max(\epsilon_g F/\sqrt n,\ 100\varepsilon\, s\sqrt n)$ at the
+    /// current iterate, $s$ = [`DataMatrix::scale`] (the second term is the round-off level of
+    /// the computed gradient: below it no iterate can be told from another, as on a tree or a
+    /// noise-free graph whose optimum is 0).
     pub gradient_tolerance: f64,
     /// Relative certificate tolerance $\epsilon_\eta$: $\eta = \max(\epsilon_\eta F/n,\ \epsilon_{\text{floor}} s)$.
     pub eta_relative: f64,
@@ -126,7 +129,8 @@ pub fn run(sdp: &mut dyn Sdp, x0: &[c64], opts: &StaircaseOptions) -> Result<Sta
             let start = cost.evaluate(y);
             let t0 = Instant::now();
             let mut tr_opts = opts.trust_region.clone();
-            tr_opts.gradient_tolerance = gradient_tolerance(sdp.data(), start.cost, opts);
+            tr_opts.gradient_tolerance = gradient_floor(sdp.data());
+            tr_opts.relative_gradient_tolerance = opts.gradient_tolerance;
             if let Some(sink) = &opts.progress {
                 let sink = sink.clone();
                 tr_opts.observer = Some(Arc::new(move |iteration, record| {
@@ -134,7 +138,8 @@ pub fn run(sdp: &mut dyn Sdp, x0: &[c64], opts: &StaircaseOptions) -> Result<Sta
                 }));
             }
             let result = trust_region(cost.as_ref(), manifold.as_ref(), start, &tr_opts);
-            (result, tr_opts.gradient_tolerance, t0.elapsed().as_secs_f64())
+            let tolerance = tr_opts.tolerance_at(result.point.cost, sdp.data().n());
+            (result, tolerance, t0.elapsed().as_secs_f64())
         };
         let point = result.point;
         sdp.end_level(r);
@@ -174,7 +179,10 @@ pub fn run(sdp: &mut dyn Sdp, x0: &[c64], opts: &StaircaseOptions) -> Result<Sta
         if let (Some(sink), Some(level)) = (&opts.progress, levels.last()) {
             (sink.0)(&Progress::Level(level));
         }
-        if ver.psd || r >= opts.max_rank || ver.lambda_min >= 0.0 || ver.halted.is_some() {
+        // An eigenvalue above -eta is round-off, not a saddle: escaping along it gains at most
+        // n eta (the plain test can fail there on long loops; the solver's pinned certificate
+        // takes over).
+        if ver.psd || r >= opts.max_rank || ver.lambda_min >= -ver.eta || ver.halted.is_some() {
             return Ok(StaircaseResult { point, verification: ver, levels, optimize_seconds: t_opt, verify_seconds: t_ver });
         }
         let t2 = Instant::now();
@@ -192,10 +200,14 @@ pub fn run(sdp: &mut dyn Sdp, x0: &[c64], opts: &StaircaseOptions) -> Result<Sta
     }
 }
 
-/// Absolute gradient tolerance for a level starting at cost `f`.
+/// The gradient tolerance of [`StaircaseOptions::gradient_tolerance`] at cost `f`.
 pub fn gradient_tolerance(q: &DataMatrix, f: f64, opts: &StaircaseOptions) -> f64 {
-    let n = q.n() as f64;
-    opts.gradient_tolerance * (f.abs() / n.sqrt()).max(1e-12 * q.scale() * n.sqrt())
+    (opts.gradient_tolerance * f.abs() / (q.n() as f64).sqrt()).max(gradient_floor(q))
+}
+
+/// $100\varepsilon\, s\sqrt n$: the round-off level of a computed gradient.
+pub fn gradient_floor(q: &DataMatrix) -> f64 {
+    1e2 * f64::EPSILON * q.scale() * (q.n() as f64).sqrt()
 }
 
 /// The certificate tolerance $\eta$ for cost `f`.
