@@ -1,12 +1,24 @@
+//! Solves graphs and prints one line per graph and level. Options from the environment:
+//! SHIFT (preconditioner_shift), PRECOND (auto|tangent|complex), THREADS.
 fn main() {
+    let mut o = cplsync::Options { threads: Some(std::env::var("THREADS").ok().map_or(1, |t| t.parse().unwrap())), ..Default::default() };
+    if let Ok(s) = std::env::var("SHIFT") {
+        o.preconditioner_shift = s.parse().unwrap();
+    }
+    o.rank1_preconditioner = match std::env::var("PRECOND").as_deref() {
+        Ok("tangent") => cplsync::Rank1Preconditioner::Tangent,
+        Ok("complex") => cplsync::Rank1Preconditioner::Complex,
+        _ => cplsync::Rank1Preconditioner::Auto,
+    };
     for path in std::env::args().skip(1) {
+        let _ = std::io::Write::flush(&mut std::io::stdout());
         let t = std::time::Instant::now();
         let (g, _) = cplsync::io::read_graph(std::path::Path::new(&path)).unwrap();
         let read = t.elapsed().as_secs_f64();
-        let s = cplsync::solve(&g, &cplsync::Options::default()).unwrap();
+        let s = cplsync::solve(&g, &o).unwrap();
         let r = &s.report;
-        println!("{path}: n={} m={} f={:.10} lb={:.10} dual={:.10} lmin={:.3e} lb_lmin={:.3e} eta={:.2e} cert={} rank={} it={} inner={} gn={:.2e} read={:.3} build={:.3} init={:.3} opt={:.3} ver={:.3} round={:.3} total={:.3} nfac={}",
-            r.n, r.m, r.objective, r.lower_bound, r.dual_bound, r.lambda_min, r.lambda_min_lower_bound, r.eta, r.certified, r.rank, r.iterations, r.inner_iterations, r.gradient_norm, read, r.timings.build, r.timings.init, r.timings.optimize, r.timings.verify, r.timings.round, r.timings.total, r.verify_factorizations);
+        println!("{path}: n={} m={} f={:.10} dual={:.10} rel={:.2e} lmin={:.3e} cert={} rank={} it={} inner={} read={:.3} build={:.3} init={:.3} opt={:.3} ver={:.3} total={:.3} pruned={} pinned={}",
+            r.n, r.m, r.objective, r.dual_bound, r.relative_suboptimality_bound, r.lambda_min, r.certified, r.rank, r.iterations, r.inner_iterations, read, r.timings.build, r.timings.init, r.timings.optimize, r.timings.verify, r.timings.total, r.pruned, r.pinned.is_some());
         for l in &r.levels { println!("   level r={} cost={:.10} gn={:.2e} tol={:.2e} it={} inner={} stop={:?} lmin={:.3e} psd={}", l.rank, l.cost, l.gradient_norm, l.gradient_tolerance, l.iterations, l.inner_iterations, l.stop, l.lambda_min, l.psd); }
     }
 }

@@ -1,7 +1,6 @@
 //! Algorithm 3 (CPL-Sync) end to end: data matrix, chordal initialization, staircase,
 //! verification, rounding and translations, with the certificate and a report.
 
-use std::cell::RefCell;
 use std::sync::{Arc, OnceLock};
 use std::time::Instant;
 
@@ -16,7 +15,7 @@ use crate::relaxation::optimizer::{trust_region, TrustRegionOptions};
 use crate::model::ordering::OrderingChoice;
 use crate::base::c64;
 use crate::model::problem::{data_scale, Augmented, AugmentedPattern, DataMatrix};
-use crate::model::reduce::Core;
+use crate::model::reduce::{Coarse, Core};
 use crate::model::real_problem::{RealAugmented, RealDataMatrix};
 use crate::relaxation::sdp::{ComplexSdp, RealSdp, Sdp};
 pub use crate::relaxation::Relaxation;
@@ -115,6 +114,17 @@ pub struct Options {
     pub max_iterations: usize,
     /// Maximum tCG iterations per trust-region iteration. Default 1000.
     pub max_inner_iterations: usize,
+    /// Start graphs made of long chains (one long loop, a trajectory with few loop closures)
+    /// from the optimum of their coarse graph (chains contracted to composed measurements,
+    /// [`crate::model::reduce::Coarse`]) instead of the chordal rotations, which can be far
+    /// from the optimum there. Only the starting point changes. Used from
+    /// [`COARSE_MIN_POSES`] poses when the coarse graph is at least eight times smaller.
+    /// Default `true`.
+    pub coarse_start: bool,
+    /// Solve the graph's 2-core and place the poses of its trees (dangling branches) by
+    /// composition, which is exact ([`crate::model::reduce::Core`]). Default `true`; off, the
+    /// whole graph goes through the staircase (as [`replay_staircase`] runs it).
+    pub prune_trees: bool,
     /// Wall-clock budget in seconds for [`solve`], counted from its start. When it runs out
     /// (polled between iterations, tCG steps and factorizations), the solver stops
     /// optimizing, skips the verification it has not done, and returns the best poses so far
@@ -155,6 +165,8 @@ impl Default for Options {
             threads: None,
             max_iterations: 500,
             max_inner_iterations: 1000,
+            coarse_start: true,
+            prune_trees: true,
             time_limit: None,
             interrupt: None,
             progress: None,
@@ -352,6 +364,9 @@ pub struct Report {
     /// Whether the first level (rank 1) was preconditioned in tangent coordinates
     /// ([`Options::rank1_preconditioner`], module [`crate::relaxation::tangent`]).
     pub tangent_preconditioner: bool,
+    /// Whether that preconditioner was dropped during the first level because an inner solve
+    /// stalled with it ([`crate::relaxation::cost::TANGENT_STALL`]).
+    pub tangent_abandoned: bool,
     /// `time_limit` when [`Options::time_limit`] stopped the solve early (the poses are then
     /// the best iterate's rounding, not certified, and `dual_bound` is only $f^* \ge 0$ unless
     /// an earlier level's test proved more); `None` otherwise.
@@ -407,6 +422,7 @@ impl Report {
             factor_shared: false,
             preconditioner_refactorizations: 0,
             tangent_preconditioner: false,
+            tangent_abandoned: false,
             halted: None,
             threads: crate::linalg::threads(),
             pruned: 0,
@@ -479,14 +495,16 @@ pub fn solve(graph: &PoseGraph, options: &Options) -> Result<Solution> {
 /// holds for the whole graph.
 fn solve_pruned(graph: &PoseGraph, options: &Options, start: Instant) -> Result<Solution> {
     let t = Instant::now();
-    let Some(core) = Core::of(graph) else {
-        return solve_here(graph, options, start);
+    let Some(core) = Core::of(graph).filter(|_| options.prune_trees) else {
+        let x0 = coarse_start(graph, options, start)?;
+        return solve_here(graph, options, start, x0);
     };
     let prune_seconds = t.elapsed().as_secs_f64();
     let core_solution = if core.graph.n() == 1 {
         None
     } else {
-        Some(solve_here(&core.graph, options, start)?)
+        let x0 = coarse_start(&core.graph, options, start)?;
+        Some(solve_here(&core.graph, options, start, x0)?)
     };
     let (rho_core, x_core): (Vec<c64>, Vec<c64>) = match &core_solution {
         Some(s) => s.poses.iter().map(|p| (p.translation(), p.rotation())).unzip(),
@@ -520,7 +538,36 @@ fn solve_pruned(graph: &PoseGraph, options: &Options, start: Instant) -> Result<
     Ok(Solution { ids: graph.ids().to_vec(), poses, report })
 }
 
-fn solve_here(graph: &PoseGraph, options: &Options, start: Instant) -> Result<Solution> {
+/// From this many poses, [`Options::coarse_start`] considers a coarse graph.
+pub const COARSE_MIN_POSES: usize = 1000;
+
+/// The starting rotations from the optimum of the coarse graph of `core` (a 2-core;
+/// [`Coarse`]), when [`Options::coarse_start`] is on, the core has at least
+/// [`COARSE_MIN_POSES`] poses and its chains shrink it at least eightfold; `None` otherwise
+/// (the chordal start is used). Chain segments have at most $\max(16, \lceil\sqrt n\rceil)$
+/// measurements.
+fn coarse_start(core: &PoseGraph, options: &Options, start: Instant) -> Result<Option<Vec<c64>>> {
+    if !options.coarse_start || core.n() < COARSE_MIN_POSES {
+        return Ok(None);
+    }
+    let segment = ((core.n() as f64).sqrt().ceil() as usize).max(16);
+    let Some(coarse) = Coarse::of(core, segment, 8) else {
+        return Ok(None);
+    };
+    if coarse.graph.validate().is_err() {
+        return Ok(None);
+    }
+    let inner = Options { coarse_start: false, ..options.clone() };
+    let solution = match solve_pruned(&coarse.graph, &inner, start) {
+        Ok(s) => s,
+        Err(Error::Interrupted) => return Err(Error::Interrupted),
+        Err(_) => return Ok(None),
+    };
+    let x_coarse: Vec<c64> = solution.poses.iter().map(|p| p.rotation()).collect();
+    Ok(Some(coarse.interpolate(&x_coarse)))
+}
+
+fn solve_here(graph: &PoseGraph, options: &Options, start: Instant, x0: Option<Vec<c64>>) -> Result<Solution> {
     let clock = Instant::now();
     let mut timings = Timings::default();
     let opts = options.staircase_options_from(start);
@@ -536,7 +583,7 @@ fn solve_here(graph: &PoseGraph, options: &Options, start: Instant) -> Result<So
     match options.relaxation {
         Relaxation::Complex => {
             let t = Instant::now();
-            let start = ComplexStart::new(graph, &q, options)?;
+            let start = ComplexStart::new(graph, &q, options, x0)?;
             // The chordal initialization may have run alongside the symbolic analyses: `init`
             // is its own time, `build` the rest, so that the phases add up to the total.
             timings.init = start.init_seconds;
@@ -544,14 +591,18 @@ fn solve_here(graph: &PoseGraph, options: &Options, start: Instant) -> Result<So
             interrupted()?;
             let used = start.tangent.is_some();
             let ComplexStart { x0, factors, tangent, .. } = start;
-            let mut sdp = ComplexSdp { q: &q, factors: &factors, tangent: RefCell::new(tangent) };
+            let mut sdp = ComplexSdp::new(&q, &factors, tangent);
             let mut solution = solve_relaxation(graph, &mut sdp, &x0, options, &opts, timings, clock)?;
             solution.report.tangent_preconditioner = used;
+            solution.report.tangent_abandoned = used && sdp.tangent_lasted.get() == Some(false);
             Ok(solution)
         }
         Relaxation::Matrix => {
             let t = Instant::now();
-            let x0 = chordal_rotations(graph, &q)?;
+            let x0 = match x0 {
+                Some(x0) => x0,
+                None => chordal_rotations(graph, &q)?,
+            };
             timings.init = t.elapsed().as_secs_f64();
             let t = Instant::now();
             let delta = options.preconditioner_shift * q.mean_scale();
@@ -582,17 +633,22 @@ impl ComplexStart {
     /// analyses of $K$ and $K_\theta$ (which do not depend on it); its factor is freed before
     /// the largest ones are allocated. Should $K_\theta$ fail to be positive definite
     /// (round-off only: $\Re(D^H\tilde QD) \succeq 0$), $K(\delta\mathbf 1)$ serves instead.
-    fn new(graph: &PoseGraph, q: &DataMatrix, options: &Options) -> Result<Self> {
+    fn new(graph: &PoseGraph, q: &DataMatrix, options: &Options, given: Option<Vec<c64>>) -> Result<Self> {
+        // Auto: not on graphs of long chains (a coarse start was given), whose lever arms the
+        // single-precision factor cannot resolve.
         let use_tangent = options.initial_rank == 1
             && match options.rank1_preconditioner {
-                Rank1Preconditioner::Auto => graph.n() >= TANGENT_MIN_POSES,
+                Rank1Preconditioner::Auto => graph.n() >= TANGENT_MIN_POSES && given.is_none(),
                 Rank1Preconditioner::Tangent => true,
                 Rank1Preconditioner::Complex => false,
             };
         let laplacian = q.laplacian_symbolic();
         let chordal = || {
             let t = Instant::now();
-            let x0 = chordal_rotations_with(graph, laplacian);
+            let x0 = match given {
+                Some(x0) => Ok(x0),
+                None => chordal_rotations_with(graph, laplacian),
+            };
             (x0, t.elapsed().as_secs_f64())
         };
         let pattern = AugmentedPattern::of(q);
@@ -619,11 +675,12 @@ impl ComplexStart {
 /// Runs the complex relaxation's staircase exactly as [`solve`] does (same data matrix `q`,
 /// chordal start, preconditioners and options), for tests and studies that need its final
 /// iterate $Y$ and multipliers, which [`Solution`] does not carry. Bitwise the same as
-/// [`solve`]'s for the same thread count.
+/// [`solve`]'s for the same thread count when [`Options::prune_trees`] and
+/// [`Options::coarse_start`] are off (or change nothing: no tree, no coarse start).
 pub fn replay_staircase(graph: &PoseGraph, q: &DataMatrix, options: &Options) -> Result<crate::relaxation::staircase::StaircaseResult> {
-    let ComplexStart { x0, factors, tangent, .. } = ComplexStart::new(graph, q, options)?;
+    let ComplexStart { x0, factors, tangent, .. } = ComplexStart::new(graph, q, options, None)?;
     crate::relaxation::staircase::run(
-        &mut ComplexSdp { q, factors: &factors, tangent: RefCell::new(tangent) },
+        &mut ComplexSdp::new(q, &factors, tangent),
         &x0,
         &options.staircase_options(),
     )
@@ -689,11 +746,14 @@ fn solve_relaxation(
     let tight = objective - f_sdp <= options.gap_tolerance * objective.abs() + sdp.trace() * ver.eta;
     let round_off = round_off_level(n, q.scale());
     let plain = ver.psd && tight && meaningful((objective - plain_bound).max(0.0), objective, round_off, options);
-    // When the plain test failed although S looks positive semidefinite at the tolerance
-    // (round-off along long loops), certify the rounded rotations with one rotation pinned.
+    // When the plain test failed (round-off along long loops makes it fail although S is
+    // positive semidefinite at the tolerance, and the estimate of lambda_min is then only
+    // accurate to about that round-off), certify the rounded rotations with one rotation pinned:
+    // up to four shifts from eta when lambda_min looks like round-off, one otherwise.
     let t = Instant::now();
-    let pinned = if !plain && ver.halted.is_none() && ver.lambda_min >= -ver.eta {
-        sdp.certify_pinned(&x, ver.eta, &opts.trust_region.halt)
+    let pinned = if !plain && ver.halted.is_none() {
+        let attempts = if ver.lambda_min >= -100.0 * ver.eta { 4 } else { 1 };
+        sdp.certify_pinned(&x, ver.eta, attempts, &opts.trust_region.halt)
     } else {
         None
     };
@@ -732,6 +792,7 @@ fn solve_relaxation(
         factor_shared,
         preconditioner_refactorizations,
         tangent_preconditioner: false,
+        tangent_abandoned: false,
         halted: ver.halted,
         threads: crate::linalg::threads(),
         pruned: 0,

@@ -777,7 +777,7 @@ fn solve_low_noise_is_certified_and_bounds_are_consistent() {
             max_rel_sub = max_rel_sub.max(r.relative_suboptimality_bound);
         }
         // Certified => suboptimality is within the documented tolerances.
-        if r.certified && r.suboptimality_bound > o.gap_tolerance * f + 2.0 * g.n() as f64 * r.eta + tol {
+        if r.certified && r.suboptimality_bound > o.gap_tolerance * f + 2.0 * g.n() as f64 * r.eta + r.round_off_level + tol {
             failures.push(format!("{lab}: certified but suboptimality bound {:.3e} is large", r.suboptimality_bound));
         }
         // The optimum is at most the cost of any feasible point: the ground truth, and a local
@@ -837,9 +837,9 @@ fn solve_high_noise_certificates_are_honest() {
         let n = g.n();
         // Alternate the staircase configuration: default (2..10), from rank 1, a single rank.
         let o = match trial % 4 {
-            0 | 1 => Options::default(),
-            2 => Options { initial_rank: 1, max_rank: 4, ..Default::default() },
-            _ => Options { initial_rank: 2, max_rank: 2, ..Default::default() },
+            0 | 1 => common::replayable(),
+            2 => Options { initial_rank: 1, max_rank: 4, ..common::replayable() },
+            _ => Options { initial_rank: 2, max_rank: 2, ..common::replayable() },
         };
         let sol = solve(g, &o).unwrap();
         let r = &sol.report;

@@ -211,9 +211,9 @@ fn make_case(seed: u64) -> Case {
     // Mostly the default staircase; sometimes a short one, so that uncertified outcomes (and
     // PSD-but-not-tight ones) are exercised too.
     let mut options = match rng.gen_range(0..8) {
-        0 => Options { initial_rank: 1, max_rank: 3, threads: Some(1), ..Default::default() },
-        1 => Options { initial_rank: 2, max_rank: 2, threads: Some(1), ..Default::default() },
-        _ => Options { threads: Some(1), ..Default::default() },
+        0 => Options { initial_rank: 1, max_rank: 3, ..replayable() },
+        1 => Options { initial_rank: 2, max_rank: 2, ..replayable() },
+        _ => replayable(),
     };
     // Half the problems (odd seeds) with the tangent preconditioner at rank 1, which `Auto`
     // keeps for large graphs: it changes the iterates, never what may be certified.
@@ -253,6 +253,8 @@ fn make_case(seed: u64) -> Case {
 struct Stats {
     problems: usize,
     certified: usize,
+    /// Pinned certificates that proved their shift (checked against the dense minor).
+    pinned: usize,
     /// solve: psd proven but the rounding gap too large / psd not proven.
     not_tight: usize,
     not_psd: usize,
@@ -316,6 +318,7 @@ impl Stats {
         self.beaten_trees += o.beaten_trees;
         self.lower_bound_above_feasible.extend(o.lower_bound_above_feasible);
         self.k_checks += o.k_checks;
+        self.pinned += o.pinned;
         self.min_k_margin = self.min_k_margin.min(o.min_k_margin);
         self.failures.extend(o.failures);
         self.panics.extend(o.panics);
@@ -456,13 +459,18 @@ fn check_case(seed: u64, stats: &mut Stats) {
     }
     let psd = r.levels.last().map_or(false, |l| l.psd);
     let tight = r.objective - r.lower_bound <= o.gap_tolerance * r.objective.abs() + nf * eta;
+    // ... or the pinned certificate proved its shift (relaxation::pinned) ...
+    let pinned_proven = r.pinned.as_ref().is_some_and(|pc| pc.proven);
     // ... and the proven bound must be meaningful (Options::max_relative_bound).
     let meaningful = |bound: f64, f: f64| {
         bound <= o.max_relative_bound * f.abs() + 1e3 * f64::EPSILON * nf * scale
     };
-    let tight = tight && meaningful(r.suboptimality_bound, r.objective);
-    if r.certified != (psd && tight) {
-        stats.failures.push(format!("{label}: certified = {} but psd = {psd}, tight = {tight}", r.certified));
+    let want = (psd && tight || pinned_proven) && meaningful(r.suboptimality_bound, r.objective);
+    if r.certified != want {
+        stats.failures.push(format!(
+            "{label}: certified = {} but psd = {psd}, tight = {tight}, pinned = {pinned_proven}",
+            r.certified
+        ));
     }
     let f_ind = objective_matrix_form(g, &sol.poses);
     let f_tol = 1e-9 * f_ind.abs() + 1e-15 * p.weight_sum();
@@ -495,7 +503,32 @@ fn check_case(seed: u64, stats: &mut Stats) {
     if r.dual_bound > f_feasible + tol {
         stats.failures.push(format!("{label}: dual bound {:e} above a feasible objective {f_feasible:e}", r.dual_bound));
     }
-    let exact_dual = (f_sdp_dense + nf * dense_min.min(0.0)).max(0.0);
+    let mut exact_dual = (f_sdp_dense + nf * dense_min.min(0.0)).max(0.0);
+    // The pinned certificate's claim, against the dense S at the returned rotations: the
+    // minor without the pinned row and column is above -shift, and its bound is the formula of
+    // relaxation::pinned with the dense residual.
+    if let Some(pc) = r.pinned.as_ref().filter(|pc| pc.proven) {
+        stats.pinned += 1;
+        let xm = CMat::from_column(rotations(&sol.poses));
+        let lam_x = dense_lambda(&qd, &xm);
+        let lam_xi = dense_lambda(&qi, &xm);
+        let band_x = band + 2.0 * lam_x.iter().zip(&lam_xi).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        let s_x = s_matrix(&qd, &lam_x);
+        let skip = |i: usize| if i < pc.pinned { i } else { i + 1 };
+        let minor = Mat::<c64>::from_fn(n - 1, n - 1, |i, j| s_x[(skip(i), skip(j))]);
+        let minor_min = if n > 1 { eigenvalues(&minor)[0] } else { 0.0 };
+        if minor_min < -pc.shift - band_x {
+            stats.failures.push(format!(
+                "{label}: pinned certificate claims S_-a >= -{:e}, dense minimum {minor_min:e} (band {band_x:e})",
+                pc.shift
+            ));
+        }
+        let sx = &s_x * &to_mat(&xm);
+        let residual = (0..n).map(|i| sx[(i, 0)].norm_sqr()).sum::<f64>().sqrt();
+        let m1 = (n - 1) as f64;
+        let formula = dense_cost(&qd, &xm) - 4.0 * m1 * pc.shift - 4.0 * m1.sqrt() * residual;
+        exact_dual = exact_dual.max(formula);
+    }
     if r.dual_bound > exact_dual + tol + nf * band {
         stats.failures.push(format!("{label}: dual bound {:e} above the exact dual value {exact_dual:e}", r.dual_bound));
     }
@@ -510,18 +543,25 @@ fn check_case(seed: u64, stats: &mut Stats) {
         stats.certified += 1;
         stats.by_topology.get_mut(topology).unwrap().1 += 1;
         stats.by_model.get_mut(model).unwrap().1 += 1;
-        stats.min_certified_margin = stats.min_certified_margin.min((dense_min + eta) / scale);
+        if psd && tight {
+            stats.min_certified_margin = stats.min_certified_margin.min((dense_min + eta) / scale);
+        }
         if r.objective > 1e3 * nf * eta {
             stats.max_rel_suboptimality = stats.max_rel_suboptimality.max(r.relative_suboptimality_bound);
         }
         let mut why = String::new();
-        let km = k_margin(g, lambda, eta);
-        stats.k_checks += 1;
-        stats.min_k_margin = stats.min_k_margin.min(km);
+        // The plain test's claims (a pinned certificate's are checked above).
+        let plain = psd && tight;
+        let km = if plain { k_margin(g, lambda, eta) } else { 0.0 };
+        if plain {
+            stats.k_checks += 1;
+            stats.min_k_margin = stats.min_k_margin.min(km);
+        }
         if km < -K_TOL {
             let _ = write!(why, " dense K(eta) has eigenvalue {km:.3e} ||K||_F < 0;");
         }
-        if dense_min < -eta - band {
+        if !plain {
+        } else if dense_min < -eta - band {
             let _ = write!(why, " dense lambda_min(S) {dense_min:.6e} < -eta - band = {:.6e};", -eta - band);
         } else if dense_min < -eta {
             stats.ambiguous.push(format!(
@@ -570,8 +610,11 @@ fn check_case(seed: u64, stats: &mut Stats) {
                 r.polished
             ));
         }
+        // The plain certificate claims exact recovery (the poses attain tr(QYY^H)) within the
+        // documented tolerances; a pinned one claims only its bound, checked by the minor above
+        // and against feasible points below.
         let gap_dense = f_ind - f_sdp_dense;
-        if gap_dense > gap_tol + nf * band + f_tol {
+        if plain && gap_dense > gap_tol + nf * band + f_tol {
             let _ = write!(why, " f(poses) - tr(QYY^H) = {gap_dense:.6e} > gap tolerance {gap_tol:.6e};");
         }
         // Certified: f(poses) - f* <= suboptimality_bound, so no feasible point is lower.
@@ -582,7 +625,7 @@ fn check_case(seed: u64, stats: &mut Stats) {
                 r.objective, r.suboptimality_bound
             );
         }
-        if r.suboptimality_bound > o.gap_tolerance * r.objective + 2.0 * nf * eta + tol {
+        if plain && r.suboptimality_bound > o.gap_tolerance * r.objective + 2.0 * nf * eta + tol {
             let _ = write!(why, " suboptimality bound {:.3e} larger than the tolerances allow;", r.suboptimality_bound);
         }
         if !why.is_empty() {
@@ -746,9 +789,11 @@ fn run_harness(name: &str, seed0: u64, problems: usize) -> Stats {
     let fc = stats.false_certificates.len();
     let fneg = stats.false_negatives.len();
     println!(
-        "soundness: {} problems, {} certified, {fc} false certificates, {fneg} false negatives (rate {:.4})",
+        "soundness: {} problems, {} certified ({} by the pinned certificate, checked densely), {fc} false certificates, \
+         {fneg} false negatives (rate {:.4})",
         stats.problems,
         stats.certified,
+        stats.pinned,
         fneg as f64 / stats.problems.max(1) as f64
     );
     println!(

@@ -46,6 +46,8 @@ pub struct DataMatrix {
     /// The augmented matrix's pattern, assembled with the data when asked for (taken by
     /// [`Augmented::new`]).
     augmented_pattern: RefCell<Option<(LowerCsc<c64>, Vec<usize>)>>,
+    /// Whether [`Self::evaluate`] refines the translations once (`refine`).
+    refine_translations: bool,
 }
 
 /// The sparse blocks of (P): $M$, $\tilde V$, $\tilde V^H$ and $L_\circ$.
@@ -180,6 +182,7 @@ impl DataMatrix {
             mean_diag,
             orderings,
             augmented_pattern: RefCell::new(k_pattern),
+            refine_translations: true,
             edges: graph
                 .edges()
                 .iter()
@@ -317,6 +320,9 @@ impl DataMatrix {
         } else {
             self.solve_laplacian(&mut p); // p = -P
         }
+        if self.refine_translations {
+            self.refine::<REAL>(y, &mut p);
+        }
         qy.fill_zero();
         let mut cost = 0.0;
         let mut a = vec![ZERO; r];
@@ -352,6 +358,57 @@ impl DataMatrix {
             cost += kappa * ca + e.tau * cb;
         }
         self.scratch.borrow_mut().vx = p;
+        cost
+    }
+
+    /// One step of iterative refinement of the translations $p = -P$ for rotations $Y$: the
+    /// residual of their normal equations, $g_v = \sum_{e=(i,v)}\tau_eb_e - \sum_{e=(v,j)}\tau_eb_e$
+    /// with $b_e = P_j - P_i - \tilde\rho_{ij}y_i$, is computed from the edge residuals (so its
+    /// round-off is that of the measurements, not of the positions: along a loop of $\ell$ poses
+    /// a solve's error grows like $\varepsilon\ell^2$, and with it the gradient's), then
+    /// $p \leftarrow p + L_\circ^{-1}g$. The step is kept only if it lowers the translational
+    /// cost $\sum_e\tau_e\|b_e\|^2$, which the optimal $P$ minimizes: with weights so extreme that
+    /// the solve's relative error nears 1, refinement could diverge, and a cost evaluated at a
+    /// worse $P$ would overestimate $\operatorname{tr}(\tilde QYY^H)$.
+    fn refine<const REAL: bool>(&self, y: &CMat, p: &mut CMat) {
+        let mut g = CMat::zeros(self.n, y.ncols());
+        let before = self.translation_cost::<REAL>(y, p, Some(&mut g));
+        if REAL {
+            self.solve_laplacian_real(&mut g);
+        } else {
+            self.solve_laplacian(&mut g);
+        }
+        p.axpy(1.0, &g);
+        if !(self.translation_cost::<REAL>(y, p, None) <= before) {
+            p.axpy(-1.0, &g);
+        }
+    }
+
+    /// $\sum_e\tau_e\|b_e\|^2$ for translations $p = -P$ (with `gradient`, also the normal
+    /// equations' residual $g$ of [`Self::refine`] accumulated into it).
+    fn translation_cost<const REAL: bool>(&self, y: &CMat, p: &CMat, mut gradient: Option<&mut CMat>) -> f64 {
+        let r = y.ncols();
+        let mut cost = 0.0;
+        let mut tb = vec![ZERO; r];
+        for e in &self.edges {
+            let (yi, pi, pj) = (y.row(e.i), p.row(e.i), p.row(e.j));
+            for k in 0..r {
+                let mut b = pi[k] - pj[k] - e.t * yi[k];
+                if REAL {
+                    b.im = 0.0;
+                }
+                cost += e.tau * b.norm_sqr();
+                tb[k] = b * e.tau;
+            }
+            if let Some(g) = gradient.as_deref_mut() {
+                for (gk, t) in g.row_mut(e.j).iter_mut().zip(&tb) {
+                    *gk += *t;
+                }
+                for (gk, t) in g.row_mut(e.i).iter_mut().zip(&tb) {
+                    *gk -= *t;
+                }
+            }
+        }
         cost
     }
 

@@ -1,5 +1,6 @@
-//! Reductions of a pose graph along its trees: the exact one the solver applies before
-//! building the data matrix.
+//! Reductions of a pose graph along its trees and chains: an exact one the solver applies
+//! before building the data matrix ([`Core`]), and a coarse graph for the initial guess of
+//! graphs made of long chains ([`Coarse`]).
 //!
 //! # Trees are solved exactly
 //! A pose $p$ with exactly one measurement $e$ (a leaf) can take the pose that makes $e$'s
@@ -16,7 +17,7 @@
 //! poses have the core's objective plus the round-off of the compositions.
 
 use crate::base::c64;
-use crate::model::graph::{Edge, PoseGraph};
+use crate::model::graph::{Edge, PoseGraph, Weights};
 
 /// The 2-core of a pose graph, and how to place the pruned poses (module documentation).
 pub struct Core {
@@ -118,6 +119,237 @@ impl Core {
     }
 }
 
+/// # Chains, for the initial guess
+/// Poses with exactly two measurements form chains (odometry) between *junctions* (poses with
+/// three or more). On a graph of long chains with few loop closures (one long loop, a
+/// trajectory revisiting a few places) the chordal rotations of [`crate::relaxation::chordal`]
+/// can be far from the optimum: they spread each loop's rotation error evenly and ignore the
+/// translations, which bend the loop. [`Coarse`] contracts each chain segment (at most
+/// `max_segment` measurements; long chains and junction-free loops get break points) into one
+/// measurement composed along it, whose noise adds up: the composed rotation variance
+/// $1/\kappa_c = \sum_e 1/\kappa_e$ and translation variance
+/// $1/\tau_c = \sum_e (1/\tau_e + \ell_e^2/\kappa_e)$, with $\ell_e$ the distance (dead
+/// reckoned) from the head of $e$ to the segment's end, the lever arm of $e$'s rotation error.
+/// The coarse graph's optimum places the junctions; [`Coarse::interpolate`] then places each
+/// chain's rotations by dead reckoning from its first junction, with the mismatch at its last
+/// junction spread in proportion to the accumulated rotation variance. This only chooses the
+/// starting point: the solution and its certificate are those of the graph itself.
+pub struct Coarse {
+    /// The coarse graph: the junctions (with the core's ids), the measurements between them,
+    /// and one composed measurement per chain segment.
+    pub graph: PoseGraph,
+    /// Coarse index of each junction (by core index).
+    junction: Vec<Option<usize>>,
+    chains: Vec<Chain>,
+}
+
+/// One chain segment between junctions `from` and `to` (core indices), walked from `from`.
+struct Chain {
+    from: usize,
+    to: usize,
+    /// Interior poses in walking order, each with its rotation relative to `from` (dead
+    /// reckoned) and the rotation variance accumulated up to it.
+    interior: Vec<(usize, c64, f64)>,
+    /// Rotation of `to` relative to `from`, dead reckoned, and the total rotation variance.
+    end: (c64, f64),
+}
+
+impl Coarse {
+    /// The coarse graph of a 2-core `core` (every pose with at least two measurements,
+    /// connected), with chain segments of at most `max_segment` measurements, or `None` when
+    /// it would keep more than `n / min_reduction` poses (nothing to gain).
+    pub fn of(core: &PoseGraph, max_segment: usize, min_reduction: usize) -> Option<Coarse> {
+        let n = core.n();
+        let max_segment = max_segment.max(2);
+        let mut incident: Vec<Vec<usize>> = vec![Vec::new(); n];
+        for (k, e) in core.edges().iter().enumerate() {
+            incident[e.i].push(k);
+            incident[e.j].push(k);
+        }
+        let other = |k: usize, v: usize| {
+            let e = &core.edges()[k];
+            if e.i == v { e.j } else { e.i }
+        };
+        let mut is_junction: Vec<bool> = incident.iter().map(|l| l.len() != 2).collect();
+        // Junction-free loops (a whole component that is one cycle) get a first junction.
+        let mut seen = vec![false; n];
+        for v in 0..n {
+            if seen[v] || is_junction[v] {
+                continue;
+            }
+            // Walk the chain through v in both directions; if it closes on itself, it is a loop.
+            let mut stack = vec![v];
+            let mut closes = true;
+            seen[v] = true;
+            while let Some(u) = stack.pop() {
+                for &k in &incident[u] {
+                    let w = other(k, u);
+                    if is_junction[w] {
+                        closes = false;
+                    } else if !seen[w] {
+                        seen[w] = true;
+                        stack.push(w);
+                    }
+                }
+            }
+            if closes {
+                is_junction[v] = true;
+            }
+        }
+        // Break points: walk every chain from its junctions and mark a junction every
+        // `max_segment` measurements (a loop through one junction gets at least two more).
+        let mut used = vec![false; core.m()];
+        for a in 0..n {
+            if !is_junction[a] {
+                continue;
+            }
+            for start in 0..incident[a].len() {
+                let k0 = incident[a][start];
+                if used[k0] {
+                    continue;
+                }
+                let mut walk = vec![k0];
+                used[k0] = true;
+                let mut v = other(k0, a);
+                while !is_junction[v] {
+                    let k = incident[v].iter().copied().find(|&k| !used[k]).expect("interior pose of a chain");
+                    used[k] = true;
+                    walk.push(k);
+                    v = other(k, v);
+                }
+                let length = walk.len();
+                let segments = if v == a { length.div_ceil(max_segment).max(3) } else { length.div_ceil(max_segment) };
+                if segments > 1 {
+                    let mut u = a;
+                    for (step, &k) in walk.iter().enumerate().take(length - 1) {
+                        u = other(k, u);
+                        if (step + 1) * segments / length != (step + 2) * segments / length {
+                            is_junction[u] = true;
+                        }
+                    }
+                }
+            }
+        }
+        let junctions = is_junction.iter().filter(|&&j| j).count();
+        if junctions * min_reduction.max(1) > n {
+            return None;
+        }
+        let mut graph = PoseGraph::new(format!("{} (coarse)", core.name()));
+        let mut junction = vec![None; n];
+        for v in (0..n).filter(|&v| is_junction[v]) {
+            junction[v] = Some(graph.add_id(core.ids()[v]));
+        }
+        let mut chains = Vec::new();
+        let mut used = vec![false; core.m()];
+        for a in 0..n {
+            if !is_junction[a] {
+                continue;
+            }
+            for start in 0..incident[a].len() {
+                let k0 = incident[a][start];
+                if used[k0] {
+                    continue;
+                }
+                used[k0] = true;
+                let b0 = other(k0, a);
+                if is_junction[b0] {
+                    let e = &core.edges()[k0];
+                    let (i, j) = (junction[e.i].expect("junction"), junction[e.j].expect("junction"));
+                    graph.push_edge(Edge { i, j, ..*e });
+                    continue;
+                }
+                // Dead reckoning along the chain: pose relative to a, rotation variance.
+                let mut walk = vec![(k0, a, b0)];
+                let mut v = b0;
+                while !is_junction[v] {
+                    let k = incident[v].iter().copied().find(|&k| !used[k]).expect("interior pose of a chain");
+                    used[k] = true;
+                    let w = other(k, v);
+                    walk.push((k, v, w));
+                    v = w;
+                }
+                let chain = Chain::compose(core, a, v, &walk);
+                let (rotation, translation, kappa, tau) = chain.measurement(core, &walk);
+                let weights = Weights::KappaTau { kappa, tau };
+                let (ia, ib) = (core.ids()[a], core.ids()[v]);
+                if graph.add_edge(ia, ib, translation.re, translation.im, rotation.arg(), weights).is_err() {
+                    return None;
+                }
+                chains.push(chain);
+            }
+        }
+        Some(Coarse { graph, junction, chains })
+    }
+
+    /// Rotations of the core from the coarse graph's (module documentation of [`Coarse`]).
+    pub fn interpolate(&self, x_coarse: &[c64]) -> Vec<c64> {
+        let n = self.junction.len();
+        let mut x = vec![c64::new(1.0, 0.0); n];
+        for (v, k) in self.junction.iter().enumerate() {
+            if let Some(k) = *k {
+                x[v] = x_coarse[k];
+            }
+        }
+        for chain in &self.chains {
+            let xa = x[chain.from];
+            let predicted = xa * chain.end.0;
+            let mismatch = (x[chain.to] * predicted.conj()).arg();
+            let total = chain.end.1.max(f64::MIN_POSITIVE);
+            for &(v, relative, variance) in &chain.interior {
+                x[v] = xa * relative * c64::from_polar(1.0, mismatch * variance / total);
+            }
+        }
+        x
+    }
+}
+
+impl Chain {
+    /// The chain walked as `(edge, from pose, to pose)` steps from junction `a` to `b`.
+    fn compose(core: &PoseGraph, a: usize, b: usize, walk: &[(usize, usize, usize)]) -> Chain {
+        let mut rotation = c64::new(1.0, 0.0);
+        let mut variance = 0.0;
+        let mut interior = Vec::with_capacity(walk.len().saturating_sub(1));
+        for &(k, u, w) in walk {
+            let e = &core.edges()[k];
+            let step = if e.i == u { e.rotation() } else { e.rotation().conj() };
+            rotation *= step;
+            rotation /= rotation.norm();
+            variance += 1.0 / e.kappa;
+            if w != b {
+                interior.push((w, rotation, variance));
+            }
+        }
+        debug_assert_eq!(walk.first().map(|s| s.1), Some(a));
+        Chain { from: a, to: b, interior, end: (rotation, variance) }
+    }
+
+    /// The composed measurement of the segment: rotation and translation of its end in the
+    /// frame of its start, and the weights $\kappa_c$, $\tau_c$ (documentation of [`Coarse`]).
+    fn measurement(&self, core: &PoseGraph, walk: &[(usize, usize, usize)]) -> (c64, c64, f64, f64) {
+        // Positions of the heads of the steps, relative to the start.
+        let mut rho = c64::new(0.0, 0.0);
+        let mut x = c64::new(1.0, 0.0);
+        let mut heads = Vec::with_capacity(walk.len());
+        for &(k, u, _) in walk {
+            let e = &core.edges()[k];
+            if e.i == u {
+                rho += x * e.translation();
+                x *= e.rotation();
+            } else {
+                // The pose of u in the frame of w is (t, x_e): w = u composed with its inverse.
+                x *= e.rotation().conj();
+                rho -= x * e.translation();
+            }
+            x /= x.norm();
+            heads.push((rho, e.kappa, e.tau));
+        }
+        let end = rho;
+        let translation_variance: f64 =
+            heads.iter().map(|&(p, kappa, tau)| 1.0 / tau + (end - p).norm_sqr() / kappa).sum();
+        (x, end, 1.0 / self.end.1, 1.0 / translation_variance)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -159,6 +391,43 @@ mod tests {
         let (rho, x) = core.extend(&g, &[c64::new(0.3, -0.2)], &[c64::from_polar(1.0, 0.7)]);
         let f = crate::relaxation::rounding::objective(&g, &rho, &x);
         assert!(f < 1e-25, "tree residuals {f}");
+    }
+
+    #[test]
+    fn a_noise_free_loop_is_interpolated_exactly() {
+        // A noise-free square loop of 40 poses (4 sides of 10): composed measurements and
+        // interpolated rotations reproduce the truth.
+        let n = 40u64;
+        let truth: Vec<(f64, f64, f64)> = (0..n)
+            .map(|k| {
+                let (side, t) = ((k / 10) as f64, (k % 10) as f64);
+                let a = side * std::f64::consts::FRAC_PI_2;
+                let corner = [(0.0, 0.0), (10.0, 0.0), (10.0, 10.0), (0.0, 10.0)][(k / 10) as usize];
+                (corner.0 + t * a.cos(), corner.1 + t * a.sin(), a)
+            })
+            .collect();
+        let mut g = PoseGraph::new("square");
+        for k in 0..n {
+            let (a, b) = (truth[k as usize], truth[((k + 1) % n) as usize]);
+            let (c, s) = (a.2.cos(), a.2.sin());
+            let (dx, dy) = (b.0 - a.0, b.1 - a.1);
+            g.add_edge(k, (k + 1) % n, c * dx + s * dy, -s * dx + c * dy, b.2 - a.2, Weights::KappaTau { kappa: 100.0, tau: 10.0 })
+                .unwrap();
+        }
+        let coarse = Coarse::of(&g, 8, 1).expect("coarsened");
+        assert!(coarse.graph.n() >= 3 && coarse.graph.n() <= 6, "{} junctions", coarse.graph.n());
+        let x_coarse: Vec<c64> = coarse.graph.ids().iter().map(|&id| c64::from_polar(1.0, truth[id as usize].2)).collect();
+        // The composed measurements hold exactly at the truth.
+        for e in coarse.graph.edges() {
+            let (a, b) = (truth[coarse.graph.ids()[e.i] as usize], truth[coarse.graph.ids()[e.j] as usize]);
+            let (c, s) = (a.2.cos(), a.2.sin());
+            let (dx, dy) = (b.0 - a.0, b.1 - a.1);
+            assert!((e.dx - (c * dx + s * dy)).abs() < 1e-9 && (e.dy - (-s * dx + c * dy)).abs() < 1e-9);
+        }
+        let x = coarse.interpolate(&x_coarse);
+        for (k, z) in x.iter().enumerate() {
+            assert!((z - c64::from_polar(1.0, truth[k].2)).norm() < 1e-9, "pose {k}");
+        }
     }
 
     #[test]

@@ -20,6 +20,10 @@ use crate::model::real_problem::{RealAugmented, RealDataMatrix};
 use crate::relaxation::tangent::TangentPreconditioner;
 use crate::relaxation::verify::apply_s;
 
+/// More tCG iterations than this in one inner solve with the tangent preconditioner make
+/// [`PgoCost`] drop it. Cities of up to $10^6$ poses need at most about 20 with it.
+pub const TANGENT_STALL: usize = 60;
+
 /// $F(Y) = \operatorname{tr}(\tilde Q YY^H)$ at a fixed rank.
 pub struct PgoCost<'a> {
     q: &'a DataMatrix,
@@ -76,6 +80,20 @@ impl Objective for PgoCost<'_> {
     /// $P^{-1} \approx 2(\tilde Q + \delta I)$, whose typical diagonal is twice the mean data scale.
     fn radius_scale(&self) -> f64 {
         (2.0 * self.q.mean_scale()).sqrt().max(f64::MIN_POSITIVE)
+    }
+
+    /// Drops the tangent preconditioner when one inner solve needed more than
+    /// [`TANGENT_STALL`] iterations with it (its single-precision factor at the starting
+    /// rotations no longer fits, e.g. along long loops): later solves use
+    /// $(\tilde Q + \delta I)^{-1}$.
+    fn after_inner_solve(&self, iterations: usize) -> bool {
+        match self.tangent {
+            Some(tangent) if iterations > TANGENT_STALL && tangent.borrow().is_some() => {
+                tangent.borrow_mut().take();
+                true
+            }
+            _ => false,
+        }
     }
 
     fn precondition(&self, at: &Point, v: &CMat, out: &mut CMat) {

@@ -43,6 +43,12 @@ pub trait Objective {
     fn radius_scale(&self) -> f64 {
         1.0
     }
+    /// Told how many tCG iterations the last inner solve took; returns `true` when the cost
+    /// changed its preconditioner in response (the steps recorded with the old one are then
+    /// dropped). Default: never.
+    fn after_inner_solve(&self, _iterations: usize) -> bool {
+        false
+    }
 }
 
 /// Receives each outer iteration's record as soon as it is done: `(iteration, record)`,
@@ -465,6 +471,9 @@ pub fn trust_region(
             _ => truncated_cg(f, manifold, &x, radius, opts, grad_ref, &mut record, &mut spare),
         };
         inner_total += tcg.iterations;
+        if f.after_inner_solve(tcg.iterations) {
+            spare.recycle(record.take());
+        }
         if tcg.stop == InnerStop::Halted {
             // Whatever asked tCG to stop asks the outer loop too (polled again next round).
             spare.0.push(tcg.eta);

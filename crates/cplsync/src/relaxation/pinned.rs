@@ -53,13 +53,10 @@ pub struct PinnedCertificate {
     pub factorizations: usize,
 }
 
-/// At most this many factorizations, the shift growing tenfold from $\eta$ after each failure.
-const MAX_FACTORIZATIONS: usize = 4;
-
-/// The pinned certificate of the rotations `x` at shift `eta` (raised tenfold up to
-/// [`MAX_FACTORIZATIONS`] times when the factorization fails), pinning the rotation of the
+/// The pinned certificate of the rotations `x` at shift `eta`, raised tenfold after each
+/// failed factorization, at most `attempts` factorizations in all, pinning the rotation of the
 /// last pose (the anchored one). `aug` is refactored (its previous factorization is lost).
-pub fn certify_pinned(q: &DataMatrix, aug: &mut Augmented, x: &[c64], eta: f64, halt: &HaltCheck) -> PinnedCertificate {
+pub fn certify_pinned(q: &DataMatrix, aug: &mut Augmented, x: &[c64], eta: f64, attempts: usize, halt: &HaltCheck) -> PinnedCertificate {
     let n = q.n();
     let y = CMat::from_column(x.to_vec());
     let mut qx = CMat::zeros(n, 1);
@@ -77,7 +74,7 @@ pub fn certify_pinned(q: &DataMatrix, aug: &mut Augmented, x: &[c64], eta: f64, 
             proven = true;
             break;
         }
-        if factorizations == MAX_FACTORIZATIONS {
+        if factorizations >= attempts {
             break;
         }
         sigma *= 10.0;

@@ -76,9 +76,9 @@ pub trait Sdp {
     /// preconditioner used only for that level can be freed here. Default: nothing.
     fn end_level(&self, _r: usize) {}
 
-    /// The pinned certificate of rotations `x` ([`crate::relaxation::pinned`]), where the
-    /// relaxation supports it. Default: none.
-    fn certify_pinned(&self, _x: &[c64], _eta: f64, _halt: &HaltCheck) -> Option<PinnedCertificate> {
+    /// The pinned certificate of rotations `x` ([`crate::relaxation::pinned`]) with at most
+    /// `attempts` shifts from `eta`, where the relaxation supports it. Default: none.
+    fn certify_pinned(&self, _x: &[c64], _eta: f64, _attempts: usize, _halt: &HaltCheck) -> Option<PinnedCertificate> {
         None
     }
 }
@@ -91,8 +91,18 @@ pub struct ComplexSdp<'a> {
     pub factors: &'a Factorizations<Augmented>,
     /// The tangent preconditioner of the first rank-1 level ([`crate::relaxation::tangent`]), if built;
     /// emptied when that level ends ([`Sdp::end_level`]), which frees its factor before the
-    /// certificate's is allocated.
+    /// certificate's is allocated, or earlier when an inner solve stalls with it
+    /// ([`crate::relaxation::cost::TANGENT_STALL`]).
     pub tangent: RefCell<Option<TangentPreconditioner>>,
+    /// Set when the first level ends: whether the tangent preconditioner lasted until then.
+    pub tangent_lasted: std::cell::Cell<Option<bool>>,
+}
+
+impl<'a> ComplexSdp<'a> {
+    /// The complex relaxation of `q`, with the tangent preconditioner for its first level.
+    pub fn new(q: &'a DataMatrix, factors: &'a Factorizations<Augmented>, tangent: Option<TangentPreconditioner>) -> Self {
+        ComplexSdp { q, factors, tangent: RefCell::new(tangent), tangent_lasted: Default::default() }
+    }
 }
 
 impl Sdp for ComplexSdp<'_> {
@@ -138,11 +148,16 @@ impl Sdp for ComplexSdp<'_> {
     }
 
     fn end_level(&self, _r: usize) {
-        self.tangent.borrow_mut().take();
+        if let Some(t) = self.tangent.borrow_mut().take() {
+            drop(t);
+            self.tangent_lasted.set(Some(true));
+        } else if self.tangent_lasted.get().is_none() {
+            self.tangent_lasted.set(Some(false));
+        }
     }
 
-    fn certify_pinned(&self, x: &[c64], eta: f64, halt: &HaltCheck) -> Option<PinnedCertificate> {
-        Some(certify_pinned(self.q, &mut self.factors.verifier(), x, eta, halt))
+    fn certify_pinned(&self, x: &[c64], eta: f64, attempts: usize, halt: &HaltCheck) -> Option<PinnedCertificate> {
+        Some(certify_pinned(self.q, &mut self.factors.verifier(), x, eta, attempts, halt))
     }
 }
 

@@ -112,7 +112,7 @@ pub fn staircase(
     factors: &Factorizations<Augmented>,
     opts: &StaircaseOptions,
 ) -> Result<StaircaseResult> {
-    run(&mut ComplexSdp { q, factors, tangent: Default::default() }, x0, opts)
+    run(&mut ComplexSdp::new(q, factors, None), x0, opts)
 }
 
 /// Runs Algorithm 1 for any relaxation from rotations `x0` (embedded at the first rank, at least

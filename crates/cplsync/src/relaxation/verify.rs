@@ -188,9 +188,19 @@ impl ShiftedSchur for ComplexSchur<'_> {
     fn apply_s(&self, lambda: &[f64], v: &[c64]) -> Vec<c64> {
         let vm = CMat::from_column(v.to_vec());
         let mut sv = CMat::zeros(v.len(), 1);
-        apply_s(self.q, lambda, &vm, &mut sv);
+        apply_s_accurate(self.q, lambda, &vm, &mut sv);
         sv.as_slice().to_vec()
     }
+}
+
+/// $\mathrm{out} = Sv$ as [`apply_s`], with $\tilde Qv$ from the edge residuals
+/// ([`DataMatrix::evaluate`], which holds for any $v$): no cancellation of terms of the size of
+/// the positions' lever arms, so Rayleigh quotients on long loops are accurate to the
+/// measurements' round-off. About twice the cost of [`apply_s`]; used where $\lambda_{\min}$ is
+/// reported, not in inner iterations.
+pub fn apply_s_accurate(q: &DataMatrix, lambda: &[f64], v: &CMat, out: &mut CMat) {
+    q.evaluate(v, out);
+    out.sub_diag_mul(lambda, v);
 }
 
 
@@ -432,7 +442,7 @@ fn shift_invert_lanczos(
 pub fn rayleigh(q: &DataMatrix, lambda: &[f64], v: &[c64]) -> (f64, f64) {
     let vm = CMat::from_column(v.to_vec());
     let mut sv = CMat::zeros(v.len(), 1);
-    apply_s(q, lambda, &vm, &mut sv);
+    apply_s_accurate(q, lambda, &vm, &mut sv);
     quotient(v, sv.as_slice())
 }
 

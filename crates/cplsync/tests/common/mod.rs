@@ -518,6 +518,12 @@ pub fn remeasure(
     Problem { graph, truth: base.truth.clone(), spec: base.spec.clone(), seed }
 }
 
+/// Options under which `solve` runs exactly the staircase that [`replay_staircase`] replays
+/// on the whole graph: one thread, no tree pruning, no coarse start.
+pub fn replayable() -> cplsync::Options {
+    cplsync::Options { threads: Some(1), prune_trees: false, coarse_start: false, ..Default::default() }
+}
+
 /// Replays the staircase exactly as `solve` does ([`cplsync::solver::replay_staircase`]) to get
 /// at the final iterate $Y$ and its multipliers $\Lambda$, which `solve` does not return.
 /// Sequential: compare with `solve` run with `threads: Some(1)`.
