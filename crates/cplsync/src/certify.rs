@@ -20,6 +20,7 @@ use crate::linalg::{c64, CMat};
 use crate::model::problem::{Augmented, DataMatrix};
 use crate::relaxation::rounding;
 use crate::solver::Options;
+use crate::relaxation::pinned::{certify_pinned, PinnedCertificate};
 use crate::relaxation::verify::{verify, VerifyOptions};
 
 /// The verdict on a set of poses.
@@ -59,6 +60,9 @@ pub struct CertifyReport {
     pub certified: bool,
     /// The objective certified ([`crate::solver::OBJECTIVE_MODEL`]).
     pub objective_model: &'static str,
+    /// The pinned certificate ([`crate::relaxation::pinned`]), run when the plain test did not
+    /// certify; `dual_bound` is the larger of the two bounds.
+    pub pinned: Option<PinnedCertificate>,
 }
 
 /// Certifies `poses` (by internal index, i.e. in the order of `graph.ids()`).
@@ -97,15 +101,31 @@ pub fn certify(graph: &PoseGraph, poses: &[Pose], options: &Options) -> Result<C
     let seed: Vec<c64> = x.iter().map(|z| z / (n as f64).sqrt()).collect();
     let ver_opts = VerifyOptions::for_cost(&q, f_rot, options.eta_relative, options.eta_floor);
     let eta = ver_opts.eta;
-    let ver = verify(&q, &mut aug, &lambda, &seed, &ver_opts)?;
+    let ver = verify(&q, &mut aug, &lambda, &seed, &VerifyOptions { halt: options.interrupt_check(), ..ver_opts })?;
+    if ver.halted.is_some() {
+        return Err(Error::Interrupted);
+    }
     // tr(Lambda) = x^H Q x = f_rot in exact arithmetic; f_rot (a sum of squared residuals) is the
     // accurate way to compute it, the sum of the Lambda_ii cancels terms of the data's scale.
-    let dual_bound = (f_rot + n as f64 * ver.lambda_min_lower_bound.min(0.0)).max(0.0);
-    let suboptimality_bound = (objective - dual_bound).max(0.0);
-    // As in `solve`: S >= -eta I proven, and the given translations optimal for the rotations.
-    let certified = ver.psd
+    let plain_bound = (f_rot + n as f64 * ver.lambda_min_lower_bound.min(0.0)).max(0.0);
+    let round_off = crate::solver::round_off_level(n, q.scale());
+    // As in `solve`: S >= -eta I proven, and the given translations optimal for the rotations;
+    // else (round-off along long loops) the pinned certificate of the rotations.
+    let plain = ver.psd
         && objective - f_rot <= options.gap_tolerance * objective.abs() + n as f64 * eta
-        && crate::solver::meaningful(suboptimality_bound, objective, crate::solver::round_off_level(n, q.scale()), options);
+        && crate::solver::meaningful((objective - plain_bound).max(0.0), objective, round_off, options);
+    let pinned = if plain {
+        None
+    } else {
+        let attempts = if ver.lambda_min >= -100.0 * eta { 4 } else { 1 };
+        Some(certify_pinned(&q, &mut aug, &x, eta, attempts, &options.interrupt_check()))
+    };
+    let dual_bound = plain_bound.max(pinned.as_ref().map_or(f64::NEG_INFINITY, |p| p.dual_bound));
+    let suboptimality_bound = (objective - dual_bound).max(0.0);
+    let certified = plain
+        || pinned.as_ref().is_some_and(|p| {
+            p.proven && crate::solver::meaningful((objective - p.dual_bound).max(0.0), objective, round_off, options)
+        });
     Ok(CertifyReport {
         n,
         m: graph.m(),
@@ -119,8 +139,9 @@ pub fn certify(graph: &PoseGraph, poses: &[Pose], options: &Options) -> Result<C
         dual_bound,
         suboptimality_bound,
         relative_suboptimality_bound: crate::solver::relative(suboptimality_bound, objective),
-        round_off_level: crate::solver::round_off_level(n, q.scale()),
+        round_off_level: round_off,
         certified,
+        pinned,
         objective_model: crate::solver::OBJECTIVE_MODEL,
     })
 }

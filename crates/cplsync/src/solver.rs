@@ -193,6 +193,12 @@ impl Options {
         self.staircase_options_with(self.halt_check(None))
     }
 
+    /// The check that long computations outside [`solve`] poll ([`crate::certify()`]):
+    /// [`Options::interrupt`] only (the time limit is [`solve`]'s).
+    pub fn interrupt_check(&self) -> HaltCheck {
+        self.halt_check(None)
+    }
+
     /// [`Options::staircase_options`] with the time limit counted from `start`.
     pub fn staircase_options_from(&self, start: Instant) -> StaircaseOptions {
         self.staircase_options_with(self.halt_check(Some(start)))
@@ -452,9 +458,11 @@ impl Solution {
     }
 }
 
-/// The number of cores of this machine (at least 1).
+/// The number of cores of this machine (at least 1), read once (the standard library reads
+/// cgroup files at every call, about 0.1 ms).
 pub fn available_cores() -> usize {
-    std::thread::available_parallelism().map_or(1, |k| k.get())
+    static CORES: OnceLock<usize> = OnceLock::new();
+    *CORES.get_or_init(|| std::thread::available_parallelism().map_or(1, |k| k.get()))
 }
 
 /// The thread count [`solve`] uses for [`Options::threads`]: the request clamped to
@@ -761,8 +769,12 @@ fn solve_relaxation(
     let pinned_bound = pinned.as_ref().map_or(f64::NEG_INFINITY, |p| p.dual_bound);
     let dual_bound = plain_bound.max(pinned_bound);
     let suboptimality_bound = (objective - dual_bound).max(0.0);
-    let certified = (plain || pinned.as_ref().is_some_and(|p| p.proven))
-        && meaningful(suboptimality_bound, objective, round_off, options);
+    // Either certificate on its own: the plain one with an exact rounding, or the pinned one,
+    // whose bound is directly that of the returned rotations.
+    let pinned_certifies = pinned
+        .as_ref()
+        .is_some_and(|p| p.proven && meaningful((objective - p.dual_bound).max(0.0), objective, round_off, options));
+    let certified = plain || pinned_certifies;
     timings.total = clock.elapsed().as_secs_f64();
     let (factor_shared, preconditioner_refactorizations) = sdp.factor_sharing();
     let report = Report {

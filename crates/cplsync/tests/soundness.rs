@@ -407,6 +407,36 @@ fn perturb(poses: &[Pose], size: f64, seed: u64) -> Vec<Pose> {
 // one problem
 // ---------------------------------------------------------------------------------------------
 
+/// Checks a proven pinned certificate (module relaxation::pinned) against the dense $S$ at the
+/// rotations of `poses`: its minor without the pinned row and column must be at least
+/// $-$shift (within the dense reference's resolution `band`, widened by the multipliers'
+/// disagreement between the two dense constructions `qd` and `qi`). Returns what is wrong, if
+/// anything, and the module's bound recomputed from the dense $S$ and residual.
+fn check_pinned(
+    qd: &Mat<c64>,
+    qi: &Mat<c64>,
+    band: f64,
+    poses: &[Pose],
+    pc: &cplsync::relaxation::pinned::PinnedCertificate,
+) -> (Option<String>, f64) {
+    let n = poses.len();
+    let xm = CMat::from_column(rotations(poses));
+    let lam_x = dense_lambda(qd, &xm);
+    let lam_xi = dense_lambda(qi, &xm);
+    let band_x = band + 2.0 * lam_x.iter().zip(&lam_xi).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+    let s_x = s_matrix(qd, &lam_x);
+    let skip = |i: usize| if i < pc.pinned { i } else { i + 1 };
+    let minor = Mat::<c64>::from_fn(n - 1, n - 1, |i, j| s_x[(skip(i), skip(j))]);
+    let minor_min = if n > 1 { eigenvalues(&minor)[0] } else { 0.0 };
+    let problem = (minor_min < -pc.shift - band_x).then(|| {
+        format!("pinned certificate claims S_-a >= -{:e}, dense minimum {minor_min:e} (band {band_x:e})", pc.shift)
+    });
+    let sx = &s_x * &to_mat(&xm);
+    let residual = (0..n).map(|i| sx[(i, 0)].norm_sqr()).sum::<f64>().sqrt();
+    let m1 = (n - 1) as f64;
+    (problem, dense_cost(qd, &xm) - 4.0 * m1 * pc.shift - 4.0 * m1.sqrt() * residual)
+}
+
 fn check_case(seed: u64, stats: &mut Stats) {
     let case = make_case(seed);
     let Case { problem: p, label, topology, model, options: o } = &case;
@@ -460,12 +490,17 @@ fn check_case(seed: u64, stats: &mut Stats) {
     let psd = r.levels.last().map_or(false, |l| l.psd);
     let tight = r.objective - r.lower_bound <= o.gap_tolerance * r.objective.abs() + nf * eta;
     // ... or the pinned certificate proved its shift (relaxation::pinned) ...
-    let pinned_proven = r.pinned.as_ref().is_some_and(|pc| pc.proven);
-    // ... and the proven bound must be meaningful (Options::max_relative_bound).
+    // ... and the proven bound must be meaningful (Options::max_relative_bound): the plain
+    // test's with an exact rounding, or the pinned certificate's own.
     let meaningful = |bound: f64, f: f64| {
         bound <= o.max_relative_bound * f.abs() + 1e3 * f64::EPSILON * nf * scale
     };
-    let want = (psd && tight || pinned_proven) && meaningful(r.suboptimality_bound, r.objective);
+    let plain_bound = (r.lower_bound + nf * r.lambda_min_lower_bound.min(0.0)).max(0.0);
+    let pinned_proven = r
+        .pinned
+        .as_ref()
+        .is_some_and(|pc| pc.proven && meaningful((r.objective - pc.dual_bound).max(0.0), r.objective));
+    let want = psd && tight && meaningful((r.objective - plain_bound).max(0.0), r.objective) || pinned_proven;
     if r.certified != want {
         stats.failures.push(format!(
             "{label}: certified = {} but psd = {psd}, tight = {tight}, pinned = {pinned_proven}",
@@ -509,24 +544,10 @@ fn check_case(seed: u64, stats: &mut Stats) {
     // relaxation::pinned with the dense residual.
     if let Some(pc) = r.pinned.as_ref().filter(|pc| pc.proven) {
         stats.pinned += 1;
-        let xm = CMat::from_column(rotations(&sol.poses));
-        let lam_x = dense_lambda(&qd, &xm);
-        let lam_xi = dense_lambda(&qi, &xm);
-        let band_x = band + 2.0 * lam_x.iter().zip(&lam_xi).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
-        let s_x = s_matrix(&qd, &lam_x);
-        let skip = |i: usize| if i < pc.pinned { i } else { i + 1 };
-        let minor = Mat::<c64>::from_fn(n - 1, n - 1, |i, j| s_x[(skip(i), skip(j))]);
-        let minor_min = if n > 1 { eigenvalues(&minor)[0] } else { 0.0 };
-        if minor_min < -pc.shift - band_x {
-            stats.failures.push(format!(
-                "{label}: pinned certificate claims S_-a >= -{:e}, dense minimum {minor_min:e} (band {band_x:e})",
-                pc.shift
-            ));
+        let (problem, formula) = check_pinned(&qd, &qi, band, &sol.poses, pc);
+        if let Some(problem) = problem {
+            stats.failures.push(format!("{label}: {problem}"));
         }
-        let sx = &s_x * &to_mat(&xm);
-        let residual = (0..n).map(|i| sx[(i, 0)].norm_sqr()).sum::<f64>().sqrt();
-        let m1 = (n - 1) as f64;
-        let formula = dense_cost(&qd, &xm) - 4.0 * m1 * pc.shift - 4.0 * m1.sqrt() * residual;
         exact_dual = exact_dual.max(formula);
     }
     if r.dual_bound > exact_dual + tol + nf * band {
@@ -678,10 +699,30 @@ fn check_case(seed: u64, stats: &mut Stats) {
             stats.failures.push(format!("{lab}: eta {:e} != {eta_c:e}", c.eta));
         }
         let psd_c = c.lambda_min_lower_bound >= -c.eta;
+        let meaningful_c =
+            c.suboptimality_bound <= o.max_relative_bound * c.objective.abs() + 1e3 * f64::EPSILON * nf * scale;
         let tight_c = c.objective - c.objective_optimal_translations <= o.gap_tolerance * c.objective.abs() + nf * c.eta
-            && c.suboptimality_bound <= o.max_relative_bound * c.objective.abs() + 1e3 * f64::EPSILON * nf * scale;
-        if c.certified != (psd_c && tight_c) {
-            stats.failures.push(format!("{lab}: certified = {} but psd = {psd_c}, tight = {tight_c}", c.certified));
+            && meaningful_c;
+        let pinned_c = c.pinned.as_ref().is_some_and(|pc| {
+            pc.proven
+                && (c.objective - pc.dual_bound).max(0.0)
+                    <= o.max_relative_bound * c.objective.abs() + 1e3 * f64::EPSILON * nf * scale
+        });
+        if c.certified != (psd_c && tight_c || pinned_c) {
+            stats.failures.push(format!(
+                "{lab}: certified = {} but psd = {psd_c}, tight = {tight_c}, pinned = {pinned_c}",
+                c.certified
+            ));
+        }
+        let plain_c = psd_c && tight_c;
+        if let Some(pc) = c.pinned.as_ref().filter(|pc| pc.proven) {
+            let (problem, formula) = check_pinned(&qd, &qi, band_x, poses, pc);
+            if let Some(problem) = problem {
+                stats.failures.push(format!("{lab}: {problem}"));
+            }
+            if c.dual_bound > formula.max((xqx + nf * dmin.min(0.0)).max(0.0)) + nf * band_x + 1e-9 * xqx.abs() {
+                stats.failures.push(format!("{lab}: dual bound {:e} above the pinned formula {formula:e}", c.dual_bound));
+            }
         }
         if (c.objective - f_c).abs() > 1e-9 * f_c.abs() + 1e-15 * p.weight_sum() {
             stats.failures.push(format!("{lab}: objective {:e} != {f_c:e}", c.objective));
@@ -709,18 +750,22 @@ fn check_case(seed: u64, stats: &mut Stats) {
         if c.certified {
             stats.certify_certified += 1;
             let mut why = String::new();
-            let km = k_margin(g, &lam_xi, c.eta);
-            stats.k_checks += 1;
-            stats.min_k_margin = stats.min_k_margin.min(km);
+            // The plain test's claims (a pinned certificate's are checked above).
+            let km = if plain_c { k_margin(g, &lam_xi, c.eta) } else { 0.0 };
+            if plain_c {
+                stats.k_checks += 1;
+                stats.min_k_margin = stats.min_k_margin.min(km);
+            }
             if km < -K_TOL {
                 let _ = write!(why, " dense K(eta) has eigenvalue {km:.3e} ||K||_F < 0;");
             }
-            if dmin < -c.eta - band_x {
+            if !plain_c {
+            } else if dmin < -c.eta - band_x {
                 let _ = write!(why, " dense lambda_min(S(x)) {dmin:.6e} < -eta - band = {:.6e};", -c.eta - band_x);
             } else if dmin < -c.eta {
                 stats.certify_ambiguous += 1;
             }
-            if f_c - xqx > gap_c + nf * band_x + 1e-9 * f_c.abs() {
+            if plain_c && f_c - xqx > gap_c + nf * band_x + 1e-9 * f_c.abs() {
                 let _ = write!(why, " f - x^H Q x = {:.6e} > {gap_c:.6e};", f_c - xqx);
             }
             if c.objective - c.suboptimality_bound > f_feasible.min(r.objective) + tol_c {
@@ -789,7 +834,7 @@ fn run_harness(name: &str, seed0: u64, problems: usize) -> Stats {
     let fc = stats.false_certificates.len();
     let fneg = stats.false_negatives.len();
     println!(
-        "soundness: {} problems, {} certified ({} by the pinned certificate, checked densely), {fc} false certificates, \
+        "soundness: {} problems, {} certified ({} pinned certificates proven, checked densely), {fc} false certificates, \
          {fneg} false negatives (rate {:.4})",
         stats.problems,
         stats.certified,
@@ -1044,4 +1089,17 @@ fn certified_poses_are_not_beaten_by_a_known_feasible_point() {
         println!("  {b}");
     }
     assert!(beaten.is_empty(), "{} certified solutions contradicted by a known feasible point (see output)", beaten.len());
+}
+
+#[test]
+#[ignore]
+fn debug_seed() {
+    let seed: u64 = std::env::var("SEED").unwrap().parse().unwrap();
+    let case = make_case(seed);
+    let g = &case.problem.graph;
+    let sol = solve(g, &case.options).unwrap();
+    let r = &sol.report;
+    println!("solve: f {:e} lb {:e} dual {:e} bound {:e} rel {:e} certified {} psd-last {:?} pinned {:?} eta {:e} round_off {:e} polished {}", r.objective, r.lower_bound, r.dual_bound, r.suboptimality_bound, r.relative_suboptimality_bound, r.certified, r.levels.last().map(|l| l.psd), r.pinned, r.eta, r.round_off_level, r.polished);
+    let c = certify(g, &sol.poses, &case.options).unwrap();
+    println!("certify: f {:e} f_rot {:e} dual {:e} bound {:e} certified {} lmin {:e} lb {:e} pinned {:?}", c.objective, c.objective_optimal_translations, c.dual_bound, c.suboptimality_bound, c.certified, c.lambda_min, c.lambda_min_lower_bound, c.pinned);
 }
