@@ -89,9 +89,14 @@ pub struct Options {
     /// `suboptimality_bound`. Default `1e-4`.
     pub max_relative_bound: f64,
     /// Shift $\delta$ of the preconditioner $(\tilde Q + \delta I)^{-1}$, relative to the mean
-    /// diagonal of the data. Default `1e-5` (tCG iterations, bundled datasets and Cities of
-    /// $2\cdot10^4$ to $10^6$ poses: 1e-4 397, 1e-5 358, 1e-6 358, 1e-7 and 1e-8 about the
-    /// same; kitti_05 25 -> 11, CSAIL 12 -> 6, the $10^6$-pose City 76 -> 63).
+    /// diagonal of the data. Default `1e-7`. The shift only has to keep $\tilde Q + \delta I$
+    /// positive definite, but modes of the Hessian below $\delta$ are not preconditioned: on one
+    /// long loop (soft modes of curvature $\sim\kappa(2\pi/n)^2$) 1e-5 cost 383 tCG iterations
+    /// where 1e-7 needs 25 (a $3\cdot10^4$-pose cycle), while Cities and the bundled datasets
+    /// need about the same either way (tCG, 1e-5 / 1e-7: $10^6$-pose City 52 / 48, $10^5$ 17 /
+    /// 17, city10000 35 / 35, M3500 35 / 37, kitti_05 9 / 7, CSAIL 6 / 5; session 4 measured
+    /// 1e-4 to 1e-8 on more Cities). Raised tenfold (up to four times) when the factorization
+    /// fails.
     pub preconditioner_shift: f64,
     /// Preconditioner of the first level when it has rank 1 (higher ranks always use
     /// $\tfrac12\operatorname{proj}(\tilde Q+\delta I)^{-1}$). Default
@@ -122,7 +127,8 @@ pub struct Options {
     /// Default `true`.
     pub coarse_start: bool,
     /// Solve the graph's 2-core and place the poses of its trees (dangling branches) by
-    /// composition, which is exact ([`crate::model::reduce::Core`]). Default `true`; off, the
+    /// composition, which is exact ([`crate::model::reduce::Core`]), when at least
+    /// [`MIN_PRUNED`] poses can be pruned or the graph is a tree. Default `true`; off, the
     /// whole graph goes through the staircase (as [`replay_staircase`] runs it).
     pub prune_trees: bool,
     /// Wall-clock budget in seconds for [`solve`], counted from its start. When it runs out
@@ -158,7 +164,7 @@ impl Default for Options {
             eta_floor: 1e-13,
             gap_tolerance: 1e-6,
             max_relative_bound: 1e-4,
-            preconditioner_shift: 1e-5,
+            preconditioner_shift: 1e-7,
             rank1_preconditioner: Rank1Preconditioner::Auto,
             shared_factor_nnz: 1 << 24,
             ordering: OrderingChoice::Auto,
@@ -503,7 +509,10 @@ pub fn solve(graph: &PoseGraph, options: &Options) -> Result<Solution> {
 /// holds for the whole graph.
 fn solve_pruned(graph: &PoseGraph, options: &Options, start: Instant) -> Result<Solution> {
     let t = Instant::now();
-    let Some(core) = Core::of(graph).filter(|_| options.prune_trees) else {
+    // A handful of pruned poses does not pay for the core's copy of the graph (200 MB at 10^6
+    // poses); a tree always does, and a long dangling chain too (its soft modes slow tCG).
+    let worth = |c: &Core| c.graph.n() == 1 || c.pruned() >= MIN_PRUNED;
+    let Some(core) = Core::of(graph).filter(|c| options.prune_trees && worth(c)) else {
         let x0 = coarse_start(graph, options, start)?;
         return solve_here(graph, options, start, x0);
     };
@@ -545,6 +554,10 @@ fn solve_pruned(graph: &PoseGraph, options: &Options, start: Instant) -> Result<
     report.timings.total = start.elapsed().as_secs_f64();
     Ok(Solution { ids: graph.ids().to_vec(), poses, report })
 }
+
+/// [`Options::prune_trees`] solves the core when at least this many poses can be pruned (or
+/// the graph is a tree).
+pub const MIN_PRUNED: usize = 64;
 
 /// From this many poses, [`Options::coarse_start`] considers a coarse graph.
 pub const COARSE_MIN_POSES: usize = 1000;

@@ -49,7 +49,9 @@ fn re_inner(a: &CMat, b: &CMat) -> f64 {
 fn setup(g: &PoseGraph) -> (DataMatrix, Vec<c64>, f64, TangentPreconditioner) {
     let q = DataMatrix::new(g).unwrap();
     let x0 = chordal_rotations(g, &q).unwrap();
-    let delta = Options::default().preconditioner_shift * q.mean_scale();
+    // A shift of 1e-5 (the default is 1e-7): the formula is the same at any shift, and at this
+    // one the backward errors of the mutations below stand out 100-fold from round-off.
+    let delta = 1e-5 * q.mean_scale();
     let aug = Augmented::new(&q).unwrap();
     let t = TangentPreconditioner::new(TangentPattern::new(&aug).unwrap(), &aug, &x0, delta).unwrap();
     (q, x0, delta, t)
