@@ -19,7 +19,7 @@ use cplsync::{CertifyReport, Error, Options, Pose, Rank1Preconditioner, Relaxati
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArrayDyn};
 use pyo3::exceptions::{
-    PyFileExistsError, PyFileNotFoundError, PyIsADirectoryError, PyOSError, PyPermissionError,
+    PyFileExistsError, PyFileNotFoundError, PyIsADirectoryError, PyKeyboardInterrupt, PyOSError, PyPermissionError,
     PyRuntimeError, PyValueError,
 };
 use pyo3::prelude::*;
@@ -38,6 +38,9 @@ fn to_py_err(e: Error) -> PyErr {
         | Error::InvalidOptions(_) => PyValueError::new_err(e.to_string()),
         Error::Io { path, source } => io_error(&path, &source),
         Error::Numerical(_) => PyRuntimeError::new_err(e.to_string()),
+        // Only `solve` sets an interrupt check, and it raises the exception its signal handler
+        // raised instead (see `SignalCheck`); this is the fallback.
+        Error::Interrupted => PyKeyboardInterrupt::new_err("interrupted"),
     }
 }
 
