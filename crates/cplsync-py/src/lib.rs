@@ -9,21 +9,28 @@
 //! `PanicException`.
 
 use std::collections::HashSet;
+use std::ffi::CString;
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::PathBuf;
-use std::sync::Arc;
-use std::time::Instant;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc::{self, RecvTimeoutError};
+use std::sync::{Arc, Mutex, OnceLock, PoisonError};
+use std::time::{Duration, Instant};
 
 use cplsync::io::Format;
-use cplsync::{CertifyReport, Error, Options, Pose, Rank1Preconditioner, Relaxation, Weights};
+use cplsync::{
+    CertifyReport, Error, Options, OrderingChoice, Pose, Rank1Preconditioner, Relaxation, Weights,
+};
 use numpy::ndarray::Array2;
-use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArrayDyn};
+use numpy::{IntoPyArray, PyArray1, PyArray2, PyArrayMethods, PyReadonlyArrayDyn};
 use pyo3::exceptions::{
     PyFileExistsError, PyFileNotFoundError, PyIsADirectoryError, PyKeyboardInterrupt, PyOSError,
-    PyPermissionError, PyRuntimeError, PyValueError,
+    PyPermissionError, PyRuntimeError, PyRuntimeWarning, PyValueError,
 };
+use pyo3::intern;
 use pyo3::prelude::*;
-use pyo3::types::PyString;
+use pyo3::sync::PyOnceLock;
+use pyo3::types::{PyDict, PyMapping, PyModule, PyString};
 
 // ---------------------------------------------------------------------------------------------
 // Errors and the panic boundary
@@ -72,14 +79,248 @@ fn io_error(path: &std::path::Path, source: &std::io::Error) -> PyErr {
 /// `RuntimeError` and a library error into its Python exception.
 fn call<T: Send>(py: Python<'_>, f: impl FnOnce() -> Result<T, Error> + Send) -> PyResult<T> {
     py.detach(|| catch_unwind(AssertUnwindSafe(f)))
-        .map_err(|panic| {
-            let what = panic
-                .downcast_ref::<&str>()
-                .map(|s| s.to_string())
-                .or_else(|| panic.downcast_ref::<String>().cloned())
-                .unwrap_or_else(|| "unknown panic".to_string());
-            PyRuntimeError::new_err(format!("internal error in cplsync (please report): {what}"))
+        .map_err(panic_error)?
+        .map_err(to_py_err)
+}
+
+/// The `RuntimeError` for a panic in library code (a bug).
+fn panic_error(panic: Box<dyn std::any::Any + Send>) -> PyErr {
+    let what = panic
+        .downcast_ref::<&str>()
+        .map(|s| s.to_string())
+        .or_else(|| panic.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "unknown panic".to_string());
+    PyRuntimeError::new_err(format!("internal error in cplsync (please report): {what}"))
+}
+
+/// How often a running solve lets Python look for pending signals (Ctrl-C), at most: the latency
+/// a KeyboardInterrupt adds on top of the library's polling granularity.
+const SIGNAL_INTERVAL: Duration = Duration::from_millis(25);
+
+/// Stack of the threads that run multi-threaded interruptible solves: the size of a usual main
+/// thread's, so that running the library off the calling thread changes nothing for it.
+const SOLVE_STACK_BYTES: usize = 8 << 20;
+
+/// Python's signal handlers, run on behalf of a computation that polls
+/// [`Options::interrupt`], and the exception one of them raised.
+struct Signals {
+    /// The thread that called into the binding: Python's main thread.
+    caller: std::thread::ThreadId,
+    start: Instant,
+    /// Milliseconds after `start` of the latest check.
+    last_check_ms: AtomicU64,
+    /// Set once a handler raised: the library's interrupt check.
+    stop: AtomicBool,
+    raised: Mutex<Option<PyErr>>,
+}
+
+impl Signals {
+    fn new() -> Arc<Self> {
+        Arc::new(Signals {
+            caller: std::thread::current().id(),
+            start: Instant::now(),
+            last_check_ms: AtomicU64::new(0),
+            stop: AtomicBool::new(false),
+            raised: Mutex::new(None),
+        })
+    }
+
+    /// Runs the pending signal handlers (re-acquiring the GIL briefly; on the main thread
+    /// only, the only one where Python runs them). True once one has raised.
+    fn check(&self) -> bool {
+        // None: the interpreter is shutting down; nothing to handle then.
+        if let Some(Err(e)) = Python::try_attach(|py| py.check_signals()) {
+            *self.raised.lock().unwrap_or_else(PoisonError::into_inner) = Some(e);
+            self.stop.store(true, Ordering::Relaxed);
+        }
+        self.stopped()
+    }
+
+    fn stopped(&self) -> bool {
+        self.stop.load(Ordering::Relaxed)
+    }
+
+    /// The interrupt check of a library call that runs on the calling thread: [`Self::check`]
+    /// at most every [`SIGNAL_INTERVAL`] (an `Instant` comparison otherwise, so that small
+    /// solves never take the GIL), nothing when polled from another thread.
+    fn poll(&self) -> bool {
+        if self.stopped() {
+            return true;
+        }
+        if std::thread::current().id() != self.caller {
+            return false;
+        }
+        let now = self.start.elapsed().as_millis() as u64;
+        let interval = SIGNAL_INTERVAL.as_millis() as u64;
+        if now < self.last_check_ms.load(Ordering::Relaxed) + interval {
+            return false;
+        }
+        self.last_check_ms.store(now, Ordering::Relaxed);
+        self.check()
+    }
+
+    /// The exception a handler raised, if any.
+    fn take(&self) -> Option<PyErr> {
+        self.raised
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .take()
+    }
+}
+
+/// [`cplsync::solver::effective_threads`] (the thread count the library uses: the request
+/// clamped to the cores, all cores by default) with the number of cores looked up once per
+/// process: the lookup (`std::thread::available_parallelism`, which reads cgroup files) costs
+/// about 0.1 ms, as much as a whole small solve. Should the cores change while the process runs
+/// (affinity, cgroup limits), only the warning and the choice of how `solve` checks for signals
+/// can be stale, never the library's own count.
+fn effective_threads(requested: Option<usize>) -> usize {
+    static CORES: OnceLock<usize> = OnceLock::new();
+    let cores = *CORES.get_or_init(cplsync::solver::available_cores);
+    requested.unwrap_or(cores).clamp(1, cores)
+}
+
+/// A computation handed to another thread by [`run_elsewhere`].
+type Job = Box<dyn FnOnce() + Send>;
+
+/// The thread that runs the multi-threaded solves started from Python's main thread (see
+/// [`call_interruptible`]): started on first use and kept, because a new thread per solve
+/// costs more than a small solve (its start waits for a core, ms on a loaded machine, and the
+/// allocator and the library's thread-local caches start cold).
+struct SolverThread {
+    /// The process that started it: a child created by `fork` (multiprocessing) has the
+    /// memory of this struct but not the thread, and starts its own.
+    pid: u32,
+    jobs: mpsc::Sender<Job>,
+    /// True while a job runs (or is queued).
+    busy: Arc<AtomicBool>,
+}
+
+static SOLVER_THREAD: Mutex<Option<SolverThread>> = Mutex::new(None);
+
+/// Releases [`SolverThread::busy`] when dropped: once the job's result has been received.
+struct Lease(Option<Arc<AtomicBool>>);
+
+impl Drop for Lease {
+    fn drop(&mut self) {
+        if let Some(busy) = &self.0 {
+            busy.store(false, Ordering::Release);
+        }
+    }
+}
+
+/// Runs `job` on the solver thread, or on a thread of its own when that one is busy (a solve
+/// started by a signal handler while another one runs). The returned lease marks the solver
+/// thread busy until dropped: drop it when the job's result has arrived.
+fn run_elsewhere(job: Job) -> std::io::Result<Lease> {
+    let spawn = |name: &str, job: Job| {
+        std::thread::Builder::new()
+            .name(name.into())
+            .stack_size(SOLVE_STACK_BYTES)
+            .spawn(job)
+    };
+    let mut slot = SOLVER_THREAD.lock().unwrap_or_else(PoisonError::into_inner);
+    let pid = std::process::id();
+    if slot.as_ref().is_none_or(|t| t.pid != pid) {
+        let (jobs, queue) = mpsc::channel::<Job>();
+        spawn(
+            "cplsync-solver",
+            Box::new(move || queue.into_iter().for_each(|job| job())),
+        )?;
+        *slot = Some(SolverThread {
+            pid,
+            jobs,
+            busy: Arc::new(AtomicBool::new(false)),
+        });
+    }
+    let thread = slot.as_ref().expect("just set");
+    if !thread.busy.swap(true, Ordering::Acquire) {
+        match thread.jobs.send(job) {
+            Ok(()) => return Ok(Lease(Some(Arc::clone(&thread.busy)))),
+            // The thread is gone (it cannot be: jobs catch their panics); start a new one next
+            // time.
+            Err(mpsc::SendError(job)) => {
+                *slot = None;
+                drop(slot);
+                spawn("cplsync-solve", job)?;
+                return Ok(Lease(None));
+            }
+        }
+    }
+    drop(slot);
+    spawn("cplsync-solve", job)?;
+    Ok(Lease(None))
+}
+
+/// [`call`] for a computation that polls [`Options::interrupt`] (`solve`): Ctrl-C and other
+/// signals are handled while it runs, and when a handler raises (KeyboardInterrupt for Ctrl-C),
+/// the library stops at its next poll with [`Error::Interrupted`] and the handler's exception
+/// is raised.
+///
+/// Python runs signal handlers only in its main thread, so only calls from the main thread get
+/// an interrupt check (elsewhere `f` runs as in [`call`]). With one thread
+/// ([`cplsync::solver::effective_threads`]) the library computes on the calling thread and polls
+/// there: the check re-acquires the GIL and runs the handlers, rate-limited by [`Signals::poll`].
+/// With more, the library computes inside its thread pool and polls from a worker, where
+/// handlers cannot run: `f` then runs on another thread ([`run_elsewhere`]) while the calling
+/// thread, with the GIL released, waits for it and runs the handlers every [`SIGNAL_INTERVAL`];
+/// the library's check is then only an atomic flag.
+fn call_interruptible<T: Send + 'static>(
+    py: Python<'_>,
+    options: Options,
+    f: impl FnOnce(&Options) -> Result<T, Error> + Send + 'static,
+) -> PyResult<T> {
+    static THREADING: PyOnceLock<Py<PyModule>> = PyOnceLock::new();
+    let threading = THREADING
+        .get_or_try_init(py, || py.import("threading").map(Bound::unbind))?
+        .bind(py);
+    let main = threading.call_method0(intern!(py, "main_thread"))?;
+    let current = threading.call_method0(intern!(py, "current_thread"))?;
+    if !main.is(&current) {
+        return call(py, || f(&options));
+    }
+    let signals = Signals::new();
+    let check = Arc::clone(&signals);
+    if effective_threads(options.threads) == 1 {
+        let options = options.with_interrupt(move || check.poll());
+        let outcome = call(py, || f(&options));
+        // A handler's exception wins even over a solve that ended before it saw the flag: the
+        // user pressed Ctrl-C, and swallowing that would be wrong.
+        return match signals.take() {
+            Some(e) => Err(e),
+            None => outcome,
+        };
+    }
+    let options = options.with_interrupt(move || check.stopped());
+    let (sender, receiver) = mpsc::channel();
+    let lease = run_elsewhere(Box::new(move || {
+        let _ = sender.send(catch_unwind(AssertUnwindSafe(|| f(&options))));
+    }))
+    .map_err(|e| PyRuntimeError::new_err(format!("cannot start the solver thread: {e}")))?;
+    let waiting = Arc::clone(&signals);
+    let outcome = py.detach(move || loop {
+        match receiver.recv_timeout(SIGNAL_INTERVAL) {
+            Ok(outcome) => return Some(outcome),
+            Err(RecvTimeoutError::Timeout) => {
+                if !waiting.stopped() {
+                    waiting.check();
+                }
+            }
+            // The job catches every panic, so it always sends.
+            Err(RecvTimeoutError::Disconnected) => return None,
+        }
+    });
+    drop(lease);
+    if let Some(e) = signals.take() {
+        return Err(e);
+    }
+    outcome
+        .ok_or_else(|| {
+            PyRuntimeError::new_err(
+                "internal error in cplsync: the solver thread ended without a result",
+            )
         })?
+        .map_err(panic_error)?
         .map_err(to_py_err)
 }
 
@@ -275,16 +516,24 @@ impl PoseGraph {
     ///     ids: optional list of all pose ids; fixes the order of the poses (:attr:`ids`).
     ///         Every edge id must be in it, and each id must appear once. Default: order of first
     ///         appearance in ``i``/``j`` (edge by edge, ``i[e]`` before ``j[e]``).
+    ///     initial: optional (n, 3) initial estimates (x, y, theta), rows in the order of the
+    ///         graph's :attr:`ids` (``ids`` when given); a row of NaN means no estimate for that
+    ///         pose (as :attr:`initial` reports it), so ``initial=g.initial`` round-trips.
+    ///     fixed: optional id of the pose that anchors the gauge: the returned poses put it at
+    ///         its initial estimate (the identity without one). It does not change the optimum.
+    ///         One pose only (the library supports a single fixed pose; several are rejected).
     ///
     /// Returns:
-    ///     PoseGraph (without initial estimates).
+    ///     PoseGraph.
     ///
     /// Raises:
     ///     ValueError: mismatched lengths, wrong shapes or dtypes, negative ids, non-finite
     ///         values, self-loops, weights that are not positive (definite), ids missing from
-    ///         ``ids``, an id repeated in ``ids``, no edges, or a disconnected graph.
+    ///         ``ids``, an id repeated in ``ids``, no edges, a disconnected graph, ``initial`` of
+    ///         the wrong shape or with a row partly NaN or infinite, a ``fixed`` id not in the
+    ///         graph, or several fixed ids.
     #[staticmethod]
-    #[pyo3(signature = (i, j, dx, dy, dtheta, information=None, kappa=None, tau=None, ids=None))]
+    #[pyo3(signature = (i, j, dx, dy, dtheta, information=None, kappa=None, tau=None, ids=None, initial=None, fixed=None))]
     #[allow(clippy::too_many_arguments)]
     fn from_arrays(
         py: Python<'_>,
@@ -297,6 +546,8 @@ impl PoseGraph {
         kappa: Option<&Bound<'_, PyAny>>,
         tau: Option<&Bound<'_, PyAny>>,
         ids: Option<&Bound<'_, PyAny>>,
+        initial: Option<&Bound<'_, PyAny>>,
+        fixed: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<PoseGraph> {
         let from = id_array(i, "i")?;
         let to = id_array(j, "j")?;
@@ -307,7 +558,7 @@ impl PoseGraph {
                 to.len()
             )));
         }
-        let mut measurements = Vec::with_capacity(3);
+        let mut measurements: Vec<Vec<f64>> = Vec::with_capacity(3);
         for (obj, name) in [(dx, "dx"), (dy, "dy"), (dtheta, "dtheta")] {
             let a = float_array(obj, name)?;
             if a.shape != [m] {
@@ -342,33 +593,17 @@ impl PoseGraph {
             (None, None, None) => vec![Weights::Information([1.0, 0.0, 0.0, 1.0, 0.0, 1.0]); m],
         };
         let order = ids.map(|ids| id_array(ids, "ids")).transpose()?;
-        if let Some(order) = &order {
-            let mut seen = HashSet::with_capacity(order.len());
-            if let Some(dup) = order.iter().find(|id| !seen.insert(**id)) {
-                return Err(value_error(format!(
-                    "ids: pose id {dup} appears more than once"
-                )));
-            }
-            for (e, (a, b)) in from.iter().zip(&to).enumerate() {
-                for id in [a, b] {
-                    if !seen.contains(id) {
-                        return Err(value_error(format!("edge {e}: pose id {id} is not in ids")));
-                    }
-                }
-            }
-        }
-        let (dx, dy, dtheta) = (&measurements[0], &measurements[1], &measurements[2]);
-        let graph = call(py, || {
-            let mut graph = cplsync::PoseGraph::new("<arrays>");
-            for &id in order.iter().flatten() {
-                graph.add_id(id);
-            }
-            for e in 0..m {
-                graph.add_edge(from[e], to[e], dx[e], dy[e], dtheta[e], weights[e])?;
-            }
-            graph.validate()?;
-            Ok(graph)
-        })?;
+        let initial = initial.map(|a| float_array(a, "initial")).transpose()?;
+        let fixed = fixed.map(fixed_id).transpose()?;
+        let edges = EdgeArrays {
+            from,
+            to,
+            dx: measurements.remove(0),
+            dy: measurements.remove(0),
+            dtheta: measurements.remove(0),
+            weights,
+        };
+        let graph = build_graph(py, "<arrays>", order.as_deref(), edges, initial, fixed)?;
         Ok(PoseGraph {
             graph: Arc::new(graph),
             format: None,
@@ -389,29 +624,26 @@ impl PoseGraph {
     }
 
     /// The pose ids as a uint64 numpy array of length n, in the internal order used by every
-    /// pose array.
+    /// pose array (a new read-only array on each access).
     #[getter]
     fn ids<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<u64>> {
-        PyArray1::from_slice(py, self.graph.ids())
+        read_only(PyArray1::from_slice(py, self.graph.ids()))
+    }
+
+    /// The id of the fixed pose (``FIX`` in the file, ``fixed=`` of :meth:`from_arrays`), or
+    /// None.
+    #[getter]
+    fn fixed(&self) -> Option<u64> {
+        self.graph.fixed().map(|k| self.graph.ids()[k])
     }
 
     /// The initial estimates (``VERTEX_SE2`` / ``VERTEX2`` lines of the file) as an (n, 3) float64
     /// array of (x, y, theta) in the order of :attr:`ids`; rows of poses without an initial
-    /// estimate are NaN (all rows for graphs from :meth:`from_arrays`).
+    /// estimate are NaN (all rows for graphs from :meth:`from_arrays` without ``initial``). A
+    /// new read-only array on each access.
     #[getter]
     fn initial<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        let nan = Pose {
-            x: f64::NAN,
-            y: f64::NAN,
-            theta: f64::NAN,
-        };
-        let poses: Vec<Pose> = self
-            .graph
-            .initial()
-            .iter()
-            .map(|p| p.unwrap_or(nan))
-            .collect();
-        poses_to_numpy(py, &poses)
+        read_only(initial_to_numpy(py, &self.graph))
     }
 
     /// The name used in error messages: the file path, ``<stdin>``, or ``<arrays>``.
@@ -458,6 +690,43 @@ impl PoseGraph {
         write_graph(py, &self.graph, &poses, path)
     }
 
+    /// Pickling (multiprocessing, Dask): ``_pose_graph_from_state(state)`` with the name, the
+    /// format, the ids, the edges (information, kappa and tau, so that the rebuilt graph is
+    /// bitwise the same), the initial estimates and the fixed pose.
+    fn __reduce__<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> PyResult<(Bound<'py, PyAny>, (Bound<'py, PyDict>,))> {
+        let g = &self.graph;
+        let ids = g.ids();
+        let edges = g.edges();
+        let state = PyDict::new(py);
+        state.set_item("version", STATE_VERSION)?;
+        state.set_item("name", g.name())?;
+        state.set_item("format", self.format.map(|f| f.to_string()))?;
+        state.set_item("read_seconds", self.read_seconds)?;
+        state.set_item("ids", PyArray1::from_slice(py, ids))?;
+        let column_u64 =
+            |f: &dyn Fn(&cplsync::Edge) -> u64| -> Vec<u64> { edges.iter().map(f).collect() };
+        let column =
+            |f: &dyn Fn(&cplsync::Edge) -> f64| -> Vec<f64> { edges.iter().map(f).collect() };
+        state.set_item("i", column_u64(&|e| ids[e.i]).into_pyarray(py))?;
+        state.set_item("j", column_u64(&|e| ids[e.j]).into_pyarray(py))?;
+        state.set_item("dx", column(&|e| e.dx).into_pyarray(py))?;
+        state.set_item("dy", column(&|e| e.dy).into_pyarray(py))?;
+        state.set_item("dtheta", column(&|e| e.dtheta).into_pyarray(py))?;
+        state.set_item("kappa", column(&|e| e.kappa).into_pyarray(py))?;
+        state.set_item("tau", column(&|e| e.tau).into_pyarray(py))?;
+        let information: Vec<f64> = edges.iter().flat_map(|e| e.information).collect();
+        let information = Array2::from_shape_vec((edges.len(), 6), information)
+            .expect("6 values per edge")
+            .into_pyarray(py);
+        state.set_item("information", information)?;
+        state.set_item("initial", initial_to_numpy(py, g))?;
+        state.set_item("fixed", self.fixed())?;
+        Ok((reconstructor(py, "_pose_graph_from_state")?, (state,)))
+    }
+
     fn __repr__(&self) -> String {
         let format = self.format.map_or("None".to_string(), |f| format!("'{f}'"));
         format!(
@@ -474,6 +743,211 @@ fn poses_to_numpy<'py>(py: Python<'py>, poses: &[Pose]) -> Bound<'py, PyArray2<f
     Array2::from_shape_vec((poses.len(), 3), data)
         .expect("3 values per pose")
         .into_pyarray(py)
+}
+
+/// The initial estimates as an (n, 3) array, NaN rows where missing.
+fn initial_to_numpy<'py>(py: Python<'py>, graph: &cplsync::PoseGraph) -> Bound<'py, PyArray2<f64>> {
+    let nan = Pose {
+        x: f64::NAN,
+        y: f64::NAN,
+        theta: f64::NAN,
+    };
+    let poses: Vec<Pose> = graph.initial().iter().map(|p| p.unwrap_or(nan)).collect();
+    poses_to_numpy(py, &poses)
+}
+
+/// `array` with numpy's writeable flag cleared: the arrays handed out are copies, and writing
+/// into one would silently change nothing, so it raises instead.
+fn read_only<'py, T: numpy::Element, D: numpy::ndarray::Dimension>(
+    array: Bound<'py, numpy::PyArray<T, D>>,
+) -> Bound<'py, numpy::PyArray<T, D>> {
+    // A fresh array: nothing else borrows it, so the borrow cannot fail.
+    drop(array.readwrite().make_nonwriteable());
+    array
+}
+
+/// The per-edge arrays of a graph under construction (pose ids, measurements, weights).
+struct EdgeArrays {
+    from: Vec<u64>,
+    to: Vec<u64>,
+    dx: Vec<f64>,
+    dy: Vec<f64>,
+    dtheta: Vec<f64>,
+    weights: Vec<Weights>,
+}
+
+/// Builds and validates a graph: the poses in the order `order` (else first appearance in the
+/// edges), the edges, the initial estimates (rows in the order of the graph's ids, NaN rows for
+/// none) and the fixed pose.
+fn build_graph(
+    py: Python<'_>,
+    name: &str,
+    order: Option<&[u64]>,
+    edges: EdgeArrays,
+    initial: Option<Array<f64>>,
+    fixed: Option<u64>,
+) -> PyResult<cplsync::PoseGraph> {
+    if let Some(order) = order {
+        let mut seen = HashSet::with_capacity(order.len());
+        if let Some(dup) = order.iter().find(|id| !seen.insert(**id)) {
+            return Err(value_error(format!(
+                "ids: pose id {dup} appears more than once"
+            )));
+        }
+        for (e, (a, b)) in edges.from.iter().zip(&edges.to).enumerate() {
+            for id in [a, b] {
+                if !seen.contains(id) {
+                    return Err(value_error(format!("edge {e}: pose id {id} is not in ids")));
+                }
+            }
+        }
+    }
+    let mut graph = call(py, || {
+        let mut graph = cplsync::PoseGraph::new(name);
+        for &id in order.iter().copied().flatten() {
+            graph.add_id(id);
+        }
+        let e = &edges;
+        for k in 0..e.from.len() {
+            graph.add_edge(
+                e.from[k],
+                e.to[k],
+                e.dx[k],
+                e.dy[k],
+                e.dtheta[k],
+                e.weights[k],
+            )?;
+        }
+        graph.validate()?;
+        Ok(graph)
+    })?;
+    let n = graph.n();
+    if let Some(initial) = initial {
+        if initial.shape != [n, 3] {
+            return Err(value_error(format!(
+                "initial: expected an array of shape ({n}, 3) (x, y, theta per pose, in the order \
+                 of the graph's ids; NaN rows for poses without an estimate), got shape {:?}",
+                initial.shape
+            )));
+        }
+        for (k, row) in initial.data.chunks_exact(3).enumerate() {
+            let id = graph.ids()[k];
+            if row.iter().all(|v| v.is_nan()) {
+                continue;
+            }
+            if !row.iter().all(|v| v.is_finite()) {
+                return Err(value_error(format!(
+                    "initial[{k}] (pose id {id}) is not finite: {row:?} (a row of NaN means no \
+                     estimate)"
+                )));
+            }
+            let pose = Pose {
+                x: row[0],
+                y: row[1],
+                theta: row[2],
+            };
+            graph.add_vertex(id, pose).map_err(to_py_err)?;
+        }
+    }
+    if let Some(id) = fixed {
+        if graph.index_of(id).is_none() {
+            return Err(value_error(format!(
+                "fixed: pose id {id} is not in the graph"
+            )));
+        }
+        graph.fix(id);
+    }
+    Ok(graph)
+}
+
+/// The `fixed=` argument: one pose id.
+fn fixed_id(obj: &Bound<'_, PyAny>) -> PyResult<u64> {
+    if let Ok(id) = obj.extract::<u64>() {
+        return Ok(id);
+    }
+    let several = match asarray(obj, "fixed") {
+        Ok((arr, kind, size)) => {
+            let ndim: usize = arr.getattr("ndim")?.extract()?;
+            matches!(kind, 'i' | 'u') && ndim >= 1 && size > 1
+        }
+        Err(_) => false,
+    };
+    if several {
+        return Err(value_error(format!(
+            "fixed: one pose id only (got {}): the library anchors the gauge at a single fixed \
+             pose",
+            obj.repr()?
+        )));
+    }
+    Err(value_error(format!(
+        "fixed: expected one pose id (a non-negative integer), got {}",
+        obj.repr()?
+    )))
+}
+
+/// Rebuilds a pickled :class:`PoseGraph` (the target of ``PoseGraph.__reduce__``).
+#[pyfunction]
+fn _pose_graph_from_state(py: Python<'_>, state: &Bound<'_, PyDict>) -> PyResult<PoseGraph> {
+    let what = "PoseGraph";
+    let item = |key: &str| state_item(state, key, what);
+    let bad = |message: String| value_error(format!("cannot unpickle this PoseGraph: {message}"));
+    let name: String = item("name")?.extract()?;
+    let format = match item("format")?.extract::<Option<String>>()?.as_deref() {
+        None => None,
+        Some("g2o") => Some(Format::G2o),
+        Some("TORO") => Some(Format::Toro),
+        Some(other) => return Err(bad(format!("unknown format {other:?}"))),
+    };
+    let read_seconds: f64 = item("read_seconds")?.extract()?;
+    let ids = id_array(&item("ids")?, "ids")?;
+    let from = id_array(&item("i")?, "i")?;
+    let to = id_array(&item("j")?, "j")?;
+    let m = from.len();
+    let column = |key: &str| -> PyResult<Vec<f64>> {
+        let a = float_array(&item(key)?, key)?;
+        if a.shape != [m] {
+            return Err(bad(format!("{key} has shape {:?}, not ({m},)", a.shape)));
+        }
+        Ok(a.data)
+    };
+    let (dx, dy, dtheta) = (column("dx")?, column("dy")?, column("dtheta")?);
+    let (kappa, tau) = (column("kappa")?, column("tau")?);
+    let information = float_array(&item("information")?, "information")?;
+    if to.len() != m || information.shape != [m, 6] {
+        return Err(bad("the edge arrays differ in length".into()));
+    }
+    // Weights that rebuild each edge bit for bit: kappa and tau when the information matrix is
+    // the one they imply (recomputing them from it could round differently), else the matrix
+    // (from which the library derives kappa and tau exactly as it did the first time).
+    let weights = information
+        .data
+        .chunks_exact(6)
+        .zip(kappa.iter().zip(&tau))
+        .map(|(info, (&kappa, &tau))| {
+            let info: [f64; 6] = info.try_into().expect("6 values per edge");
+            if info == [tau, 0.0, 0.0, tau, 0.0, 0.5 * kappa] {
+                Weights::KappaTau { kappa, tau }
+            } else {
+                Weights::Information(info)
+            }
+        })
+        .collect();
+    let initial = float_array(&item("initial")?, "initial")?;
+    let fixed: Option<u64> = item("fixed")?.extract()?;
+    let edges = EdgeArrays {
+        from,
+        to,
+        dx,
+        dy,
+        dtheta,
+        weights,
+    };
+    let graph = build_graph(py, &name, Some(&ids), edges, Some(initial), fixed)?;
+    Ok(PoseGraph {
+        graph: Arc::new(graph),
+        format,
+        read_seconds,
+    })
 }
 
 fn write_graph(
@@ -534,101 +1008,247 @@ fn read(py: Python<'_>, path: PathBuf) -> PyResult<PoseGraph> {
     })
 }
 
+/// The floating-point numbers of a solve's report that [`SolveResult`]'s getters return, kept
+/// exactly (the JSON report turns non-finite values into None), in this order.
+const NUMBERS: [&str; 8] = [
+    "objective",
+    "lower_bound",
+    "dual_bound",
+    "suboptimality_bound",
+    "relative_suboptimality_bound",
+    "lambda_min",
+    "lambda_min_lower_bound",
+    "eta",
+];
+
 /// The solution of :func:`cplsync.solve`: optimal poses, the certificate and bounds, timings.
 ///
 /// Objective values use the convention of the CPL-Sync / SE-Sync papers (and of
 /// ``data/REFERENCE.tsv``): ``f = sum_e kappa_e |x_i x_ij - x_j|^2 + tau_e |rho_j - rho_i -
 /// x_i rho_ij|^2``, not the g2o chi^2.
+///
+/// Results can be pickled (multiprocessing, Dask): the pickle holds the poses, the report and
+/// the graph solved (:attr:`graph`, which :meth:`write` needs), so a result unpickled elsewhere
+/// has every attribute and method of the original.
 #[pyclass(name = "Result", module = "cplsync", frozen, skip_from_py_object)]
 struct SolveResult {
-    graph: Arc<cplsync::PoseGraph>,
-    solution: cplsync::Solution,
-    format: Option<Format>,
+    /// The graph solved.
+    graph: Py<PoseGraph>,
+    /// The returned poses, in the order of the graph's ids.
+    poses: Vec<Pose>,
+    /// The values named by [`NUMBERS`].
+    numbers: [f64; NUMBERS.len()],
+    certified: bool,
+    rank: usize,
+    iterations: usize,
+    /// The report's `halted` (`"time_limit"`), if any.
+    halted: Option<String>,
+    report: ReportSource,
+}
+
+/// Where [`SolveResult::report`] comes from: the library's report (converted to JSON only when
+/// asked for), or the JSON of an unpickled result.
+enum ReportSource {
+    Live {
+        report: Box<cplsync::Report>,
+        /// The graph's name and format, added to the JSON as `input` and `format`.
+        input: String,
+        format: Option<String>,
+    },
+    Json(serde_json::Value),
+}
+
+impl SolveResult {
+    fn new(graph: &Bound<'_, PoseGraph>, solution: cplsync::Solution) -> PyResult<Self> {
+        let r = solution.report;
+        let g = graph.get();
+        let halted = match to_json(&r.halted)? {
+            serde_json::Value::String(s) => Some(s),
+            _ => None,
+        };
+        Ok(SolveResult {
+            graph: graph.clone().unbind(),
+            poses: solution.poses,
+            numbers: [
+                r.objective,
+                r.lower_bound,
+                r.dual_bound,
+                r.suboptimality_bound,
+                r.relative_suboptimality_bound,
+                r.lambda_min,
+                r.lambda_min_lower_bound,
+                r.eta,
+            ],
+            certified: r.certified,
+            rank: r.rank,
+            iterations: r.iterations,
+            halted,
+            report: ReportSource::Live {
+                report: Box::new(r),
+                input: g.graph.name().to_string(),
+                format: g.format.map(|f| f.to_string()),
+            },
+        })
+    }
+
+    /// An unpickled result, reading the report's certificate, rank, iterations and halt.
+    fn from_json(
+        graph: Py<PoseGraph>,
+        poses: Vec<Pose>,
+        numbers: [f64; NUMBERS.len()],
+        report: serde_json::Value,
+    ) -> Result<Self, String> {
+        let count = |key: &str| {
+            report[key]
+                .as_u64()
+                .map(|v| v as usize)
+                .ok_or_else(|| format!("no {key} in the report"))
+        };
+        let halted = match &report["halted"] {
+            serde_json::Value::Null => None,
+            serde_json::Value::String(s) => Some(s.clone()),
+            other => return Err(format!("halted is {other} in the report")),
+        };
+        Ok(SolveResult {
+            certified: report["certified"]
+                .as_bool()
+                .ok_or("no certified in the report")?,
+            rank: count("rank")?,
+            iterations: count("iterations")?,
+            halted,
+            graph,
+            poses,
+            numbers,
+            report: ReportSource::Json(report),
+        })
+    }
+
+    /// The report as JSON, with `input` and `format`.
+    fn report_json(&self) -> PyResult<serde_json::Value> {
+        match &self.report {
+            ReportSource::Live {
+                report,
+                input,
+                format,
+            } => {
+                let mut value = to_json(report)?;
+                if let Some(map) = value.as_object_mut() {
+                    map.insert("input".into(), input.clone().into());
+                    map.insert("format".into(), format.clone().into());
+                }
+                Ok(value)
+            }
+            ReportSource::Json(value) => Ok(value.clone()),
+        }
+    }
+
+    fn number(&self, name: &str) -> f64 {
+        let k = NUMBERS
+            .iter()
+            .position(|&n| n == name)
+            .expect("a name of NUMBERS");
+        self.numbers[k]
+    }
 }
 
 #[pymethods]
 impl SolveResult {
-    /// The optimized poses, an (n, 3) float64 array of (x, y, theta) in the order of
-    /// :attr:`ids` (= ``graph.ids``). The gauge: the graph's fixed pose (else its first pose)
-    /// sits at its initial estimate, or at the identity when it has none.
+    /// The returned poses, an (n, 3) float64 array of (x, y, theta) in the order of
+    /// :attr:`ids` (= ``graph.ids``): a new read-only array on each access (``.copy()`` it to
+    /// modify). The gauge: the graph's fixed pose (else its first pose) sits at its initial
+    /// estimate, or at the identity when it has none.
     #[getter]
     fn poses<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        poses_to_numpy(py, &self.solution.poses)
+        read_only(poses_to_numpy(py, &self.poses))
     }
 
-    /// The pose ids (uint64 array), aligned with the rows of :attr:`poses`.
+    /// The pose ids (read-only uint64 array), aligned with the rows of :attr:`poses`.
     #[getter]
     fn ids<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<u64>> {
-        PyArray1::from_slice(py, &self.solution.ids)
+        read_only(PyArray1::from_slice(py, self.graph.get().graph.ids()))
+    }
+
+    /// The :class:`PoseGraph` that was solved.
+    #[getter]
+    fn graph(&self, py: Python<'_>) -> Py<PoseGraph> {
+        self.graph.clone_ref(py)
     }
 
     /// Objective f of the returned poses.
     #[getter]
     fn objective(&self) -> f64 {
-        self.solution.report.objective
+        self.number("objective")
     }
 
     /// f_SDP = tr(Q Y Y^H) of the final staircase iterate: a lower bound on the optimum once
     /// certified.
     #[getter]
     fn lower_bound(&self) -> f64 {
-        self.solution.report.lower_bound
+        self.number("lower_bound")
     }
 
-    /// tr(Lambda) + n min(lambda_min_lower_bound, 0): a lower bound on the optimum that holds
-    /// whether or not the solution is certified.
+    /// max(tr(Lambda) + n min(lambda_min_lower_bound, 0), 0): a lower bound on the optimum that
+    /// holds whether or not the solution is certified (f* >= 0 since f is a sum of squares).
     #[getter]
     fn dual_bound(&self) -> f64 {
-        self.solution.report.dual_bound
+        self.number("dual_bound")
     }
 
     /// ``objective - dual_bound``, an upper bound on ``f(poses) - f*``.
     #[getter]
     fn suboptimality_bound(&self) -> f64 {
-        self.solution.report.suboptimality_bound
+        self.number("suboptimality_bound")
     }
 
-    /// ``suboptimality_bound / objective``.
+    /// ``suboptimality_bound / objective`` (meaningless when the objective is at round-off
+    /// level, ``report["round_off_level"]``: read ``suboptimality_bound`` then).
     #[getter]
     fn relative_suboptimality_bound(&self) -> f64 {
-        self.solution.report.relative_suboptimality_bound
+        self.number("relative_suboptimality_bound")
     }
 
     /// Estimate of lambda_min(S), S = Q - Lambda.
     #[getter]
     fn lambda_min(&self) -> f64 {
-        self.solution.report.lambda_min
+        self.number("lambda_min")
     }
 
     /// Proven lower bound on lambda_min(S) (from a successful Cholesky factorization).
     #[getter]
     fn lambda_min_lower_bound(&self) -> f64 {
-        self.solution.report.lambda_min_lower_bound
+        self.number("lambda_min_lower_bound")
     }
 
     /// The certificate tolerance eta = max(tolerance * f / n, 1e-13 * scale).
     #[getter]
     fn eta(&self) -> f64 {
-        self.solution.report.eta
+        self.number("eta")
     }
 
     /// True iff S >= -eta I was proven and the rounded poses attain the relaxation's value: the
     /// poses are then globally optimal within ``suboptimality_bound``.
     #[getter]
     fn certified(&self) -> bool {
-        self.solution.report.certified
+        self.certified
+    }
+
+    /// Why the solve stopped early: ``"time_limit"`` when ``time_limit`` ran out (the poses are
+    /// then the best so far and not certified), else None. The same as ``report["halted"]``.
+    #[getter]
+    fn halted(&self) -> Option<&str> {
+        self.halted.as_deref()
     }
 
     /// Final rank of the Riemannian staircase.
     #[getter]
     fn rank(&self) -> usize {
-        self.solution.report.rank
+        self.rank
     }
 
     /// Trust-region iterations over all staircase levels.
     #[getter]
     fn iterations(&self) -> usize {
-        self.solution.report.iterations
+        self.iterations
     }
 
     /// Seconds per phase: a dict with keys ``read`` (reading the file, for graphs from
@@ -636,21 +1256,19 @@ impl SolveResult {
     /// ``total`` (including ``read``).
     #[getter]
     fn timings<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        to_python(py, &to_json(&self.solution.report.timings)?)
+        match &self.report {
+            ReportSource::Live { report, .. } => to_python(py, &to_json(&report.timings)?),
+            ReportSource::Json(value) => to_python(py, &value["timings"]),
+        }
     }
 
     /// The full report as a dict, with the keys of the CLI's ``--report`` JSON: bounds,
-    /// certificate, ``timings``, ``levels`` (one per staircase rank, with per-iteration traces),
-    /// plus ``input`` (the graph's name) and ``format`` (``"g2o"``/``"TORO"``, or None).
-    /// Non-finite numbers are None.
+    /// certificate, ``halted``, ``threads`` (the thread count used), ``timings``, ``levels``
+    /// (one per staircase rank, with per-iteration traces), plus ``input`` (the graph's name)
+    /// and ``format`` (``"g2o"``/``"TORO"``, or None). Non-finite numbers are None.
     #[getter]
     fn report<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        let mut value = to_json(&self.solution.report)?;
-        if let Some(map) = value.as_object_mut() {
-            map.insert("input".into(), self.graph.name().into());
-            map.insert("format".into(), self.format.map(|f| f.to_string()).into());
-        }
-        to_python(py, &value)
+        to_python(py, &self.report_json()?)
     }
 
     /// Writes the optimized poses as g2o, exactly like the CLI's ``-o``: ``VERTEX_SE2`` lines with
@@ -660,23 +1278,105 @@ impl SolveResult {
     /// Raises:
     ///     OSError: the file cannot be written.
     fn write(&self, py: Python<'_>, path: PathBuf) -> PyResult<()> {
-        write_graph(py, &self.graph, &self.solution.poses, path)
+        write_graph(py, &self.graph.get().graph, &self.poses, path)
+    }
+
+    /// Pickling: ``_result_from_state(state)`` with the graph, the poses, the report as JSON and
+    /// the numbers of the getters (exact, non-finite ones included).
+    fn __reduce__<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> PyResult<(Bound<'py, PyAny>, (Bound<'py, PyDict>,))> {
+        let state = PyDict::new(py);
+        state.set_item("version", STATE_VERSION)?;
+        state.set_item("graph", self.graph.clone_ref(py))?;
+        state.set_item("poses", poses_to_numpy(py, &self.poses))?;
+        let numbers = PyDict::new(py);
+        for (name, value) in NUMBERS.iter().zip(self.numbers) {
+            numbers.set_item(name, value)?;
+        }
+        state.set_item("numbers", numbers)?;
+        let text = serde_json::to_string(&self.report_json()?)
+            .map_err(|e| PyRuntimeError::new_err(format!("cannot serialize the report: {e}")))?;
+        state.set_item("report", text)?;
+        Ok((reconstructor(py, "_result_from_state")?, (state,)))
     }
 
     fn __repr__(&self) -> String {
-        let r = &self.solution.report;
+        let g = &self.graph.get().graph;
         format!(
             "Result(n={}, m={}, objective={:.10}, lower_bound={:.10}, suboptimality_bound={:.3e}, \
              certified={}, rank={})",
-            r.n,
-            r.m,
-            r.objective,
-            r.lower_bound,
-            r.suboptimality_bound,
-            if r.certified { "True" } else { "False" },
-            r.rank
+            g.n(),
+            g.m(),
+            self.number("objective"),
+            self.number("lower_bound"),
+            self.number("suboptimality_bound"),
+            if self.certified { "True" } else { "False" },
+            self.rank
         )
     }
+}
+
+/// Version of the pickle states of [`PoseGraph`] and [`SolveResult`]: bump it when their
+/// content changes, so that an old pickle is rejected with a message instead of misread.
+const STATE_VERSION: u32 = 1;
+
+/// The module function that pickles call to rebuild an object (by reference: pickle stores
+/// its module and name, so it must be the very object of the module).
+fn reconstructor<'py>(py: Python<'py>, name: &str) -> PyResult<Bound<'py, PyAny>> {
+    py.import(intern!(py, "cplsync._cplsync"))?.getattr(name)
+}
+
+/// The item `key` of the pickle state of `what`; ValueError if the state is not one this
+/// version wrote.
+fn state_item<'py>(
+    state: &Bound<'py, PyDict>,
+    key: &str,
+    what: &str,
+) -> PyResult<Bound<'py, PyAny>> {
+    let version: Option<u32> = match state.get_item("version")? {
+        Some(v) => v.extract().ok(),
+        None => None,
+    };
+    if version != Some(STATE_VERSION) {
+        return Err(value_error(format!(
+            "cannot unpickle this {what}: it was pickled by a version of cplsync with another \
+             format (state version {version:?}, this version reads {STATE_VERSION})"
+        )));
+    }
+    state.get_item(key)?.ok_or_else(|| {
+        value_error(format!(
+            "cannot unpickle this {what}: its state has no {key:?}"
+        ))
+    })
+}
+
+/// Rebuilds a pickled :class:`Result` (the target of ``Result.__reduce__``).
+#[pyfunction]
+fn _result_from_state(state: &Bound<'_, PyDict>) -> PyResult<SolveResult> {
+    let what = "Result";
+    let graph = state_item(state, "graph", what)?
+        .cast_into::<PoseGraph>()
+        .map_err(|_| value_error("cannot unpickle this Result: its graph is not a PoseGraph"))?;
+    let n = graph.get().graph.n();
+    let poses = pose_array(&state_item(state, "poses", what)?, "poses", n)?;
+    let numbers_item = state_item(state, "numbers", what)?;
+    let numbers_dict = numbers_item
+        .cast::<PyDict>()
+        .map_err(|_| value_error("cannot unpickle this Result: its numbers are not a dict"))?;
+    let mut numbers = [0.0; NUMBERS.len()];
+    for (value, name) in numbers.iter_mut().zip(NUMBERS) {
+        *value = numbers_dict
+            .get_item(name)?
+            .ok_or_else(|| value_error(format!("cannot unpickle this Result: no number {name:?}")))?
+            .extract()?;
+    }
+    let text: String = state_item(state, "report", what)?.extract()?;
+    let report = serde_json::from_str(&text)
+        .map_err(|e| value_error(format!("cannot unpickle this Result: its report: {e}")))?;
+    SolveResult::from_json(graph.unbind(), poses, numbers, report)
+        .map_err(|e| value_error(format!("cannot unpickle this Result: {e}")))
 }
 
 /// Writes to Python's ``sys.stderr`` (so notebooks and redirections see it).
@@ -699,7 +1399,8 @@ fn positive(value: i64, name: &str) -> PyResult<usize> {
 
 /// Solves a pose graph to certified global optimality (CPL-Sync: Riemannian staircase on the
 /// complex oblique manifold, rounding, and a Cholesky-based proof that S = Q - Lambda >= -eta I).
-/// The GIL is released while solving, so other Python threads keep running.
+/// The GIL is released while solving, so other Python threads keep running; called from the
+/// main thread, Ctrl-C (any signal handler that raises) interrupts it within about 0.1 s.
 ///
 /// Args:
 ///     graph: the PoseGraph.
@@ -707,9 +1408,12 @@ fn positive(value: i64, name: &str) -> PyResult<usize> {
 ///     max_rank: highest rank tried before giving up on a certificate (>= rank).
 ///     tolerance: relative certificate tolerance (eta = max(tolerance * f / n, floor)); the
 ///         relative suboptimality bound of a certified solution is about this.
+///     gradient_tolerance: relative gradient tolerance of each trust-region solve: stop when
+///         |grad F(Y)| <= gradient_tolerance * F(Y) / sqrt(n) (positive).
 ///     threads: threads for the sparse factorizations and solves: a positive int, or None for
-///         all cores. Results agree across thread counts up to round-off and are bitwise
-///         reproducible for a fixed count.
+///         all cores. More than the machine's cores are clamped to them, with a RuntimeWarning;
+///         ``report["threads"]`` says how many were used. Results agree across thread counts up
+///         to round-off and are bitwise reproducible for a fixed count.
 ///     verbose: after solving, print the summary of the CLI's ``-v`` to ``sys.stderr``: one line
 ///         per staircase level and per trust-region iteration, then bounds, certificate and
 ///         timings.
@@ -719,6 +1423,13 @@ fn positive(value: i64, name: &str) -> PyResult<usize> {
 ///         (tangent coordinates, factored at the chordal rotations), ``"complex"``
 ///         ((Q + delta I)^-1, as at higher ranks) or ``"auto"`` (the default: tangent from 4000
 ///         poses). The report's ``tangent_preconditioner`` says which was used.
+///     ordering: fill-reducing ordering of the sparse factorizations: ``"auto"`` (the default:
+///         METIS nested dissection from 50 000 poses, AMD below), ``"amd"`` or ``"nd"`` (nested
+///         dissection). The same as the CLI's ``--ordering``.
+///     time_limit: wall-clock budget in seconds (>= 0), or None (the default) for none. When it
+///         runs out, the solve stops and returns the best poses so far, uncertified, with
+///         :attr:`Result.halted` ``== "time_limit"`` (the only lower bound is then f* >= 0,
+///         unless an earlier staircase level proved more).
 ///
 /// Returns:
 ///     Result. A solve that ends without a certificate still returns (``certified`` is False
@@ -727,8 +1438,9 @@ fn positive(value: i64, name: &str) -> PyResult<usize> {
 /// Raises:
 ///     ValueError: invalid options.
 ///     RuntimeError: a numerical failure.
+///     KeyboardInterrupt: Ctrl-C while solving (or whatever a signal handler raised).
 #[pyfunction]
-#[pyo3(signature = (graph, *, rank=1, max_rank=10, tolerance=1e-7, threads=None, verbose=false, relaxation="complex", preconditioner="auto"))]
+#[pyo3(signature = (graph, *, rank=1, max_rank=10, tolerance=1e-7, gradient_tolerance=1e-7, threads=None, verbose=false, relaxation="complex", preconditioner="auto", ordering="auto", time_limit=None))]
 #[allow(clippy::too_many_arguments)]
 fn solve(
     py: Python<'_>,
@@ -736,10 +1448,13 @@ fn solve(
     rank: i64,
     max_rank: i64,
     tolerance: f64,
+    gradient_tolerance: f64,
     threads: Option<i64>,
     verbose: bool,
     relaxation: &str,
     preconditioner: &str,
+    ordering: &str,
+    time_limit: Option<f64>,
 ) -> PyResult<SolveResult> {
     let g = graph.get();
     let relaxation = match relaxation {
@@ -761,17 +1476,45 @@ fn solve(
             )))
         }
     };
+    let ordering = match ordering {
+        "auto" => OrderingChoice::Auto,
+        "amd" => OrderingChoice::Amd,
+        "nd" => OrderingChoice::NestedDissection,
+        other => {
+            return Err(PyValueError::new_err(format!(
+                "ordering must be \"auto\", \"amd\" or \"nd\" (got {other:?})"
+            )))
+        }
+    };
+    let threads = threads.map(|t| positive(t, "threads")).transpose()?;
     let options = Options {
         relaxation,
         rank1_preconditioner,
+        ordering,
         initial_rank: positive(rank, "rank")?,
         max_rank: positive(max_rank, "max_rank")?,
         eta_relative: tolerance,
-        threads: threads.map(|t| positive(t, "threads")).transpose()?,
+        gradient_tolerance,
+        threads,
+        time_limit,
         ..Options::default()
     };
+    // Reject bad options before warning about the thread count.
+    options.check().map_err(to_py_err)?;
+    if let Some(requested) = threads {
+        let used = effective_threads(Some(requested));
+        if used < requested {
+            let message = format!(
+                "threads={requested} exceeds the {used} cores of this machine: using {used} \
+                 (more threads than cores only add contention)"
+            );
+            let category = py.get_type::<PyRuntimeWarning>();
+            PyErr::warn(py, &category, &CString::new(message)?, 1)?;
+        }
+    }
     let shared = Arc::clone(&g.graph);
-    let mut solution = call(py, || cplsync::solve(&shared, &options))?;
+    let mut solution =
+        call_interruptible(py, options, move |options| cplsync::solve(&shared, options))?;
     let timings = &mut solution.report.timings;
     timings.read = g.read_seconds;
     timings.total += g.read_seconds;
@@ -782,11 +1525,7 @@ fn solve(
         };
         print_stderr(py, &solution.report.summary(&name, true))?;
     }
-    Ok(SolveResult {
-        graph: shared,
-        solution,
-        format: g.format,
-    })
+    SolveResult::new(graph, solution)
 }
 
 /// The verdict of :func:`cplsync.certify` on given poses.
@@ -891,25 +1630,34 @@ impl Certificate {
 ///
 /// Args:
 ///     graph: the PoseGraph.
-///     poses: (n, 3) array of (x, y, theta) in the order of ``graph.ids``.
+///     poses: the poses, one of
+///         - an (n, 3) array of (x, y, theta) in the order of ``graph.ids`` (``ids`` None);
+///         - an (n, 3) array with ``ids``, a one-dimensional array naming each row's pose id,
+///           in any order;
+///         - a dict (any mapping) pose id -> (x, y, theta) (``ids`` None).
+///         Every pose of the graph is needed, each once.
+///     ids: the pose id of each row of ``poses``, or None.
 ///     tolerance: relative certificate tolerance, as in :func:`cplsync.solve`.
 ///
 /// Returns:
 ///     Certificate.
 ///
 /// Raises:
-///     ValueError: ``poses`` of the wrong shape or not finite, or an invalid tolerance.
+///     ValueError: ``poses`` of the wrong shape or not finite, an id that is not in the graph
+///         or that appears twice (the message names it), a pose of the graph missing, ``ids``
+///         with a dict, or an invalid tolerance.
 ///     RuntimeError: a numerical failure.
 #[pyfunction]
-#[pyo3(signature = (graph, poses, *, tolerance=1e-7))]
+#[pyo3(signature = (graph, poses, ids=None, *, tolerance=1e-7))]
 fn certify(
     py: Python<'_>,
     graph: &Bound<'_, PoseGraph>,
     poses: &Bound<'_, PyAny>,
+    ids: Option<&Bound<'_, PyAny>>,
     tolerance: f64,
 ) -> PyResult<Certificate> {
     let g = graph.get();
-    let poses = pose_array(poses, "poses", g.graph.n())?;
+    let poses = given_poses(&g.graph, poses, ids)?;
     if !(tolerance.is_finite() && tolerance > 0.0) {
         return Err(value_error(format!(
             "tolerance must be finite and positive (got {tolerance})"
@@ -924,6 +1672,89 @@ fn certify(
     Ok(Certificate { report })
 }
 
+/// The poses of `certify`, by internal index: an (n, 3) array in the graph's order, an array
+/// with an `ids` array, or a mapping id -> (x, y, theta).
+fn given_poses(
+    graph: &cplsync::PoseGraph,
+    poses: &Bound<'_, PyAny>,
+    ids: Option<&Bound<'_, PyAny>>,
+) -> PyResult<Vec<Pose>> {
+    let n = graph.n();
+    let mut slots: Vec<Option<Pose>> = vec![None; n];
+    let mut place = |id: u64, row: &[f64], what: &str| -> PyResult<()> {
+        let k = graph
+            .index_of(id)
+            .ok_or_else(|| value_error(format!("{what}: pose id {id} is not in the graph")))?;
+        if slots[k].is_some() {
+            return Err(value_error(format!(
+                "{what}: pose id {id} appears more than once"
+            )));
+        }
+        slots[k] = Some(Pose {
+            x: row[0],
+            y: row[1],
+            theta: row[2],
+        });
+        Ok(())
+    };
+    if let Ok(mapping) = poses.cast::<PyMapping>() {
+        if ids.is_some() {
+            return Err(value_error(
+                "ids: not used when poses is a dict (its keys are the pose ids)",
+            ));
+        }
+        for item in mapping.items()?.iter() {
+            let (key, value): (Bound<'_, PyAny>, Bound<'_, PyAny>) = item.extract()?;
+            let id: u64 = key.extract().map_err(|_| {
+                value_error(format!(
+                    "poses: dict keys must be pose ids (non-negative integers), got {}",
+                    key.repr().map(|r| r.to_string()).unwrap_or_default()
+                ))
+            })?;
+            let name = format!("poses[{id}]");
+            let pose = float_array(&value, &name)?;
+            if pose.shape != [3] {
+                return Err(value_error(format!(
+                    "{name}: expected (x, y, theta), got shape {:?}",
+                    pose.shape
+                )));
+            }
+            place(id, &pose.data, "poses")?;
+        }
+    } else if let Some(ids) = ids {
+        let ids = id_array(ids, "ids")?;
+        let a = float_array(poses, "poses")?;
+        if a.shape != [ids.len(), 3] {
+            return Err(value_error(format!(
+                "poses: expected an array of shape ({}, 3) (x, y, theta for each id in ids), got \
+                 shape {:?}",
+                ids.len(),
+                a.shape
+            )));
+        }
+        for (id, row) in ids.iter().zip(a.data.chunks_exact(3)) {
+            place(*id, row, "ids")?;
+        }
+    } else {
+        return pose_array(poses, "poses", n);
+    }
+    let missing: Vec<u64> = (0..n)
+        .filter(|&k| slots[k].is_none())
+        .map(|k| graph.ids()[k])
+        .collect();
+    if let Some(first) = missing.first() {
+        return Err(value_error(format!(
+            "poses: no pose for id {first} ({} of the graph's {n} poses missing; every pose is \
+             needed)",
+            missing.len()
+        )));
+    }
+    Ok(slots
+        .into_iter()
+        .map(|p| p.expect("every slot filled"))
+        .collect())
+}
+
 /// The compiled core of the ``cplsync`` package (import ``cplsync``, not this module).
 #[pymodule]
 fn _cplsync(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -934,5 +1765,7 @@ fn _cplsync(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(read, m)?)?;
     m.add_function(wrap_pyfunction!(solve, m)?)?;
     m.add_function(wrap_pyfunction!(certify, m)?)?;
+    m.add_function(wrap_pyfunction!(_pose_graph_from_state, m)?)?;
+    m.add_function(wrap_pyfunction!(_result_from_state, m)?)?;
     Ok(())
 }
