@@ -964,10 +964,18 @@ fn write_graph(
 /// A serializable value as a Python object (through JSON: ``json.loads``). Non-finite floats
 /// become None, as in the CLI's JSON report.
 fn to_python<'py>(py: Python<'py>, value: &serde_json::Value) -> PyResult<Bound<'py, PyAny>> {
-    let text = serde_json::to_string(value)
-        .map_err(|e| PyRuntimeError::new_err(format!("cannot serialize the report: {e}")))?;
+    json_loads(py, &json_text(value)?)
+}
+
+fn json_text(value: &serde_json::Value) -> PyResult<String> {
+    serde_json::to_string(value)
+        .map_err(|e| PyRuntimeError::new_err(format!("cannot serialize the report: {e}")))
+}
+
+/// Python's `json.loads(text)`.
+fn json_loads<'py>(py: Python<'py>, text: &str) -> PyResult<Bound<'py, PyAny>> {
     py.import("json")?
-        .call_method1("loads", (PyString::new(py, &text),))
+        .call_method1("loads", (PyString::new(py, text),))
 }
 
 fn to_json<T: serde::Serialize>(value: &T) -> PyResult<serde_json::Value> {
@@ -1047,7 +1055,8 @@ struct SolveResult {
 }
 
 /// Where [`SolveResult::report`] comes from: the library's report (converted to JSON only when
-/// asked for), or the JSON of an unpickled result.
+/// asked for), or the JSON text of an unpickled result (parsed by Python's `json`, which reads
+/// back every float exactly).
 enum ReportSource {
     Live {
         report: Box<cplsync::Report>,
@@ -1055,7 +1064,7 @@ enum ReportSource {
         input: String,
         format: Option<String>,
     },
-    Json(serde_json::Value),
+    Text(String),
 }
 
 impl SolveResult {
@@ -1092,39 +1101,36 @@ impl SolveResult {
     }
 
     /// An unpickled result, reading the report's certificate, rank, iterations and halt.
-    fn from_json(
+    fn from_text(
+        py: Python<'_>,
         graph: Py<PoseGraph>,
         poses: Vec<Pose>,
         numbers: [f64; NUMBERS.len()],
-        report: serde_json::Value,
-    ) -> Result<Self, String> {
-        let count = |key: &str| {
-            report[key]
-                .as_u64()
-                .map(|v| v as usize)
-                .ok_or_else(|| format!("no {key} in the report"))
-        };
-        let halted = match &report["halted"] {
-            serde_json::Value::Null => None,
-            serde_json::Value::String(s) => Some(s.clone()),
-            other => return Err(format!("halted is {other} in the report")),
+        text: String,
+    ) -> PyResult<Self> {
+        let report = json_loads(py, &text)?;
+        let report = report
+            .cast::<PyDict>()
+            .map_err(|_| value_error("the report is not a dict"))?;
+        let item = |key: &str| {
+            report
+                .get_item(key)?
+                .ok_or_else(|| value_error(format!("no {key} in the report")))
         };
         Ok(SolveResult {
-            certified: report["certified"]
-                .as_bool()
-                .ok_or("no certified in the report")?,
-            rank: count("rank")?,
-            iterations: count("iterations")?,
-            halted,
+            certified: item("certified")?.extract()?,
+            rank: item("rank")?.extract()?,
+            iterations: item("iterations")?.extract()?,
+            halted: item("halted")?.extract()?,
             graph,
             poses,
             numbers,
-            report: ReportSource::Json(report),
+            report: ReportSource::Text(text),
         })
     }
 
-    /// The report as JSON, with `input` and `format`.
-    fn report_json(&self) -> PyResult<serde_json::Value> {
+    /// The report as JSON text, with `input` and `format`.
+    fn report_text(&self) -> PyResult<String> {
         match &self.report {
             ReportSource::Live {
                 report,
@@ -1136,9 +1142,9 @@ impl SolveResult {
                     map.insert("input".into(), input.clone().into());
                     map.insert("format".into(), format.clone().into());
                 }
-                Ok(value)
+                json_text(&value)
             }
-            ReportSource::Json(value) => Ok(value.clone()),
+            ReportSource::Text(text) => Ok(text.clone()),
         }
     }
 
@@ -1258,7 +1264,7 @@ impl SolveResult {
     fn timings<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
         match &self.report {
             ReportSource::Live { report, .. } => to_python(py, &to_json(&report.timings)?),
-            ReportSource::Json(value) => to_python(py, &value["timings"]),
+            ReportSource::Text(text) => json_loads(py, text)?.get_item("timings"),
         }
     }
 
@@ -1268,7 +1274,7 @@ impl SolveResult {
     /// and ``format`` (``"g2o"``/``"TORO"``, or None). Non-finite numbers are None.
     #[getter]
     fn report<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        to_python(py, &self.report_json()?)
+        json_loads(py, &self.report_text()?)
     }
 
     /// Writes the optimized poses as g2o, exactly like the CLI's ``-o``: ``VERTEX_SE2`` lines with
@@ -1296,9 +1302,7 @@ impl SolveResult {
             numbers.set_item(name, value)?;
         }
         state.set_item("numbers", numbers)?;
-        let text = serde_json::to_string(&self.report_json()?)
-            .map_err(|e| PyRuntimeError::new_err(format!("cannot serialize the report: {e}")))?;
-        state.set_item("report", text)?;
+        state.set_item("report", self.report_text()?)?;
         Ok((reconstructor(py, "_result_from_state")?, (state,)))
     }
 
@@ -1373,10 +1377,13 @@ fn _result_from_state(state: &Bound<'_, PyDict>) -> PyResult<SolveResult> {
             .extract()?;
     }
     let text: String = state_item(state, "report", what)?.extract()?;
-    let report = serde_json::from_str(&text)
-        .map_err(|e| value_error(format!("cannot unpickle this Result: its report: {e}")))?;
-    SolveResult::from_json(graph.unbind(), poses, numbers, report)
-        .map_err(|e| value_error(format!("cannot unpickle this Result: {e}")))
+    let py = state.py();
+    SolveResult::from_text(py, graph.unbind(), poses, numbers, text).map_err(|e| {
+        value_error(format!(
+            "cannot unpickle this Result: its report: {}",
+            e.value(py)
+        ))
+    })
 }
 
 /// Writes to Python's ``sys.stderr`` (so notebooks and redirections see it).

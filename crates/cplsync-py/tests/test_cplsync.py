@@ -8,6 +8,7 @@ builds it with ``cargo build --release -p cplsync-cli`` (honouring ``CARGO_TARGE
 import json
 import math
 import os
+import signal
 import subprocess
 import sys
 import threading
@@ -526,3 +527,393 @@ def test_gil_released_while_solving():
     # The ticks cover the window: no gap longer than half of it.
     gaps = np.diff([window["start"], *during, window["end"]])
     assert gaps.max() < 0.5 * duration, (gaps.max(), duration)
+
+
+# ------------------------------------------------------------------------------------------------
+# Ctrl-C
+# ------------------------------------------------------------------------------------------------
+
+
+def city(poses, grid, seed=0, sigma_t=0.05, sigma_r=0.01):
+    """A Manhattan-world graph like the CLI's `simulate city` (the binding has no simulator): a
+    random walk on a grid x grid lattice (unit steps, turns of +-90 degrees, turned back at the
+    border), odometry between consecutive poses and a loop closure between consecutive visits of
+    each lattice point, with Gaussian noise."""
+    rng = np.random.default_rng(seed)
+    x, y, h = (np.empty(poses, dtype=np.int64) for _ in range(3))
+    moves = ((1, 0), (0, 1), (-1, 0), (0, -1))
+    turns = rng.choice([0, 1, -1], size=poses, p=[0.6, 0.2, 0.2])
+    cx = cy = grid // 2
+    ch = 0
+    for k in range(poses):
+        x[k], y[k], h[k] = cx, cy, ch
+        ch = (ch + turns[k]) % 4
+        if not (0 <= cx + moves[ch][0] < grid and 0 <= cy + moves[ch][1] < grid):
+            ch = (ch + 2) % 4
+        cx, cy = cx + moves[ch][0], cy + moves[ch][1]
+    theta = h * (np.pi / 2)
+    cell = x * grid + y
+    order = np.lexsort((np.arange(poses), cell))
+    same = cell[order[1:]] == cell[order[:-1]]
+    li, lj = order[:-1][same], order[1:][same]
+    keep = lj - li > 1
+    i = np.concatenate([np.arange(poses - 1), li[keep]])
+    j = np.concatenate([np.arange(1, poses), lj[keep]])
+    c, s = np.cos(theta[i]), np.sin(theta[i])
+    ddx, ddy = x[j] - x[i], y[j] - y[i]
+    m = len(i)
+    dx = c * ddx + s * ddy + rng.normal(scale=sigma_t, size=m)
+    dy = -s * ddx + c * ddy + rng.normal(scale=sigma_t, size=m)
+    dtheta = theta[j] - theta[i] + rng.normal(scale=sigma_r, size=m)
+    info = np.diag([1 / sigma_t**2, 1 / sigma_t**2, 1 / sigma_r**2])
+    return cplsync.PoseGraph.from_arrays(i, j, dx, dy, dtheta, information=info)
+
+
+# The child of test_ctrl_c_interrupts_solve: solves a graph of 3 10^4 poses several times, each
+# time printing "solving CASE" and then how the solve ended. Its rotations are noisy enough for
+# 17 trust-region iterations, during which the library polls its interrupt check often: on the
+# 2 shared cores of the development machine the solve takes 4-5.5 s and the longest time
+# between two polls is 0.7-1.3 s (building the data matrices and factoring them for the
+# certificate). A City of 10^5..3 10^5 poses would take longer, but the library does not poll
+# inside those phases, which then take 2-10 s: see crates/cplsync-py/README.md.
+CTRL_C_CHILD = r"""
+import signal, sys, time
+sys.path.insert(0, sys.argv[1])
+import numpy as np
+import cplsync
+from test_cplsync import city, square
+
+graph = city(30_000, 70, sigma_r=0.3)
+
+class Custom(Exception):
+    pass
+
+def custom(signum, frame):
+    raise Custom("raised by a SIGINT handler")
+
+handled = []
+
+def count(signum, frame):
+    handled.append(time.perf_counter())
+
+def run(case, **kw):
+    print("solving", case, flush=True)
+    start = time.perf_counter()
+    try:
+        r = cplsync.solve(graph, **kw)
+        print("finished", case, r.certified, f"{time.perf_counter() - start:.3f}", flush=True)
+    except BaseException as e:
+        print("raised", case, type(e).__name__, f"{time.perf_counter() - start:.3f}", flush=True)
+    return time.perf_counter()
+
+run("one-thread", threads=1)        # the library polls on the calling thread
+run("all-threads")                  # it polls in its pool; the calling thread runs the handlers
+signal.signal(signal.SIGINT, custom)
+run("custom-handler")
+signal.signal(signal.SIGUSR1, count)
+start = time.perf_counter()
+end = run("handler-that-returns")
+print("handled", f"{handled[0] - start:.3f}" if handled else None, f"{end - start:.3f}", flush=True)
+signal.signal(signal.SIGINT, signal.default_int_handler)
+print("after", cplsync.solve(square()).certified, flush=True)
+"""
+
+
+def test_ctrl_c_interrupts_solve():
+    """SIGINT 1 s into a solve of 3 10^4 poses raises KeyboardInterrupt within 2 s (with one
+    thread, where the library polls on the calling thread, and with all, where it polls in its
+    pool), a custom SIGINT handler's exception propagates instead, a handler that returns does
+    not stop the solve but runs while it computes, and the next solve works."""
+    proc = subprocess.Popen(
+        [sys.executable, "-c", CTRL_C_CHILD, str(Path(__file__).parent)],
+        stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    latencies = {}
+    try:
+        for case, sig, expected in [
+            ("one-thread", signal.SIGINT, "raised one-thread KeyboardInterrupt"),
+            ("all-threads", signal.SIGINT, "raised all-threads KeyboardInterrupt"),
+            ("custom-handler", signal.SIGINT, "raised custom-handler Custom"),
+            ("handler-that-returns", signal.SIGUSR1, "finished handler-that-returns True"),
+        ]:
+            line = proc.stdout.readline()
+            assert line.split() == ["solving", case], (line, proc.stderr.read() if not line else "")
+            time.sleep(1.0)
+            sent = time.perf_counter()
+            proc.send_signal(sig)
+            line = proc.stdout.readline()
+            latency = time.perf_counter() - sent
+            # "finished" for a SIGINT case: the solve ended before the signal (a machine much
+            # faster than the one this was sized on): the graph must then grow.
+            assert line.startswith(expected), (case, line)
+            if sig == signal.SIGINT:
+                latencies[case] = latency
+                assert latency < 2.0, (case, latency)
+        line = proc.stdout.readline().split()
+        # The SIGUSR1 handler ran while the solve computed (1 s in, promptly), not at its end.
+        assert line[0] == "handled" and line[1] != "None", line
+        handled, end = float(line[1]), float(line[2])
+        assert 1.0 <= handled < 3.0 and handled < end - 0.1, line
+        assert proc.stdout.readline() == "after True\n"
+        assert proc.wait(timeout=60) == 0, proc.stderr.read()
+    finally:
+        proc.kill()
+        proc.wait()
+    print("Ctrl-C latencies (s):", {k: round(v, 3) for k, v in latencies.items()})
+
+
+# ------------------------------------------------------------------------------------------------
+# Options: time_limit, gradient_tolerance, ordering, threads
+# ------------------------------------------------------------------------------------------------
+
+
+def test_time_limit():
+    graph = cplsync.read(DATA / "M3500.g2o")
+    f_star = REFERENCE["M3500"][2]
+    free = cplsync.solve(graph, threads=1)
+    assert free.certified and free.halted is None and free.report["halted"] is None
+    for limit in (0.0, 1e-3):
+        r = cplsync.solve(graph, threads=1, time_limit=limit)
+        assert r.halted == "time_limit" and r.report["halted"] == "time_limit", (limit, r)
+        assert not r.certified
+        assert r.poses.shape == (graph.n, 3) and np.isfinite(r.poses).all()
+        # The best poses so far: a valid estimate, not better than the optimum; the bounds stay
+        # honest (f* >= dual_bound, here the trivial 0 or what an earlier test proved).
+        assert np.isfinite(r.objective) and r.objective >= f_star * (1 - 1e-9)
+        assert 0 <= r.dual_bound <= f_star * (1 + 1e-9)
+        assert r.suboptimality_bound == pytest.approx(r.objective - r.dual_bound)
+    # A generous limit changes nothing, bitwise.
+    generous = cplsync.solve(graph, threads=1, time_limit=1e6)
+    assert generous.halted is None and generous.certified
+    assert generous.objective == free.objective
+    np.testing.assert_array_equal(generous.poses, free.poses)
+    for bad in (-1.0, float("nan")):
+        with pytest.raises(ValueError, match="time_limit must be non-negative"):
+            cplsync.solve(graph, time_limit=bad)
+
+
+def test_gradient_tolerance():
+    graph = cplsync.read(DATA / "intel.g2o")
+    default = cplsync.solve(graph)
+    loose = cplsync.solve(graph, gradient_tolerance=1e-3)
+    # The first level's absolute tolerance is gradient_tolerance * F(Y0) / sqrt(n), from the
+    # same start.
+    ratio = loose.report["levels"][0]["gradient_tolerance"] / default.report["levels"][0]["gradient_tolerance"]
+    assert ratio == pytest.approx(1e4, rel=1e-9)
+    assert loose.iterations <= default.iterations
+    assert cplsync.solve(graph, gradient_tolerance=1e-7).objective == default.objective
+    for bad in (0.0, -1.0):
+        with pytest.raises(ValueError, match="gradient_tolerance must be finite and positive"):
+            cplsync.solve(graph, gradient_tolerance=bad)
+
+
+def test_ordering():
+    graph = cplsync.read(DATA / "intel.g2o")
+    auto, amd, nd = (cplsync.solve(graph, ordering=o, threads=1) for o in ("auto", "amd", "nd"))
+    assert amd.certified and nd.certified
+    # auto is AMD below 50 000 poses, bitwise; nested dissection gives another factor.
+    assert auto.objective == amd.objective and auto.report["factor_nnz"] == amd.report["factor_nnz"]
+    assert nd.report["factor_nnz"] != amd.report["factor_nnz"]
+    assert nd.objective == pytest.approx(amd.objective, rel=1e-9)
+    with pytest.raises(ValueError, match='ordering must be "auto", "amd" or "nd"'):
+        cplsync.solve(graph, ordering="metis")
+
+
+def test_threads_beyond_the_cores_warn():
+    import warnings
+
+    graph = square()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        cores = cplsync.solve(graph).report["threads"]
+        assert 1 <= cores <= os.cpu_count()
+        assert cplsync.solve(graph, threads=1).report["threads"] == 1
+        assert cplsync.solve(graph, threads=cores).report["threads"] == cores
+    with pytest.warns(RuntimeWarning, match=rf"threads=100000 exceeds the {cores} cores of this machine: using {cores}"):
+        r = cplsync.solve(graph, threads=100_000)
+    assert r.report["threads"] == cores and r.certified
+
+
+# ------------------------------------------------------------------------------------------------
+# Read-only arrays, pickling
+# ------------------------------------------------------------------------------------------------
+
+
+def test_arrays_are_read_only(solved):
+    graph, r = solved("intel")
+    for array in (r.poses, r.ids, graph.ids, graph.initial):
+        assert not array.flags.writeable
+        with pytest.raises(ValueError, match="read-only"):
+            array[0] = 99
+    poses = r.poses.copy()
+    poses[0, 0] = 99.0
+    assert r.poses[0, 0] != 99.0
+
+
+def same_graph(a, b):
+    assert (a.n, a.m, a.name, a.format, a.fixed) == (b.n, b.m, b.name, b.format, b.fixed)
+    np.testing.assert_array_equal(a.ids, b.ids)
+    np.testing.assert_array_equal(a.initial, b.initial)  # NaN rows compare equal here
+
+
+def test_pickle_pose_graph(tmp_path):
+    import copy
+    import pickle
+
+    toro = tmp_path / "loop.graph"
+    toro.write_text(
+        "VERTEX2 0 0 0 0\n"
+        "EDGE2 0 1 1 0 1.57 1 0 1 1 0 0\n"
+        "EDGE2 1 2 1 0 1.57 1 0 1 1 0 0\n"
+        "EDGE2 2 0 1 0 3.14 1 0 1 1 0 0\n"
+    )
+    i, j, dx, dy, dtheta, info = edge_arrays(DATA / "intel.g2o")
+    ids = np.unique(np.concatenate([i, j]))
+    mixed = cplsync.PoseGraph.from_arrays(
+        i, j, dx, dy, dtheta, kappa=2 * info[:, 2, 2], tau=np.linspace(0.5, 3.0, len(i)), ids=ids[::-1],
+        initial=np.where(np.arange(len(ids))[:, None] % 3 == 0, np.nan, 1.0 + np.arange(3 * len(ids)).reshape(-1, 3)),
+        fixed=int(ids[5]),
+    )
+    for graph in (cplsync.read(DATA / "intel.g2o"), cplsync.read(toro), mixed, square(information=info[:5])):
+        for protocol in (2, pickle.HIGHEST_PROTOCOL):
+            back = pickle.loads(pickle.dumps(graph, protocol=protocol))
+            same_graph(back, graph)
+        same_graph(copy.deepcopy(graph), graph)
+        # The same problem, bit for bit: the same solve.
+        a, b = cplsync.solve(graph, threads=1), cplsync.solve(back, threads=1)
+        assert a.objective == b.objective and a.lower_bound == b.lower_bound
+        np.testing.assert_array_equal(a.poses, b.poses)
+        # ... and the same file.
+        graph.write(tmp_path / "a.g2o")
+        back.write(tmp_path / "b.g2o")
+        assert (tmp_path / "a.g2o").read_bytes() == (tmp_path / "b.g2o").read_bytes()
+    with pytest.raises(ValueError, match="another format"):
+        cplsync._cplsync._pose_graph_from_state({"version": 99})
+
+
+def test_pickle_result(tmp_path, solved):
+    import pickle
+
+    graph, r = solved("intel")
+    halted = cplsync.solve(graph, time_limit=0.0)
+    for result in (r, halted):
+        back = pickle.loads(pickle.dumps(result))
+        for name in ("objective", "lower_bound", "dual_bound", "suboptimality_bound",
+                     "relative_suboptimality_bound", "lambda_min", "lambda_min_lower_bound", "eta",
+                     "certified", "halted", "rank", "iterations", "timings", "report"):
+            a, b = getattr(result, name), getattr(back, name)
+            assert a == b or (isinstance(a, float) and math.isnan(a) and math.isnan(b)), name
+        np.testing.assert_array_equal(back.poses, result.poses)
+        np.testing.assert_array_equal(back.ids, result.ids)
+        assert not back.poses.flags.writeable
+        assert repr(back) == repr(result)
+        same_graph(back.graph, result.graph)
+        # write() needs the graph: the pickle carries it.
+        result.write(tmp_path / "a.g2o")
+        back.write(tmp_path / "b.g2o")
+        assert (tmp_path / "a.g2o").read_bytes() == (tmp_path / "b.g2o").read_bytes()
+    assert pickle.loads(pickle.dumps(halted)).halted == "time_limit"
+    # Results of one graph pickled together share one copy of it.
+    both = pickle.loads(pickle.dumps([r, halted]))
+    assert both[0].graph is both[1].graph
+    with pytest.raises(ValueError, match="cannot unpickle this Result"):
+        cplsync._cplsync._result_from_state({"version": 1})
+
+
+@pytest.mark.parametrize("method", ["spawn", "fork"])
+def test_solve_in_worker_processes(method, solved):
+    """PoseGraphs go to worker processes and Results come back (pickled both ways). With fork,
+    the child inherits the memory, not the threads, of a parent that has solved with several
+    threads (the binding's solver thread): the child's solve must not wait for that thread."""
+    import concurrent.futures
+    import multiprocessing
+    import warnings
+
+    graph, r = solved("intel")
+    cplsync.solve(square())  # starts the solver thread when there are several cores
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)  # 3.12+: fork() of a threaded process
+        context = multiprocessing.get_context(method)
+        with concurrent.futures.ProcessPoolExecutor(max_workers=2, mp_context=context) as pool:
+            futures = [pool.submit(cplsync.solve, g) for g in (graph, square())]
+            results = [f.result(timeout=120) for f in futures]
+    assert results[0].certified and results[0].objective == pytest.approx(r.objective, rel=1e-9)
+    np.testing.assert_array_equal(results[0].ids, graph.ids)
+    assert results[1].objective == pytest.approx(cplsync.solve(square()).objective, rel=1e-9)
+
+
+# ------------------------------------------------------------------------------------------------
+# from_arrays(initial=, fixed=), certify by id
+# ------------------------------------------------------------------------------------------------
+
+
+def test_from_arrays_initial_and_fixed(tmp_path):
+    file_graph = cplsync.read(DATA / "intel.g2o")
+    i, j, dx, dy, dtheta, info = edge_arrays(DATA / "intel.g2o")
+    # initial=graph.initial round-trips; the graph is then the file's.
+    graph = cplsync.PoseGraph.from_arrays(i, j, dx, dy, dtheta, information=info, initial=file_graph.initial)
+    np.testing.assert_array_equal(graph.initial, file_graph.initial)
+    assert graph.fixed is None
+    assert cplsync.solve(graph).objective == pytest.approx(cplsync.solve(file_graph).objective, rel=1e-12)
+
+    # NaN rows: no estimate. The fixed pose keeps its initial estimate (the gauge); without one
+    # it is the first pose that does.
+    initial = np.full((4, 3), np.nan)
+    initial[0] = [5.0, 5.0, 0.5]
+    initial[2] = [10.0, -3.0, 1.0]
+    fixed = square(initial=initial, fixed=2)
+    assert fixed.fixed == 2
+    np.testing.assert_array_equal(fixed.initial, initial)
+    r = cplsync.solve(fixed)
+    np.testing.assert_allclose(r.poses[2], initial[2], rtol=0, atol=1e-9)
+    free = cplsync.solve(square(initial=initial))
+    np.testing.assert_allclose(free.poses[0], initial[0], rtol=0, atol=1e-9)
+    assert r.objective == pytest.approx(free.objective, rel=1e-9)
+    fixed.write(tmp_path / "f.g2o")
+    text = (tmp_path / "f.g2o").read_text()
+    assert "FIX 2\n" in text
+    back = cplsync.read(tmp_path / "f.g2o")
+    assert back.fixed == 2
+
+    with pytest.raises(ValueError, match=r"initial: expected an array of shape \(4, 3\)"):
+        square(initial=np.zeros((3, 3)))
+    partly = initial.copy()
+    partly[1] = [1.0, np.nan, 0.0]
+    with pytest.raises(ValueError, match=r"initial\[1\] \(pose id 1\) is not finite"):
+        square(initial=partly)
+    with pytest.raises(ValueError, match="fixed: pose id 99 is not in the graph"):
+        square(fixed=99)
+    with pytest.raises(ValueError, match="fixed: one pose id only"):
+        square(fixed=[1, 2])
+    with pytest.raises(ValueError, match="fixed: expected one pose id"):
+        square(fixed=-1)
+
+
+def test_certify_poses_by_id(solved):
+    graph, r = solved("intel")
+    reference = cplsync.certify(graph, r.poses)
+    ids = graph.ids
+    by_dict = cplsync.certify(graph, {int(k): tuple(p) for k, p in zip(ids, r.poses)})
+    perm = np.random.default_rng(3).permutation(graph.n)
+    by_ids = cplsync.certify(graph, r.poses[perm], ids[perm])
+    by_keyword = cplsync.certify(graph, r.poses[perm], ids=ids[perm].astype(np.int64))
+    for c in (by_dict, by_ids, by_keyword):
+        assert c.certified
+        assert c.report == reference.report
+
+    with pytest.raises(ValueError, match="pose id 999999 is not in the graph"):
+        cplsync.certify(graph, {**{int(k): p for k, p in zip(ids, r.poses)}, 999999: (0, 0, 0)})
+    with pytest.raises(ValueError, match="ids: pose id 999999 is not in the graph"):
+        cplsync.certify(graph, r.poses, np.where(np.arange(graph.n) == 7, 999999, ids))
+    with pytest.raises(ValueError, match=rf"no pose for id {ids[0]} \(1 of the graph's {graph.n} poses missing"):
+        cplsync.certify(graph, {int(k): p for k, p in zip(ids[1:], r.poses[1:])})
+    with pytest.raises(ValueError, match=rf"ids: pose id {ids[1]} appears more than once"):
+        cplsync.certify(graph, r.poses, np.where(np.arange(graph.n) == 0, ids[1], ids))
+    with pytest.raises(ValueError, match=r"poses: expected an array of shape \(3, 3\)"):
+        cplsync.certify(graph, r.poses, ids[:3])
+    with pytest.raises(ValueError, match="ids: not used when poses is a dict"):
+        cplsync.certify(graph, {0: (0, 0, 0)}, ids[:1])
+    with pytest.raises(ValueError, match=r"poses\[0\]: expected \(x, y, theta\)"):
+        cplsync.certify(graph, {0: (0, 0)})
+    with pytest.raises(ValueError, match="dict keys must be pose ids"):
+        cplsync.certify(graph, {"zero": (0, 0, 0)})
