@@ -825,7 +825,6 @@ def test_solve_in_worker_processes(method, solved):
     """PoseGraphs go to worker processes and Results come back (pickled both ways). With fork,
     the child inherits the memory, not the threads, of a parent that has solved with several
     threads (the binding's solver thread): the child's solve must not wait for that thread."""
-    import concurrent.futures
     import multiprocessing
     import warnings
 
@@ -833,10 +832,10 @@ def test_solve_in_worker_processes(method, solved):
     cplsync.solve(square())  # starts the solver thread when there are several cores
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DeprecationWarning)  # 3.12+: fork() of a threaded process
-        context = multiprocessing.get_context(method)
-        with concurrent.futures.ProcessPoolExecutor(max_workers=2, mp_context=context) as pool:
-            futures = [pool.submit(cplsync.solve, g) for g in (graph, square())]
-            results = [f.result(timeout=120) for f in futures]
+        # On leaving the block the pool is terminated: a hung worker fails the test, not hangs it.
+        with multiprocessing.get_context(method).Pool(2) as pool:
+            pending = [pool.apply_async(cplsync.solve, (g,)) for g in (graph, square())]
+            results = [p.get(timeout=60) for p in pending]
     assert results[0].certified and results[0].objective == pytest.approx(r.objective, rel=1e-9)
     np.testing.assert_array_equal(results[0].ids, graph.ids)
     assert results[1].objective == pytest.approx(cplsync.solve(square()).objective, rel=1e-9)
