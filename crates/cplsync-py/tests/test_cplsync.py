@@ -916,3 +916,52 @@ def test_certify_poses_by_id(solved):
         cplsync.certify(graph, {0: (0, 0)})
     with pytest.raises(ValueError, match="dict keys must be pose ids"):
         cplsync.certify(graph, {"zero": (0, 0, 0)})
+
+
+def test_type_stub_matches_the_module():
+    """The parameters (names, kinds, defaults) of every function and method in the type stub
+    are those of the compiled module, and the stub lists every public name of it."""
+    import ast
+    import inspect
+
+    import cplsync._cplsync as ext
+
+    stub = ast.parse((Path(cplsync.__file__).parent / "_cplsync.pyi").read_text())
+
+    def parameters(node):
+        a = node.args
+        positional = a.posonlyargs + a.args
+        defaults = [None] * (len(positional) - len(a.defaults)) + list(a.defaults)
+        out = [(p.arg, ast.literal_eval(d) if d is not None else inspect.Parameter.empty)
+               for p, d in zip(positional, defaults) if p.arg != "self"]
+        out += [(p.arg, ast.literal_eval(d) if d is not None else inspect.Parameter.empty)
+                for p, d in zip(a.kwonlyargs, a.kw_defaults)]
+        return out, [p.arg for p in a.kwonlyargs]
+
+    def runtime(f):
+        sig = inspect.signature(f)
+        ps = [p for p in sig.parameters.values() if p.name != "self"]
+        return ([(p.name, p.default) for p in ps],
+                [p.name for p in ps if p.kind is inspect.Parameter.KEYWORD_ONLY])
+
+    checked = 0
+    for node in stub.body:
+        if isinstance(node, ast.FunctionDef):
+            assert parameters(node) == runtime(getattr(ext, node.name)), node.name
+            checked += 1
+        elif isinstance(node, ast.ClassDef):
+            cls = getattr(ext, node.name)
+            for item in node.body:
+                if isinstance(item, ast.FunctionDef) and not item.name.startswith("__"):
+                    decorators = [getattr(d, "id", None) for d in item.decorator_list]
+                    if "property" in decorators:
+                        continue  # properties: covered by the comparison of names below
+                    assert parameters(item) == runtime(getattr(cls, item.name)), (node.name, item.name)
+                    checked += 1
+            public = {k for k in dir(cls) if not k.startswith("_")}
+            stubbed = {i.name for i in node.body if isinstance(i, ast.FunctionDef)}
+            assert public == stubbed - {"__repr__"}, (node.name, public ^ (stubbed - {"__repr__"}))
+    assert checked >= 6
+    public = {k for k in dir(ext) if not k.startswith("_")}
+    stubbed = {n.name for n in stub.body if isinstance(n, (ast.FunctionDef, ast.ClassDef))}
+    assert public == stubbed, public ^ stubbed

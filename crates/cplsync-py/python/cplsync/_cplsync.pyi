@@ -1,7 +1,7 @@
 """Type stubs of the compiled module ``cplsync._cplsync`` (re-exported by ``cplsync``)."""
 
 import os
-from typing import Any, Dict, Literal, Optional, Union, final
+from typing import Any, Dict, Literal, Mapping, Optional, Sequence, Union, final
 
 import numpy as np
 import numpy.typing as npt
@@ -17,7 +17,8 @@ _Floats = npt.ArrayLike
 class PoseGraph:
     """A planar pose graph: poses with the user's ids and relative measurements between them.
 
-    Poses are in the order of :attr:`ids`; every (n, 3) pose array uses that order.
+    Poses are in the order of :attr:`ids`; every (n, 3) pose array uses that order. Immutable;
+    picklable (multiprocessing, Dask), bit for bit.
     """
 
     @staticmethod
@@ -31,13 +32,17 @@ class PoseGraph:
         kappa: Optional[_Floats] = None,
         tau: Optional[_Floats] = None,
         ids: Optional[_Ints] = None,
+        initial: Optional[_Floats] = None,
+        fixed: Optional[int] = None,
     ) -> "PoseGraph":
         """Builds a graph from per-edge arrays: edge e measures pose j[e] in the frame of i[e].
 
         ``information``: (m, 3, 3) (or (3, 3)) symmetric positive definite, order (x, y, theta);
         or ``kappa`` and ``tau`` (scalars or length m); neither: identity information.
-        ``ids``: the order of the poses (must contain every edge id). Raises ValueError on bad
-        input or a disconnected graph.
+        ``ids``: the order of the poses (must contain every edge id). ``initial``: (n, 3) initial
+        estimates in the order of :attr:`ids`, NaN rows for none. ``fixed``: the id of the one
+        pose that anchors the gauge (several are rejected). Raises ValueError on bad input or a
+        disconnected graph.
         """
     @property
     def n(self) -> int:
@@ -47,10 +52,13 @@ class PoseGraph:
         """Number of measurements."""
     @property
     def ids(self) -> npt.NDArray[np.uint64]:
-        """Pose ids (uint64, length n) in the internal order."""
+        """Pose ids (uint64, length n) in the internal order; a new read-only array."""
     @property
     def initial(self) -> npt.NDArray[np.float64]:
-        """(n, 3) initial estimates from the file; NaN rows where missing."""
+        """(n, 3) initial estimates; NaN rows where missing; a new read-only array."""
+    @property
+    def fixed(self) -> Optional[int]:
+        """The id of the fixed pose (``FIX``, ``fixed=``), or None."""
     @property
     def name(self) -> str:
         """File path, ``<stdin>`` or ``<arrays>``."""
@@ -63,14 +71,22 @@ class PoseGraph:
 
 @final
 class Result:
-    """The solution of :func:`solve`."""
+    """The solution of :func:`solve`. Picklable: the pickle carries the poses, the report and
+    the graph solved (which :meth:`write` needs)."""
 
     @property
     def poses(self) -> npt.NDArray[np.float64]:
-        """(n, 3) optimal poses (x, y, theta) in the order of :attr:`ids`."""
+        """(n, 3) poses (x, y, theta) in the order of :attr:`ids`; a new read-only array."""
     @property
     def ids(self) -> npt.NDArray[np.uint64]:
-        """Pose ids aligned with :attr:`poses` (= ``graph.ids``)."""
+        """Pose ids aligned with :attr:`poses` (= ``graph.ids``); read-only."""
+    @property
+    def graph(self) -> PoseGraph:
+        """The graph that was solved."""
+    @property
+    def halted(self) -> Optional[Literal["time_limit"]]:
+        """``"time_limit"`` when ``time_limit`` stopped the solve (poses: the best so far, not
+        certified), else None; the same as ``report["halted"]``."""
     @property
     def objective(self) -> float: ...
     @property
@@ -98,7 +114,8 @@ class Result:
         """Seconds: read, build, init, optimize, verify, round, total."""
     @property
     def report(self) -> Dict[str, Any]:
-        """The full report (the CLI's ``--report`` JSON) as a dict."""
+        """The full report (the CLI's ``--report`` JSON) as a dict; ``threads``: the thread
+        count used."""
     def write(self, path: _Path) -> None:
         """Writes the optimized poses and the graph's edges as g2o (like the CLI's ``-o``)."""
     def __repr__(self) -> str: ...
@@ -142,17 +159,32 @@ def solve(
     rank: int = 1,
     max_rank: int = 10,
     tolerance: float = 1e-7,
+    gradient_tolerance: float = 1e-7,
     threads: Optional[int] = None,
     verbose: bool = False,
     relaxation: Literal["complex", "matrix"] = "complex",
     preconditioner: Literal["auto", "tangent", "complex"] = "auto",
+    ordering: Literal["auto", "amd", "nd"] = "auto",
+    time_limit: Optional[float] = None,
 ) -> Result:
-    """Solves to certified global optimality, with the GIL released. ``threads``: threads for
-    the sparse linear algebra (None = all cores). ``verbose``: print the CLI's ``-v`` summary to
-    sys.stderr. ``relaxation``: "complex" (CPL-Sync, default) or "matrix" (SE-Sync's real SDP on
-    St(2, r)^n, a looser baseline). ``preconditioner``: of a first level of rank 1, "tangent"
-    (tangent coordinates), "complex" ((Q + delta I)^-1) or "auto" (default: tangent from 4000
-    poses)."""
+    """Solves to certified global optimality, with the GIL released; Ctrl-C (in the main thread)
+    raises KeyboardInterrupt. ``gradient_tolerance``: relative gradient tolerance of each
+    trust-region solve. ``threads``: threads for the sparse linear algebra (None = all cores;
+    more than the cores are clamped, with a RuntimeWarning). ``verbose``: print the CLI's ``-v``
+    summary to sys.stderr. ``relaxation``: "complex" (CPL-Sync, default) or "matrix" (SE-Sync's
+    real SDP on St(2, r)^n, a looser baseline). ``preconditioner``: of a first level of rank 1,
+    "tangent" (tangent coordinates), "complex" ((Q + delta I)^-1) or "auto" (default: tangent
+    from 4000 poses). ``ordering``: "auto" (nested dissection from 50 000 poses, AMD below),
+    "amd" or "nd". ``time_limit``: seconds; when it runs out, the best poses so far, uncertified,
+    with ``halted == "time_limit"``."""
 
-def certify(graph: PoseGraph, poses: _Floats, *, tolerance: float = 1e-7) -> Certificate:
-    """Certifies (n, 3) poses in the order of ``graph.ids``, or bounds their suboptimality."""
+def certify(
+    graph: PoseGraph,
+    poses: Union[_Floats, Mapping[int, Sequence[float]]],
+    ids: Optional[_Ints] = None,
+    *,
+    tolerance: float = 1e-7,
+) -> Certificate:
+    """Certifies poses, or bounds their suboptimality: an (n, 3) array in the order of
+    ``graph.ids``, an (n, 3) array with ``ids`` (any order), or a dict id -> (x, y, theta).
+    Every pose of the graph is needed; an unknown or repeated id raises ValueError naming it."""
