@@ -12,8 +12,10 @@ the returned poses can be.
 
 Functions: :func:`read`, :func:`solve`, :func:`certify`. Classes: :class:`PoseGraph`,
 :class:`Result`, :class:`Certificate`. Pose arrays are (n, 3) float64 arrays of (x, y, theta)
-rows in the order of ``graph.ids``. Errors: ``ValueError`` for bad input (file messages name
-``FILE:LINE``), ``OSError`` for I/O, ``RuntimeError`` for numerical failures.
+rows in the order of ``graph.ids``; the arrays the package returns are new read-only arrays
+(``.copy()`` one to modify it). PoseGraph and Result can be pickled. Errors: ``ValueError`` for
+bad input (file messages name ``FILE:LINE``), ``OSError`` for I/O, ``RuntimeError`` for
+numerical failures, ``KeyboardInterrupt`` for Ctrl-C during :func:`solve`.
 
 The algorithm lives in the Rust library ``cplsync``; this package is a thin binding
 (``cplsync._cplsync``).
