@@ -45,8 +45,8 @@ fn to_py_err(e: Error) -> PyErr {
         | Error::InvalidOptions(_) => PyValueError::new_err(e.to_string()),
         Error::Io { path, source } => io_error(&path, &source),
         Error::Numerical(_) => PyRuntimeError::new_err(e.to_string()),
-        // Only `solve` sets an interrupt check, and it raises the exception its signal handler
-        // raised instead (see `SignalCheck`); this is the fallback.
+        // Only `solve` sets an interrupt check, and it raises the exception the signal handler
+        // raised instead (see `call_interruptible`); this is the fallback.
         Error::Interrupted => PyKeyboardInterrupt::new_err("interrupted"),
     }
 }
@@ -1406,8 +1406,10 @@ fn positive(value: i64, name: &str) -> PyResult<usize> {
 
 /// Solves a pose graph to certified global optimality (CPL-Sync: Riemannian staircase on the
 /// complex oblique manifold, rounding, and a Cholesky-based proof that S = Q - Lambda >= -eta I).
-/// The GIL is released while solving, so other Python threads keep running; called from the
-/// main thread, Ctrl-C (any signal handler that raises) interrupts it within about 0.1 s.
+/// The GIL is released while solving, so other Python threads keep running. Called from the
+/// main thread, Ctrl-C (any signal handler that raises) interrupts it at the library's next
+/// check (every iteration, inner CG step and factorization; see the package README for the
+/// latency on large graphs), raising KeyboardInterrupt (the handler's exception).
 ///
 /// Args:
 ///     graph: the PoseGraph.
