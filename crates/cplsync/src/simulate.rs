@@ -207,6 +207,201 @@ pub fn simulate_city(opts: &CityOptions) -> Result<Simulation> {
     Ok(Simulation { graph, truth })
 }
 
+/// Graph kinds beyond the City, on which a solver's starting point and preconditioners are
+/// tested hardest (issue 12's benchmark kinds).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Shape {
+    /// One long loop: poses on a circle 1 m apart, odometry, and one loop closure from the last
+    /// pose to the first.
+    Cycle,
+    /// A long chain with few loop closures: a straight tail (a tenth of the poses), then
+    /// `loop_closures` laps around one square, each lap closing onto the square's first pose.
+    Chain,
+    /// A star: every pose measured from one hub only (a tree: $f^* = 0$).
+    Star,
+    /// A grid: poses on a square lattice 1 m apart, each measured to its right and upper
+    /// neighbours.
+    Grid,
+}
+
+/// Parameters of [`simulate_shape`]; the noise model is the City's (module documentation).
+#[derive(Clone, Debug)]
+pub struct ShapeOptions {
+    /// The kind of graph.
+    pub shape: Shape,
+    /// Number of poses (a [`Shape::Grid`] takes the largest square at most this).
+    pub poses: usize,
+    /// Loop closures of a [`Shape::Chain`] (laps around its square). Default 1.
+    pub loop_closures: usize,
+    /// Translational precision $\tau$. Default 100.
+    pub tau: f64,
+    /// Rotational concentration $\kappa$. Default 2000 (information $I_{33} = 1000$).
+    pub kappa: f64,
+    /// Random seed. Default 0.
+    pub seed: u64,
+}
+
+impl Default for ShapeOptions {
+    fn default() -> Self {
+        ShapeOptions { shape: Shape::Cycle, poses: 10_000, loop_closures: 1, tau: 100.0, kappa: 2000.0, seed: 0 }
+    }
+}
+
+/// The most poses the simulators accept (the graph alone would take tens of GB beyond).
+pub const MAX_SIMULATED_POSES: usize = 1 << 27;
+
+/// Simulates a graph of the given [`Shape`]. Vertex estimates are dead reckoned along the
+/// measurements (breadth first from pose 0).
+///
+/// # Errors
+/// [`Error::InvalidOptions`] for sizes out of range (fewer than 3 poses, more than
+/// [`MAX_SIMULATED_POSES`], a chain too short for its laps) or weights that are not finite and
+/// positive.
+pub fn simulate_shape(opts: &ShapeOptions) -> Result<Simulation> {
+    let bad = |m: String| Err(Error::InvalidOptions(m));
+    let n = opts.poses;
+    if !(3..=MAX_SIMULATED_POSES).contains(&n) {
+        return bad(format!("poses must be in 3..={MAX_SIMULATED_POSES} (got {n})"));
+    }
+    if !(opts.tau.is_finite() && opts.tau > 0.0 && opts.kappa.is_finite() && opts.kappa > 0.0) {
+        return bad(format!("tau and kappa must be finite and positive (got {}, {})", opts.tau, opts.kappa));
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
+    let pose = |x: f64, y: f64, theta: f64| Pose { x, y, theta: wrap(theta) };
+    let (truth, pairs): (Vec<Pose>, Vec<(usize, usize)>) = match opts.shape {
+        Shape::Cycle => {
+            let radius = n as f64 / (2.0 * std::f64::consts::PI);
+            let truth = (0..n)
+                .map(|k| {
+                    let a = 2.0 * std::f64::consts::PI * k as f64 / n as f64;
+                    pose(radius * a.cos(), radius * a.sin(), a + std::f64::consts::FRAC_PI_2)
+                })
+                .collect();
+            (truth, (0..n).map(|k| (k, (k + 1) % n)).collect())
+        }
+        Shape::Chain => {
+            let laps = opts.loop_closures;
+            let tail = n / 10;
+            let side = (n - tail) / (4 * laps.max(1));
+            if laps == 0 || side < 1 {
+                return bad(format!("a chain of {n} poses cannot make {laps} laps (at least 4 poses per lap)"));
+            }
+            // The tail along +x, then laps around the square [t, t + side] x [0, side].
+            let mut truth: Vec<Pose> = (0..tail).map(|k| pose(k as f64, 0.0, 0.0)).collect();
+            let corner = tail as f64;
+            let start = truth.len();
+            let mut pairs: Vec<(usize, usize)> = (1..tail).map(|k| (k - 1, k)).collect();
+            for lap in 0..laps {
+                for k in 0..4 * side {
+                    let (edge, t) = (k / side, (k % side) as f64);
+                    let s = side as f64;
+                    let (x, y) = [(t, 0.0), (s, t), (s - t, s), (0.0, s - t)][edge];
+                    truth.push(pose(corner + x, y, edge as f64 * std::f64::consts::FRAC_PI_2));
+                    let here = truth.len() - 1;
+                    if here > 0 {
+                        pairs.push((here - 1, here));
+                    }
+                    if k == 0 && lap > 0 {
+                        pairs.push((start, here));
+                    }
+                }
+            }
+            // The poses left over continue straight on from the last lap's end.
+            while truth.len() < n {
+                let k = truth.len() - start - 4 * side * laps;
+                truth.push(pose(corner, -(k as f64) - 1.0, -std::f64::consts::FRAC_PI_2));
+                pairs.push((truth.len() - 2, truth.len() - 1));
+            }
+            if laps == 1 {
+                // One lap closes onto its own first pose when it ends.
+                pairs.push((start, start + 4 * side - 1));
+            }
+            (truth, pairs)
+        }
+        Shape::Star => {
+            let mut truth = vec![pose(0.0, 0.0, 0.0)];
+            for _ in 1..n {
+                let (a, r): (f64, f64) = (rng.gen_range(-3.2..3.2), rng.gen_range(1.0..50.0));
+                truth.push(pose(r * a.cos(), r * a.sin(), rng.gen_range(-3.2..3.2)));
+            }
+            (truth, (1..n).map(|k| (0, k)).collect())
+        }
+        Shape::Grid => {
+            let w = (n as f64).sqrt() as usize;
+            let truth = (0..w * w).map(|k| pose((k % w) as f64, (k / w) as f64, rng.gen_range(-0.2..0.2))).collect();
+            let mut pairs = Vec::with_capacity(2 * w * w);
+            for k in 0..w * w {
+                if k % w + 1 < w {
+                    pairs.push((k, k + 1));
+                }
+                if k / w + 1 < w {
+                    pairs.push((k, k + w));
+                }
+            }
+            (truth, pairs)
+        }
+    };
+    let mut graph = PoseGraph::new(format!("<simulated {:?}>", opts.shape).to_lowercase());
+    for k in 0..truth.len() {
+        graph.add_id(k as u64);
+    }
+    let information = [opts.tau, 0.0, 0.0, opts.tau, 0.0, 0.5 * opts.kappa];
+    for &(i, j) in &pairs {
+        let (dx, dy, dtheta) = noisy_measurement(&mut rng, truth[i], truth[j], opts.tau, opts.kappa);
+        graph.add_edge(i as u64, j as u64, dx, dy, dtheta, Weights::Information(information))?;
+    }
+    let estimates = dead_reckoned(&graph);
+    let mut with_vertices = PoseGraph::new(graph.name());
+    for (k, p) in estimates.iter().enumerate() {
+        with_vertices.add_vertex(k as u64, *p)?;
+    }
+    for e in graph.edges() {
+        with_vertices.add_edge(e.i as u64, e.j as u64, e.dx, e.dy, e.dtheta, Weights::Information(e.information))?;
+    }
+    Ok(Simulation { graph: with_vertices, truth })
+}
+
+/// The measurement of `b` in the frame of `a` with the noise of Eq. 10 (each translation axis
+/// of variance $1/\tau$, von Mises rotation noise of concentration $\kappa$).
+fn noisy_measurement(rng: &mut ChaCha8Rng, a: Pose, b: Pose, tau: f64, kappa: f64) -> (f64, f64, f64) {
+    let t = a.rotation().conj() * (b.translation() - a.translation());
+    let sd = (1.0 / tau).sqrt();
+    let t = t + c64::new(normal(rng) * sd, normal(rng) * sd);
+    (t.re, t.im, wrap(b.theta - a.theta + von_mises(rng, kappa)))
+}
+
+/// Poses composed along the measurements, breadth first from pose 0 (pose 0 at the identity).
+fn dead_reckoned(graph: &PoseGraph) -> Vec<Pose> {
+    let n = graph.n();
+    let mut incident: Vec<Vec<usize>> = vec![Vec::new(); n];
+    for (k, e) in graph.edges().iter().enumerate() {
+        incident[e.i].push(k);
+        incident[e.j].push(k);
+    }
+    let mut placed: Vec<Option<Pose>> = vec![None; n];
+    placed[0] = Some(Pose::IDENTITY);
+    let mut queue = std::collections::VecDeque::from([0usize]);
+    while let Some(v) = queue.pop_front() {
+        let at = placed[v].expect("queued poses are placed");
+        for &k in &incident[v] {
+            let e = &graph.edges()[k];
+            let (w, p) = if e.i == v {
+                let t = at.rotation() * e.translation();
+                (e.j, Pose { x: at.x + t.re, y: at.y + t.im, theta: wrap(at.theta + e.dtheta) })
+            } else {
+                let theta = wrap(at.theta - e.dtheta);
+                let t = c64::from_polar(1.0, theta) * e.translation();
+                (e.i, Pose { x: at.x - t.re, y: at.y - t.im, theta })
+            };
+            if placed[w].is_none() {
+                placed[w] = Some(p);
+                queue.push_back(w);
+            }
+        }
+    }
+    placed.into_iter().map(|p| p.unwrap_or(Pose::IDENTITY)).collect()
+}
+
 fn wrap(a: f64) -> f64 {
     let t = a.rem_euclid(2.0 * std::f64::consts::PI);
     if t > std::f64::consts::PI {
@@ -252,6 +447,29 @@ mod tests {
         a.graph.validate().unwrap();
         let c = simulate_city(&CityOptions { seed: 4, ..opts }).unwrap();
         assert_ne!(a.graph.edges(), c.graph.edges());
+    }
+
+    #[test]
+    fn shapes_have_their_topology() {
+        for (shape, poses, m) in [(Shape::Cycle, 100, 100), (Shape::Star, 50, 49), (Shape::Grid, 30, 2 * 5 * 4)] {
+            let s = simulate_shape(&ShapeOptions { shape, poses, ..Default::default() }).unwrap();
+            assert_eq!(s.graph.m(), m, "{shape:?}");
+            s.graph.validate().unwrap();
+        }
+        // A chain of 3 laps: 3 loop closures (two onto the first pose of the square, one by the
+        // first lap's end) beyond the n - 1 odometry edges.
+        let s = simulate_shape(&ShapeOptions { shape: Shape::Chain, poses: 1000, loop_closures: 3, ..Default::default() }).unwrap();
+        assert_eq!(s.graph.m(), s.graph.n() - 1 + 2);
+        let s = simulate_shape(&ShapeOptions { shape: Shape::Chain, poses: 1000, loop_closures: 1, ..Default::default() }).unwrap();
+        assert_eq!(s.graph.m(), s.graph.n());
+        // The measurements are those of the truth up to the noise: noise-free, zero cost.
+        let exact = simulate_shape(&ShapeOptions { shape: Shape::Chain, poses: 500, loop_closures: 2, tau: 1e14, kappa: 1e14, seed: 1 }).unwrap();
+        let rho: Vec<_> = exact.truth.iter().map(|p| p.translation()).collect();
+        let x: Vec<_> = exact.truth.iter().map(|p| p.rotation()).collect();
+        // residuals ~ 1e-7, weights 1e14: f ~ m
+        assert!(crate::relaxation::rounding::objective(&exact.graph, &rho, &x) < 10.0 * exact.graph.m() as f64);
+        assert!(simulate_shape(&ShapeOptions { poses: 2, ..Default::default() }).is_err());
+        assert!(simulate_shape(&ShapeOptions { shape: Shape::Chain, poses: 10, loop_closures: 5, ..Default::default() }).is_err());
     }
 
     #[test]
