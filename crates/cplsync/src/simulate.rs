@@ -8,6 +8,8 @@
 //! solver's weights are exactly $\kappa$ and $\tau$ (module [`crate::model::graph`]).
 //! Deterministic per seed (ChaCha8).
 
+use std::collections::HashMap;
+
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -124,14 +126,29 @@ fn normal(rng: &mut impl Rng) -> f64 {
     (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
 }
 
-/// Simulates a city graph.
+/// The most poses [`simulate_city`] accepts: about 300 bytes each while simulating, and the
+/// solver needs about 3.5 GiB per $10^6$ poses, so larger graphs cannot be solved on any
+/// machine in sight (and would first exhaust the memory, aborting the process).
+pub const MAX_POSES: usize = 100_000_000;
+
+/// The largest grid [`simulate_city`] accepts: coordinates and cell numbers stay exact in 64-bit
+/// integers. (Memory does not grow with the grid: only visited nodes are stored.)
+pub const MAX_GRID: usize = 1 << 31;
+
+/// Simulates a city graph. Memory and time are linear in the number of poses and edges,
+/// whatever the grid.
+///
+/// # Errors
+/// [`Error::InvalidOptions`], before any work, for a grid below 2 or above [`MAX_GRID`], fewer
+/// than 2 or more than [`MAX_POSES`] poses, a loop probability outside $[0, 1]$, or weights
+/// that are not finite and positive.
 pub fn simulate_city(opts: &CityOptions) -> Result<Simulation> {
     let bad = |m: String| Err(Error::InvalidOptions(m));
-    if opts.grid < 2 {
-        return bad(format!("grid must be at least 2 (got {})", opts.grid));
+    if !(2..=MAX_GRID).contains(&opts.grid) {
+        return bad(format!("grid must be between 2 and {MAX_GRID} (got {})", opts.grid));
     }
-    if opts.poses < 2 {
-        return bad(format!("poses must be at least 2 (got {})", opts.poses));
+    if !(2..=MAX_POSES).contains(&opts.poses) {
+        return bad(format!("poses must be between 2 and {MAX_POSES} (got {})", opts.poses));
     }
     if !(0.0..=1.0).contains(&opts.loop_probability) {
         return bad(format!("loop probability must be in [0, 1] (got {})", opts.loop_probability));
@@ -185,7 +202,9 @@ pub fn simulate_city(opts: &CityOptions) -> Result<Simulation> {
         graph.add_edge(i as u64, j as u64, t.re, t.im, dtheta, Weights::Information(information))?;
         Ok((t.re, t.im, dtheta))
     };
-    let mut visits: Vec<Vec<usize>> = vec![Vec::new(); opts.grid * opts.grid];
+    // The earlier poses at each visited grid node (at most one entry per pose: a dense
+    // grid x grid table would need memory for every node, e.g. 240 GB for a 100000 x 100000 grid).
+    let mut visits: HashMap<(i64, i64), Vec<usize>> = HashMap::new();
     let mut estimate = Pose::IDENTITY;
     for (i, &(x, y, _)) in cells.iter().enumerate() {
         if i == 0 {
@@ -196,13 +215,13 @@ pub fn simulate_city(opts: &CityOptions) -> Result<Simulation> {
             estimate = Pose { x: estimate.x + step.re, y: estimate.y + step.im, theta: wrap(estimate.theta + dth) };
             graph.add_vertex(i as u64, estimate)?;
         }
-        let cell = (y as usize) * opts.grid + x as usize;
-        for k in visits[cell].clone() {
+        let earlier = visits.entry((x, y)).or_default();
+        for &k in earlier.iter() {
             if k + 1 < i && rng.gen::<f64>() < opts.loop_probability {
                 measure(&mut graph, &mut rng, k, i)?;
             }
         }
-        visits[cell].push(i);
+        earlier.push(i);
     }
     Ok(Simulation { graph, truth })
 }
@@ -252,6 +271,25 @@ mod tests {
         a.graph.validate().unwrap();
         let c = simulate_city(&CityOptions { seed: 4, ..opts }).unwrap();
         assert_ne!(a.graph.edges(), c.graph.edges());
+    }
+
+    #[test]
+    fn sizes_are_checked_before_any_work_and_a_huge_grid_costs_nothing() {
+        let invalid = |opts: CityOptions| match simulate_city(&opts) {
+            Err(Error::InvalidOptions(message)) => message,
+            other => panic!("expected invalid options, got {:?}", other.map(|s| s.graph.n())),
+        };
+        assert_eq!(
+            invalid(CityOptions { poses: MAX_POSES + 1, ..Default::default() }),
+            format!("poses must be between 2 and {MAX_POSES} (got {})", MAX_POSES + 1)
+        );
+        assert!(invalid(CityOptions { grid: usize::MAX, ..Default::default() }).starts_with("grid must be between 2 and"));
+        assert!(invalid(CityOptions { grid: 1, ..Default::default() }).starts_with("grid must be between 2 and"));
+        // A 100000 x 100000 grid (a dense table of its nodes: 240 GB) with 100 poses: the path
+        // never reaches the far sides, so it is the same graph as on a 100 x 100 grid.
+        let huge = simulate_city(&CityOptions { poses: 100, grid: 100_000, ..Default::default() }).unwrap();
+        let small = simulate_city(&CityOptions { poses: 100, grid: 100, ..Default::default() }).unwrap();
+        assert_eq!(huge.graph.edges(), small.graph.edges());
     }
 
     #[test]
