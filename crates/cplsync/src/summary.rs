@@ -4,6 +4,8 @@ use std::fmt::Write as _;
 
 use crate::base::Halt;
 use crate::certify::CertifyReport;
+use crate::relaxation::optimizer::IterationRecord;
+use crate::relaxation::staircase::Level;
 use crate::solver::Report;
 
 /// The bound part of a summary: absolute and relative bound, honest about objectives at the
@@ -41,41 +43,53 @@ fn verdict(certified: bool, relative: f64, objective: f64, round_off: f64, halte
 const MODEL_LINE: &str = "  objective model: isotropic (CPL-Sync/SE-Sync papers: kappa = 2 I33, tau = 2/tr(I_xy^-1)), \
      not the file's full-information chi-square";
 
+/// The `-v` line of a staircase level that has ended (no line ending): rank, final cost and
+/// gradient, iterations, why the trust region stopped, and the verification's outcome.
+pub fn level_line(level: &Level) -> String {
+    format!(
+        "rank {}: cost {:.12e}, |grad| {:.2e} (tol {:.2e}), {} iterations / {} tCG, stop {:?}, \
+         lambda_min {:.3e}, {}",
+        level.rank,
+        level.cost,
+        level.gradient_norm,
+        level.gradient_tolerance,
+        level.iterations,
+        level.inner_iterations,
+        level.stop,
+        level.lambda_min,
+        if level.psd { "S >= -eta I proven" } else { "not PSD" }
+    )
+}
+
+/// The `-v` line of trust-region iteration `iteration` (counted from 1 within its level) with
+/// record `it` (no line ending).
+pub fn iteration_line(iteration: usize, it: &IterationRecord) -> String {
+    format!(
+        "    it {:3}: f {:.12e} |grad| {:.2e} radius {:.2e} tCG {:3} ({:?}) rho {:+.3} {}",
+        iteration,
+        it.cost,
+        it.gradient_norm,
+        it.radius,
+        it.inner_iterations,
+        it.inner_stop,
+        it.rho,
+        if it.accepted { "accepted" } else { "rejected" }
+    )
+}
+
 impl Report {
-    /// A short summary: bounds, certificate, timings; with `verbose`, first one line per
-    /// staircase level and one per trust-region iteration. `name` names the input.
+    /// A short summary: bounds, certificate, timings; with `verbose`, first the lines of every
+    /// staircase level in the order they happened (as the CLI's `-v` streams them): each
+    /// trust-region iteration ([`iteration_line`]), then the level's own line ([`level_line`]).
+    /// `name` names the input.
     pub fn summary(&self, name: &str, verbose: bool) -> String {
         let mut s = String::new();
         if verbose {
             for level in &self.levels {
-                let _ = writeln!(
-                    s,
-                    "rank {}: cost {:.12e}, |grad| {:.2e} (tol {:.2e}), {} iterations / {} tCG, stop {:?}, \
-                     lambda_min {:.3e}, {}",
-                    level.rank,
-                    level.cost,
-                    level.gradient_norm,
-                    level.gradient_tolerance,
-                    level.iterations,
-                    level.inner_iterations,
-                    level.stop,
-                    level.lambda_min,
-                    if level.psd { "S >= -eta I proven" } else { "not PSD" }
-                );
                 for (k, it) in level.trace.iter().enumerate() {
-                    let _ = writeln!(
-                        s,
-                        "    it {:3}: f {:.12e} |grad| {:.2e} radius {:.2e} tCG {:3} ({:?}) rho {:+.3} {}",
-                        k + 1,
-                        it.cost,
-                        it.gradient_norm,
-                        it.radius,
-                        it.inner_iterations,
-                        it.inner_stop,
-                        it.rho,
-                        if it.accepted { "accepted" } else { "rejected" }
-                    );
+                    let _ = writeln!(s, "{}", iteration_line(k + 1, it));
                 }
+                let _ = writeln!(s, "{}", level_line(level));
             }
         }
         let _ = writeln!(s, "{name}: n = {}, m = {}", self.n, self.m);
