@@ -2,13 +2,14 @@
 
 use std::collections::BTreeSet;
 use std::fs;
+use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use cplsync::io::{
     check_writable, parse_graph, parse_poses, parse_str, read_graph, read_poses, write_atomic,
     write_g2o, Format, MAX_LINE_BYTES,
 };
-use cplsync::{Edge, Error, Pose, PoseGraph};
+use cplsync::{Edge, Error, Pose, PoseGraph, Weights};
 
 const DATA: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/");
 
@@ -351,11 +352,11 @@ const BAD_INPUTS: &[(&str, At, &str)] = &[
     ("negative_id.g2o", At::Line(1), "field 'id': '-1' is not a valid id"),
     ("fractional_id.g2o", At::Line(5), "field 'j': '1.5' is not a valid id"),
     ("self_loop.g2o", At::Line(6), "self-loop on pose 2"),
-    ("disconnected.g2o", At::Graph, "disconnected: 2 connected components"),
+    ("disconnected.g2o", At::Graph, "disconnected: pose 0 and pose 2 are not connected by any chain of measurements (2 connected components"),
     ("empty.g2o", At::Graph, "contains no pose-graph records"),
     ("only_comments.g2o", At::Graph, "contains no pose-graph records"),
-    ("only_vertices.g2o", At::Graph, "no measurements"),
-    ("binary_garbage.g2o", At::Line(1), "not valid UTF-8"),
+    ("only_vertices.g2o", At::Graph, "the graph has no measurements (3 poses, 0 edges)"),
+    ("binary_garbage.g2o", At::Line(1), "the gzip-compressed input is corrupt or truncated"),
     ("mixed_formats.g2o", At::Line(4), "mixed formats: EDGE_SE2 is a g2o record, but the file was detected as TORO from line 1"),
     ("duplicate_vertex.g2o", At::Line(6), "vertex 1 is already defined on line 2"),
 ];
@@ -558,5 +559,296 @@ fn check_writable_detects_missing_directories_and_leaves_nothing_behind() {
     assert!(matches!(check_writable(&missing), Err(Error::Io { path: p, .. }) if p == missing));
     // A directory cannot be overwritten by a file.
     assert!(matches!(check_writable(&dir), Err(Error::Io { path: p, .. }) if p == dir));
+    fs::remove_dir_all(&dir).unwrap();
+}
+
+// ---------------------------------------------------------------------------------------------
+// FIX lines, poses without edges, connectivity
+
+/// An edge line between `i` and `j` with unit information.
+fn edge(i: u64, j: u64) -> String {
+    format!("EDGE_SE2 {i} {j} 1 0 0 1 0 0 1 0 1\n")
+}
+
+#[test]
+fn fix_lines_naming_different_poses_are_rejected_on_the_second_one() {
+    let text = format!("{}FIX 0\n{}FIX 0\nFIX 2\n", edge(0, 1), edge(1, 2));
+    let e = parse_err(&text);
+    assert_eq!(
+        e.to_string(),
+        "<test>:5: only one fixed pose (the gauge anchor) is supported: line 2 fixes pose 0, line 5 fixes pose 2"
+    );
+    // Repeating the FIX of one pose is fine, before or after its edges.
+    let (g, _) = parse_str(&format!("FIX 2\n{}{}FIX 2\n", edge(0, 1), edge(1, 2)), "<t>").unwrap();
+    assert_eq!(g.fixed().map(|k| g.ids()[k]), Some(2));
+}
+
+#[test]
+fn fix_of_a_pose_without_vertex_or_edge_is_no_such_pose_on_the_fix_line() {
+    let e = parse_err(&format!("{}{}FIX 42\n", edge(0, 1), edge(1, 2)));
+    assert_eq!(e.to_string(), "<test>:3: FIX 42: no such pose");
+}
+
+#[test]
+fn a_pose_without_edges_is_named_with_the_line_where_it_first_appears() {
+    // Only a vertex line.
+    let e = parse_err(&format!("VERTEX_SE2 0 0 0 0\nVERTEX_SE2 7 1 1 0\n{}", edge(0, 1)));
+    assert_eq!(
+        e.to_string(),
+        "<test>: pose 7 (line 2) has no measurements: it is isolated (the graph is disconnected)"
+    );
+    assert!(matches!(e, Error::InvalidGraph { .. }), "{e:?}");
+    // FIX, then a vertex, no edge: the FIX line is where it first appears.
+    let e = parse_err(&format!("{}FIX 5\nVERTEX_SE2 5 0 0 0\n", edge(0, 1)));
+    assert_eq!(
+        e.to_string(),
+        "<test>: pose 5 (line 2) has no measurements: it is isolated (the graph is disconnected)"
+    );
+}
+
+#[test]
+fn a_disconnected_graph_names_a_pose_of_each_of_two_components() {
+    let e = parse_err(&format!("{}{}{}", edge(0, 1), edge(17, 18), edge(1, 2)));
+    assert_eq!(
+        e.to_string(),
+        "<test>: the graph is disconnected: pose 0 and pose 17 are not connected by any chain of \
+         measurements (2 connected components, 5 poses, 3 edges); the relative placement of the \
+         components is unobservable"
+    );
+}
+
+#[test]
+fn graphs_built_in_code_get_the_same_checks_without_lines() {
+    let weights = Weights::Information([1.0, 0.0, 0.0, 1.0, 0.0, 1.0]);
+    let chain = |ids: &[u64]| {
+        let mut g = PoseGraph::new("<code>");
+        for pair in ids.windows(2) {
+            g.add_edge(pair[0], pair[1], 1.0, 0.0, 0.0, weights).unwrap();
+        }
+        g
+    };
+    let message = |g: &PoseGraph| match g.validate() {
+        Err(Error::InvalidGraph { source_name, message }) => {
+            assert_eq!(source_name, "<code>");
+            message
+        }
+        other => panic!("expected an invalid graph, got {other:?}"),
+    };
+    let mut g = chain(&[0, 1, 2]);
+    g.fix(1);
+    g.fix(1);
+    g.validate().unwrap();
+    g.fix(2);
+    assert_eq!(message(&g), "only one fixed pose (the gauge anchor) is supported: pose 1 and pose 2 are both fixed");
+
+    let mut g = chain(&[0, 1, 2]);
+    g.fix(42);
+    assert_eq!(message(&g), "FIX 42: no such pose");
+
+    let mut g = chain(&[0, 1, 2]);
+    g.add_vertex(9, Pose::IDENTITY).unwrap();
+    assert_eq!(message(&g), "pose 9 has no measurements: it is isolated (the graph is disconnected)");
+    let mut g = chain(&[0, 1, 2]);
+    g.add_id(9);
+    assert_eq!(message(&g), "pose 9 has no measurements: it is isolated (the graph is disconnected)");
+
+    let mut g = chain(&[0, 1]);
+    g.add_edge(17, 18, 1.0, 0.0, 0.0, weights).unwrap();
+    assert!(message(&g).starts_with("the graph is disconnected: pose 0 and pose 17 are not connected"), "{}", message(&g));
+}
+
+// ---------------------------------------------------------------------------------------------
+// Positive definiteness of information matrices, scale-free
+
+/// The (kappa, tau) of one edge with information `info`, or the error message.
+fn weights_of(info: [f64; 6]) -> Result<(f64, f64), String> {
+    let mut g = PoseGraph::new("<t>");
+    match g.add_edge(0, 1, 0.5, -0.25, 0.1, Weights::Information(info)) {
+        Ok(k) => Ok((g.edges()[k].kappa, g.edges()[k].tau)),
+        Err(Error::InvalidEdge { message, .. }) => Err(message),
+        Err(other) => panic!("{other:?}"),
+    }
+}
+
+#[test]
+fn information_definiteness_does_not_depend_on_the_scale() {
+    let close = |a: f64, b: f64| (a - b).abs() <= 4.0 * f64::EPSILON * b.abs();
+    // diag(s, s, s): kappa = 2 s, tau = 2 / tr(diag(1/s, 1/s)) = s. The determinant s^3
+    // underflows to 0 at 1e-108.
+    for s in [1e-140, 1e-108, 1e-105, 1e-3, 1.0, 1e3, 1e100, 1e140] {
+        let (kappa, tau) = weights_of([s, 0.0, 0.0, s, 0.0, s]).unwrap_or_else(|m| panic!("diag({s:e}): {m}"));
+        assert!(close(kappa, 2.0 * s) && close(tau, s), "diag({s:e}): kappa {kappa:e}, tau {tau:e}");
+    }
+    // Badly scaled but positive definite: the correlation matrix [[1 .5 .3] [.5 1 -.2] [.3 -.2 1]]
+    // (determinant 0.56) scaled by D = diag(a, d, f) over 200 orders of magnitude, and by s.
+    for s in [1e-40, 1.0, 1e40_f64] {
+        let (a, d, f) = (1e-100 * s, 1e100 * s, s);
+        let info = [a, 0.5 * (a * d).sqrt(), 0.3 * (a * f).sqrt(), d, -0.2 * (d * f).sqrt(), f];
+        let (kappa, tau) = weights_of(info).unwrap_or_else(|m| panic!("scale {s:e}: {m}"));
+        // tau = 2 (a d - b^2) / (a + d) = 2 * 0.75 a d / (a + d).
+        let want = 1.5 * a * (d / (a + d));
+        assert!(close(kappa, 2.0 * f) && (tau - want).abs() <= 1e-14 * want, "scale {s:e}: tau {tau:e} vs {want:e}");
+    }
+    // Not positive definite, at every scale: a correlation of 1 (singular), above 1 (a negative
+    // pivot), an indefinite 3x3 whose 2x2 minors are all positive, a zero or negative diagonal.
+    for s in [1e-108, 1e-3, 1.0, 1e100] {
+        for (what, info) in [
+            ("singular", [1.0, 1.0, 0.0, 1.0, 0.0, 1.0]),
+            ("negative pivot", [1.0, 2.0, 0.0, 1.0, 0.0, 1.0]),
+            ("indefinite 3x3", [1.0, 0.5, 0.5, 1.0, -0.9, 1.0]),
+            ("zero I33", [1.0, 0.0, 0.0, 1.0, 0.0, 0.0]),
+            ("negative I11", [-1.0, 0.0, 0.0, 1.0, 0.0, 1.0]),
+        ] {
+            let m = weights_of(info.map(|v| v * s)).expect_err(&format!("{what} x {s:e} accepted"));
+            assert!(m.contains("not positive definite"), "{what} x {s:e}: {m}");
+        }
+    }
+    // Positive definite but so small that products of weights underflow: rejected, saying so.
+    let m = weights_of([1e-200, 0.0, 0.0, 1e-200, 0.0, 1e-200]).unwrap_err();
+    assert!(m.contains("too small for double precision"), "{m}");
+}
+
+#[test]
+fn information_of_1e_minus_108_reads_and_solves_like_information_1() {
+    let text = |s: f64| -> String {
+        let mut t = String::new();
+        for (i, j, dx, dy, dth) in [(0, 1, 1.0, 0.1, 1.6), (1, 2, 1.1, 0.0, 1.5), (2, 3, 0.9, -0.1, 1.55), (3, 0, 1.0, 0.05, 1.6), (0, 2, 1.4, 1.45, 3.1)] {
+            t.push_str(&format!("EDGE_SE2 {i} {j} {dx} {dy} {dth} {s:e} 0 0 {s:e} 0 {s:e}\n"));
+        }
+        t
+    };
+    let (tiny, _) = parse_str(&text(1e-108), "<tiny>").unwrap();
+    let (unit, _) = parse_str(&text(1.0), "<unit>").unwrap();
+    let a = cplsync::solve(&tiny, &cplsync::Options::default()).unwrap();
+    let b = cplsync::solve(&unit, &cplsync::Options::default()).unwrap();
+    assert!(a.report.certified && b.report.certified);
+    let relative = a.report.objective / 1e-108 / b.report.objective - 1.0;
+    assert!(relative.abs() < 1e-9, "objectives {:e} and {:e}", a.report.objective, b.report.objective);
+}
+
+// ---------------------------------------------------------------------------------------------
+// gzip-compressed input
+
+fn gzip(text: &str) -> Vec<u8> {
+    use flate2::{write::GzEncoder, Compression};
+    let mut encoder = GzEncoder::new(Vec::new(), Compression::default());
+    encoder.write_all(text.as_bytes()).unwrap();
+    encoder.finish().unwrap()
+}
+
+#[test]
+fn gzip_compressed_files_are_read_transparently() {
+    let dir = scratch_dir("gzip");
+    let text = read_text("good/small.g2o");
+    let (plain, format) = read_graph(&data("good/small.g2o")).unwrap();
+    // Detected from the content, whatever the name.
+    for name in ["small.g2o.gz", "small.g2o"] {
+        let path = dir.join(name);
+        fs::write(&path, gzip(&text)).unwrap();
+        let (g, f) = read_graph(&path).unwrap();
+        assert_eq!((all_edge_bits(&g), initial_bits(&g), f), (all_edge_bits(&plain), initial_bits(&plain), format));
+        let poses = read_poses(&path).unwrap();
+        assert_eq!(poses.len(), plain.n());
+    }
+    // Concatenated gzip members are one stream (as gunzip reads them).
+    let split = text.find("EDGE_SE2").unwrap();
+    let mut two = gzip(&text[..split]);
+    two.extend(gzip(&text[split..]));
+    let path = dir.join("two-members.g2o.gz");
+    fs::write(&path, two).unwrap();
+    assert_eq!(all_edge_bits(&read_graph(&path).unwrap().0), all_edge_bits(&plain));
+    // Errors name the file and the line of the decompressed text.
+    let path = dir.join("bad.g2o.gz");
+    fs::write(&path, gzip(&format!("{}EDGE_SE2 1 2 nan 0 0 1 0 0 1 0 1\n", edge(0, 1)))).unwrap();
+    let e = read_graph(&path).unwrap_err();
+    assert!(e.to_string().starts_with(&format!("{}:2: field 'dx'", path.display())), "{e}");
+    // A truncated stream is a bad line: the one being decompressed when the data ended.
+    let path = dir.join("truncated.g2o.gz");
+    let whole = gzip(&text);
+    fs::write(&path, &whole[..whole.len() / 2]).unwrap();
+    let e = read_graph(&path).unwrap_err();
+    assert!(matches!(e, Error::Parse { .. }), "{e:?}");
+    assert!(e.to_string().contains("the gzip-compressed input is corrupt or truncated"), "{e}");
+    fs::remove_dir_all(&dir).unwrap();
+}
+
+// ---------------------------------------------------------------------------------------------
+// Output destinations
+
+#[test]
+fn write_atomic_keeps_the_permissions_of_the_file_it_replaces() {
+    use std::os::unix::fs::PermissionsExt;
+    let dir = scratch_dir("mode");
+    let path = dir.join("out.txt");
+    for mode in [0o640, 0o600, 0o755] {
+        fs::write(&path, "old\n").unwrap();
+        fs::set_permissions(&path, fs::Permissions::from_mode(mode)).unwrap();
+        write_atomic(&path, |out| Ok(out.write_all(b"new\n").unwrap())).unwrap();
+        assert_eq!(fs::read_to_string(&path).unwrap(), "new\n");
+        assert_eq!(fs::metadata(&path).unwrap().permissions().mode() & 0o7777, mode);
+    }
+    fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn write_atomic_follows_symbolic_links_and_keeps_them() {
+    let dir = scratch_dir("symlink");
+    fs::create_dir(dir.join("real")).unwrap();
+    let target = dir.join("real").join("target.txt");
+    fs::write(&target, "old\n").unwrap();
+    // A relative link, and a link to that link.
+    std::os::unix::fs::symlink("real/target.txt", dir.join("link")).unwrap();
+    std::os::unix::fs::symlink(dir.join("link"), dir.join("link2")).unwrap();
+    for (name, content) in [("link", "one\n"), ("link2", "two\n")] {
+        write_atomic(&dir.join(name), |out| Ok(out.write_all(content.as_bytes()).unwrap())).unwrap();
+        assert_eq!(fs::read_to_string(&target).unwrap(), content);
+        assert!(fs::symlink_metadata(dir.join(name)).unwrap().file_type().is_symlink());
+    }
+    // A dangling link creates its target.
+    std::os::unix::fs::symlink("real/new.txt", dir.join("dangling")).unwrap();
+    check_writable(&dir.join("dangling")).unwrap();
+    write_atomic(&dir.join("dangling"), |out| Ok(out.write_all(b"created\n").unwrap())).unwrap();
+    assert_eq!(fs::read_to_string(dir.join("real").join("new.txt")).unwrap(), "created\n");
+    assert_eq!(dir_entries(&dir), BTreeSet::from(["dangling", "link", "link2", "real"].map(String::from)));
+    assert_eq!(dir_entries(&dir.join("real")), BTreeSet::from(["new.txt", "target.txt"].map(String::from)));
+    fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn write_atomic_writes_devices_in_place() {
+    use std::os::unix::fs::FileTypeExt;
+    let leftovers = || dir_entries(Path::new("/dev")).into_iter().filter(|n| n.contains(".tmp-") || n.contains(".check-")).count();
+    check_writable(Path::new("/dev/null")).unwrap();
+    write_atomic(Path::new("/dev/null"), |out| Ok(out.write_all(b"discarded\n").unwrap())).unwrap();
+    assert!(fs::metadata("/dev/null").unwrap().file_type().is_char_device());
+    check_writable(Path::new("/dev/full")).unwrap();
+    let e = write_atomic(Path::new("/dev/full"), |out| Ok(out.write_all(b"x").unwrap())).unwrap_err();
+    match &e {
+        Error::Io { path, source } => {
+            assert_eq!(path, Path::new("/dev/full"));
+            assert_eq!(source.raw_os_error(), Some(28), "{e}"); // ENOSPC
+        }
+        other => panic!("{other:?}"),
+    }
+    assert!(fs::metadata("/dev/full").unwrap().file_type().is_char_device());
+    assert_eq!(leftovers(), 0);
+}
+
+#[test]
+fn same_destination_compares_files_not_spellings() {
+    use cplsync::io::same_destination;
+    let dir = scratch_dir("same");
+    let new = dir.join("out.json");
+    assert!(same_destination(&new, &dir.join(".").join("out.json")));
+    assert!(!same_destination(&new, &dir.join("other.json")));
+    let existing = dir.join("existing.g2o");
+    fs::write(&existing, "x").unwrap();
+    std::os::unix::fs::symlink(&existing, dir.join("link")).unwrap();
+    fs::hard_link(&existing, dir.join("hard")).unwrap();
+    assert!(same_destination(&existing, &dir.join("link")));
+    assert!(same_destination(&existing, &dir.join("hard")));
+    assert!(!same_destination(&existing, &new));
+    // Character devices take any number of outputs.
+    assert!(!same_destination(Path::new("/dev/null"), Path::new("/dev/null")));
     fs::remove_dir_all(&dir).unwrap();
 }

@@ -28,19 +28,27 @@
 //! * a line may be at most [`MAX_LINE_BYTES`] bytes long (longer lines are rejected without being
 //!   read into memory).
 //!
+//! * `FIX id` names the gauge pose; several `FIX` lines may repeat it but not name different
+//!   poses (only one fixed pose is supported), and it must be a pose of the graph;
+//! * a gzip-compressed file (or standard input), recognized by its first two bytes `1f 8b`, is
+//!   decompressed while it is read; line numbers count the decompressed lines.
+//!
 //! Every problem with the content is reported as [`crate::Error::Parse`] naming the source and
-//! the 1-based line; problems with the graph as a whole (no records, no edges, disconnected) as
-//! [`crate::Error::InvalidGraph`]. Readers stream the input line by line.
+//! the 1-based line; problems with the graph as a whole (no records, no edges, a pose without
+//! edges, disconnected) as [`crate::Error::InvalidGraph`]. Readers stream the input line by line.
 //!
 //! # Output
 //! [`write_g2o`] writes a graph with a set of poses as g2o with round-trip exact numbers, and
-//! [`write_atomic`] / [`check_writable`] make writing result files safe.
+//! [`write_atomic`] / [`check_writable`] / [`same_destination`] make writing result files safe
+//! (regular files are replaced atomically, devices and FIFOs written in place, `-` is standard
+//! output); [`remove_temp_files`] lets a signal handler clean up the temporary files of writes in
+//! progress.
 
 mod read;
 mod write;
 
 pub use read::{parse_graph, parse_poses, parse_str, read_graph, read_poses, MAX_LINE_BYTES};
-pub use write::{check_writable, write_atomic, write_g2o};
+pub use write::{check_writable, remove_temp_files, same_destination, write_atomic, write_g2o};
 
 /// The text format of a pose-graph file.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]

@@ -8,7 +8,7 @@ use std::str::SplitWhitespace;
 
 use super::Format;
 use crate::error::{Error, Result};
-use crate::model::graph::{Pose, PoseGraph, Weights};
+use crate::model::graph::{Pose, PoseDefect, PoseGraph, Weights};
 
 /// The longest line accepted, in bytes, not counting the line ending (1 MiB).
 pub const MAX_LINE_BYTES: usize = 1 << 20;
@@ -105,14 +105,19 @@ impl<'s, R: BufRead> Lines<'s, R> {
     }
 
     /// The next line (1-based number and text without its line ending), or `None` at the end.
-    /// Never reads more than [`MAX_LINE_BYTES`] + 2 bytes of one line.
+    /// Never reads more than [`MAX_LINE_BYTES`] + 2 bytes of one line. Corrupt gzip data
+    /// ([`CorruptGzip`]) is a parse error on the line being read; other read errors are
+    /// [`Error::Io`].
     fn next_line(&mut self) -> Result<Option<(usize, &str)>> {
         self.buf.clear();
         let limit = MAX_LINE_BYTES as u64 + 2; // room for the content and "\r\n"
         let read = (&mut self.reader)
             .take(limit)
             .read_until(b'\n', &mut self.buf)
-            .map_err(|source| Error::Io { path: PathBuf::from(self.source_name), source })?;
+            .map_err(|source| match source.get_ref().and_then(|e| e.downcast_ref::<CorruptGzip>()) {
+                Some(corrupt) => parse_error(self.source_name, self.line + 1, corrupt.to_string()),
+                None => Error::Io { path: PathBuf::from(self.source_name), source },
+            })?;
         if read == 0 {
             return Ok(None);
         }
@@ -341,10 +346,32 @@ fn graph_message(error: Error) -> String {
     }
 }
 
-/// Adds the record on one line to `graph`.
+/// What [`parse_graph`] remembers of the lines read so far, for messages that name lines.
+#[derive(Default)]
+struct GraphLines {
+    /// Lines of the vertex definitions (duplicates are errors).
+    vertices: VertexLines,
+    /// The first `FIX` record: the id and its line.
+    fix: Option<(u64, usize)>,
+    /// The line where each id first appeared, for ids that first appeared in a vertex or `FIX`
+    /// line (an id that first appears in an edge is never isolated).
+    first_seen: HashMap<u64, usize>,
+}
+
+impl GraphLines {
+    /// Notes that `id` appears on `line` in a vertex or `FIX` record.
+    fn seen(&mut self, graph: &PoseGraph, id: u64, line: usize) {
+        if graph.index_of(id).is_none() {
+            self.first_seen.insert(id, line);
+        }
+    }
+}
+
+/// Adds the record on one line to `graph`. A second `FIX` line naming a different pose is an
+/// error (only one fixed pose, the gauge anchor, is supported); repeating one is not.
 fn add_record(
     graph: &mut PoseGraph,
-    vertices: &mut VertexLines,
+    lines: &mut GraphLines,
     record: Record,
     fields: &[&str],
     line: usize,
@@ -352,7 +379,8 @@ fn add_record(
     match record {
         Record::VertexSe2 | Record::Vertex2 => {
             let (id, pose) = parse_vertex(record, fields)?;
-            vertices.define(id, line)?;
+            lines.vertices.define(id, line)?;
+            lines.seen(graph, id, line);
             graph.add_vertex(id, pose).map_err(graph_message)?;
         }
         Record::EdgeSe2 | Record::Edge2 => {
@@ -361,7 +389,19 @@ fn add_record(
             graph.add_edge(e.from, e.to, e.dx, e.dy, e.dtheta, weights).map_err(graph_message)?;
         }
         Record::Fix => {
-            graph.fix(parse_id(fields[0], "id")?);
+            let id = parse_id(fields[0], "id")?;
+            match lines.fix {
+                Some((first, first_line)) if first != id => {
+                    return Err(format!(
+                        "only one fixed pose (the gauge anchor) is supported: line {first_line} fixes \
+                         pose {first}, line {line} fixes pose {id}"
+                    ));
+                }
+                Some(_) => {}
+                None => lines.fix = Some((id, line)),
+            }
+            lines.seen(graph, id, line);
+            graph.fix(id);
         }
     }
     Ok(())
@@ -371,20 +411,24 @@ fn add_record(
 /// streaming it line by line. `source_name` is used in error messages (a file name, `<stdin>`).
 ///
 /// Every edge line becomes one measurement (parallel edges are kept); blank lines and full-line
-/// `#` comments are skipped. `FIX id` declares the gauge pose (only the first one counts, see
-/// [`PoseGraph::fix`]). After reading, the graph is checked with [`PoseGraph::validate`].
+/// `#` comments are skipped. `FIX id` declares the gauge pose: several `FIX` lines may name the
+/// same pose, not different ones. After reading, the graph is checked as by
+/// [`PoseGraph::validate`], with the lines named where a pose is at fault.
 ///
 /// # Errors
 /// [`Error::Parse`] with the 1-based line for any bad line (unknown record type, wrong number of
 /// fields, bad id or number, NaN/infinity, information not positive definite, self-loop,
-/// duplicate vertex, mixed formats, line over [`MAX_LINE_BYTES`], invalid UTF-8);
-/// [`Error::InvalidGraph`] if the input has no records, no edges, or is disconnected;
-/// [`Error::Io`] if reading fails.
+/// duplicate vertex, a second `FIX` naming another pose, mixed formats, line over
+/// [`MAX_LINE_BYTES`], invalid UTF-8), and on the `FIX` line for a fixed pose that has neither a
+/// vertex nor an edge ("FIX 42: no such pose"); [`Error::InvalidGraph`] if the input has no
+/// records or no edges, a pose has no edge (naming it and the line where it first appears), or
+/// the graph is disconnected (naming one pose from each of two components); [`Error::Io`] if
+/// reading fails.
 pub fn parse_graph<R: BufRead>(reader: R, source_name: &str) -> Result<(PoseGraph, Format)> {
     let mut graph = PoseGraph::new(source_name);
-    let mut vertices = VertexLines::default();
+    let mut lines = GraphLines::default();
     let format = for_each_record(reader, source_name, |record, fields, line| {
-        add_record(&mut graph, &mut vertices, record, fields, line)
+        add_record(&mut graph, &mut lines, record, fields, line)
     })?;
     let Some(format) = format else {
         return Err(Error::InvalidGraph {
@@ -394,6 +438,26 @@ pub fn parse_graph<R: BufRead>(reader: R, source_name: &str) -> Result<(PoseGrap
                 .to_string(),
         });
     };
+    // The checks of `validate` that can name a line; `validate` makes the others (a graph
+    // without edges first: its poses are all isolated).
+    if graph.m() > 0 {
+        let defect = graph.pose_defect();
+        if let (Some(PoseDefect::NoSuchFixedPose(_)), Some((id, line))) = (defect, lines.fix) {
+            return Err(parse_error(source_name, line, format!("FIX {id}: no such pose")));
+        }
+        if let Some(PoseDefect::Isolated(k)) = defect {
+            let id = graph.ids()[k];
+            if let Some(line) = lines.first_seen.get(&id) {
+                return Err(Error::InvalidGraph {
+                    source_name: source_name.to_string(),
+                    message: format!(
+                        "pose {id} (line {line}) has no measurements: it is isolated \
+                         (the graph is disconnected)"
+                    ),
+                });
+            }
+        }
+    }
     graph.validate()?;
     Ok((graph, format))
 }
@@ -403,8 +467,57 @@ pub fn parse_str(text: &str, source_name: &str) -> Result<(PoseGraph, Format)> {
     parse_graph(text.as_bytes(), source_name)
 }
 
-/// Opens `path` for [`read_graph`] / [`read_poses`]; `-` means standard input.
-/// Calls `parse` with the reader and the source name.
+/// The first two bytes of a gzip stream (RFC 1952).
+const GZIP_MAGIC: [u8; 2] = [0x1f, 0x8b];
+
+/// A decompression failure of [`Gunzip`]: the compressed content is corrupt or truncated. Carried
+/// inside an `io::Error` so that [`Lines`] can report it as a bad line of the input.
+#[derive(Debug)]
+struct CorruptGzip(std::io::Error);
+
+impl std::fmt::Display for CorruptGzip {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "the gzip-compressed input is corrupt or truncated ({})", self.0)
+    }
+}
+
+impl std::error::Error for CorruptGzip {}
+
+/// Decompresses gzip data (several concatenated members read as one stream, as `gunzip` does),
+/// marking decompression errors as [`CorruptGzip`]; errors of the underlying reader pass as they
+/// are.
+struct Gunzip<R: BufRead>(flate2::bufread::MultiGzDecoder<R>);
+
+impl<R: BufRead> Read for Gunzip<R> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        use std::io::ErrorKind::{InvalidData, InvalidInput, UnexpectedEof};
+        self.0.read(buf).map_err(|e| match e.kind() {
+            InvalidData | InvalidInput | UnexpectedEof => std::io::Error::new(InvalidData, CorruptGzip(e)),
+            _ => e,
+        })
+    }
+}
+
+/// Calls `parse` with `reader`, decompressed on the fly ([`Gunzip`]) if its content starts with
+/// the gzip magic bytes.
+fn with_decompression<T>(
+    reader: &mut dyn BufRead,
+    source_name: &str,
+    parse: impl FnOnce(&mut dyn BufRead, &str) -> Result<T>,
+) -> Result<T> {
+    let head = reader
+        .fill_buf()
+        .map_err(|source| Error::Io { path: PathBuf::from(source_name), source })?;
+    if head.starts_with(&GZIP_MAGIC) {
+        let decoder = Gunzip(flate2::bufread::MultiGzDecoder::new(reader));
+        let mut decompressed = BufReader::with_capacity(READ_BUFFER_BYTES, decoder);
+        return parse(&mut decompressed, source_name);
+    }
+    parse(reader, source_name)
+}
+
+/// Opens `path` for [`read_graph`] / [`read_poses`]; `-` means standard input. Calls `parse`
+/// with the reader (decompressed if the content is gzip-compressed) and the source name.
 fn with_input<T>(
     path: &Path,
     parse: impl FnOnce(&mut dyn BufRead, &str) -> Result<T>,
@@ -412,15 +525,16 @@ fn with_input<T>(
     if path == Path::new("-") {
         let stdin = std::io::stdin();
         let mut lock = stdin.lock();
-        return parse(&mut lock, "<stdin>");
+        return with_decompression(&mut lock, "<stdin>", parse);
     }
     let file = File::open(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })?;
     let mut reader = BufReader::with_capacity(READ_BUFFER_BYTES, file);
-    parse(&mut reader, &path.display().to_string())
+    with_decompression(&mut reader, &path.display().to_string(), parse)
 }
 
-/// Reads a pose graph from a file (`-` for standard input); see [`parse_graph`].
-/// The path (or `<stdin>`) is the source name in errors.
+/// Reads a pose graph from a file (`-` for standard input); see [`parse_graph`]. A
+/// gzip-compressed input (detected from its first bytes, not its name) is decompressed while it
+/// is read. The path (or `<stdin>`) is the source name in errors.
 pub fn read_graph(path: &Path) -> Result<(PoseGraph, Format)> {
     with_input(path, |reader, name| parse_graph(reader, name))
 }
@@ -453,7 +567,8 @@ pub fn parse_poses<R: BufRead>(reader: R, source_name: &str) -> Result<Vec<(u64,
     Ok(poses)
 }
 
-/// Reads poses from a file (`-` for standard input); see [`parse_poses`].
+/// Reads poses from a file (`-` for standard input, gzip-compressed or not, as for
+/// [`read_graph`]); see [`parse_poses`].
 pub fn read_poses(path: &Path) -> Result<Vec<(u64, Pose)>> {
     with_input(path, |reader, name| parse_poses(reader, name))
 }

@@ -1,11 +1,23 @@
-//! Writing g2o files, and safe (atomic) file replacement.
+//! Writing g2o files, and writing output files safely.
+//!
+//! An output path is resolved first ([`Destination`]): symbolic links are followed (the link is
+//! kept, its target written); a regular file, existing or new, is replaced atomically through a
+//! temporary file in its own directory, keeping the permissions of the file it replaces;
+//! anything else (a character device such as `/dev/null`, a FIFO) is written in place, and `-`,
+//! `/dev/stdout`, `/dev/fd/N` write to this process's open descriptors. The temporary files are
+//! registered while they exist, so that a signal handler can remove them
+//! ([`remove_temp_files`]). Unix only (the descriptors are found through `/proc/self/fd`).
 
-use std::ffi::OsString;
+use std::ffi::{CString, OsString};
 use std::fmt;
 use std::fs::{self, File, OpenOptions};
 use std::io::{self, BufWriter, Write};
+use std::os::fd::{FromRawFd, RawFd};
+use std::os::unix::ffi::{OsStrExt, OsStringExt};
+use std::os::unix::fs::{FileTypeExt, MetadataExt};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::ptr;
+use std::sync::atomic::{AtomicPtr, AtomicU64, AtomicUsize, Ordering};
 
 use crate::error::{Error, Result};
 use crate::model::graph::{Pose, PoseGraph};
@@ -88,6 +100,115 @@ pub fn write_g2o<W: Write>(graph: &PoseGraph, poses: &[Pose], out: W) -> Result<
     out.flush().map_err(io_error)
 }
 
+/// Where writing to a path leads ([`destination`]).
+#[derive(Debug)]
+enum Destination {
+    /// An open file descriptor of this process: `-` (standard output), or an entry of
+    /// `/proc/self/fd` reached through links such as `/dev/stdout` or `/dev/fd/N`. Written through
+    /// a duplicate of the descriptor, at its current position (as the process's own writes would be).
+    Descriptor(RawFd),
+    /// An existing file that is not a regular file (a character or block device, a FIFO, a
+    /// descriptor of another process): opened for writing and written in place.
+    InPlace(PathBuf),
+    /// A regular file, existing (with its permissions) or to be created: replaced atomically
+    /// through a temporary file in its directory.
+    Regular {
+        /// The file, symbolic links resolved.
+        path: PathBuf,
+        /// The permissions of the existing file; `None` for a new one.
+        permissions: Option<fs::Permissions>,
+    },
+}
+
+/// The most symbolic links [`destination`] follows (Linux's limit for one path).
+const MAX_SYMLINKS: usize = 40;
+
+/// What writing to `path` would write: `-` is standard output; symbolic links are followed one
+/// by one (a link into this process's `/proc/self/fd` is that descriptor: a pipe behind
+/// `/dev/stdout` has no path to resolve to); the file finally named is [`Destination::Regular`]
+/// if it is a regular file or does not exist, and [`Destination::InPlace`] otherwise.
+///
+/// # Errors
+/// A directory (`IsADirectory`), a chain of more than [`MAX_SYMLINKS`] links (`ELOOP`), or a
+/// failure to read a link or a file's metadata.
+fn destination(path: &Path) -> io::Result<Destination> {
+    if path == Path::new("-") {
+        return Ok(Destination::Descriptor(libc::STDOUT_FILENO));
+    }
+    let mut current = path.to_path_buf();
+    for _ in 0..=MAX_SYMLINKS {
+        let metadata = match fs::symlink_metadata(&current) {
+            Ok(metadata) => metadata,
+            Err(e) if e.kind() == io::ErrorKind::NotFound => {
+                return Ok(Destination::Regular { path: current, permissions: None });
+            }
+            Err(e) => return Err(e),
+        };
+        let kind = metadata.file_type();
+        if kind.is_symlink() {
+            match descriptor_link(&current) {
+                Some(DescriptorLink::Own(fd)) => return Ok(Destination::Descriptor(fd)),
+                Some(DescriptorLink::Foreign) => return Ok(Destination::InPlace(current)),
+                None => {}
+            }
+            let target = fs::read_link(&current)?;
+            current = directory_of(&current).join(target);
+        } else if kind.is_file() {
+            return Ok(Destination::Regular { path: current, permissions: Some(metadata.permissions()) });
+        } else if kind.is_dir() {
+            return Err(io::Error::new(io::ErrorKind::IsADirectory, "is a directory"));
+        } else {
+            return Ok(Destination::InPlace(current));
+        }
+    }
+    Err(io::Error::from_raw_os_error(libc::ELOOP))
+}
+
+/// A link in a `/proc/PID/fd` (or `/proc/PID/task/TID/fd`) directory: an open file of a process.
+enum DescriptorLink {
+    /// A descriptor of this process.
+    Own(RawFd),
+    /// A descriptor of another process (opened through the link).
+    Foreign,
+}
+
+/// Whether `link` is an entry of a process's descriptor directory in `/proc`.
+fn descriptor_link(link: &Path) -> Option<DescriptorLink> {
+    let fd: RawFd = link.file_name()?.to_str()?.parse().ok()?;
+    let dir = fs::canonicalize(directory_of(link)).ok()?;
+    let parts: Vec<&std::ffi::OsStr> = dir.strip_prefix("/proc").ok()?.iter().collect();
+    let pid = match parts[..] {
+        [pid, fd_dir] if fd_dir == "fd" => pid,
+        [pid, task, _, fd_dir] if task == "task" && fd_dir == "fd" => pid,
+        _ => return None,
+    };
+    Some(if pid.to_str() == Some(std::process::id().to_string().as_str()) {
+        DescriptorLink::Own(fd)
+    } else {
+        DescriptorLink::Foreign
+    })
+}
+
+/// A new descriptor for the open file of `fd` (close-on-exec), owned by the returned `File`.
+fn duplicate(fd: RawFd) -> io::Result<File> {
+    // SAFETY: F_DUPFD_CLOEXEC only creates a descriptor; it fails with EBADF if `fd` is not open.
+    let copy = unsafe { libc::fcntl(fd, libc::F_DUPFD_CLOEXEC, 0) };
+    if copy < 0 {
+        return Err(io::Error::last_os_error());
+    }
+    // SAFETY: `copy` is a fresh descriptor that nothing else owns.
+    Ok(unsafe { File::from_raw_fd(copy) })
+}
+
+/// The name of `path` in error messages: `<stdout>` for `-`.
+fn shown(path: &Path) -> PathBuf {
+    if path == Path::new("-") {
+        PathBuf::from("<stdout>")
+    } else {
+        path.to_path_buf()
+    }
+}
+
 /// The directory a file path lives in (`.` for a bare file name).
 fn directory_of(path: &Path) -> &Path {
     match path.parent() {
@@ -116,73 +237,250 @@ fn sibling_temp_path(path: &Path, kind: &str) -> io::Result<PathBuf> {
     Ok(dir.join(temp))
 }
 
-/// Removes a temporary file when dropped, unless disarmed (also on panic).
-struct TempFile(Option<PathBuf>);
+/// Slots of the registry of temporary files that exist right now ([`remove_temp_files`]).
+const TEMP_SLOTS: usize = 64;
+
+/// The registry: each slot is null or a NUL-terminated path owned by a [`Registration`].
+static TEMP_PATHS: [AtomicPtr<libc::c_char>; TEMP_SLOTS] =
+    [const { AtomicPtr::new(ptr::null_mut()) }; TEMP_SLOTS];
+
+/// How many [`remove_temp_files`] calls are reading [`TEMP_PATHS`]: a path taken out of the
+/// registry is freed only when none is.
+static SCANNING: AtomicUsize = AtomicUsize::new(0);
+
+/// A path in [`TEMP_PATHS`] while this value lives. Registering fails silently when every slot
+/// is taken (more than [`TEMP_SLOTS`] writes at once): that file is then not removed by a signal
+/// handler.
+struct Registration(Option<usize>);
+
+impl Registration {
+    fn new(path: &Path) -> Registration {
+        let Ok(text) = CString::new(path.as_os_str().as_bytes()) else { return Registration(None) };
+        let raw = text.into_raw();
+        for (k, slot) in TEMP_PATHS.iter().enumerate() {
+            if slot.compare_exchange(ptr::null_mut(), raw, Ordering::SeqCst, Ordering::SeqCst).is_ok() {
+                return Registration(Some(k));
+            }
+        }
+        // SAFETY: `raw` came from `CString::into_raw` and was never shared.
+        drop(unsafe { CString::from_raw(raw) });
+        Registration(None)
+    }
+}
+
+impl Drop for Registration {
+    fn drop(&mut self) {
+        let Some(k) = self.0 else { return };
+        let raw = TEMP_PATHS[k].swap(ptr::null_mut(), Ordering::SeqCst);
+        // A `remove_temp_files` that loaded `raw` before the swap started its scan before it, so
+        // it is counted in SCANNING until it is done with the path.
+        while SCANNING.load(Ordering::SeqCst) != 0 {
+            std::thread::yield_now();
+        }
+        // SAFETY: `raw` came from `CString::into_raw` in `new`, and no reader holds it any more.
+        drop(unsafe { CString::from_raw(raw) });
+    }
+}
+
+/// Removes the temporary files of the writes in progress ([`write_atomic`], [`check_writable`]):
+/// for a SIGINT or SIGTERM handler that then ends the process with `_exit`, so that an
+/// interrupted write leaves nothing behind (the file being replaced is untouched).
+/// Async-signal-safe: atomic loads and `unlink(2)` only, no allocation or lock.
+pub fn remove_temp_files() {
+    SCANNING.fetch_add(1, Ordering::SeqCst);
+    for slot in &TEMP_PATHS {
+        let path = slot.load(Ordering::SeqCst);
+        if !path.is_null() {
+            // SAFETY: a path in the registry is a valid C string until SCANNING drops to 0.
+            unsafe { libc::unlink(path) };
+        }
+    }
+    SCANNING.fetch_sub(1, Ordering::SeqCst);
+}
+
+/// A temporary file next to an output, registered for [`remove_temp_files`] from before it is
+/// created until after it is removed or renamed into place. Removed when dropped (also on
+/// panic) unless [`TempFile::keep`] was called.
+struct TempFile {
+    path: PathBuf,
+    file: File,
+    kept: bool,
+    // Dropped after `Drop::drop` has removed the file.
+    _registration: Registration,
+}
+
+impl TempFile {
+    /// Creates `DIR/.NAME.KIND-PID-N` next to `path` (see [`sibling_temp_path`]).
+    fn create(path: &Path, kind: &str) -> io::Result<TempFile> {
+        let temp = sibling_temp_path(path, kind)?;
+        let registration = Registration::new(&temp);
+        let file = OpenOptions::new().write(true).create_new(true).open(&temp)?;
+        Ok(TempFile { path: temp, file, kept: false, _registration: registration })
+    }
+
+    /// Leaves the file in place when dropped (it was renamed).
+    fn keep(mut self) {
+        self.kept = true;
+    }
+}
 
 impl Drop for TempFile {
     fn drop(&mut self) {
-        if let Some(path) = self.0.take() {
-            let _ = fs::remove_file(path);
+        if !self.kept {
+            let _ = fs::remove_file(&self.path);
         }
     }
 }
 
 /// Best-effort flush of a directory entry change (a rename) to disk.
 fn sync_directory(dir: &Path) {
-    #[cfg(unix)]
     if let Ok(d) = File::open(dir) {
         let _ = d.sync_all();
     }
-    #[cfg(not(unix))]
-    let _ = dir;
 }
 
-/// Writes a file atomically: `write` produces the content into a temporary file in the same
-/// directory (`.NAME.tmp-PID-N`), which is flushed, fsynced and renamed over `path`. Readers of
-/// `path` see either the old or the complete new content, never a partial file.
+/// The error of `write` with [`OUTPUT_NAME`] replaced by `path`.
+fn name_output(error: Error, path: &Path) -> Error {
+    match error {
+        Error::Io { path: p, source } if p.as_os_str() == OUTPUT_NAME => Error::Io { path: shown(path), source },
+        other => other,
+    }
+}
+
+/// Writes an output file: `write` produces the content, which goes where [`Destination`] says.
 ///
-/// On any error (including an error returned by `write`, and a panic in it) the temporary file is
-/// removed and an existing file at `path` is left untouched. The new file gets default
-/// permissions. [`Error::Io`] errors of `write` that name `<output>` (as those of [`write_g2o`]
-/// do) are reported with `path` instead.
+/// * A regular file (new, or existing, also behind symbolic links, which are kept) is replaced
+///   atomically: the content goes to a temporary file in the file's own directory
+///   (`.NAME.tmp-PID-N`), which is flushed, fsynced, given the permissions of the file it
+///   replaces (a new file gets the default ones), and renamed over it. Readers see the old or
+///   the complete new content, never a partial file; on any error (including an error returned
+///   by `write`, and a panic in it) the temporary file is removed and an existing file left
+///   untouched. The temporary file is registered for [`remove_temp_files`] while it exists.
+/// * `-` (standard output), `/dev/stdout`, `/dev/fd/N`: written to the descriptor.
+/// * Anything else (`/dev/null`, `/dev/full`, a FIFO): opened and written in place (a FIFO
+///   waits for a reader); no temporary file, no rename.
+///
+/// [`Error::Io`] errors of `write` that name `<output>` (as those of [`write_g2o`] do) are
+/// reported with `path` instead (`<stdout>` for `-`).
 ///
 /// # Errors
-/// [`Error::Io`] naming `path` if the directory does not exist, the temporary file cannot be
-/// created or written, or the rename fails; any error returned by `write`.
+/// [`Error::Io`] naming `path` if it is a directory, its directory does not exist, the
+/// temporary file cannot be created, writing or flushing fails (e.g. ENOSPC on `/dev/full`), or
+/// the rename fails; any error returned by `write`.
 pub fn write_atomic(path: &Path, write: impl FnOnce(&mut dyn Write) -> Result<()>) -> Result<()> {
-    let io_error = |source| Error::Io { path: path.to_path_buf(), source };
-    let temp_path = sibling_temp_path(path, "tmp").map_err(io_error)?;
-    let file =
-        OpenOptions::new().write(true).create_new(true).open(&temp_path).map_err(io_error)?;
-    let mut temp = TempFile(Some(temp_path.clone()));
+    let io_error = |source| Error::Io { path: shown(path), source };
+    let file = match destination(path).map_err(io_error)? {
+        Destination::Descriptor(fd) => duplicate(fd).map_err(io_error)?,
+        Destination::InPlace(target) => OpenOptions::new().write(true).open(target).map_err(io_error)?,
+        Destination::Regular { path: target, permissions } => {
+            return replace(path, &target, permissions, write);
+        }
+    };
     let mut out = BufWriter::new(file);
-    write(&mut out).map_err(|e| match e {
-        Error::Io { path: p, source } if p.as_os_str() == OUTPUT_NAME => io_error(source),
-        other => other,
-    })?;
-    let file = out.into_inner().map_err(|e| io_error(e.into_error()))?;
-    file.sync_all().map_err(io_error)?;
-    drop(file);
-    fs::rename(&temp_path, path).map_err(io_error)?;
-    temp.0 = None; // renamed: nothing left to clean up
-    sync_directory(directory_of(path));
+    write(&mut out).map_err(|e| name_output(e, path))?;
+    out.flush().map_err(io_error)
+}
+
+/// The regular-file case of [`write_atomic`]: replaces `target` (`path` resolved).
+fn replace(
+    path: &Path,
+    target: &Path,
+    permissions: Option<fs::Permissions>,
+    write: impl FnOnce(&mut dyn Write) -> Result<()>,
+) -> Result<()> {
+    let io_error = |source| Error::Io { path: path.to_path_buf(), source };
+    let temp = TempFile::create(target, "tmp").map_err(io_error)?;
+    if let Some(permissions) = permissions {
+        temp.file.set_permissions(permissions).map_err(io_error)?;
+    }
+    let mut out = BufWriter::new(&temp.file);
+    write(&mut out).map_err(|e| name_output(e, path))?;
+    out.flush().map_err(io_error)?;
+    drop(out);
+    temp.file.sync_all().map_err(io_error)?;
+    fs::rename(&temp.path, target).map_err(io_error)?;
+    temp.keep();
+    sync_directory(directory_of(target));
     Ok(())
 }
 
-/// Checks, before a long computation, that `path` can be written later: its directory exists
-/// and a file can be created in it (a temporary file is created and removed again), and `path`
-/// is not a directory. Does not modify an existing file at `path`.
+/// Checks, before a long computation, that `path` can be written later by [`write_atomic`],
+/// following the same rules, without changing anything: for a regular file (new or existing),
+/// that its directory exists and a file can be created in it (a registered temporary file is
+/// created and removed again); for standard output and `/dev/stdout`-like links, that the
+/// descriptor is open for writing; for anything else (devices, FIFOs), that it is writable by
+/// `access(2)`, without opening it (opening a FIFO would wait for a reader, and closing it
+/// would end the reader's input).
 ///
 /// # Errors
-/// [`Error::Io`] naming `path` otherwise.
+/// [`Error::Io`] naming `path` otherwise (also if it is a directory).
 pub fn check_writable(path: &Path) -> Result<()> {
-    let io_error = |source| Error::Io { path: path.to_path_buf(), source };
-    if path.is_dir() {
-        return Err(io_error(io::Error::new(io::ErrorKind::IsADirectory, "is a directory")));
+    let io_error = |source| Error::Io { path: shown(path), source };
+    match destination(path).map_err(io_error)? {
+        Destination::Descriptor(fd) => descriptor_writable(fd).map_err(io_error),
+        Destination::InPlace(target) => {
+            let text = CString::new(target.into_os_string().into_vec())
+                .map_err(|e| io_error(io::Error::new(io::ErrorKind::InvalidInput, e)))?;
+            // SAFETY: `text` is a valid C string; access only reads it.
+            if unsafe { libc::access(text.as_ptr(), libc::W_OK) } != 0 {
+                return Err(io_error(io::Error::last_os_error()));
+            }
+            Ok(())
+        }
+        Destination::Regular { path: target, .. } => {
+            TempFile::create(&target, "check").map(drop).map_err(io_error)
+        }
     }
-    let temp_path = sibling_temp_path(path, "check").map_err(io_error)?;
-    let file =
-        OpenOptions::new().write(true).create_new(true).open(&temp_path).map_err(io_error)?;
-    drop(file);
-    fs::remove_file(&temp_path).map_err(io_error)
+}
+
+/// Whether descriptor `fd` is open for writing.
+fn descriptor_writable(fd: RawFd) -> io::Result<()> {
+    // SAFETY: F_GETFL only reads the descriptor's flags; it fails with EBADF if it is not open.
+    let flags = unsafe { libc::fcntl(fd, libc::F_GETFL) };
+    if flags < 0 {
+        return Err(io::Error::last_os_error());
+    }
+    match flags & libc::O_ACCMODE {
+        libc::O_WRONLY | libc::O_RDWR => Ok(()),
+        _ => Err(io::Error::new(io::ErrorKind::PermissionDenied, "the descriptor is not open for writing")),
+    }
+}
+
+/// What identifies an output for [`same_destination`].
+#[derive(PartialEq, Eq)]
+enum Identity {
+    /// An existing file: device and inode.
+    Existing(u64, u64),
+    /// A file to be created: its directory (canonical when it exists) and name.
+    New(PathBuf),
+}
+
+/// The identity of the file writing `path` would write; `None` for a character device, which
+/// several outputs may share (`/dev/null`, a terminal).
+fn identity(path: &Path) -> io::Result<Option<Identity>> {
+    let metadata = match destination(path)? {
+        Destination::Descriptor(fd) => duplicate(fd)?.metadata()?,
+        Destination::InPlace(target) => fs::metadata(target)?,
+        Destination::Regular { path: target, permissions: Some(_) } => fs::metadata(target)?,
+        Destination::Regular { path: target, permissions: None } => {
+            let dir = directory_of(&target);
+            let dir = fs::canonicalize(dir).unwrap_or_else(|_| dir.to_path_buf());
+            return Ok(Some(Identity::New(dir.join(target.file_name().unwrap_or_default()))));
+        }
+    };
+    let kind = metadata.file_type();
+    Ok((!kind.is_char_device()).then(|| Identity::Existing(metadata.dev(), metadata.ino())))
+}
+
+/// Whether writing `a` and writing `b` ([`write_atomic`]) would write the same file, so that one
+/// output would replace (or, for a FIFO, interleave with) the other: the same device and inode
+/// for existing files (whatever the spelling: symbolic links, `..`, `/dev/stdout` and `-`), the
+/// same name in the same directory for new ones. Character devices (`/dev/null`, a terminal)
+/// never count: every output written there arrives. Paths that cannot be resolved are compared
+/// as given (writing them fails anyway).
+pub fn same_destination(a: &Path, b: &Path) -> bool {
+    match (identity(a), identity(b)) {
+        (Ok(x), Ok(y)) => x.is_some() && x == y,
+        _ => a == b,
+    }
 }

@@ -97,7 +97,9 @@ impl Edge {
 }
 
 /// Checks a measurement and derives $(\kappa, \tau)$ and the information matrix from its weights.
-/// Returns a human-readable reason on failure.
+/// On success the measurement is finite, the information matrix positive definite (tested
+/// scale-free, see [`information_weights`]), $\kappa$ and $\tau$ are at least [`MIN_WEIGHT`], and
+/// $\kappa$ and $\tau|t|^2$ are below [`MAX_TERM`]. Returns a human-readable reason on failure.
 pub(crate) fn edge_weights(
     dx: f64,
     dy: f64,
@@ -109,25 +111,7 @@ pub(crate) fn edge_weights(
     }
     match weights {
         Weights::Information(info) => {
-            if let Some(v) = info.iter().find(|v| !v.is_finite()) {
-                return Err(format!("information matrix has a non-finite entry ({v})"));
-            }
-            let [a, b, c, d, e, f] = info;
-            // Sylvester's criterion on the full 3x3 matrix [[a b c] [b d e] [c e f]].
-            let m2 = a * d - b * b;
-            let m3 = a * (d * f - e * e) - b * (b * f - e * c) + c * (b * e - d * c);
-            if !(a > 0.0 && m2 > 0.0 && m3 > 0.0) {
-                return Err(format!(
-                    "information matrix is not positive definite: \
-                     [{a:e} {b:e} {c:e}; {b:e} {d:e} {e:e}; {c:e} {e:e} {f:e}]"
-                ));
-            }
-            // trace of the inverse of [[a b] [b d]] is (a + d) / (a d - b^2).
-            let tau = 2.0 * m2 / (a + d);
-            let kappa = 2.0 * f;
-            if !(tau.is_finite() && tau > 0.0 && kappa.is_finite()) {
-                return Err("information matrix gives non-finite weights".to_string());
-            }
+            let (kappa, tau) = information_weights(info)?;
             check_magnitude(dx, dy, kappa, tau)?;
             Ok((info, kappa, tau))
         }
@@ -141,15 +125,73 @@ pub(crate) fn edge_weights(
     }
 }
 
+/// $(\kappa, \tau) = (2I_{33},\ 2/\operatorname{tr}(I_{xy}^{-1}))$ of an information matrix
+/// (g2o order `[I11, I12, I13, I22, I23, I33]`), after checking that its entries are finite and
+/// that it is positive definite.
+///
+/// The test is scale-free: the diagonal must be positive, and the matrix scaled by it,
+/// $C = D^{-1/2} I D^{-1/2}$ (unit diagonal, the correlations $r_{kl}$ off the diagonal), must
+/// have positive Cholesky pivots $p_2 = 1 - r_{12}^2$ and
+/// $p_3 = 1 - r_{13}^2 - (r_{23} - r_{12}r_{13})^2/p_2$. Every term is formed from ratios of
+/// entries ($r_{12}^2 = (I_{12}/I_{11})(I_{12}/I_{22})$, no square roots), so an exactly singular
+/// matrix gives a zero pivot at any scale. Minors of $I$ itself underflow or overflow for tiny
+/// or huge entries ($\operatorname{diag}(10^{-108}, 10^{-108}, 10^{-108})$ has determinant
+/// $10^{-324}$, which is 0), while $C$ does not depend on the scale.
+/// $\tau = 2 p_2 I_{11} I_{22}/(I_{11} + I_{22})$ is computed without forming the product, so it
+/// is finite and positive for every positive definite matrix with normal entries.
+fn information_weights(info: [f64; 6]) -> std::result::Result<(f64, f64), String> {
+    if let Some(v) = info.iter().find(|v| !v.is_finite()) {
+        return Err(format!("information matrix has a non-finite entry ({v})"));
+    }
+    let [a, b, c, d, e, f] = info;
+    let not_positive_definite = || {
+        format!(
+            "information matrix is not positive definite: \
+             [{a:e} {b:e} {c:e}; {b:e} {d:e} {e:e}; {c:e} {e:e} {f:e}]"
+        )
+    };
+    if !(a > 0.0 && d > 0.0 && f > 0.0) {
+        return Err(not_positive_definite());
+    }
+    let p2 = 1.0 - (b / a) * (b / d);
+    if !(p2 > 0.0) {
+        return Err(not_positive_definite());
+    }
+    // (r23 - r12 r13)^2 = u^2 / (d f) with u = I23 - I12 I13 / I11.
+    let u = e - b * (c / a);
+    let p3 = 1.0 - (c / a) * (c / f) - (u / d) * (u / f) / p2;
+    if !(p3 > 0.0) {
+        return Err(not_positive_definite());
+    }
+    // a d / (a + d) as lo / (1 + lo / hi): neither underflows nor overflows.
+    let (lo, hi) = (a.min(d), a.max(d));
+    let tau = 2.0 * p2 * (lo / (1.0 + lo / hi));
+    let kappa = 2.0 * f;
+    Ok((kappa, tau))
+}
+
+/// Upper limit of $\kappa$ and $\tau|t|^2$ of one measurement: leaves room for sums over many
+/// edges in double precision.
+pub const MAX_TERM: f64 = 1e150;
+
+/// Lower limit of $\kappa$ and $\tau$: products of two weights stay normal numbers.
+pub const MIN_WEIGHT: f64 = 1e-150;
+
 /// Rejects measurements whose terms of the objective overflow double precision
-/// ($\tau|t|^2$ or $\kappa$ beyond $10^{150}$, leaving room for sums over many edges).
+/// ($\tau|t|^2$ or $\kappa$ beyond [`MAX_TERM`]) or whose weights are so small that
+/// their products underflow ($\kappa$ or $\tau$ below [`MIN_WEIGHT`]).
 fn check_magnitude(dx: f64, dy: f64, kappa: f64, tau: f64) -> std::result::Result<(), String> {
-    const LIMIT: f64 = 1e150;
     let term = tau * (dx * dx + dy * dy);
-    if !(term.is_finite() && term < LIMIT && kappa < LIMIT && tau < LIMIT) {
+    if !(term.is_finite() && term < MAX_TERM && kappa < MAX_TERM) {
         return Err(format!(
             "measurement too large for double precision: tau*|t|^2 = {term:e}, kappa = {kappa:e} \
-             (limit {LIMIT:e})"
+             (limit {MAX_TERM:e})"
+        ));
+    }
+    if !(kappa >= MIN_WEIGHT && tau >= MIN_WEIGHT) {
+        return Err(format!(
+            "measurement weights too small for double precision: kappa = {kappa:e}, tau = {tau:e} \
+             (limit {MIN_WEIGHT:e})"
         ));
     }
     Ok(())
@@ -168,7 +210,18 @@ pub struct PoseGraph {
     index: HashMap<u64, usize>,
     initial: Vec<Option<Pose>>,
     edges: Vec<Edge>,
-    fixed: Option<usize>,
+    /// The poses declared fixed, distinct, in order of declaration (only one is supported:
+    /// [`PoseGraph::validate`] rejects more).
+    fixed: Vec<usize>,
+}
+
+/// A pose that makes a graph unsolvable on its own (see [`PoseGraph::pose_defect`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum PoseDefect {
+    /// The fixed pose (internal index) has neither a vertex nor a measurement: it does not exist.
+    NoSuchFixedPose(usize),
+    /// The pose (internal index) has no measurement.
+    Isolated(usize),
 }
 
 impl PoseGraph {
@@ -212,10 +265,11 @@ impl PoseGraph {
         &self.initial
     }
 
-    /// Internal index of the first pose declared fixed (`FIX id`), if any. It does not change the
-    /// optimum; the output is expressed in the gauge where this pose keeps its initial estimate.
+    /// Internal index of the pose declared fixed (`FIX id`), if any: the first one if several
+    /// were declared (which [`PoseGraph::validate`] rejects). It does not change the optimum; the
+    /// output is expressed in the gauge where this pose keeps its initial estimate.
     pub fn fixed(&self) -> Option<usize> {
-        self.fixed
+        self.fixed.first().copied()
     }
 
     /// Adds a pose id (no-op if it exists) and returns its internal index.
@@ -243,11 +297,13 @@ impl PoseGraph {
         Ok(k)
     }
 
-    /// Declares a pose fixed (gauge anchor). Adds the id if it is new.
+    /// Declares a pose fixed (the gauge anchor) and returns its internal index. Adds the id if it
+    /// is new. Fixing the same pose again changes nothing; fixing a second pose makes
+    /// [`PoseGraph::validate`] fail (only one fixed pose is supported).
     pub fn fix(&mut self, id: u64) -> usize {
         let k = self.add_id(id);
-        if self.fixed.is_none() {
-            self.fixed = Some(k);
+        if !self.fixed.contains(&k) {
+            self.fixed.push(k);
         }
         k
     }
@@ -279,14 +335,37 @@ impl PoseGraph {
         Ok(index)
     }
 
-    /// Checks that the graph can be solved: at least one edge, weights within
-    /// [`MAX_WEIGHT_RATIO`] of each other, and connected.
+    /// Checks that the graph can be solved: at least one edge, at most one fixed pose, no
+    /// [`PoseDefect`] (a fixed pose that does not exist, a pose without measurements), weights
+    /// within [`MAX_WEIGHT_RATIO`] of each other, and connected. Runs in $O(n + m)$.
+    ///
+    /// # Errors
+    /// [`Error::InvalidGraph`] naming the first problem found, in that order: for a
+    /// disconnected graph, one pose from each of two components.
     pub fn validate(&self) -> Result<()> {
         if self.edges.is_empty() {
             return Err(self.graph_error(format!(
                 "the graph has no measurements ({} poses, 0 edges); nothing to optimize",
                 self.n()
             )));
+        }
+        if let [first, second, ..] = self.fixed[..] {
+            return Err(self.graph_error(format!(
+                "only one fixed pose (the gauge anchor) is supported: pose {} and pose {} are both fixed",
+                self.ids[first], self.ids[second]
+            )));
+        }
+        match self.pose_defect() {
+            Some(PoseDefect::NoSuchFixedPose(k)) => {
+                return Err(self.graph_error(format!("FIX {}: no such pose", self.ids[k])));
+            }
+            Some(PoseDefect::Isolated(k)) => {
+                return Err(self.graph_error(format!(
+                    "pose {} has no measurements: it is isolated (the graph is disconnected)",
+                    self.ids[k]
+                )));
+            }
+            None => {}
         }
         // Double precision cannot resolve weights spread over more than ~15 orders of magnitude
         // within one graph: eliminating a pose then cancels its small weights entirely.
@@ -301,11 +380,15 @@ impl PoseGraph {
                 )));
             }
         }
-        let components = self.connected_components();
-        if components > 1 {
+        let component = self.component_labels();
+        if let Some(other) = component.iter().position(|&c| c != component[0]) {
+            let components = count_components(&component);
             return Err(self.graph_error(format!(
-                "the graph is disconnected: {components} connected components \
-                 ({} poses, {} edges); the relative placement of the components is unobservable",
+                "the graph is disconnected: pose {} and pose {} are not connected by any chain of \
+                 measurements ({components} connected components, {} poses, {} edges); the relative \
+                 placement of the components is unobservable",
+                self.ids[0],
+                self.ids[other],
                 self.n(),
                 self.m()
             )));
@@ -313,10 +396,30 @@ impl PoseGraph {
         Ok(())
     }
 
+    /// The first pose, in internal index order (the order of first appearance), that makes the
+    /// graph unsolvable on its own: the fixed pose if it has neither a vertex nor a measurement,
+    /// else any pose without a measurement.
+    pub(crate) fn pose_defect(&self) -> Option<PoseDefect> {
+        let mut measured = vec![false; self.n()];
+        for e in &self.edges {
+            measured[e.i] = true;
+            measured[e.j] = true;
+        }
+        if let Some(k) = self.fixed().filter(|&k| !measured[k] && self.initial[k].is_none()) {
+            return Some(PoseDefect::NoSuchFixedPose(k));
+        }
+        measured.iter().position(|&m| !m).map(PoseDefect::Isolated)
+    }
+
     /// Number of connected components of the undirected graph.
     pub fn connected_components(&self) -> usize {
-        let n = self.n();
-        let mut parent: Vec<usize> = (0..n).collect();
+        count_components(&self.component_labels())
+    }
+
+    /// For every pose, a representative of its connected component (poses `a`, `b` are
+    /// connected iff their labels are equal; a representative is labelled by itself).
+    fn component_labels(&self) -> Vec<usize> {
+        let mut parent: Vec<usize> = (0..self.n()).collect();
         fn find(parent: &mut [usize], mut a: usize) -> usize {
             while parent[a] != a {
                 parent[a] = parent[parent[a]];
@@ -324,18 +427,22 @@ impl PoseGraph {
             }
             a
         }
-        let mut components = n;
         for e in &self.edges {
             let (a, b) = (find(&mut parent, e.i), find(&mut parent, e.j));
             if a != b {
                 parent[a] = b;
-                components -= 1;
             }
         }
-        components
+        (0..self.n()).map(|k| find(&mut parent, k)).collect()
     }
 
     fn graph_error(&self, message: String) -> Error {
         Error::InvalidGraph { source_name: self.name.clone(), message }
     }
+}
+
+/// The number of components of [`PoseGraph::component_labels`]' labels (the self-labelled
+/// representatives).
+fn count_components(labels: &[usize]) -> usize {
+    labels.iter().enumerate().filter(|&(k, &c)| c == k).count()
 }
