@@ -1,8 +1,9 @@
 //! `cplsync bench`: the paper's Table I for a set of graphs, measured on this machine.
 //!
 //! Each run is a separate process (`cplsync solve FILE --report ...`), so the figures are whole
-//! processes as a user sees them: CPU seconds (user + sys, from `wait4`), peak resident memory,
-//! and the phase timings of the solver's own report. Medians over `--runs`.
+//! processes as a user sees them: CPU seconds (user + sys, from `wait4`'s `rusage`, microsecond
+//! resolution), peak resident memory, and the phase timings of the solver's own report. Medians
+//! over `--runs`. Tables print every time with at least 4 significant digits ([`seconds`]).
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -74,6 +75,7 @@ fn run_once(exe: &Path, file: &Path, report: &Path, extra: &[String]) -> Result<
             message: format!("solve failed: {}", stderr.trim()),
         });
     }
+    // rusage times are timevals: whole seconds and microseconds.
     let tv = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
     let text = std::fs::read_to_string(report).map_err(|e| Error::Io { path: report.to_path_buf(), source: e })?;
     let report = serde_json::from_str(&text).map_err(|e| Error::Numerical(format!("bad report: {e}")))?;
@@ -90,7 +92,7 @@ fn median(mut v: Vec<f64>) -> f64 {
     }
 }
 
-/// Runs the benchmark.
+/// Runs the benchmark: `runs` (at least 1) runs of each file.
 pub fn bench(files: &[PathBuf], runs: usize, extra: &[String]) -> Result<Vec<Row>, Error> {
     let exe = std::env::current_exe().map_err(|e| Error::Io { path: "cplsync".into(), source: e })?;
     let dir = std::env::temp_dir().join(format!("cplsync-bench-{}", std::process::id()));
@@ -98,7 +100,7 @@ pub fn bench(files: &[PathBuf], runs: usize, extra: &[String]) -> Result<Vec<Row
     let mut rows = Vec::new();
     for file in files {
         let report = dir.join("report.json");
-        let runs: Vec<Run> = (0..runs.max(1)).map(|_| run_once(&exe, file, &report, extra)).collect::<Result<_, _>>()?;
+        let runs: Vec<Run> = (0..runs).map(|_| run_once(&exe, file, &report, extra)).collect::<Result<_, _>>()?;
         let get = |r: &Run, k: &str| r.report[k].as_f64().unwrap_or(f64::NAN);
         let phase = |k: &str| median(runs.iter().map(|r| r.report["timings"][k].as_f64().unwrap_or(f64::NAN)).collect());
         let last = &runs[runs.len() - 1];
@@ -130,6 +132,16 @@ pub fn bench(files: &[PathBuf], runs: usize, extra: &[String]) -> Result<Vec<Row
     Ok(rows)
 }
 
+/// `v` seconds with at least 4 significant digits, in plain notation (0.006213, 0.1394, 46.10):
+/// whole-process CPU times of small graphs are a few milliseconds, measured to the microsecond.
+pub fn seconds(v: f64) -> String {
+    if v == 0.0 || !v.is_finite() {
+        return format!("{v}");
+    }
+    let decimals = (3 - v.abs().log10().floor() as i32).max(0) as usize;
+    format!("{v:.decimals$}")
+}
+
 /// Formats the rows.
 pub fn format(rows: &[Row], format: &str) -> String {
     let mut s = String::new();
@@ -138,11 +150,11 @@ pub fn format(rows: &[Row], format: &str) -> String {
         "tsv" => {
             s.push_str("dataset\tn\tm\tf\tcertified\trel_bound\trank\titerations\ttcg\tread\tbuild\tinit\toptimize\tverify\tround\ttotal\tcpu\twall\ttotal_over_read_build\tpeak_rss_mib\n");
             for r in rows {
+                let times = [r.read, r.build, r.init, r.optimize, r.verify, r.round, r.total, r.cpu_seconds, r.wall_seconds];
                 s.push_str(&format!(
-                    "{}\t{}\t{}\t{:.10}\t{}\t{:.2e}\t{}\t{}\t{}\t{:.4}\t{:.4}\t{:.4}\t{:.4}\t{:.4}\t{:.4}\t{:.4}\t{:.4}\t{:.4}\t{:.2}\t{:.1}\n",
+                    "{}\t{}\t{}\t{:.10}\t{}\t{:.2e}\t{}\t{}\t{}\t{}\t{:.2}\t{:.1}\n",
                     r.dataset, r.n, r.m, r.objective, r.certified, r.relative_suboptimality_bound, r.rank, r.iterations,
-                    r.inner_iterations, r.read, r.build, r.init, r.optimize, r.verify, r.round, r.total, r.cpu_seconds,
-                    r.wall_seconds, r.total_over_read_build, r.peak_rss_mib
+                    r.inner_iterations, times.map(seconds).join("\t"), r.total_over_read_build, r.peak_rss_mib
                 ));
             }
         }
@@ -150,14 +162,29 @@ pub fn format(rows: &[Row], format: &str) -> String {
             s.push_str("| dataset | n | m | f* | certified | rel. bound | rank | iter (tCG) | read | build | init | optimize | verify | round | total | CPU s (process) | total/(read+build) | peak MiB |\n");
             s.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
             for r in rows {
+                let times = [r.read, r.build, r.init, r.optimize, r.verify, r.round, r.total, r.cpu_seconds];
                 s.push_str(&format!(
-                    "| {} | {} | {} | {:.10} | {} | {:.1e} | {} | {} ({}) | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.1} | {:.1} |\n",
+                    "| {} | {} | {} | {:.10} | {} | {:.1e} | {} | {} ({}) | {} | {:.1} | {:.1} |\n",
                     r.dataset, r.n, r.m, r.objective, if r.certified { "yes" } else { "NO" }, r.relative_suboptimality_bound,
-                    r.rank, r.iterations, r.inner_iterations, r.read, r.build, r.init, r.optimize, r.verify, r.round,
-                    r.total, r.cpu_seconds, r.total_over_read_build, r.peak_rss_mib
+                    r.rank, r.iterations, r.inner_iterations, times.map(seconds).join(" | "), r.total_over_read_build,
+                    r.peak_rss_mib
                 ));
             }
         }
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::seconds;
+
+    #[test]
+    fn seconds_have_at_least_four_significant_digits() {
+        assert_eq!(seconds(0.0062134), "0.006213");
+        assert_eq!(seconds(0.13941), "0.1394");
+        assert_eq!(seconds(46.1), "46.10");
+        assert_eq!(seconds(12345.6), "12346");
+        assert_eq!(seconds(0.0), "0");
+    }
 }

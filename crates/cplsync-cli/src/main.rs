@@ -1,7 +1,9 @@
 //! `cplsync`: the command-line front end. A thin layer over the library: parse arguments, read,
-//! solve, write atomically, print a summary, map errors to exit codes
-//! (0 solved, 2 bad input or usage, 3 not certified with `--require-certificate`, 1 internal).
+//! solve, write safely, print a summary, map errors to exit codes (0 solved, 2 bad input, usage,
+//! or a file that cannot be read or written, 3 not certified with `--require-certificate`,
+//! 1 internal, 130 / 143 after SIGINT / SIGTERM).
 
+use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
@@ -12,7 +14,8 @@ mod study;
 
 use clap::{Args, Parser, Subcommand};
 use cplsync::model::ordering::OrderingChoice;
-use cplsync::{io, Error, Options, Rank1Preconditioner, Relaxation};
+use cplsync::relaxation::staircase::Progress;
+use cplsync::{io, summary, Error, Options, Rank1Preconditioner, Relaxation};
 
 #[derive(Parser)]
 #[command(name = "cplsync", version, about = "Certifiably correct planar pose-graph optimization (CPL-Sync)")]
@@ -116,8 +119,8 @@ struct TightnessArgs {
 struct BenchArgs {
     /// Graphs to run (default: every .g2o in the bundled data/ folder).
     files: Vec<PathBuf>,
-    /// Runs per graph (medians are reported).
-    #[arg(long, default_value_t = 3)]
+    /// Runs per graph (medians are reported; at least 1).
+    #[arg(long, default_value_t = 3, value_parser = parse_runs)]
     runs: usize,
     /// Output format.
     #[arg(long, default_value = "md", value_parser = ["md", "tsv", "json"])]
@@ -184,33 +187,40 @@ struct SolveArgs {
     /// Input pose graph; `-` reads standard input.
     input: PathBuf,
     /// Write the optimized poses (VERTEX_SE2, original ids, full precision) followed by the
-    /// input's edges to this g2o file (atomically).
+    /// input's edges to this g2o file (`-`: standard output; a regular file is replaced
+    /// atomically, a device or FIFO written in place).
     #[arg(short = 'o', long = "output", value_name = "OUT.g2o")]
     output: Option<PathBuf>,
-    /// Write the full report (bounds, certificate, timings, per-iteration traces) as JSON.
+    /// Write the full report (bounds, certificate, timings, per-iteration traces) as JSON
+    /// (`-`: standard output).
     #[arg(long, value_name = "REPORT.json")]
     report: Option<PathBuf>,
     /// Exit with code 3 (after writing the outputs) when the solution is not certified.
     #[arg(long)]
     require_certificate: bool,
-    /// Print the staircase levels and trust-region iterations to stderr.
+    /// Print every trust-region iteration and staircase level to stderr as it ends.
     #[arg(short, long)]
     verbose: bool,
-    /// First rank of the Riemannian staircase.
-    #[arg(long, default_value_t = Options::default().initial_rank)]
+    /// First rank of the Riemannian staircase (at least 1).
+    #[arg(long, default_value_t = Options::default().initial_rank, allow_hyphen_values = true)]
     rank: usize,
-    /// Highest rank of the staircase.
-    #[arg(long, default_value_t = Options::default().max_rank)]
+    /// Highest rank of the staircase (at least --rank).
+    #[arg(long, default_value_t = Options::default().max_rank, allow_hyphen_values = true)]
     max_rank: usize,
-    /// Relative certificate tolerance (eta = max(TOL * f / n, floor)).
-    #[arg(long, default_value_t = Options::default().eta_relative)]
+    /// Relative certificate tolerance (eta = max(TOL * f / n, floor)); finite and positive.
+    #[arg(long, default_value_t = Options::default().eta_relative, allow_hyphen_values = true)]
     tolerance: f64,
-    /// Threads for the sparse factorizations (default: all cores).
-    #[arg(long)]
+    /// Threads for the sparse factorizations (default: all cores; more than the cores are
+    /// clamped to the cores, with a warning).
+    #[arg(long, allow_hyphen_values = true)]
     threads: Option<usize>,
-    /// Relative gradient tolerance of each trust-region solve.
-    #[arg(long, default_value_t = Options::default().gradient_tolerance)]
+    /// Relative gradient tolerance of each trust-region solve; finite and positive.
+    #[arg(long, default_value_t = Options::default().gradient_tolerance, allow_hyphen_values = true)]
     gradient_tolerance: f64,
+    /// Stop after this many seconds (wall clock) with the best poses so far: the outputs are
+    /// written as usual, with an uncertified report (`halted: "time_limit"`).
+    #[arg(long, value_name = "SECONDS", allow_hyphen_values = true)]
+    time_limit: Option<f64>,
     /// Fill-reducing ordering: auto (METIS nested dissection from 50 000 poses), amd, nd.
     #[arg(long, default_value = "auto", value_parser = ["auto", "amd", "nd"])]
     ordering: String,
@@ -228,6 +238,7 @@ struct SolveArgs {
 }
 
 fn main() -> ExitCode {
+    install_signal_handlers();
     let cli = Cli::parse();
     match cli.command {
         Command::Solve(args) => run_solve(&args),
@@ -241,6 +252,124 @@ fn main() -> ExitCode {
         eprintln!("cplsync: error: {e}");
         ExitCode::from(if e.is_input_error() || matches!(e, Error::Io { .. }) { 2 } else { 1 })
     })
+}
+
+/// Ends the process on SIGINT and SIGTERM with exit code 128 + the signal number (130, 143),
+/// after removing the temporary files of the writes in progress: an interrupted run leaves
+/// neither partial outputs nor `.NAME.tmp-*` files (outputs are only ever renamed into place
+/// complete).
+fn install_signal_handlers() {
+    extern "C" fn on_signal(signal: libc::c_int) {
+        io::remove_temp_files();
+        // SAFETY: _exit is async-signal-safe; no destructor or atexit handler runs.
+        unsafe { libc::_exit(128 + signal) }
+    }
+    for signal in [libc::SIGINT, libc::SIGTERM] {
+        // SAFETY: a zeroed sigaction with a handler that only calls async-signal-safe functions
+        // (`remove_temp_files` is documented so), with every signal blocked while it runs.
+        unsafe {
+            let mut action: libc::sigaction = std::mem::zeroed();
+            action.sa_sigaction = on_signal as extern "C" fn(libc::c_int) as libc::sighandler_t;
+            libc::sigfillset(&mut action.sa_mask);
+            libc::sigaction(signal, &action, std::ptr::null_mut());
+        }
+    }
+}
+
+/// `--runs`: a positive count.
+fn parse_runs(text: &str) -> Result<usize, String> {
+    match text.parse::<usize>() {
+        Ok(0) => Err("the benchmark needs at least 1 run".into()),
+        Ok(runs) => Ok(runs),
+        Err(e) => Err(e.to_string()),
+    }
+}
+
+/// A usage error unless the output paths (by option name; `None` when not given) are pairwise
+/// different files ([`io::same_destination`]): one output would replace the other.
+fn check_distinct_outputs(outputs: &[(&str, Option<&PathBuf>)]) -> Result<(), Error> {
+    let given: Vec<(&str, &PathBuf)> = outputs.iter().filter_map(|&(flag, path)| Some((flag, path?))).collect();
+    for (k, &(flag_a, a)) in given.iter().enumerate() {
+        for &(flag_b, b) in &given[k + 1..] {
+            if io::same_destination(a, b) {
+                let what = if a.as_os_str() == b.as_os_str() {
+                    format!("{flag_a} and {flag_b} both name {}", a.display())
+                } else {
+                    format!("{flag_a} {} and {flag_b} {} are the same file", a.display(), b.display())
+                };
+                return Err(Error::InvalidOptions(format!("{what}: give each output its own file")));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// `solve`'s options from its arguments, each checked against its range first so that an
+/// error names the flag (the library's [`Options::check`] names its fields).
+fn solve_options(args: &SolveArgs) -> Result<Options, Error> {
+    let bad = |message: String| Err(Error::InvalidOptions(message));
+    if args.rank < 1 {
+        return bad(format!("--rank must be at least 1 (got {})", args.rank));
+    }
+    if args.max_rank < args.rank {
+        return bad(format!("--max-rank must be at least --rank (got --max-rank {} with --rank {})", args.max_rank, args.rank));
+    }
+    for (flag, value) in [("--tolerance", args.tolerance), ("--gradient-tolerance", args.gradient_tolerance)] {
+        if !(value.is_finite() && value > 0.0) {
+            return bad(format!("{flag} must be finite and positive (got {value})"));
+        }
+    }
+    if args.threads == Some(0) {
+        return bad("--threads must be at least 1 (got 0)".into());
+    }
+    if let Some(limit) = args.time_limit {
+        if !(limit.is_finite() && limit >= 0.0) {
+            return bad(format!("--time-limit must be a finite, non-negative number of seconds (got {limit})"));
+        }
+    }
+    let options = Options {
+        relaxation: if args.relaxation == "matrix" { Relaxation::Matrix } else { Relaxation::Complex },
+        initial_rank: args.rank,
+        max_rank: args.max_rank,
+        eta_relative: args.tolerance,
+        gradient_tolerance: args.gradient_tolerance,
+        threads: args.threads,
+        time_limit: args.time_limit,
+        rank1_preconditioner: match args.preconditioner.as_str() {
+            "tangent" => Rank1Preconditioner::Tangent,
+            "complex" => Rank1Preconditioner::Complex,
+            _ => Rank1Preconditioner::Auto,
+        },
+        ordering: match args.ordering.as_str() {
+            "amd" => OrderingChoice::Amd,
+            "nd" => OrderingChoice::NestedDissection,
+            _ => OrderingChoice::Auto,
+        },
+        ..Options::default()
+    };
+    Ok(if args.verbose { options.with_progress(print_progress) } else { options })
+}
+
+/// `solve -v`: prints each trust-region iteration and each staircase level to stderr as it
+/// ends, one flushed line each (the formats of [`cplsync::Report::summary`]'s verbose part).
+fn print_progress(event: &Progress) {
+    let line = match event {
+        Progress::Iteration { iteration, record, .. } => summary::iteration_line(*iteration, record),
+        Progress::Level(level) => summary::level_line(level),
+    };
+    let mut stderr = std::io::stderr().lock();
+    let _ = writeln!(stderr, "{line}");
+    let _ = stderr.flush();
+}
+
+/// Warns when `--threads` asks for more threads than the machine has cores (the library uses
+/// the cores: [`cplsync::solver::effective_threads`]).
+fn warn_about_threads(requested: Option<usize>) {
+    let cores = cplsync::solver::available_cores();
+    if let Some(threads) = requested.filter(|&t| t > cores) {
+        let plural = if cores == 1 { "" } else { "s" };
+        eprintln!("cplsync: warning: --threads {threads}: this machine has {cores} core{plural}; using {cores}");
+    }
 }
 
 fn write_json(path: &Path, value: &serde_json::Value) -> Result<(), Error> {
@@ -270,6 +399,7 @@ fn run_bench(args: &BenchArgs) -> Result<ExitCode, Error> {
 }
 
 fn run_city(args: &CityArgs) -> Result<ExitCode, Error> {
+    check_distinct_outputs(&[("-o", Some(&args.output)), ("--truth", args.truth.as_ref())])?;
     for path in [Some(&args.output), args.truth.as_ref()].into_iter().flatten() {
         io::check_writable(path)?;
     }
@@ -476,31 +606,20 @@ fn run_certify(args: &CertifyArgs) -> Result<ExitCode, Error> {
 fn run_solve(args: &SolveArgs) -> Result<ExitCode, Error> {
     let clock = Instant::now();
     // Fail before minutes of work, not after.
+    let options = solve_options(args)?;
+    check_distinct_outputs(&[("-o", args.output.as_ref()), ("--report", args.report.as_ref()), ("--plot", args.plot.as_ref())])?;
     for path in [&args.output, &args.report].into_iter().flatten() {
         io::check_writable(path)?;
     }
     if let Some(path) = &args.plot {
         plot::check_output(path)?;
     }
-    let options = Options {
-        relaxation: if args.relaxation == "matrix" { Relaxation::Matrix } else { Relaxation::Complex },
-        initial_rank: args.rank,
-        max_rank: args.max_rank,
-        eta_relative: args.tolerance,
-        gradient_tolerance: args.gradient_tolerance,
-        threads: args.threads,
-        rank1_preconditioner: match args.preconditioner.as_str() {
-            "tangent" => Rank1Preconditioner::Tangent,
-            "complex" => Rank1Preconditioner::Complex,
-            _ => Rank1Preconditioner::Auto,
-        },
-        ordering: match args.ordering.as_str() {
-            "amd" => OrderingChoice::Amd,
-            "nd" => OrderingChoice::NestedDissection,
-            _ => OrderingChoice::Auto,
-        },
-        ..Options::default()
-    };
+    warn_about_threads(args.threads);
+    if cplsync::solver::effective_threads(args.threads) == 1 {
+        // faer's dense decompositions default to rayon's global pool, which would start a
+        // thread per core for one small eigendecomposition in the rounding.
+        faer::set_global_parallelism(faer::Par::Seq);
+    }
     let t = Instant::now();
     let (graph, format) = io::read_graph(&args.input)?;
     let read = t.elapsed().as_secs_f64();
@@ -540,7 +659,8 @@ fn run_solve(args: &SolveArgs) -> Result<ExitCode, Error> {
         plot::save(&picture, path)?;
     }
     let name = format!("{} ({format} format)", args.input.display());
-    eprint!("{}", report.summary(&name, args.verbose));
+    // With -v, the levels and iterations were printed as they happened.
+    eprint!("{}", report.summary(&name, false));
     if args.require_certificate && !report.certified {
         eprintln!("cplsync: the solution is NOT certified (--require-certificate): exit 3");
         return Ok(ExitCode::from(3));

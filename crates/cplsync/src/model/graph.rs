@@ -150,17 +150,12 @@ fn information_weights(info: [f64; 6]) -> std::result::Result<(f64, f64), String
              [{a:e} {b:e} {c:e}; {b:e} {d:e} {e:e}; {c:e} {e:e} {f:e}]"
         )
     };
-    if !(a > 0.0 && d > 0.0 && f > 0.0) {
-        return Err(not_positive_definite());
-    }
     let p2 = 1.0 - (b / a) * (b / d);
-    if !(p2 > 0.0) {
-        return Err(not_positive_definite());
-    }
     // (r23 - r12 r13)^2 = u^2 / (d f) with u = I23 - I12 I13 / I11.
     let u = e - b * (c / a);
     let p3 = 1.0 - (c / a) * (c / f) - (u / d) * (u / f) / p2;
-    if !(p3 > 0.0) {
+    // The pivots are NaN or infinite when the diagonal is not positive: checked first.
+    if !(a > 0.0 && d > 0.0 && f > 0.0 && p2 > 0.0 && p3 > 0.0) {
         return Err(not_positive_definite());
     }
     // a d / (a + d) as lo / (1 + lo / hi): neither underflows nor overflows.
