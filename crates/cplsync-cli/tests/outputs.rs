@@ -144,18 +144,20 @@ fn a_fifo_is_written_in_place_for_a_reader() {
         let fifo = dir.join("out.g2o");
         mkfifo(&fifo);
         // The reader opens the FIFO (blocking until the solver opens it for writing) and reads
-        // to the end.
-        let reader = {
+        // to the end. Should the solver never open it (replacing it instead), the reader stays
+        // blocked: it is left behind and the test fails on the timeout.
+        let (sender, received) = std::sync::mpsc::channel();
+        {
             let fifo = fifo.clone();
             std::thread::spawn(move || {
                 let mut bytes = Vec::new();
                 std::fs::File::open(&fifo).unwrap().read_to_end(&mut bytes).unwrap();
-                bytes
-            })
-        };
+                let _ = sender.send(bytes);
+            });
+        }
         let res = cplsync(user).arg("solve").arg(data("MIT.g2o")).arg("-o").arg(&fifo).output().unwrap();
         assert_eq!(res.status.code(), Some(0), "{user:?}: {}", stderr(&res));
-        let read = reader.join().unwrap();
+        let read = received.recv_timeout(Duration::from_secs(20)).expect("the reader got no writer");
         assert_eq!(read, reference_output(), "{user:?}: the reader got other bytes");
         assert!(std::fs::symlink_metadata(&fifo).unwrap().file_type().is_fifo(), "{user:?}: the FIFO was replaced");
         assert_eq!(entries(&dir), BTreeSet::from(["out.g2o".to_string()]), "{user:?}");
