@@ -147,13 +147,13 @@ fn verbose_lines_appear_once_in_order_and_match_the_report() {
         (state >> 11) as f64 / (1u64 << 53) as f64
     };
     for i in 0..30 {
-        let (dx, dy, dth) = (0.5 + next(), next() - 0.5, (2.0 * next() - 1.0) * 3.14);
+        let (dx, dy, dth) = (0.5 + next(), next() - 0.5, (2.0 * next() - 1.0) * std::f64::consts::PI);
         text.push_str(&format!("EDGE_SE2 {i} {} {dx} {dy} {dth} 10 0 0 10 0 10\n", (i + 1) % 30));
     }
     for _ in 0..20 {
         let (i, j) = ((next() * 30.0) as usize, (next() * 30.0) as usize);
         if i != j {
-            text.push_str(&format!("EDGE_SE2 {i} {j} {} {} {} 10 0 0 10 0 10\n", 4.0 * next() - 2.0, 4.0 * next() - 2.0, (2.0 * next() - 1.0) * 3.14));
+            text.push_str(&format!("EDGE_SE2 {i} {j} {} {} {} 10 0 0 10 0 10\n", 4.0 * next() - 2.0, 4.0 * next() - 2.0, (2.0 * next() - 1.0) * std::f64::consts::PI));
         }
     }
     let dir = tmpdir("verbose");

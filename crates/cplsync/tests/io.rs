@@ -775,6 +775,12 @@ fn gzip_compressed_files_are_read_transparently() {
 // ---------------------------------------------------------------------------------------------
 // Output destinations
 
+/// A `write_atomic` closure that writes `bytes` (errors name `<output>`, which `write_atomic`
+/// replaces by its path).
+fn content(bytes: &[u8]) -> impl FnOnce(&mut dyn Write) -> cplsync::Result<()> + '_ {
+    move |out| out.write_all(bytes).map_err(|source| Error::Io { path: PathBuf::from("<output>"), source })
+}
+
 #[test]
 fn write_atomic_keeps_the_permissions_of_the_file_it_replaces() {
     use std::os::unix::fs::PermissionsExt;
@@ -783,7 +789,7 @@ fn write_atomic_keeps_the_permissions_of_the_file_it_replaces() {
     for mode in [0o640, 0o600, 0o755] {
         fs::write(&path, "old\n").unwrap();
         fs::set_permissions(&path, fs::Permissions::from_mode(mode)).unwrap();
-        write_atomic(&path, |out| Ok(out.write_all(b"new\n").unwrap())).unwrap();
+        write_atomic(&path, content(b"new\n")).unwrap();
         assert_eq!(fs::read_to_string(&path).unwrap(), "new\n");
         assert_eq!(fs::metadata(&path).unwrap().permissions().mode() & 0o7777, mode);
     }
@@ -799,15 +805,15 @@ fn write_atomic_follows_symbolic_links_and_keeps_them() {
     // A relative link, and a link to that link.
     std::os::unix::fs::symlink("real/target.txt", dir.join("link")).unwrap();
     std::os::unix::fs::symlink(dir.join("link"), dir.join("link2")).unwrap();
-    for (name, content) in [("link", "one\n"), ("link2", "two\n")] {
-        write_atomic(&dir.join(name), |out| Ok(out.write_all(content.as_bytes()).unwrap())).unwrap();
-        assert_eq!(fs::read_to_string(&target).unwrap(), content);
+    for (name, text) in [("link", "one\n"), ("link2", "two\n")] {
+        write_atomic(&dir.join(name), content(text.as_bytes())).unwrap();
+        assert_eq!(fs::read_to_string(&target).unwrap(), text);
         assert!(fs::symlink_metadata(dir.join(name)).unwrap().file_type().is_symlink());
     }
     // A dangling link creates its target.
     std::os::unix::fs::symlink("real/new.txt", dir.join("dangling")).unwrap();
     check_writable(&dir.join("dangling")).unwrap();
-    write_atomic(&dir.join("dangling"), |out| Ok(out.write_all(b"created\n").unwrap())).unwrap();
+    write_atomic(&dir.join("dangling"), content(b"created\n")).unwrap();
     assert_eq!(fs::read_to_string(dir.join("real").join("new.txt")).unwrap(), "created\n");
     assert_eq!(dir_entries(&dir), BTreeSet::from(["dangling", "link", "link2", "real"].map(String::from)));
     assert_eq!(dir_entries(&dir.join("real")), BTreeSet::from(["new.txt", "target.txt"].map(String::from)));
@@ -819,10 +825,10 @@ fn write_atomic_writes_devices_in_place() {
     use std::os::unix::fs::FileTypeExt;
     let leftovers = || dir_entries(Path::new("/dev")).into_iter().filter(|n| n.contains(".tmp-") || n.contains(".check-")).count();
     check_writable(Path::new("/dev/null")).unwrap();
-    write_atomic(Path::new("/dev/null"), |out| Ok(out.write_all(b"discarded\n").unwrap())).unwrap();
+    write_atomic(Path::new("/dev/null"), content(b"discarded\n")).unwrap();
     assert!(fs::metadata("/dev/null").unwrap().file_type().is_char_device());
     check_writable(Path::new("/dev/full")).unwrap();
-    let e = write_atomic(Path::new("/dev/full"), |out| Ok(out.write_all(b"x").unwrap())).unwrap_err();
+    let e = write_atomic(Path::new("/dev/full"), content(b"x")).unwrap_err();
     match &e {
         Error::Io { path, source } => {
             assert_eq!(path, Path::new("/dev/full"));
