@@ -353,18 +353,9 @@ struct GraphLines {
     vertices: VertexLines,
     /// The first `FIX` record: the id and its line.
     fix: Option<(u64, usize)>,
-    /// The line where each id first appeared, for ids that first appeared in a vertex or `FIX`
-    /// line (an id that first appears in an edge is never isolated).
-    first_seen: HashMap<u64, usize>,
-}
-
-impl GraphLines {
-    /// Notes that `id` appears on `line` in a vertex or `FIX` record.
-    fn seen(&mut self, graph: &PoseGraph, id: u64, line: usize) {
-        if graph.index_of(id).is_none() {
-            self.first_seen.insert(id, line);
-        }
-    }
+    /// The line where each pose first appeared, by internal index (the order of first
+    /// appearance).
+    first_line: Vec<usize>,
 }
 
 /// Adds the record on one line to `graph`. A second `FIX` line naming a different pose is an
@@ -380,7 +371,6 @@ fn add_record(
         Record::VertexSe2 | Record::Vertex2 => {
             let (id, pose) = parse_vertex(record, fields)?;
             lines.vertices.define(id, line)?;
-            lines.seen(graph, id, line);
             graph.add_vertex(id, pose).map_err(graph_message)?;
         }
         Record::EdgeSe2 | Record::Edge2 => {
@@ -400,10 +390,10 @@ fn add_record(
                 Some(_) => {}
                 None => lines.fix = Some((id, line)),
             }
-            lines.seen(graph, id, line);
             graph.fix(id);
         }
     }
+    lines.first_line.resize(graph.n(), line);
     Ok(())
 }
 
@@ -446,8 +436,8 @@ pub fn parse_graph<R: BufRead>(reader: R, source_name: &str) -> Result<(PoseGrap
             return Err(parse_error(source_name, line, format!("FIX {id}: no such pose")));
         }
         if let Some(PoseDefect::Isolated(k)) = defect {
-            let id = graph.ids()[k];
-            if let Some(line) = lines.first_seen.get(&id) {
+            if let Some(&line) = lines.first_line.get(k) {
+                let id = graph.ids()[k];
                 return Err(Error::InvalidGraph {
                     source_name: source_name.to_string(),
                     message: format!(
