@@ -61,6 +61,7 @@ fn threads_beyond_the_cores_are_clamped_with_a_warning() {
     // No warning within the cores.
     let res = bin().arg("solve").arg(&graph).args(["--threads", "1"]).output().unwrap();
     assert!(!stderr(&res).contains("warning"), "{}", stderr(&res));
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
@@ -181,13 +182,17 @@ fn verbose_lines_appear_once_in_order_and_match_the_report() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// A simulated City of 60 000 poses (nested dissection; a solve of a few seconds), written once.
+/// A simulated City of 60 000 poses (nested dissection; a solve of a few seconds), kept in
+/// cargo's test directory and written only if missing (written atomically, it is complete if it
+/// exists).
 fn city60k() -> &'static Path {
     static PATH: OnceLock<PathBuf> = OnceLock::new();
     PATH.get_or_init(|| {
-        let path = tmpdir("city60k").join("city60k.g2o");
-        let res = bin().args(["simulate", "city", "--poses", "60000", "--grid", "110", "-o"]).arg(&path).output().unwrap();
-        assert_eq!(res.status.code(), Some(0), "{}", stderr(&res));
+        let path = Path::new(env!("CARGO_TARGET_TMPDIR")).join("city60k-seed0.g2o");
+        if !path.exists() {
+            let res = bin().args(["simulate", "city", "--poses", "60000", "--grid", "110", "-o"]).arg(&path).output().unwrap();
+            assert_eq!(res.status.code(), Some(0), "{}", stderr(&res));
+        }
         path
     })
 }

@@ -278,13 +278,16 @@ fn two_options_naming_one_file_are_a_usage_error_before_any_work() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// A simulated City of 200 000 poses (a solve of several seconds), written once.
+/// A simulated City of 200 000 poses (a solve of several seconds), kept in cargo's test
+/// directory and written only if missing (written atomically, it is complete if it exists).
 fn large_graph() -> &'static Path {
     static PATH: OnceLock<PathBuf> = OnceLock::new();
     PATH.get_or_init(|| {
-        let path = tmpdir("large").join("city200k.g2o");
-        let res = Command::new(BIN).args(["simulate", "city", "--poses", "200000", "--grid", "200", "-o"]).arg(&path).output().unwrap();
-        assert_eq!(res.status.code(), Some(0), "{}", stderr(&res));
+        let path = Path::new(env!("CARGO_TARGET_TMPDIR")).join("city200k-seed0.g2o");
+        if !path.exists() {
+            let res = Command::new(BIN).args(["simulate", "city", "--poses", "200000", "--grid", "200", "-o"]).arg(&path).output().unwrap();
+            assert_eq!(res.status.code(), Some(0), "{}", stderr(&res));
+        }
         path
     })
 }
