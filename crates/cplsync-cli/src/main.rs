@@ -134,6 +134,39 @@ struct BenchArgs {
 enum SimulateCommand {
     /// The City datasets of the paper (Section VII-B): a rectilinear path on a square grid.
     City(CityArgs),
+    /// One long loop: poses on a circle 1 m apart, odometry and one loop closure.
+    Cycle(ShapeArgs),
+    /// A long chain with few loop closures: a tail, then --loop-closures laps around a square.
+    Chain(ShapeArgs),
+    /// A star: every pose measured from one hub (a tree).
+    Star(ShapeArgs),
+    /// A grid: poses on a square lattice, each measured to its right and upper neighbours.
+    Grid(ShapeArgs),
+}
+
+#[derive(Args)]
+struct ShapeArgs {
+    /// Number of poses (a grid takes the largest square at most this).
+    #[arg(long, default_value_t = 10_000)]
+    poses: usize,
+    /// Laps of a chain around its square, each closing one loop.
+    #[arg(long = "loop-closures", default_value_t = 1)]
+    loop_closures: usize,
+    /// Translational precision tau (per-axis variance 1/tau).
+    #[arg(long, default_value_t = 100.0)]
+    tau: f64,
+    /// Rotational concentration kappa (von Mises; information I33 = kappa / 2).
+    #[arg(long, default_value_t = 2000.0)]
+    kappa: f64,
+    /// Random seed (the output is deterministic per seed).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Output g2o file (vertices: dead-reckoned estimates).
+    #[arg(short = 'o', long = "output", value_name = "FILE.g2o")]
+    output: PathBuf,
+    /// Also write the ground-truth poses (with the same edges) to this g2o file.
+    #[arg(long, value_name = "TRUTH.g2o")]
+    truth: Option<PathBuf>,
 }
 
 #[derive(Args)]
@@ -244,6 +277,10 @@ fn main() -> ExitCode {
         Command::Solve(args) => run_solve(&args),
         Command::Certify(args) => run_certify(&args),
         Command::Simulate(SimulateCommand::City(args)) => run_city(&args),
+        Command::Simulate(SimulateCommand::Cycle(args)) => run_shape(cplsync::simulate::Shape::Cycle, &args),
+        Command::Simulate(SimulateCommand::Chain(args)) => run_shape(cplsync::simulate::Shape::Chain, &args),
+        Command::Simulate(SimulateCommand::Star(args)) => run_shape(cplsync::simulate::Shape::Star, &args),
+        Command::Simulate(SimulateCommand::Grid(args)) => run_shape(cplsync::simulate::Shape::Grid, &args),
         Command::Bench(args) => run_bench(&args),
         Command::Plot(args) => run_plot(&args),
         Command::Study(StudyCommand::Tightness(args)) => run_tightness(&args),
@@ -422,12 +459,7 @@ fn run_city(args: &CityArgs) -> Result<ExitCode, Error> {
         seed: args.seed,
     };
     let sim = cplsync::simulate::simulate_city(&opts)?;
-    let initial: Vec<cplsync::Pose> =
-        sim.graph.initial().iter().map(|p| p.unwrap_or(cplsync::Pose::IDENTITY)).collect();
-    io::write_atomic(&args.output, |w| io::write_g2o(&sim.graph, &initial, w))?;
-    if let Some(path) = &args.truth {
-        io::write_atomic(path, |w| io::write_g2o(&sim.graph, &sim.truth, w))?;
-    }
+    write_simulation(&sim, &args.output, args.truth.as_ref())?;
     eprintln!(
         "city: n = {}, m = {} ({} loop closures), grid {}x{}, tau {}, kappa {:.6} ({:.4} rad RMSE), seed {}",
         sim.graph.n(),
@@ -438,6 +470,44 @@ fn run_city(args: &CityArgs) -> Result<ExitCode, Error> {
         args.tau,
         kappa,
         cplsync::simulate::angular_rmse(kappa),
+        args.seed
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Writes a simulated graph (its vertex estimates) to `output`, and its ground truth to `truth`.
+fn write_simulation(sim: &cplsync::simulate::Simulation, output: &Path, truth: Option<&PathBuf>) -> Result<(), Error> {
+    let initial: Vec<cplsync::Pose> =
+        sim.graph.initial().iter().map(|p| p.unwrap_or(cplsync::Pose::IDENTITY)).collect();
+    io::write_atomic(output, |w| io::write_g2o(&sim.graph, &initial, w))?;
+    if let Some(path) = truth {
+        io::write_atomic(path, |w| io::write_g2o(&sim.graph, &sim.truth, w))?;
+    }
+    Ok(())
+}
+
+fn run_shape(shape: cplsync::simulate::Shape, args: &ShapeArgs) -> Result<ExitCode, Error> {
+    check_distinct_outputs(&[("-o", Some(&args.output)), ("--truth", args.truth.as_ref())])?;
+    for path in [Some(&args.output), args.truth.as_ref()].into_iter().flatten() {
+        io::check_writable(path)?;
+    }
+    let opts = cplsync::simulate::ShapeOptions {
+        shape,
+        poses: args.poses,
+        loop_closures: args.loop_closures,
+        tau: args.tau,
+        kappa: args.kappa,
+        seed: args.seed,
+    };
+    let sim = cplsync::simulate::simulate_shape(&opts)?;
+    write_simulation(&sim, &args.output, args.truth.as_ref())?;
+    eprintln!(
+        "{}: n = {}, m = {}, tau {}, kappa {}, seed {}",
+        format!("{shape:?}").to_lowercase(),
+        sim.graph.n(),
+        sim.graph.m(),
+        args.tau,
+        args.kappa,
         args.seed
     );
     Ok(ExitCode::SUCCESS)

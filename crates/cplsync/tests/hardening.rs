@@ -207,3 +207,52 @@ fn summaries_name_the_objective_they_certify() {
     let c = cplsync::certify(&g, &solve(&g, &Options::default()).unwrap().poses, &Options::default()).unwrap();
     assert!(c.summary("city").contains("isotropic"));
 }
+
+/// The graph kinds that used to take minutes (issue 12): one long loop, a long chain with few
+/// loop closures, a star and a grid, each certified at rank 1 within a bounded number of
+/// trust-region and tCG iterations (one thread, so the counts are reproducible), beside a City
+/// of the same size. Measured when written (tCG): City 9, cycles 19 / 15 / 34, chains 25 / 25 /
+/// 47, grid 6, star 0.
+#[test]
+fn long_loops_chains_stars_and_grids_need_few_iterations() {
+    use cplsync::simulate::{simulate_shape, Shape, ShapeOptions};
+    let one = Options { threads: Some(1), ..Default::default() };
+    let shape = |shape, poses, loop_closures, seed| {
+        simulate_shape(&ShapeOptions { shape, poses, loop_closures, seed, ..Default::default() }).unwrap().graph
+    };
+    let cases: Vec<(&str, PoseGraph, usize, usize)> = vec![
+        ("city", simulate_city(&CityOptions { poses: 10_000, grid: 45, seed: 0, ..Default::default() }).unwrap().graph, 10, 40),
+        ("cycle 10^4 seed 0", shape(Shape::Cycle, 10_000, 1, 0), 20, 80),
+        ("cycle 10^4 seed 1", shape(Shape::Cycle, 10_000, 1, 1), 20, 80),
+        ("cycle 3*10^4 seed 1", shape(Shape::Cycle, 30_000, 1, 1), 40, 150),
+        ("chain 10^4, 1 loop closure", shape(Shape::Chain, 10_000, 1, 0), 20, 100),
+        ("chain 10^4, 3 loop closures", shape(Shape::Chain, 10_000, 3, 0), 20, 100),
+        ("chain 3*10^4, 1 loop closure", shape(Shape::Chain, 30_000, 1, 0), 40, 150),
+        ("grid 10^4", shape(Shape::Grid, 10_000, 1, 0), 10, 40),
+        ("star 10^4", shape(Shape::Star, 10_000, 1, 0), 0, 0),
+    ];
+    for (label, g, max_iterations, max_tcg) in cases {
+        let r = solve(&g, &one).unwrap().report;
+        assert!(r.certified, "{label}: not certified (relative bound {:e})", r.relative_suboptimality_bound);
+        assert_eq!(r.rank, 1, "{label}: rank");
+        assert!(
+            r.iterations <= max_iterations && r.inner_iterations <= max_tcg,
+            "{label}: {} iterations, {} tCG (at most {max_iterations}, {max_tcg})",
+            r.iterations,
+            r.inner_iterations
+        );
+    }
+}
+
+/// A long loop whose relaxation is not tight (rotation drift of a few radians around it):
+/// reported honestly, with a bound that covers the gap to the relaxation's value.
+#[test]
+fn a_long_loop_whose_relaxation_is_not_tight_is_not_certified() {
+    use cplsync::simulate::{simulate_shape, Shape, ShapeOptions};
+    let g = simulate_shape(&ShapeOptions { shape: Shape::Cycle, poses: 10_000, seed: 2, ..Default::default() }).unwrap().graph;
+    let r = solve(&g, &Options { threads: Some(1), ..Default::default() }).unwrap().report;
+    assert!(!r.certified);
+    assert!(r.rank >= 2 && r.lower_bound < r.objective * (1.0 - 1e-3), "f {} f_sdp {}", r.objective, r.lower_bound);
+    assert!(r.dual_bound <= r.lower_bound && r.suboptimality_bound >= r.objective - r.lower_bound);
+    assert!(r.summary("cycle", false).contains("NOT certified"));
+}
