@@ -1091,6 +1091,8 @@ fn certified_poses_are_not_beaten_by_a_known_feasible_point() {
     assert!(beaten.is_empty(), "{} certified solutions contradicted by a known feasible point (see output)", beaten.len());
 }
 
+/// Prints solve's and certify's verdicts on one harness case, to investigate a failure:
+/// `SEED=1000724 cargo test --release -p cplsync --test soundness -- --ignored debug_seed --nocapture`.
 #[test]
 #[ignore]
 fn debug_seed() {

@@ -38,6 +38,26 @@ pub fn threads() -> usize {
     PARALLELISM.with(|p| p.get())
 }
 
+/// Eigenvalues (ascending) and eigenvectors (columns) of a small dense Hermitian matrix given
+/// by its lower triangle, computed on the calling thread. (`Mat::self_adjoint_eigen` runs with
+/// faer's global parallelism, which starts a thread pool even when the solve uses one thread.)
+/// `None` if the iteration fails to converge.
+pub fn small_self_adjoint_eigen<T: faer::traits::ComplexField>(
+    a: faer::MatRef<'_, T>,
+) -> Option<(Vec<T>, faer::Mat<T>)> {
+    use faer::linalg::evd::{self_adjoint_evd, self_adjoint_evd_scratch, ComputeEigenvectors};
+    let n = a.nrows();
+    let par = faer::Par::Seq;
+    let mut s = faer::diag::Diag::<T>::zeros(n);
+    let mut u = faer::Mat::<T>::zeros(n, n);
+    let req = self_adjoint_evd_scratch::<T>(n, ComputeEigenvectors::Yes, par, Default::default());
+    let mut buffer = faer::dyn_stack::MemBuffer::new(req);
+    let stack = faer::dyn_stack::MemStack::new(&mut buffer);
+    self_adjoint_evd(a, s.as_mut(), Some(u.as_mut()), par, stack, Default::default()).ok()?;
+    let values = (0..n).map(|i| s[i].clone()).collect();
+    Some((values, u))
+}
+
 /// Whether row loops over `n` rows run in parallel (see [`PAR_ROWS`]).
 fn par_rows(n: usize) -> bool {
     n >= PAR_MIN_ROWS && threads() > 1

@@ -11,9 +11,9 @@ pub fn round_rotations(y: &CMat) -> Vec<c64> {
     let r = y.ncols();
     let g = y.gram();
     let gm = faer::Mat::<c64>::from_fn(r, r, |a, b| g[a * r + b]);
-    let u: Vec<c64> = match gm.self_adjoint_eigen(faer::Side::Lower) {
-        Ok(evd) => (0..r).map(|a| evd.U()[(a, r - 1)]).collect(),
-        Err(_) => {
+    let u: Vec<c64> = match crate::linalg::small_self_adjoint_eigen(gm.as_ref()) {
+        Some((_, vectors)) => (0..r).map(|a| vectors[(a, r - 1)]).collect(),
+        None => {
             let mut e = vec![c64::new(0.0, 0.0); r];
             e[0] = c64::new(1.0, 0.0);
             e
@@ -42,8 +42,8 @@ pub fn round_stiefel(y: &CMat) -> Vec<c64> {
     let r = y.ncols();
     let g = y.gram();
     let gm = faer::Mat::<f64>::from_fn(r, r, |a, b| g[a * r + b].re);
-    let (u1, u2): (Vec<f64>, Vec<f64>) = match gm.self_adjoint_eigen(faer::Side::Lower) {
-        Ok(evd) if r >= 2 => (0..r).map(|a| (evd.U()[(a, r - 1)], evd.U()[(a, r - 2)])).unzip(),
+    let (u1, u2): (Vec<f64>, Vec<f64>) = match crate::linalg::small_self_adjoint_eigen(gm.as_ref()) {
+        Some((_, vectors)) if r >= 2 => (0..r).map(|a| (vectors[(a, r - 1)], vectors[(a, r - 2)])).unzip(),
         _ => ((0..r).map(|a| f64::from(a == 0)).collect(), (0..r).map(|a| f64::from(a == 1)).collect()),
     };
     // M_i = [[u1.a, u1.b], [u2.a, u2.b]] with a = Re y_i, b = -Im y_i.

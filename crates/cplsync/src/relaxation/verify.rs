@@ -473,14 +473,12 @@ fn top_ritz(alpha: &[f64], beta: &[f64]) -> (f64, Vec<f64>) {
             0.0
         }
     });
-    match t.self_adjoint_eigen(faer::Side::Lower) {
-        Ok(evd) => {
-            let s = evd.S().column_vector();
-            let u = evd.U();
+    match crate::linalg::small_self_adjoint_eigen(t.as_ref()) {
+        Some((s, u)) => {
             let top = k - 1;
             (s[top], (0..k).map(|i| u[(i, top)]).collect())
         }
-        Err(_) => (alpha[0], {
+        None => (alpha[0], {
             let mut e = vec![0.0; k];
             e[0] = 1.0;
             e
