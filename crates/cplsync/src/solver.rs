@@ -513,16 +513,10 @@ fn solve_pruned(graph: &PoseGraph, options: &Options, start: Instant) -> Result<
     // poses); a tree always does, and a long dangling chain too (its soft modes slow tCG).
     let worth = |c: &Core| c.graph.n() == 1 || c.pruned() >= MIN_PRUNED;
     let Some(core) = Core::of(graph).filter(|c| options.prune_trees && worth(c)) else {
-        let x0 = coarse_start(graph, options, start)?;
-        return solve_here(graph, options, start, x0);
+        return solve_started(graph, options, start);
     };
     let prune_seconds = t.elapsed().as_secs_f64();
-    let core_solution = if core.graph.n() == 1 {
-        None
-    } else {
-        let x0 = coarse_start(&core.graph, options, start)?;
-        Some(solve_here(&core.graph, options, start, x0)?)
-    };
+    let core_solution = if core.graph.n() == 1 { None } else { Some(solve_started(&core.graph, options, start)?) };
     let (rho_core, x_core): (Vec<c64>, Vec<c64>) = match &core_solution {
         Some(s) => s.poses.iter().map(|p| (p.translation(), p.rotation())).unzip(),
         None => (vec![c64::new(0.0, 0.0)], vec![c64::new(1.0, 0.0)]),
@@ -561,6 +555,17 @@ pub const MIN_PRUNED: usize = 64;
 
 /// From this many poses, [`Options::coarse_start`] considers a coarse graph.
 pub const COARSE_MIN_POSES: usize = 1000;
+
+/// [`solve_here`] from the coarse start when there is one ([`coarse_start`], whose seconds
+/// count as `init`).
+fn solve_started(graph: &PoseGraph, options: &Options, start: Instant) -> Result<Solution> {
+    let t = Instant::now();
+    let x0 = coarse_start(graph, options, start)?;
+    let coarse_seconds = if x0.is_some() { t.elapsed().as_secs_f64() } else { 0.0 };
+    let mut solution = solve_here(graph, options, start, x0)?;
+    solution.report.timings.init += coarse_seconds;
+    Ok(solution)
+}
 
 /// The starting rotations from the optimum of the coarse graph of `core` (a 2-core;
 /// [`Coarse`]), when [`Options::coarse_start`] is on, the core has at least
