@@ -5,6 +5,7 @@ fn main() {
     if let Ok(s) = std::env::var("SHIFT") {
         o.preconditioner_shift = s.parse().unwrap();
     }
+    o.coarse_start = std::env::var("COARSE").map_or(true, |c| c != "0");
     o.rank1_preconditioner = match std::env::var("PRECOND").as_deref() {
         Ok("tangent") => cplsync::Rank1Preconditioner::Tangent,
         Ok("complex") => cplsync::Rank1Preconditioner::Complex,

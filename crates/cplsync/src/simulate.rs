@@ -234,7 +234,8 @@ pub enum Shape {
     /// pose to the first.
     Cycle,
     /// A long chain with few loop closures: a straight tail (a tenth of the poses), then
-    /// `loop_closures` laps around one square, each lap closing onto the square's first pose.
+    /// `loop_closures` laps around one square, each lap's end closing onto the square's first
+    /// pose (the poses left over continue straight on, a dangling end).
     Chain,
     /// A star: every pose measured from one hub only (a tree: $f^* = 0$).
     Star,
@@ -307,7 +308,7 @@ pub fn simulate_shape(opts: &ShapeOptions) -> Result<Simulation> {
             let corner = tail as f64;
             let start = truth.len();
             let mut pairs: Vec<(usize, usize)> = (1..tail).map(|k| (k - 1, k)).collect();
-            for lap in 0..laps {
+            for _ in 0..laps {
                 for k in 0..4 * side {
                     let (edge, t) = (k / side, (k % side) as f64);
                     let s = side as f64;
@@ -317,20 +318,15 @@ pub fn simulate_shape(opts: &ShapeOptions) -> Result<Simulation> {
                     if here > 0 {
                         pairs.push((here - 1, here));
                     }
-                    if k == 0 && lap > 0 {
-                        pairs.push((start, here));
-                    }
                 }
+                // The lap ends one step before the square's first pose: it closes onto it.
+                pairs.push((start, truth.len() - 1));
             }
             // The poses left over continue straight on from the last lap's end.
             while truth.len() < n {
                 let k = truth.len() - start - 4 * side * laps;
                 truth.push(pose(corner, -(k as f64) - 1.0, -std::f64::consts::FRAC_PI_2));
                 pairs.push((truth.len() - 2, truth.len() - 1));
-            }
-            if laps == 1 {
-                // One lap closes onto its own first pose when it ends.
-                pairs.push((start, start + 4 * side - 1));
             }
             (truth, pairs)
         }
@@ -472,10 +468,10 @@ mod tests {
             assert_eq!(s.graph.m(), m, "{shape:?}");
             s.graph.validate().unwrap();
         }
-        // A chain of 3 laps: 3 loop closures (two onto the first pose of the square, one by the
-        // first lap's end) beyond the n - 1 odometry edges.
+        // A chain of 3 laps: 3 loop closures (each lap's end onto the square's first pose) beyond
+        // the n - 1 odometry edges.
         let s = simulate_shape(&ShapeOptions { shape: Shape::Chain, poses: 1000, loop_closures: 3, ..Default::default() }).unwrap();
-        assert_eq!(s.graph.m(), s.graph.n() - 1 + 2);
+        assert_eq!(s.graph.m(), s.graph.n() - 1 + 3);
         let s = simulate_shape(&ShapeOptions { shape: Shape::Chain, poses: 1000, loop_closures: 1, ..Default::default() }).unwrap();
         assert_eq!(s.graph.m(), s.graph.n());
         // The measurements are those of the truth up to the noise: noise-free, zero cost.
