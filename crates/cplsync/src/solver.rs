@@ -549,6 +549,12 @@ fn solve_pruned(graph: &PoseGraph, options: &Options, start: Instant) -> Result<
     Ok(Solution { ids: graph.ids().to_vec(), poses, report })
 }
 
+/// The smallest shift of the tangent preconditioner, relative to the mean diagonal: its factor
+/// is single precision (relative rounding $6\cdot10^{-8}$), so a smaller shift than this is lost
+/// in the factor's rounding. ($10^6$-pose City: 6 iterations / 48 tCG at $10^{-5}$ against 12 /
+/// 61 at $10^{-7}$.)
+pub const TANGENT_MIN_SHIFT: f64 = 1e-5;
+
 /// [`Options::prune_trees`] solves the core when at least this many poses can be pruned (or
 /// the graph is a tree).
 pub const MIN_PRUNED: usize = 64;
@@ -687,7 +693,9 @@ impl ComplexStart {
             if crate::linalg::threads() > 1 { rayon::join(chordal, analyses) } else { (chordal(), analyses()) };
         let (x0, (aug, pattern)) = (x0?, analysed?);
         let delta = options.preconditioner_shift * q.mean_scale();
-        let tangent = pattern.and_then(|p| TangentPreconditioner::new(p, &aug, &x0, delta).ok());
+        // The tangent factor is single precision: a shift below its rounding is lost in it.
+        let tangent_delta = delta.max(TANGENT_MIN_SHIFT * q.mean_scale());
+        let tangent = pattern.and_then(|p| TangentPreconditioner::new(p, &aug, &x0, tangent_delta).ok());
         let factors = if tangent.is_some() {
             Factorizations::deferred(aug, delta, options.shared_factor_nnz)
         } else {

@@ -334,6 +334,24 @@ impl TcgRecord {
     }
 }
 
+/// The factor by which a step that failed ($\rho < 1/4$) shrinks the trust region: the
+/// minimizer $t^*$ of the quadratic through $F(0)$, the slope $\langle g, \eta\rangle$ and the
+/// observed $F(1)$ along the step, $t^* = -\langle g,\eta\rangle / (2(F(1) - F(0) - \langle g,\eta\rangle))$,
+/// kept in $[1/16, 1/4]$ (1/4, the classical factor, when the interpolation says nothing, and
+/// 1/16 for a non-finite cost). A step that raised the cost far beyond its slope's prediction
+/// then needs one rejection instead of two or three (each costs an evaluation of the cost).
+fn shrink_factor(slope: f64, actual_decrease: f64, finite: bool) -> f64 {
+    if !finite {
+        return 1.0 / 16.0;
+    }
+    let curvature = -actual_decrease - slope; // F(1) - F(0) - slope
+    if slope < 0.0 && curvature > 0.0 {
+        (-slope / (2.0 * curvature)).clamp(1.0 / 16.0, 0.25)
+    } else {
+        0.25
+    }
+}
+
 /// $\tau \ge 0$ with $\|\eta + \tau\delta\|_P = \Delta$, from $\langle\eta,\eta\rangle_P$,
 /// $\langle\eta,\delta\rangle_P$, $\langle\delta,\delta\rangle_P$ and $\Delta^2$.
 fn boundary_step(e_pe: f64, e_pd: f64, d_pd: f64, radius2: f64) -> f64 {
@@ -490,7 +508,7 @@ pub fn trust_region(
         let rho = (actual + reg) / (model_decrease + reg);
         let step_norm = tcg.eta.norm();
         if !(rho >= 0.25) || !candidate.cost.is_finite() {
-            radius *= 0.25;
+            radius *= shrink_factor(x.grad.inner(&tcg.eta), actual, candidate.cost.is_finite());
         } else if rho > 0.75
             && matches!(tcg.stop, InnerStop::Boundary | InnerStop::NegativeCurvature)
         {
