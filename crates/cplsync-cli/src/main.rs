@@ -158,6 +158,13 @@ struct ShapeArgs {
     /// Rotational concentration kappa (von Mises; information I33 = kappa / 2).
     #[arg(long, default_value_t = 2000.0)]
     kappa: f64,
+    #[command(flatten)]
+    out: SimulationOutput,
+}
+
+/// The seed and outputs every simulator takes.
+#[derive(Args)]
+struct SimulationOutput {
     /// Random seed (the output is deterministic per seed).
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -189,15 +196,8 @@ struct CityArgs {
     /// Angular RMSE in radians instead of kappa [default: 0.05].
     #[arg(long)]
     angular_rmse: Option<f64>,
-    /// Random seed (the output is deterministic per seed).
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
-    /// Output g2o file (vertices: odometry-composed estimates).
-    #[arg(short = 'o', long = "output", value_name = "FILE.g2o")]
-    output: PathBuf,
-    /// Also write the ground-truth poses (with the same edges) to this g2o file.
-    #[arg(long, value_name = "TRUTH.g2o")]
-    truth: Option<PathBuf>,
+    #[command(flatten)]
+    out: SimulationOutput,
 }
 
 #[derive(Args)]
@@ -436,10 +436,7 @@ fn run_bench(args: &BenchArgs) -> Result<ExitCode, Error> {
 }
 
 fn run_city(args: &CityArgs) -> Result<ExitCode, Error> {
-    check_distinct_outputs(&[("-o", Some(&args.output)), ("--truth", args.truth.as_ref())])?;
-    for path in [Some(&args.output), args.truth.as_ref()].into_iter().flatten() {
-        io::check_writable(path)?;
-    }
+    args.out.check()?;
     let kappa = match (args.kappa, args.angular_rmse) {
         (Some(k), _) => k,
         (None, r) => {
@@ -456,10 +453,10 @@ fn run_city(args: &CityArgs) -> Result<ExitCode, Error> {
         loop_probability: args.loop_prob,
         tau: args.tau,
         kappa,
-        seed: args.seed,
+        seed: args.out.seed,
     };
     let sim = cplsync::simulate::simulate_city(&opts)?;
-    write_simulation(&sim, &args.output, args.truth.as_ref())?;
+    args.out.write(&sim)?;
     eprintln!(
         "city: n = {}, m = {} ({} loop closures), grid {}x{}, tau {}, kappa {:.6} ({:.4} rad RMSE), seed {}",
         sim.graph.n(),
@@ -470,37 +467,45 @@ fn run_city(args: &CityArgs) -> Result<ExitCode, Error> {
         args.tau,
         kappa,
         cplsync::simulate::angular_rmse(kappa),
-        args.seed
+        args.out.seed
     );
     Ok(ExitCode::SUCCESS)
 }
 
-/// Writes a simulated graph (its vertex estimates) to `output`, and its ground truth to `truth`.
-fn write_simulation(sim: &cplsync::simulate::Simulation, output: &Path, truth: Option<&PathBuf>) -> Result<(), Error> {
-    let initial: Vec<cplsync::Pose> =
-        sim.graph.initial().iter().map(|p| p.unwrap_or(cplsync::Pose::IDENTITY)).collect();
-    io::write_atomic(output, |w| io::write_g2o(&sim.graph, &initial, w))?;
-    if let Some(path) = truth {
-        io::write_atomic(path, |w| io::write_g2o(&sim.graph, &sim.truth, w))?;
+impl SimulationOutput {
+    /// Checks before any work that the outputs are distinct and writable.
+    fn check(&self) -> Result<(), Error> {
+        check_distinct_outputs(&[("-o", Some(&self.output)), ("--truth", self.truth.as_ref())])?;
+        for path in [Some(&self.output), self.truth.as_ref()].into_iter().flatten() {
+            io::check_writable(path)?;
+        }
+        Ok(())
     }
-    Ok(())
+
+    /// Writes a simulated graph (its vertex estimates), and its ground truth if asked.
+    fn write(&self, sim: &cplsync::simulate::Simulation) -> Result<(), Error> {
+        let initial: Vec<cplsync::Pose> =
+            sim.graph.initial().iter().map(|p| p.unwrap_or(cplsync::Pose::IDENTITY)).collect();
+        io::write_atomic(&self.output, |w| io::write_g2o(&sim.graph, &initial, w))?;
+        if let Some(path) = &self.truth {
+            io::write_atomic(path, |w| io::write_g2o(&sim.graph, &sim.truth, w))?;
+        }
+        Ok(())
+    }
 }
 
 fn run_shape(shape: cplsync::simulate::Shape, args: &ShapeArgs) -> Result<ExitCode, Error> {
-    check_distinct_outputs(&[("-o", Some(&args.output)), ("--truth", args.truth.as_ref())])?;
-    for path in [Some(&args.output), args.truth.as_ref()].into_iter().flatten() {
-        io::check_writable(path)?;
-    }
+    args.out.check()?;
     let opts = cplsync::simulate::ShapeOptions {
         shape,
         poses: args.poses,
         loop_closures: args.loop_closures,
         tau: args.tau,
         kappa: args.kappa,
-        seed: args.seed,
+        seed: args.out.seed,
     };
     let sim = cplsync::simulate::simulate_shape(&opts)?;
-    write_simulation(&sim, &args.output, args.truth.as_ref())?;
+    args.out.write(&sim)?;
     eprintln!(
         "{}: n = {}, m = {}, tau {}, kappa {}, seed {}",
         format!("{shape:?}").to_lowercase(),
@@ -508,7 +513,7 @@ fn run_shape(shape: cplsync::simulate::Shape, args: &ShapeArgs) -> Result<ExitCo
         sim.graph.m(),
         args.tau,
         args.kappa,
-        args.seed
+        args.out.seed
     );
     Ok(ExitCode::SUCCESS)
 }

@@ -291,3 +291,31 @@ fn simulate_city_is_deterministic_and_solvable() {
     let res = bin().args(["simulate", "city", "--kappa", "10", "--angular-rmse", "0.1", "-o"]).arg(&a).output().unwrap();
     assert_eq!(res.status.code(), Some(2));
 }
+
+/// `simulate cycle|chain|star|grid` write graphs that `solve` certifies (one thread), each
+/// with its documented number of measurements.
+#[test]
+fn simulated_graph_kinds_are_written_and_certified() {
+    let dir = tmpdir("kinds");
+    for (kind, extra, m) in [
+        ("cycle", vec![], 2000),
+        ("chain", vec!["--loop-closures", "2"], 2001),
+        ("star", vec![], 1999),
+        ("grid", vec![], 2 * 44 * 43),
+    ] {
+        let file = dir.join(format!("{kind}.g2o"));
+        let out = bin()
+            .args(["simulate", kind, "--poses", "2000", "-o"])
+            .arg(&file)
+            .args(&extra)
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{kind}: {}", String::from_utf8_lossy(&out.stderr));
+        let edges = std::fs::read_to_string(&file).unwrap().lines().filter(|l| l.starts_with("EDGE_SE2")).count();
+        assert_eq!(edges, m, "{kind}");
+        let out = bin().args(["solve", "--threads", "1", "--require-certificate"]).arg(&file).output().unwrap();
+        assert!(out.status.success(), "{kind}: {}", String::from_utf8_lossy(&out.stderr));
+    }
+    let out = bin().args(["simulate", "cycle", "--poses", "2", "-o"]).arg(dir.join("x.g2o")).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+}

@@ -208,21 +208,11 @@ impl Coarse {
                 if used[k0] {
                     continue;
                 }
-                let mut walk = vec![k0];
-                used[k0] = true;
-                let mut v = other(k0, a);
-                while !is_junction[v] {
-                    let k = incident[v].iter().copied().find(|&k| !used[k]).expect("interior pose of a chain");
-                    used[k] = true;
-                    walk.push(k);
-                    v = other(k, v);
-                }
-                let length = walk.len();
-                let segments = if v == a { length.div_ceil(max_segment).max(3) } else { length.div_ceil(max_segment) };
+                let walk = walk_chain(core, &incident, &is_junction, &mut used, a, k0);
+                let (length, end) = (walk.len(), walk[walk.len() - 1].2);
+                let segments = if end == a { length.div_ceil(max_segment).max(3) } else { length.div_ceil(max_segment) };
                 if segments > 1 {
-                    let mut u = a;
-                    for (step, &k) in walk.iter().enumerate().take(length - 1) {
-                        u = other(k, u);
+                    for (step, &(_, _, u)) in walk.iter().enumerate().take(length - 1) {
                         if (step + 1) * segments / length != (step + 2) * segments / length {
                             is_junction[u] = true;
                         }
@@ -250,24 +240,14 @@ impl Coarse {
                 if used[k0] {
                     continue;
                 }
-                used[k0] = true;
-                let b0 = other(k0, a);
-                if is_junction[b0] {
+                let walk = walk_chain(core, &incident, &is_junction, &mut used, a, k0);
+                if walk.len() == 1 {
                     let e = &core.edges()[k0];
                     let (i, j) = (junction[e.i].expect("junction"), junction[e.j].expect("junction"));
                     graph.push_edge(Edge { i, j, ..*e });
                     continue;
                 }
-                // Dead reckoning along the chain: pose relative to a, rotation variance.
-                let mut walk = vec![(k0, a, b0)];
-                let mut v = b0;
-                while !is_junction[v] {
-                    let k = incident[v].iter().copied().find(|&k| !used[k]).expect("interior pose of a chain");
-                    used[k] = true;
-                    let w = other(k, v);
-                    walk.push((k, v, w));
-                    v = w;
-                }
+                let v = walk[walk.len() - 1].2;
                 let chain = Chain::compose(core, a, v, &walk);
                 let (rotation, translation, kappa, tau) = chain.measurement(core, &walk);
                 let weights = Weights::KappaTau { kappa, tau };
@@ -301,6 +281,33 @@ impl Coarse {
         }
         x
     }
+}
+
+/// The chain that leaves junction `a` by its unused measurement `k0`, walked to the next
+/// junction: `(measurement, from, to)` steps, each measurement marked used.
+fn walk_chain(
+    core: &PoseGraph,
+    incident: &[Vec<usize>],
+    is_junction: &[bool],
+    used: &mut [bool],
+    a: usize,
+    k0: usize,
+) -> Vec<(usize, usize, usize)> {
+    let other = |k: usize, v: usize| {
+        let e = &core.edges()[k];
+        if e.i == v { e.j } else { e.i }
+    };
+    used[k0] = true;
+    let mut walk = vec![(k0, a, other(k0, a))];
+    let mut v = walk[0].2;
+    while !is_junction[v] {
+        let k = incident[v].iter().copied().find(|&k| !used[k]).expect("interior pose of a chain");
+        used[k] = true;
+        let w = other(k, v);
+        walk.push((k, v, w));
+        v = w;
+    }
+    walk
 }
 
 impl Chain {
