@@ -151,3 +151,20 @@ impl CertifyReport {
         s
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn verdicts_never_show_a_large_relative_bound_as_a_plain_certificate() {
+        // Certified with a bound of 27.5 times an objective above the round-off level.
+        assert!(verdict(true, 27.5, 1.0, 0.5, None).contains("WARNING"));
+        assert_eq!(verdict(true, 1e-7, 1.0, 0.5, None), "CERTIFIED globally optimal");
+        // At the round-off level the relative bound is not printed as a number.
+        let text = bound_text(3e-20, 1e20, 3e-40, 18.0);
+        assert!(text.contains("relative bound undefined") && !text.contains("1.00e20"), "{text}");
+        assert!(bound_text(1e-3, 1e-5, 100.0, 1e-9).contains("1.00e-5 relative"));
+        assert!(verdict(false, 0.0, 1.0, 0.0, Some(Halt::TimeLimit)).contains("time limit"));
+    }
+}
