@@ -14,6 +14,7 @@
 //! | [`io`] | g2o / TORO reading and writing |
 //! | [`relaxation`] | chordal start, manifolds, cost, trust regions, the staircase (Algorithm 1), the certificate (Lemmas 1-3), rounding (Algorithm 2, Eq. 12) |
 //! | [`solver`] | Algorithm 3 end to end: [`Options`], [`solve`], [`Report`] |
+//! | [`objective`] | which objective: the papers' model, or the file's chi-square with a certified gap ([`solve`] dispatches) |
 //! | [`mod@certify`] | certificates for poses computed elsewhere |
 //! | [`simulate`] | synthetic graphs (the paper's City) |
 //!
@@ -29,6 +30,7 @@ pub mod error;
 pub mod io;
 pub mod linalg;
 pub mod model;
+pub mod objective;
 pub mod relaxation;
 pub mod simulate;
 pub mod solver;
@@ -39,4 +41,6 @@ pub use error::{Error, Result};
 pub use model::graph::{Edge, Pose, PoseGraph, Weights};
 pub use model::ordering::OrderingChoice;
 pub use relaxation::Relaxation;
-pub use solver::{solve, Options, Rank1Preconditioner, Report, Solution, Timings};
+pub use objective::{certify_chi2, solve};
+pub use model::chi2::Chi2Gap;
+pub use solver::{Objective, Options, Rank1Preconditioner, Report, Solution, Timings};

@@ -45,10 +45,27 @@ pub enum Rank1Preconditioner {
 /// 0.0348 vs 0.0286; tCG iterations drop on every graph, e.g. M3500 34 -> 14, city10000 35 -> 6).
 pub const TANGENT_MIN_POSES: usize = 4000;
 
+/// The objective [`crate::solve`] minimizes.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Objective {
+    /// The isotropic model of the CPL-Sync and SE-Sync papers ([`OBJECTIVE_MODEL`]), solved to
+    /// a certified global optimum. The default: published optima reproduce.
+    #[default]
+    Isotropic,
+    /// The file's own chi-square with the full information matrices (module
+    /// [`crate::model::chi2`]): a certified isotropic minorant's optimum refined on $\chi^2$,
+    /// with a certified lower bound and gap (module [`crate::objective`]).
+    Chi2,
+}
+
 /// Solver options. Every tolerance is relative to the problem's scale, so that scaling all
 /// weights by a constant changes nothing.
 #[derive(Clone, Debug)]
 pub struct Options {
+    /// The objective ([`crate::solve`] dispatches on it; [`solve`] of this module solves the
+    /// isotropic model only). Default [`Objective::Isotropic`].
+    pub objective: Objective,
     /// The relaxation solved. Default [`Relaxation::Complex`]. Both give the same kind of
     /// [`Report`]; for [`Relaxation::Matrix`], `lower_bound` is the real SDP's value and
     /// `dual_bound` $= \operatorname{tr}\Lambda + 2n\min(\underline\lambda, 0)$. ([`crate::certify()`]
@@ -156,6 +173,7 @@ pub const OBJECTIVE_MODEL: &str = "isotropic model of the CPL-Sync/SE-Sync paper
 impl Default for Options {
     fn default() -> Self {
         Options {
+            objective: Objective::Isotropic,
             relaxation: Relaxation::Complex,
             initial_rank: 1,
             max_rank: 10,
@@ -394,8 +412,16 @@ pub struct Report {
     /// when the plain test failed while $\lambda_{\min}(S) \ge -\eta$ (round-off along long loops);
     /// `dual_bound` is the larger of the two bounds.
     pub pinned: Option<crate::relaxation::pinned::PinnedCertificate>,
-    /// The objective certified: [`OBJECTIVE_MODEL`].
+    /// The objective certified: [`OBJECTIVE_MODEL`], or for [`Objective::Chi2`] the
+    /// minorant's ([`crate::objective::MINORANT_MODEL`]).
     pub objective_model: &'static str,
+    /// g2o's chi-square $\sum_e e^\top I_e e$ of the returned poses with the file's full
+    /// information matrices (module [`crate::model::chi2`]), for comparisons with other tools.
+    pub chi2: f64,
+    /// For [`Objective::Chi2`]: the certified lower bound on the chi-square minimum and the gap
+    /// of the returned poses. Then the returned poses are the refined ones, while `objective`,
+    /// the bounds and the certificate above are the minorant's, at its own optimum.
+    pub chi2_gap: Option<crate::model::chi2::Chi2Gap>,
     /// Seconds per phase.
     pub timings: Timings,
     /// One record per staircase level, with per-iteration traces.
@@ -440,6 +466,8 @@ impl Report {
             pruned: 0,
             pinned: None,
             objective_model: OBJECTIVE_MODEL,
+            chi2: 0.0,
+            chi2_gap: None,
             timings: Timings::default(),
             levels: Vec::new(),
         }
@@ -487,36 +515,72 @@ pub fn effective_threads(requested: Option<usize>) -> usize {
 /// that cannot be solved, [`Error::Interrupted`] when [`Options::interrupt`] asked to stop,
 /// [`Error::Numerical`] for data beyond double precision.
 pub fn solve(graph: &PoseGraph, options: &Options) -> Result<Solution> {
+    solve_with(graph, options, None)
+}
+
+/// [`solve`] started from the rotations of `start` (poses by internal index) instead of the
+/// chordal initialization: a warm start near the optimum (a re-solve with changed weights)
+/// needs few iterations. Only the starting point changes: the certificate is the same test.
+///
+/// # Errors
+/// As [`solve`]; [`Error::InvalidGraph`] when `start` does not have one finite pose per pose.
+pub fn solve_from(graph: &PoseGraph, options: &Options, start: &[Pose]) -> Result<Solution> {
+    if start.len() != graph.n() || start.iter().any(|p| !p.theta.is_finite()) {
+        return Err(Error::InvalidGraph {
+            source_name: graph.name().to_string(),
+            message: format!("the warm start has {} poses (finite angles) for a graph of {} poses", start.len(), graph.n()),
+        });
+    }
+    let x0: Vec<c64> = start.iter().map(|p| p.rotation()).collect();
+    solve_with(graph, options, Some(&x0))
+}
+
+fn solve_with(graph: &PoseGraph, options: &Options, x0: Option<&[c64]>) -> Result<Solution> {
     let start = Instant::now();
     options.check()?;
+    if options.objective != Objective::Isotropic {
+        return Err(Error::InvalidOptions(
+            "solver::solve solves the isotropic model; cplsync::solve dispatches on Options::objective".into(),
+        ));
+    }
     graph.validate()?;
     let threads = effective_threads(options.threads);
     let mut solution = if threads <= 1 {
-        crate::linalg::with_parallelism(1, || solve_pruned(graph, options, start))
+        crate::linalg::with_parallelism(1, || solve_pruned(graph, options, start, x0))
     } else {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .build()
             .map_err(|e| Error::InvalidOptions(format!("cannot start {threads} threads: {e}")))?;
-        pool.install(|| crate::linalg::with_parallelism(threads, || solve_pruned(graph, options, start)))
+        pool.install(|| crate::linalg::with_parallelism(threads, || solve_pruned(graph, options, start, x0)))
     }?;
     solution.report.threads = threads;
+    solution.report.chi2 = crate::model::chi2::chi2(graph, &solution.poses);
     Ok(solution)
 }
 
 /// Solves the graph's 2-core ([`Core`]: its trees pruned, which changes neither $f^*$ nor the
 /// other poses' optimum) and places the pruned poses by composition; the core's certificate
 /// holds for the whole graph.
-fn solve_pruned(graph: &PoseGraph, options: &Options, start: Instant) -> Result<Solution> {
+fn solve_pruned(graph: &PoseGraph, options: &Options, start: Instant, x0: Option<&[c64]>) -> Result<Solution> {
     let t = Instant::now();
     // A handful of pruned poses does not pay for the core's copy of the graph (200 MB at 10^6
     // poses); a tree always does, and a long dangling chain too (its soft modes slow tCG).
     let worth = |c: &Core| c.graph.n() == 1 || c.pruned() >= MIN_PRUNED;
     let Some(core) = Core::of(graph).filter(|c| options.prune_trees && worth(c)) else {
-        return solve_started(graph, options, start);
+        return solve_started(graph, options, start, x0.map(|x| x.to_vec()));
     };
     let prune_seconds = t.elapsed().as_secs_f64();
-    let core_solution = if core.graph.n() == 1 { None } else { Some(solve_started(&core.graph, options, start)?) };
+    let core_x0 = x0.map(|x| {
+        let mut v = vec![c64::new(1.0, 0.0); core.graph.n()];
+        for (k, c) in core.index.iter().enumerate() {
+            if let Some(c) = c {
+                v[*c] = x[k];
+            }
+        }
+        v
+    });
+    let core_solution = if core.graph.n() == 1 { None } else { Some(solve_started(&core.graph, options, start, core_x0)?) };
     let (rho_core, x_core): (Vec<c64>, Vec<c64>) = match &core_solution {
         Some(s) => s.poses.iter().map(|p| (p.translation(), p.rotation())).unzip(),
         None => (vec![c64::new(0.0, 0.0)], vec![c64::new(1.0, 0.0)]),
@@ -564,7 +628,10 @@ pub const COARSE_MIN_POSES: usize = 1000;
 
 /// [`solve_here`] from the coarse start when there is one ([`coarse_start`], whose seconds
 /// count as `init`).
-fn solve_started(graph: &PoseGraph, options: &Options, start: Instant) -> Result<Solution> {
+fn solve_started(graph: &PoseGraph, options: &Options, start: Instant, given: Option<Vec<c64>>) -> Result<Solution> {
+    if given.is_some() {
+        return solve_here(graph, options, start, given);
+    }
     let t = Instant::now();
     let x0 = coarse_start(graph, options, start)?;
     let coarse_seconds = if x0.is_some() { t.elapsed().as_secs_f64() } else { 0.0 };
@@ -590,7 +657,7 @@ fn coarse_start(core: &PoseGraph, options: &Options, start: Instant) -> Result<O
         return Ok(None);
     }
     let inner = Options { coarse_start: false, ..options.clone() };
-    let solution = match solve_pruned(&coarse.graph, &inner, start) {
+    let solution = match solve_pruned(&coarse.graph, &inner, start, None) {
         Ok(s) => s,
         Err(Error::Interrupted) => return Err(Error::Interrupted),
         Err(_) => return Ok(None),
@@ -836,6 +903,8 @@ fn solve_relaxation(
         pruned: 0,
         pinned,
         objective_model: OBJECTIVE_MODEL,
+        chi2: 0.0,
+        chi2_gap: None,
         timings,
         levels: result.levels,
     };

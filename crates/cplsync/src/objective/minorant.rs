@@ -1,0 +1,290 @@
+//! Isotropic minorants of the chi-square: per-edge weights $(a_e, b_e)$ with
+//! $I_e \succeq \operatorname{diag}(a_e, a_e, b_e)$.
+//!
+//! Write $I = \begin{pmatrix} I_{xy} & c \\ c^\top & I_{33}\end{pmatrix}$. The feasible set
+//! $F = \{(a, b) : I - \operatorname{diag}(a, a, b) \succeq 0\}$ is convex (a linear matrix
+//! inequality). By the Schur complement, for $b < I_{33}$ its frontier is
+//! $$a(b) = \lambda_{\min}\Big(I_{xy} - \frac{cc^\top}{I_{33} - b}\Big),$$
+//! a concave, non-increasing function of $b$; when $c = 0$ the frontier is the single corner
+//! $(\lambda_{\min}(I_{xy}), I_{33})$, which dominates every other feasible point, and for isotropic
+//! information $\operatorname{diag}(t, t, w)$ that corner is $(t, w)$: the minorant is then exact
+//! up to $4\sin^2(\phi/2)$ against $\phi^2$.
+//!
+//! Two rules pick a point of the frontier:
+//! - [`MinorantRule::Scaled`]: the largest multiple $s\,(\lambda_{\min}(I_{xy}), I_{33})$ in $F$
+//!   (the corner when $c = 0$): needs nothing but $I$.
+//! - [`MinorantRule::Adapted`]: the point maximizing $a\,u + b\,v$ for residuals
+//!   $u = \|e_t\|^2$, $v = 4\sin^2(e_\theta/2)$ of given poses, i.e. the minorant closest to
+//!   $\chi^2$ at those poses. The minorant's optimum $f_m^*(a, b) = \min_p \sum_e a_e u_e(p) + b_e v_e(p)$
+//!   is a minimum of linear functions of the weights, hence concave in them, with the residuals
+//!   at its minimizer as a supergradient; residuals near that minimizer (the refined poses) make
+//!   this rule a step of supergradient ascent on the bound.
+//!
+//! Every weight is finally shrunk by [`SAFETY`] and checked: the LDL pivots of
+//! $I - \operatorname{diag}(a, a, b)$ must be non-negative in floating point.
+
+use crate::error::Result;
+use crate::model::graph::{Edge, PoseGraph, Weights};
+
+pub use crate::model::chi2::MinorantRule;
+
+/// Relative shrinking of every weight, so that $I \succeq \operatorname{diag}(a, a, b)$ holds
+/// despite the rounding of the computation.
+pub const SAFETY: f64 = 1e-10;
+
+/// No weight of [`MinorantRule::Adapted`] goes below this fraction of the scaled rule's (the
+/// minorant graph keeps every measurement's translation and rotation).
+pub const MIN_FRACTION: f64 = 1e-2;
+
+/// The blocks of an information matrix: $I_{xy}$ (upper triangle `[I11, I12, I22]`), $c$, $I_{33}$.
+struct Blocks {
+    xy: [f64; 3],
+    c: [f64; 2],
+    w: f64,
+}
+
+impl Blocks {
+    fn of(edge: &Edge) -> Blocks {
+        let [a, b, c, d, e, f] = edge.information;
+        Blocks { xy: [a, b, d], c: [c, e], w: f }
+    }
+
+    fn coupled(&self) -> bool {
+        self.c != [0.0, 0.0]
+    }
+
+    /// $a(b) = \lambda_{\min}(I_{xy} - cc^\top/(I_{33} - b))$ for $b < I_{33}$ ($\lambda_{\min}(I_{xy})$
+    /// when $c = 0$).
+    fn frontier(&self, b: f64) -> f64 {
+        let [mut p, mut q, mut r] = self.xy;
+        if self.coupled() {
+            let d = self.w - b;
+            if d <= 0.0 {
+                return f64::NEG_INFINITY;
+            }
+            p -= self.c[0] * self.c[0] / d;
+            q -= self.c[0] * self.c[1] / d;
+            r -= self.c[1] * self.c[1] / d;
+        }
+        min_eigenvalue_2x2(p, q, r)
+    }
+
+    /// Whether $I - \operatorname{diag}(a, a, b) \succeq 0$ in floating point (LDL pivots).
+    fn dominates(&self, a: f64, b: f64) -> bool {
+        let [p, q, r] = self.xy;
+        positive_semidefinite([[p - a, q, self.c[0]], [q, r - a, self.c[1]], [self.c[0], self.c[1], self.w - b]])
+    }
+}
+
+/// Whether a symmetric $3\times3$ matrix is positive semidefinite, by symmetric Gaussian
+/// elimination in floating point: every pivot non-negative, and a zero pivot's column zero.
+pub(crate) fn positive_semidefinite(mut m: [[f64; 3]; 3]) -> bool {
+    for k in 0..3 {
+        let pivot = m[k][k];
+        if !(pivot >= 0.0) {
+            return false;
+        }
+        if pivot == 0.0 {
+            if (k + 1..3).any(|r| m[r][k] != 0.0) {
+                return false;
+            }
+            continue;
+        }
+        for r in k + 1..3 {
+            for c in k + 1..3 {
+                m[r][c] -= m[r][k] * m[k][c] / pivot;
+            }
+        }
+    }
+    true
+}
+
+/// $\lambda_{\min}$ of $\begin{pmatrix} p & q \\ q & r\end{pmatrix}$, computed without cancellation.
+fn min_eigenvalue_2x2(p: f64, q: f64, r: f64) -> f64 {
+    let m = 0.5 * (p + r);
+    let h = (0.5 * (p - r)).hypot(q);
+    if m > 0.0 {
+        // lambda_min = det / lambda_max.
+        let det = p * r - q * q;
+        det / (m + h)
+    } else {
+        m - h
+    }
+}
+
+/// The weights $(a, b)$ of [`MinorantRule::Scaled`] for one edge.
+pub fn scaled_weights(edge: &Edge) -> (f64, f64) {
+    let blocks = Blocks::of(edge);
+    let (a0, b0) = (blocks.frontier(f64::NEG_INFINITY).max(0.0), blocks.w);
+    let (a0, b0) = if blocks.coupled() {
+        let a_xy = min_eigenvalue_2x2(blocks.xy[0], blocks.xy[1], blocks.xy[2]);
+        // The largest s in (0, 1] with s a_xy <= a(s I33): h(s) = a(s I33) - s a_xy decreases.
+        let h = |s: f64| blocks.frontier(s * blocks.w) - s * a_xy;
+        let (mut lo, mut hi) = (0.0, 1.0);
+        if h(1.0) >= 0.0 {
+            lo = 1.0;
+        } else {
+            for _ in 0..80 {
+                let mid = 0.5 * (lo + hi);
+                if h(mid) >= 0.0 {
+                    lo = mid;
+                } else {
+                    hi = mid;
+                }
+            }
+        }
+        (lo * a_xy, lo * blocks.w)
+    } else {
+        (a0, b0)
+    };
+    safe(&blocks, a0, b0)
+}
+
+/// The weights $(a, b)$ of [`MinorantRule::Adapted`] for one edge with residuals
+/// $u = \|e_t\|^2$ and $v = 4\sin^2(e_\theta/2)$: the maximizer of $a u + b v$ over the frontier,
+/// with neither weight below [`MIN_FRACTION`] of the scaled rule's.
+pub fn adapted_weights(edge: &Edge, u: f64, v: f64) -> (f64, f64) {
+    let blocks = Blocks::of(edge);
+    let (a_s, b_s) = scaled_weights(edge);
+    if !blocks.coupled() || !(u >= 0.0 && v >= 0.0) || u + v == 0.0 {
+        return (a_s, b_s);
+    }
+    let a_min = MIN_FRACTION * a_s;
+    // Search b in [b_lo, b_hi]: b >= MIN_FRACTION b_s, a(b) >= a_min.
+    let b_lo = MIN_FRACTION * b_s;
+    let (mut lo, mut hi) = (b_s, blocks.w);
+    for _ in 0..80 {
+        let mid = 0.5 * (lo + hi);
+        if blocks.frontier(mid) >= a_min {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    let b_hi = lo;
+    // Golden-section search of the concave g(b) = a(b) u + b v.
+    let g = |b: f64| blocks.frontier(b) * u + b * v;
+    let phi = 0.5 * (5f64.sqrt() - 1.0);
+    let (mut x0, mut x3) = (b_lo, b_hi);
+    let mut x1 = x3 - phi * (x3 - x0);
+    let mut x2 = x0 + phi * (x3 - x0);
+    let (mut g1, mut g2) = (g(x1), g(x2));
+    for _ in 0..100 {
+        if g1 < g2 {
+            x0 = x1;
+            x1 = x2;
+            g1 = g2;
+            x2 = x0 + phi * (x3 - x0);
+            g2 = g(x2);
+        } else {
+            x3 = x2;
+            x2 = x1;
+            g2 = g1;
+            x1 = x3 - phi * (x3 - x0);
+            g1 = g(x1);
+        }
+    }
+    let b = 0.5 * (x0 + x3);
+    let (a, b) = (blocks.frontier(b).max(a_min), b);
+    // Keep the better of this and the scaled point at these residuals (round-off guard).
+    let (a, b) = safe(&blocks, a, b);
+    if a * u + b * v >= a_s * u + b_s * v { (a, b) } else { (a_s, b_s) }
+}
+
+/// `(a, b)` shrunk by [`SAFETY`] and halved towards 0 until $I$ dominates them in floating point.
+fn safe(blocks: &Blocks, a: f64, b: f64) -> (f64, f64) {
+    let (mut a, mut b) = (a * (1.0 - SAFETY), b * (1.0 - SAFETY));
+    let mut shrink = SAFETY;
+    while !blocks.dominates(a, b) {
+        shrink *= 10.0;
+        a *= 1.0 - shrink.min(0.5);
+        b *= 1.0 - shrink.min(0.5);
+    }
+    (a, b)
+}
+
+/// The minorant's weights for every edge of `graph`.
+pub fn weights(graph: &PoseGraph, rule: MinorantRule, residuals: Option<&[(f64, f64)]>) -> Vec<(f64, f64)> {
+    match (rule, residuals) {
+        (MinorantRule::Adapted, Some(r)) => {
+            graph.edges().iter().zip(r).map(|(e, &(u, v))| adapted_weights(e, u, v)).collect()
+        }
+        _ => graph.edges().iter().map(scaled_weights).collect(),
+    }
+}
+
+/// The minorant's residuals $(\|e_t\|^2, 4\sin^2(e_\theta/2))$ of every edge at `poses`.
+pub fn residuals(graph: &PoseGraph, poses: &[crate::model::graph::Pose]) -> Vec<(f64, f64)> {
+    graph
+        .edges()
+        .iter()
+        .map(|e| {
+            let r = crate::model::chi2::residual(e, &poses[e.i], &poses[e.j]);
+            (r[0] * r[0] + r[1] * r[1], 4.0 * (0.5 * r[2]).sin().powi(2))
+        })
+        .collect()
+}
+
+/// The isotropic graph of the minorant: `graph`'s poses (ids, initial estimates, fixed pose)
+/// and measurements, with $\tau_e = a_e$ and $\kappa_e = b_e$ (the papers' cost with these
+/// weights is $\sum_e b_e|x_i\tilde x_{ij} - x_j|^2 + a_e|\rho_j - \rho_i - x_i\tilde\rho_{ij}|^2$).
+pub fn minorant_graph(graph: &PoseGraph, weights: &[(f64, f64)]) -> Result<PoseGraph> {
+    let mut out = PoseGraph::new(graph.name());
+    for (k, &id) in graph.ids().iter().enumerate() {
+        match graph.initial()[k] {
+            Some(p) => {
+                out.add_vertex(id, p)?;
+            }
+            None => {
+                out.add_id(id);
+            }
+        }
+    }
+    if let Some(k) = graph.fixed() {
+        out.fix(graph.ids()[k]);
+    }
+    for (e, &(a, b)) in graph.edges().iter().zip(weights) {
+        let (from, to) = (graph.ids()[e.i], graph.ids()[e.j]);
+        out.add_edge(from, to, e.dx, e.dy, e.dtheta, Weights::KappaTau { kappa: b, tau: a })?;
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn edge(info: [f64; 6]) -> Edge {
+        Edge { i: 0, j: 1, dx: 1.0, dy: 0.0, dtheta: 0.0, information: info, kappa: 1.0, tau: 1.0 }
+    }
+
+    #[test]
+    fn isotropic_information_gives_its_own_weights() {
+        let (a, b) = scaled_weights(&edge([50.0, 0.0, 0.0, 50.0, 0.0, 100.0]));
+        assert!((a - 50.0).abs() <= 1e-8 && (b - 100.0).abs() <= 1e-8, "{a} {b}");
+    }
+
+    #[test]
+    fn uncoupled_anisotropic_information_gives_the_corner() {
+        // I_xy = [[3, 1], [1, 3]]: eigenvalues 2 and 4.
+        let (a, b) = scaled_weights(&edge([3.0, 1.0, 0.0, 3.0, 0.0, 7.0]));
+        assert!((a - 2.0).abs() <= 1e-8 && (b - 7.0).abs() <= 1e-8, "{a} {b}");
+        // The adapted rule cannot beat the corner.
+        assert_eq!(adapted_weights(&edge([3.0, 1.0, 0.0, 3.0, 0.0, 7.0]), 1.0, 0.5), (a, b));
+    }
+
+    #[test]
+    fn coupled_weights_lie_on_the_frontier() {
+        let e = edge([115.0, -9.8, -7.0, 347.0, 185.0, 224.0]);
+        let blocks = Blocks::of(&e);
+        for (a, b) in [scaled_weights(&e), adapted_weights(&e, 1.0, 0.0), adapted_weights(&e, 0.0, 1.0), adapted_weights(&e, 1.0, 3.0)] {
+            assert!(blocks.dominates(a, b), "{a} {b}");
+            // On the frontier: a slightly larger multiple is infeasible.
+            assert!(!blocks.dominates(a * (1.0 + 1e-6), b * (1.0 + 1e-6)), "{a} {b}");
+        }
+        // Translation-only residuals push a up, rotation-only push b up.
+        let (at, bt) = adapted_weights(&e, 1.0, 0.0);
+        let (ar, br) = adapted_weights(&e, 0.0, 1.0);
+        assert!(at > ar && br > bt, "{at} {bt} / {ar} {br}");
+    }
+}

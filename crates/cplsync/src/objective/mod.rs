@@ -1,0 +1,209 @@
+//! Which objective is minimized: the papers' isotropic model, or the file's own chi-square with a
+//! certified gap. [`solve`] (re-exported as [`crate::solve`]) dispatches on
+//! [`Options::objective`].
+//!
+//! | module | what |
+//! |---|---|
+//! | [`minorant`] | isotropic weights $(a_e, b_e)$ with $I_e \succeq \operatorname{diag}(a_e, a_e, b_e)$ |
+//! | [`refine`] | Levenberg-Marquardt on $\chi^2$ (sparse, our own factorization) |
+//!
+//! # A certified lower bound on the chi-square (the proof)
+//! Let an edge $e = (i, j)$ have information $I_e$, g2o error $(e_t, \phi)$ at poses $p$ (module
+//! [`crate::model::chi2`]), and let $I_e \succeq D_e = \operatorname{diag}(a_e, a_e, b_e)$ with
+//! $a_e, b_e > 0$. Then, for every $p$:
+//! 1. $e^\top I_e e \ge e^\top D_e e = a_e\|e_t\|^2 + b_e\phi^2$ (definition of $\succeq$).
+//! 2. $\|e_t\| = \|R_z^\top(R_i^\top(t_j - t_i) - t_z)\| = \|t_j - t_i - R_it_z\| = |\rho_j - \rho_i - x_i\tilde\rho_{ij}|$:
+//!    rotations keep lengths.
+//! 3. $|x_i\tilde x_{ij} - x_j|^2 = |e^{\mathrm i(\theta_i + \theta_z)} - e^{\mathrm i\theta_j}|^2 = 4\sin^2(\phi/2) \le \phi^2$,
+//!    since $|\sin s| \le |s|$ and $\sin^2$ has period $\pi$ (so the wrap of $\phi$ changes nothing).
+//!
+//! Hence $\chi^2(p) \ge f_m(p) := \sum_e b_e|x_i\tilde x_{ij} - x_j|^2 + a_e|\rho_j - \rho_i - x_i\tilde\rho_{ij}|^2$,
+//! the papers' isotropic cost with $\kappa_e = b_e$, $\tau_e = a_e$ (not the default weights:
+//! the papers' $\kappa_e = 2I_{33}$ is twice the chi-square's rotation weight). Its certified dual
+//! bound $\underline f_m \le \min_p f_m(p)$ (Lemma 3, valid for any iterate) gives
+//! $\min_p\chi^2(p) \ge \min_p f_m(p) \ge \underline f_m$. Refining the minorant's optimum on $\chi^2$
+//! ([`refine`]) gives poses $\hat p$, and $\chi^2(\hat p) - \underline f_m \ge \chi^2(\hat p) - \min\chi^2$
+//! is a certified gap. It splits into the angle term $\sum_e b_e(\phi_e^2 - 4\sin^2(\phi_e/2))$ (about
+//! $b_e\phi_e^4/12$), the dropped information $\sum_e e^\top(I_e - D_e)e$ and the minorant's own gap
+//! $f_m(\hat p) - \underline f_m$ ([`Chi2Gap`]). For isotropic information $\operatorname{diag}(t, t, w)$,
+//! $D_e = I_e$ and only the angle term and the minorant's gap remain.
+//!
+//! # The weights
+//! [`MinorantRule::Scaled`] first; when some information matrix couples the angle with the
+//! translation ($I_{13}$ or $I_{23}$ nonzero: then the frontier of feasible $(a, b)$ is a curve),
+//! a second minorant with [`MinorantRule::Adapted`] weights at the refined poses' residuals,
+//! solved warm from them, and the larger bound is kept (both are valid). When the information
+//! has no such coupling, the scaled weights are the frontier's corner, which dominates every
+//! other choice, and one minorant is solved.
+
+pub mod minorant;
+pub mod refine;
+
+use std::time::Instant;
+
+use crate::error::Result;
+use crate::model::chi2::{chi2, minorant_split, Chi2Gap, MinorantRule};
+use crate::model::graph::{Pose, PoseGraph};
+use crate::solver::{Objective, Options, Solution};
+use refine::{levenberg_marquardt, RefineOptions};
+
+/// The objective certified by a chi-square solve's report: the minorant's.
+pub const MINORANT_MODEL: &str = "isotropic minorant of the file's chi-square: \
+    f_m = sum_e b_e |x_i x_ij - x_j|^2 + a_e |rho_j - rho_i - x_i rho_ij|^2 with \
+    I_e >= diag(a_e, a_e, b_e), so that chi2 >= f_m everywhere (the poses returned are its \
+    optimum refined on chi2; see chi2_gap)";
+
+/// Solves `graph` for [`Options::objective`]: the isotropic model ([`crate::solver::solve`]) or
+/// the chi-square ([`solve_chi2`]).
+///
+/// # Errors
+/// As [`crate::solver::solve`].
+pub fn solve(graph: &PoseGraph, options: &Options) -> Result<Solution> {
+    match options.objective {
+        Objective::Isotropic => crate::solver::solve(graph, options),
+        Objective::Chi2 => solve_chi2(graph, options),
+    }
+}
+
+/// The isotropic options of the minorants' solves.
+fn minorant_options(options: &Options) -> Options {
+    Options { objective: Objective::Isotropic, ..options.clone() }
+}
+
+/// Whether some measurement's information couples its angle with its translation.
+fn coupled(graph: &PoseGraph) -> bool {
+    graph.edges().iter().any(|e| e.information[2] != 0.0 || e.information[4] != 0.0)
+}
+
+/// One minorant: its weights, certified solve, and bound.
+struct Minorant {
+    rule: MinorantRule,
+    weights: Vec<(f64, f64)>,
+    solution: Solution,
+}
+
+impl Minorant {
+    fn solve(graph: &PoseGraph, rule: MinorantRule, at: Option<&[Pose]>, options: &Options) -> Result<Minorant> {
+        let residuals = at.map(|p| minorant::residuals(graph, p));
+        let weights = minorant::weights(graph, rule, residuals.as_deref());
+        let g = minorant::minorant_graph(graph, &weights)?;
+        let solution = match at {
+            Some(p) => crate::solver::solve_from(&g, &minorant_options(options), p)?,
+            None => crate::solver::solve(&g, &minorant_options(options))?,
+        };
+        Ok(Minorant { rule, weights, solution })
+    }
+
+    fn bound(&self) -> f64 {
+        self.solution.report.dual_bound
+    }
+}
+
+/// The file's chi-square minimized from a certified start, with a certified gap (module
+/// documentation): the returned poses are the best refinement found, the report is the
+/// best-bound minorant's with [`crate::Report::chi2_gap`] filled in.
+///
+/// # Errors
+/// As [`crate::solver::solve`].
+pub fn solve_chi2(graph: &PoseGraph, options: &Options) -> Result<Solution> {
+    let start = Instant::now();
+    options.check()?;
+    graph.validate()?;
+    let refine_options = RefineOptions { ordering: options.ordering, halt: options.interrupt_check(), ..Default::default() };
+    let mut minorant_seconds = 0.0;
+    let mut refine_seconds = 0.0;
+    let t = Instant::now();
+    let scaled = Minorant::solve(graph, MinorantRule::Scaled, None, options)?;
+    minorant_seconds += t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let first = levenberg_marquardt(graph, &scaled.solution.poses, &refine_options)?;
+    refine_seconds += t.elapsed().as_secs_f64();
+    interrupted(options)?;
+    let mut best = first;
+    let mut minorants = vec![scaled];
+    if coupled(graph) {
+        let t = Instant::now();
+        let adapted = Minorant::solve(graph, MinorantRule::Adapted, Some(&best.poses), options)?;
+        minorant_seconds += t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        let second = levenberg_marquardt(graph, &adapted.solution.poses, &refine_options)?;
+        refine_seconds += t.elapsed().as_secs_f64();
+        interrupted(options)?;
+        if second.chi2 < best.chi2 {
+            best = second;
+        }
+        minorants.push(adapted);
+    }
+    let lower_bounds: Vec<(MinorantRule, f64)> = minorants.iter().map(|m| (m.rule, m.bound())).collect();
+    let k = (0..minorants.len()).max_by(|&a, &b| minorants[a].bound().total_cmp(&minorants[b].bound())).unwrap_or(0);
+    let chosen = minorants.swap_remove(k);
+    let mut gap = gap_of(graph, &best.poses, &chosen, lower_bounds);
+    gap.start_chi2 = best.start_chi2;
+    gap.refine_iterations = best.iterations;
+    gap.minorant_seconds = minorant_seconds;
+    gap.refine_seconds = refine_seconds;
+    let mut solution = chosen.solution;
+    solution.poses = best.poses;
+    solution.report.chi2 = gap.chi2;
+    solution.report.chi2_gap = Some(gap);
+    solution.report.objective_model = MINORANT_MODEL;
+    solution.report.timings.total = start.elapsed().as_secs_f64();
+    Ok(solution)
+}
+
+fn interrupted(options: &Options) -> Result<()> {
+    match options.interrupt_check().poll() {
+        Some(crate::base::Halt::Interrupted) => Err(crate::error::Error::Interrupted),
+        _ => Ok(()),
+    }
+}
+
+/// The gap of `poses` against the bound of `minorant`.
+fn gap_of(graph: &PoseGraph, poses: &[Pose], minorant: &Minorant, lower_bounds: Vec<(MinorantRule, f64)>) -> Chi2Gap {
+    let (chi, f_m, angle_term, dropped_information) = minorant_split(graph, poses, &minorant.weights);
+    let lower_bound = minorant.bound();
+    let gap = (chi - lower_bound).max(0.0);
+    Chi2Gap {
+        chi2: chi,
+        lower_bound,
+        gap,
+        relative_gap: crate::solver::relative(gap, chi),
+        angle_term,
+        dropped_information,
+        minorant_gap: f_m - lower_bound,
+        rule: Some(minorant.rule),
+        lower_bounds,
+        minorant_certified: minorant.solution.report.certified,
+        start_chi2: chi,
+        ..Default::default()
+    }
+}
+
+/// The certified chi-square gap of `poses` (by internal index) computed elsewhere: a lower bound
+/// from the scaled minorant, and, when the information couples angles with translations, from
+/// the minorant adapted to these poses' residuals (solved warm from them); the larger is used.
+///
+/// # Errors
+/// As [`crate::solver::solve`]; [`crate::Error::InvalidGraph`] for poses that do not match the
+/// graph or are not finite.
+pub fn certify_chi2(graph: &PoseGraph, poses: &[Pose], options: &Options) -> Result<Chi2Gap> {
+    options.check()?;
+    graph.validate()?;
+    if poses.len() != graph.n() || poses.iter().any(|p| !(p.x.is_finite() && p.y.is_finite() && p.theta.is_finite())) {
+        return Err(crate::error::Error::InvalidGraph {
+            source_name: graph.name().to_string(),
+            message: format!("{} finite poses are needed for a graph of {} poses (got {})", graph.n(), graph.n(), poses.len()),
+        });
+    }
+    let t = Instant::now();
+    let mut minorants = vec![Minorant::solve(graph, MinorantRule::Scaled, None, options)?];
+    if coupled(graph) {
+        minorants.push(Minorant::solve(graph, MinorantRule::Adapted, Some(poses), options)?);
+    }
+    let lower_bounds: Vec<(MinorantRule, f64)> = minorants.iter().map(|m| (m.rule, m.bound())).collect();
+    let k = (0..minorants.len()).max_by(|&a, &b| minorants[a].bound().total_cmp(&minorants[b].bound())).unwrap_or(0);
+    let mut gap = gap_of(graph, poses, &minorants[k], lower_bounds);
+    gap.minorant_seconds = t.elapsed().as_secs_f64();
+    debug_assert!((gap.chi2 - chi2(graph, poses)).abs() <= 1e-9 * gap.chi2.max(1.0));
+    Ok(gap)
+}
