@@ -15,7 +15,7 @@ mod study;
 use clap::{Args, Parser, Subcommand};
 use cplsync::model::ordering::OrderingChoice;
 use cplsync::relaxation::staircase::Progress;
-use cplsync::{io, summary, Error, Options, Rank1Preconditioner, Relaxation};
+use cplsync::{io, summary, Error, Objective, Options, Rank1Preconditioner, Relaxation};
 
 #[derive(Parser)]
 #[command(name = "cplsync", version, about = "Certifiably correct planar pose-graph optimization (CPL-Sync)")]
@@ -210,9 +210,14 @@ struct CertifyArgs {
     /// Write the verdict as JSON.
     #[arg(long, value_name = "REPORT.json")]
     report: Option<PathBuf>,
-    /// Exit with code 3 when the poses are not certified.
+    /// Exit with code 3 when the poses are not certified (with `--objective chi2`: when the
+    /// minorant giving the lower bound was not certified at its optimum).
     #[arg(long)]
     require_certificate: bool,
+    /// isotropic: certify the poses for the papers' model; chi2: the certified gap of the poses
+    /// on the file's own chi-square (full information matrices).
+    #[arg(long, default_value = "isotropic", value_parser = ["isotropic", "chi2"])]
+    objective: String,
 }
 
 #[derive(Args)]
@@ -268,6 +273,11 @@ struct SolveArgs {
     /// Also draw the solution (trajectory and loop closures) to this .svg or .png file.
     #[arg(long, value_name = "FILE.svg|FILE.png")]
     plot: Option<PathBuf>,
+    /// isotropic: the papers' model (kappa = 2 I33, tau = 2/tr(I_xy^-1)), certified; chi2: the
+    /// file's own chi-square with the full information matrices, from a certified isotropic
+    /// minorant refined by Levenberg-Marquardt, with a certified lower bound and gap.
+    #[arg(long, default_value = "isotropic", value_parser = ["isotropic", "chi2"])]
+    objective: String,
 }
 
 fn main() -> ExitCode {
@@ -365,6 +375,7 @@ fn solve_options(args: &SolveArgs) -> Result<Options, Error> {
         }
     }
     let options = Options {
+        objective: if args.objective == "chi2" { Objective::Chi2 } else { Objective::Isotropic },
         relaxation: if args.relaxation == "matrix" { Relaxation::Matrix } else { Relaxation::Complex },
         initial_rank: args.rank,
         max_rank: args.max_rank,
@@ -666,6 +677,18 @@ fn run_certify(args: &CertifyArgs) -> Result<ExitCode, Error> {
     let (graph, _) = io::read_graph(&args.graph)?;
     let poses = poses_from_file(&graph, &args.graph, &args.solution)?;
     let name = args.solution.display().to_string();
+    if args.objective == "chi2" {
+        let gap = cplsync::certify_chi2(&graph, &poses, &Options::default())?;
+        if let Some(path) = &args.report {
+            let value = serde_json::to_value(&gap).map_err(|e| Error::Numerical(e.to_string()))?;
+            write_json(path, &value)?;
+        }
+        eprint!("{}: n = {}, m = {}, poses from {name}\n{}", args.graph.display(), graph.n(), graph.m(), gap.summary());
+        if args.require_certificate && !gap.minorant_certified {
+            return Ok(ExitCode::from(3));
+        }
+        return Ok(ExitCode::SUCCESS);
+    }
     let r = cplsync::certify(&graph, &poses, &Options::default())?;
     if let Some(path) = &args.report {
         let value = serde_json::to_value(&r).map_err(|e| Error::Numerical(e.to_string()))?;

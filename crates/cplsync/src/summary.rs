@@ -4,6 +4,7 @@ use std::fmt::Write as _;
 
 use crate::base::Halt;
 use crate::certify::CertifyReport;
+use crate::model::chi2::{Chi2Gap, MinorantRule};
 use crate::relaxation::optimizer::IterationRecord;
 use crate::relaxation::staircase::Level;
 use crate::solver::Report;
@@ -42,6 +43,43 @@ fn verdict(certified: bool, relative: f64, objective: f64, round_off: f64, halte
 /// One line saying which objective was certified.
 const MODEL_LINE: &str = "  objective model: isotropic (CPL-Sync/SE-Sync papers: kappa = 2 I33, tau = 2/tr(I_xy^-1)), \
      not the file's full-information chi-square";
+
+/// The model line of a chi-square solve.
+const CHI2_MODEL_LINE: &str = "  objective: the file's chi-square (g2o, full information); the certificate above is that of \
+     its isotropic minorant f_m <= chi2, at the minorant's own optimum";
+
+impl Chi2Gap {
+    /// The chi-square lines of a summary: value, certified lower bound, gap and its split.
+    pub fn summary(&self) -> String {
+        let mut s = String::new();
+        let _ = writeln!(
+            s,
+            "  chi-square {:.10}   certified lower bound {:.10}   gap <= {:.3e} ({:.2e} relative)",
+            self.chi2, self.lower_bound, self.gap, self.relative_gap
+        );
+        let rule = match self.rule {
+            Some(MinorantRule::Scaled) => "scaled",
+            Some(MinorantRule::Adapted) => "adapted",
+            None => "no",
+        };
+        let _ = writeln!(
+            s,
+            "    gap = angle term {:.3e} + dropped information {:.3e} + minorant {:.3e}; bound of the {rule} minorant{}",
+            self.angle_term,
+            self.dropped_information,
+            self.minorant_gap,
+            if self.minorant_certified { " (certified at its optimum)" } else { " (valid; the minorant was not certified at its optimum)" }
+        );
+        if self.refine_iterations > 0 {
+            let _ = writeln!(
+                s,
+                "    refined from chi-square {:.6e} in {} Levenberg-Marquardt steps ({:.4} s; minorants {:.4} s)",
+                self.start_chi2, self.refine_iterations, self.refine_seconds, self.minorant_seconds
+            );
+        }
+        s
+    }
+}
 
 /// The `-v` line of a staircase level that has ended (no line ending): rank, final cost and
 /// gradient, iterations, why the trust region stopped, and the verification's outcome.
@@ -115,7 +153,16 @@ impl Report {
             self.iterations,
             self.inner_iterations
         );
-        let _ = writeln!(s, "{MODEL_LINE}");
+        match &self.chi2_gap {
+            Some(gap) => {
+                let _ = writeln!(s, "{CHI2_MODEL_LINE}");
+                s.push_str(&gap.summary());
+            }
+            None => {
+                let _ = writeln!(s, "{MODEL_LINE}");
+                let _ = writeln!(s, "  chi-square of these poses (g2o, full information): {:.10}", self.chi2);
+            }
+        }
         let t = &self.timings;
         let _ = writeln!(
             s,
