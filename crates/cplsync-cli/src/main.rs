@@ -31,6 +31,9 @@ enum Command {
     /// Decide whether given poses (e.g. from GTSAM, g2o, Ceres) are globally optimal for a graph,
     /// and if not, bound how far from optimal they are.
     Certify(CertifyArgs),
+    /// Write the chordal initialization (the solver's starting point: chordal rotations with
+    /// their optimal translations) as a g2o file, e.g. to start a local solver from it.
+    Init(InitArgs),
     /// Benchmark: the paper's Table I for the given graphs (default: the bundled datasets),
     /// each run a separate process; medians of --runs.
     Bench(BenchArgs),
@@ -44,6 +47,15 @@ enum Command {
     /// Studies over simulated graphs.
     #[command(subcommand)]
     Study(StudyCommand),
+}
+
+#[derive(Args)]
+struct InitArgs {
+    /// Input pose graph; `-` reads standard input.
+    input: PathBuf,
+    /// The poses (VERTEX_SE2, original ids) followed by the input's edges (`-`: standard output).
+    #[arg(short = 'o', long = "output", value_name = "OUT.g2o")]
+    output: PathBuf,
 }
 
 #[derive(Args)]
@@ -286,6 +298,7 @@ fn main() -> ExitCode {
     match cli.command {
         Command::Solve(args) => run_solve(&args),
         Command::Certify(args) => run_certify(&args),
+        Command::Init(args) => run_init(&args),
         Command::Simulate(SimulateCommand::City(args)) => run_city(&args),
         Command::Simulate(SimulateCommand::Cycle(args)) => run_shape(cplsync::simulate::Shape::Cycle, &args),
         Command::Simulate(SimulateCommand::Chain(args)) => run_shape(cplsync::simulate::Shape::Chain, &args),
@@ -667,6 +680,14 @@ fn run_tightness(args: &TightnessArgs) -> Result<ExitCode, Error> {
     let out = study::write_outputs(&args.output, &config, &rows, wall)?;
     eprint!("{}", study::summary_markdown(&out.summary));
     eprintln!("{} solves in {wall:.1} s; wrote {} files to {}", rows.len(), out.files.len(), args.output.display());
+    Ok(ExitCode::SUCCESS)
+}
+
+fn run_init(args: &InitArgs) -> Result<ExitCode, Error> {
+    io::check_writable(&args.output)?;
+    let (graph, _) = io::read_graph(&args.input)?;
+    let poses = cplsync::solver::chordal_initialization(&graph)?;
+    io::write_atomic(&args.output, |w| io::write_g2o(&graph, &poses, w))?;
     Ok(ExitCode::SUCCESS)
 }
 

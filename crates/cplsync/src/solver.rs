@@ -559,6 +559,22 @@ fn solve_with(graph: &PoseGraph, options: &Options, x0: Option<&[c64]>) -> Resul
     Ok(solution)
 }
 
+/// The chordal initialization as poses (the start of [`solve`] without a coarse start): the
+/// chordal rotations (relaxation of Eq. 13 to a linear least-squares problem) with their
+/// optimal translations (Eq. 12), in the graph's gauge. For comparisons with local solvers
+/// started from the same point.
+///
+/// # Errors
+/// [`Error::InvalidGraph`] for a graph that cannot be solved; [`Error::Numerical`] for data
+/// beyond double precision.
+pub fn chordal_initialization(graph: &PoseGraph) -> Result<Vec<Pose>> {
+    graph.validate()?;
+    let q = DataMatrix::new(graph)?;
+    let x = chordal_rotations(graph, &q)?;
+    let (rho, x) = rounding::poses(graph, &q, &x);
+    Ok(rounding::to_poses(&rho, &x))
+}
+
 /// Solves the graph's 2-core ([`Core`]: its trees pruned, which changes neither $f^*$ nor the
 /// other poses' optimum) and places the pruned poses by composition; the core's certificate
 /// holds for the whole graph.
