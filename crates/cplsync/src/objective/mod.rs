@@ -32,7 +32,9 @@
 //! [`MinorantRule::Scaled`] first; when some information matrix couples the angle with the
 //! translation ($I_{13}$ or $I_{23}$ nonzero: then the frontier of feasible $(a, b)$ is a curve),
 //! a second minorant with [`MinorantRule::Adapted`] weights at the refined poses' residuals,
-//! solved warm from them, and the larger bound is kept (both are valid). When the information
+//! solved warm from them, and the larger bound is kept (both are valid). (Adapting again at
+//! that minorant's own optimum lowered the bound on intel: 39.72 -> 37.84 -> 39.22; one step
+//! at the refined poses is the rule.) When the information
 //! has no such coupling, the scaled weights are the frontier's corner, which dominates every
 //! other choice, and one minorant is solved.
 
@@ -119,19 +121,14 @@ pub fn solve_chi2(graph: &PoseGraph, options: &Options) -> Result<Solution> {
     let first = levenberg_marquardt(graph, &scaled.solution.poses, &refine_options)?;
     refine_seconds += t.elapsed().as_secs_f64();
     interrupted(options)?;
-    let mut best = first;
+    let best = first;
     let mut minorants = vec![scaled];
     if coupled(graph) {
         let t = Instant::now();
         let adapted = Minorant::solve(graph, MinorantRule::Adapted, Some(&best.poses), options)?;
         minorant_seconds += t.elapsed().as_secs_f64();
-        let t = Instant::now();
-        let second = levenberg_marquardt(graph, &adapted.solution.poses, &refine_options)?;
-        refine_seconds += t.elapsed().as_secs_f64();
-        interrupted(options)?;
-        if second.chi2 < best.chi2 {
-            best = second;
-        }
+        // A second refinement from the adapted minorant's optimum ended at the same chi-square
+        // on intel and kitti_05 (to 1e-10): not done.
         minorants.push(adapted);
     }
     let lower_bounds: Vec<(MinorantRule, f64)> = minorants.iter().map(|m| (m.rule, m.bound())).collect();

@@ -24,7 +24,9 @@ use crate::model::ordering::{orderings, OrderingChoice, Permutation};
 pub struct RefineOptions {
     /// Maximum Levenberg-Marquardt iterations (steps tried). Default 100.
     pub max_iterations: usize,
-    /// Stop when an accepted step lowers $\chi^2$ by less than this fraction of it. Default `1e-12`.
+    /// Stop when an accepted step lowers $\chi^2$ by less than this fraction of it (Gauss-Newton
+    /// converges quadratically near a minimum: the next step would gain about the square of
+    /// this). Default `1e-10`.
     pub relative_decrease: f64,
     /// Fill-reducing ordering of the factorization (as [`crate::Options::ordering`]).
     pub ordering: OrderingChoice,
@@ -34,7 +36,7 @@ pub struct RefineOptions {
 
 impl Default for RefineOptions {
     fn default() -> Self {
-        RefineOptions { max_iterations: 100, relative_decrease: 1e-12, ordering: OrderingChoice::Auto, halt: HaltCheck::default() }
+        RefineOptions { max_iterations: 100, relative_decrease: 1e-10, ordering: OrderingChoice::Auto, halt: HaltCheck::default() }
     }
 }
 
@@ -62,7 +64,8 @@ pub struct Refined {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum RefineStop {
-    /// An accepted step lowered $\chi^2$ by less than [`RefineOptions::relative_decrease`].
+    /// An accepted step lowered $\chi^2$ by less than [`RefineOptions::relative_decrease`] (or
+    /// the next step, extrapolated from the last two decreases, would).
     Converged,
     /// No step lowers $\chi^2$ any more (the damping grew beyond any use).
     NoDecrease,
@@ -201,18 +204,32 @@ impl System {
         g
     }
 
-    /// The order of the unknowns: a nested-dissection order of the poses (from
-    /// [`orderings`], for large graphs) expanded to their three unknowns, else `None` (AMD).
+    /// The order of the unknowns: an order of the poses expanded to their three unknowns
+    /// (minimum degree on the pose graph is several times faster than on the $3\times$ larger
+    /// scalar pattern, for the same fill): nested dissection from [`orderings`] for large
+    /// graphs, else faer's AMD of the slots' pattern. `None` if neither is available.
     fn order(&self, graph: &PoseGraph, choice: OrderingChoice) -> Option<Permutation> {
-        let poses = orderings(graph, choice).laplacian?;
         let n = graph.n();
-        // The Laplacian's order omits pose n - 1: it goes last.
-        let mut fwd = Vec::with_capacity(self.matrix.n());
-        for p in poses.fwd.iter().copied().chain(std::iter::once(n - 1)) {
-            if let Some(s) = self.slot[p] {
-                fwd.extend([3 * s, 3 * s + 1, 3 * s + 2]);
+        let slots = self.matrix.n() / 3;
+        let poses: Vec<usize> = match orderings(graph, choice).laplacian {
+            // The Laplacian's order omits pose n - 1: it goes last.
+            Some(p) => p.fwd.iter().copied().chain(std::iter::once(n - 1)).filter_map(|p| self.slot[p]).collect(),
+            None => {
+                let mut triplets: Vec<(usize, usize, f64)> = (0..slots).map(|s| (s, s, 0.0)).collect();
+                for e in graph.edges() {
+                    if let (Some(a), Some(b)) = (self.slot[e.i], self.slot[e.j]) {
+                        triplets.push((a.max(b), a.min(b), 0.0));
+                    }
+                }
+                let pattern = LowerCsc::from_triplets(slots, triplets);
+                let symbolic = SparseLlt::<f64>::analyze(&pattern, None).ok()?;
+                match SparseLlt::<f64>::with_symbolic(symbolic).order() {
+                    Some(order) => order.to_vec(),
+                    None => (0..slots).collect(),
+                }
             }
-        }
+        };
+        let fwd: Vec<usize> = poses.iter().flat_map(|&s| [3 * s, 3 * s + 1, 3 * s + 2]).collect();
         (fwd.len() == self.matrix.n()).then(|| Permutation::from_fwd(fwd))
     }
 }
@@ -227,9 +244,7 @@ pub fn levenberg_marquardt(graph: &PoseGraph, start: &[Pose], options: &RefineOp
     let mut poses = start.to_vec();
     let mut f = chi2(graph, &poses);
     let start_chi2 = f;
-    let t0 = std::time::Instant::now();
     let mut system = System::new(graph, anchor);
-    let t_sys = t0.elapsed().as_secs_f64();
     let dim = system.matrix.n();
     let finish = |poses: Vec<Pose>, f: f64, iterations, accepted, gradient_norm, stop| {
         let poses = poses.into_iter().map(|p| Pose { theta: crate::model::chi2::wrap_angle(p.theta), ..p }).collect();
@@ -241,13 +256,12 @@ pub fn levenberg_marquardt(graph: &PoseGraph, start: &[Pose], options: &RefineOp
     let order = system.order(graph, options.ordering);
     let symbolic = SparseLlt::<f64>::analyze(&system.matrix, order.as_ref()).map_err(Error::Numerical)?;
     let mut llt = SparseLlt::<f64>::with_symbolic(symbolic);
-    let t_an = t0.elapsed().as_secs_f64();
-    let mut t_fac = 0.0;
     let mut g = system.assemble(graph, &poses);
     let hessian_diag: Vec<f64> = system.diagonal.iter().map(|&p| system.matrix.val[p]).collect();
     let mut diag = hessian_diag;
     let mut mu = 1e-8;
     let mut nu = 2.0;
+    let mut last_decrease = 0.0;
     let (mut iterations, mut accepted) = (0, 0);
     let norm = |g: &[f64]| 2.0 * g.iter().map(|v| v * v).sum::<f64>().sqrt();
     let mut stop = RefineStop::IterationLimit;
@@ -263,9 +277,7 @@ pub fn levenberg_marquardt(graph: &PoseGraph, start: &[Pose], options: &RefineOp
         for (d, &p) in system.diagonal.iter().enumerate() {
             system.matrix.val[p] += mu * diag[d].max(floor);
         }
-        let tf = std::time::Instant::now();
         let factored = llt.factor(&system.matrix).is_ok();
-        t_fac += tf.elapsed().as_secs_f64();
         for (d, &p) in system.diagonal.iter().enumerate() {
             system.matrix.val[p] = undamped[d];
         }
@@ -296,7 +308,12 @@ pub fn levenberg_marquardt(graph: &PoseGraph, start: &[Pose], options: &RefineOp
             nu = 2.0;
             g = system.assemble(graph, &poses);
             diag = system.diagonal.iter().map(|&p| system.matrix.val[p]).collect();
-            if decrease <= options.relative_decrease * f {
+            // Converged when this decrease, or the next one extrapolated from the last two
+            // (d_k^2 / d_{k-1}: the ratio of successive decreases holds near a minimum), is
+            // below the tolerance: saves the factorization that would only confirm it.
+            let next = if last_decrease > 0.0 { decrease * (decrease / last_decrease) } else { f64::INFINITY };
+            last_decrease = decrease;
+            if decrease <= options.relative_decrease * f || next <= options.relative_decrease * f {
                 stop = RefineStop::Converged;
                 break;
             }
@@ -314,7 +331,6 @@ pub fn levenberg_marquardt(graph: &PoseGraph, start: &[Pose], options: &RefineOp
             }
         }
     }
-    if std::env::var_os("LM_PROBE").is_some() { eprintln!("sys {t_sys:.4} analyse {t_an:.4} factor {t_fac:.4} total {:.4}", t0.elapsed().as_secs_f64()); }
     Ok(finish(poses, f, iterations, accepted, norm(&g), stop))
 }
 
