@@ -18,8 +18,10 @@ use std::sync::{Arc, Mutex, OnceLock, PoisonError};
 use std::time::{Duration, Instant};
 
 use cplsync::io::Format;
+use cplsync::model::chi2::MinorantRule;
 use cplsync::{
-    CertifyReport, Error, Options, OrderingChoice, Pose, Rank1Preconditioner, Relaxation, Weights,
+    CertifyReport, Error, Objective, Options, OrderingChoice, Pose, Rank1Preconditioner,
+    Relaxation, Weights,
 };
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyArrayMethods, PyReadonlyArrayDyn};
@@ -30,7 +32,7 @@ use pyo3::exceptions::{
 use pyo3::intern;
 use pyo3::prelude::*;
 use pyo3::sync::PyOnceLock;
-use pyo3::types::{PyDict, PyMapping, PyModule, PyString};
+use pyo3::types::{PyDict, PyList, PyMapping, PyModule, PyString, PyTuple};
 
 // ---------------------------------------------------------------------------------------------
 // Errors and the panic boundary
@@ -45,8 +47,8 @@ fn to_py_err(e: Error) -> PyErr {
         | Error::InvalidOptions(_) => PyValueError::new_err(e.to_string()),
         Error::Io { path, source } => io_error(&path, &source),
         Error::Numerical(_) => PyRuntimeError::new_err(e.to_string()),
-        // Only `solve` sets an interrupt check, and it raises the exception the signal handler
-        // raised instead (see `call_interruptible`); this is the fallback.
+        // Only `solve` and `certify_chi2` set an interrupt check, and they raise the exception
+        // the signal handler raised instead (see `call_interruptible`); this is the fallback.
         Error::Interrupted => PyKeyboardInterrupt::new_err("interrupted"),
     }
 }
@@ -252,10 +254,10 @@ fn run_elsewhere(job: Job) -> std::io::Result<Lease> {
     Ok(Lease(None))
 }
 
-/// [`call`] for a computation that polls [`Options::interrupt`] (`solve`): Ctrl-C and other
-/// signals are handled while it runs, and when a handler raises (KeyboardInterrupt for Ctrl-C),
-/// the library stops at its next poll with [`Error::Interrupted`] and the handler's exception
-/// is raised.
+/// [`call`] for a computation that polls [`Options::interrupt`] (`solve`, `certify_chi2`):
+/// Ctrl-C and other signals are handled while it runs, and when a handler raises
+/// (KeyboardInterrupt for Ctrl-C), the library stops at its next poll with
+/// [`Error::Interrupted`] and the handler's exception is raised.
 ///
 /// Python runs signal handlers only in its main thread, so only calls from the main thread get
 /// an interrupt check (elsewhere `f` runs as in [`call`]). With one thread
@@ -1018,7 +1020,7 @@ fn read(py: Python<'_>, path: PathBuf) -> PyResult<PoseGraph> {
 
 /// The floating-point numbers of a solve's report that [`SolveResult`]'s getters return, kept
 /// exactly (the JSON report turns non-finite values into None), in this order.
-const NUMBERS: [&str; 8] = [
+const NUMBERS: [&str; 9] = [
     "objective",
     "lower_bound",
     "dual_bound",
@@ -1027,13 +1029,19 @@ const NUMBERS: [&str; 8] = [
     "lambda_min",
     "lambda_min_lower_bound",
     "eta",
+    "chi2",
 ];
 
 /// The solution of :func:`cplsync.solve`: optimal poses, the certificate and bounds, timings.
 ///
 /// Objective values use the convention of the CPL-Sync / SE-Sync papers (and of
 /// ``data/REFERENCE.tsv``): ``f = sum_e kappa_e |x_i x_ij - x_j|^2 + tau_e |rho_j - rho_i -
-/// x_i rho_ij|^2``, not the g2o chi^2.
+/// x_i rho_ij|^2``, not the g2o chi^2, which :attr:`chi2` gives for every solve.
+///
+/// With ``solve(..., objective="chi2")`` the poses are those that minimize the chi-square
+/// (the certified optimum of an isotropic minorant of it, refined by Levenberg-Marquardt), and
+/// :attr:`chi2_gap` bounds how far from its minimum they can be; ``objective``, the bounds and
+/// the certificate are then the minorant's, at its own optimum.
 ///
 /// Results can be pickled (multiprocessing, Dask): the pickle holds the poses, the report and
 /// the graph solved (:attr:`graph`, which :meth:`write` needs), so a result unpickled elsewhere
@@ -1051,6 +1059,8 @@ struct SolveResult {
     iterations: usize,
     /// The report's `halted` (`"time_limit"`), if any.
     halted: Option<String>,
+    /// The report's `chi2_gap` (solves with `objective="chi2"` only).
+    chi2_gap: Option<cplsync::Chi2Gap>,
     report: ReportSource,
 }
 
@@ -1087,11 +1097,13 @@ impl SolveResult {
                 r.lambda_min,
                 r.lambda_min_lower_bound,
                 r.eta,
+                r.chi2,
             ],
             certified: r.certified,
             rank: r.rank,
             iterations: r.iterations,
             halted,
+            chi2_gap: r.chi2_gap.clone(),
             report: ReportSource::Live {
                 report: Box::new(r),
                 input: g.graph.name().to_string(),
@@ -1100,7 +1112,8 @@ impl SolveResult {
         })
     }
 
-    /// An unpickled result, reading the report's certificate, rank, iterations and halt.
+    /// An unpickled result, reading the report's certificate, rank, iterations, halt and
+    /// chi-square gap.
     fn from_text(
         py: Python<'_>,
         graph: Py<PoseGraph>,
@@ -1117,11 +1130,21 @@ impl SolveResult {
                 .get_item(key)?
                 .ok_or_else(|| value_error(format!("no {key} in the report")))
         };
+        let chi2_gap = item("chi2_gap")?;
+        let chi2_gap = if chi2_gap.is_none() {
+            None
+        } else {
+            let gap = chi2_gap
+                .cast::<PyDict>()
+                .map_err(|_| value_error("the report's chi2_gap is not a dict"))?;
+            Some(chi2_gap_from_dict(gap)?)
+        };
         Ok(SolveResult {
             certified: item("certified")?.extract()?,
             rank: item("rank")?.extract()?,
             iterations: item("iterations")?.extract()?,
             halted: item("halted")?.extract()?,
+            chi2_gap,
             graph,
             poses,
             numbers,
@@ -1180,7 +1203,9 @@ impl SolveResult {
         self.graph.clone_ref(py)
     }
 
-    /// Objective f of the returned poses.
+    /// Objective f of the returned poses (for ``objective="chi2"``: the minorant's objective at
+    /// its own certified optimum, before the refinement on the chi-square; read :attr:`chi2`
+    /// and :attr:`chi2_gap` then).
     #[getter]
     fn objective(&self) -> f64 {
         self.number("objective")
@@ -1231,6 +1256,25 @@ impl SolveResult {
         self.number("eta")
     }
 
+    /// g2o's chi-square of the returned poses, ``sum_e e^T I_e e`` with the file's full
+    /// information matrices and g2o's ``EdgeSE2`` error ``e = t2v(Z^-1 X_i^-1 X_j)`` (the angle
+    /// residual wrapped to (-pi, pi]; no factor 1/2), for every solve: the number to compare
+    /// with g2o, GTSAM (twice its ``error``, up to the SE(2) logarithm's translation part) or
+    /// Ceres. The same as ``report["chi2"]``.
+    #[getter]
+    fn chi2(&self) -> f64 {
+        self.number("chi2")
+    }
+
+    /// For ``solve(..., objective="chi2")``: the certified lower bound on the minimum of the
+    /// chi-square and the gap of the returned poses, a :class:`Chi2Gap`
+    /// (``chi2_gap.chi2 == chi2``); None for the default ``objective="isotropic"``. The same
+    /// numbers as ``report["chi2_gap"]``.
+    #[getter]
+    fn chi2_gap(&self) -> Option<Chi2Gap> {
+        self.chi2_gap.clone().map(|gap| Chi2Gap { gap })
+    }
+
     /// True iff S >= -eta I was proven and the rounded poses attain the relaxation's value: the
     /// poses are then globally optimal within ``suboptimality_bound``.
     #[getter]
@@ -1270,8 +1314,10 @@ impl SolveResult {
 
     /// The full report as a dict, with the keys of the CLI's ``--report`` JSON: bounds,
     /// certificate, ``halted``, ``threads`` (the thread count used), ``timings``, ``levels``
-    /// (one per staircase rank, with per-iteration traces), plus ``input`` (the graph's name)
-    /// and ``format`` (``"g2o"``/``"TORO"``, or None). Non-finite numbers are None.
+    /// (one per staircase rank, with per-iteration traces), ``objective_model`` (the objective
+    /// certified), ``chi2`` and ``chi2_gap`` (None, or the fields of :class:`Chi2Gap` with
+    /// ``lower_bounds`` as ``[rule, bound]`` lists), plus ``input`` (the graph's name) and
+    /// ``format`` (``"g2o"``/``"TORO"``, or None). Non-finite numbers are None.
     #[getter]
     fn report<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
         json_loads(py, &self.report_text()?)
@@ -1308,23 +1354,29 @@ impl SolveResult {
 
     fn __repr__(&self) -> String {
         let g = &self.graph.get().graph;
+        let chi2_gap = match &self.chi2_gap {
+            Some(gap) => format!(", chi2_gap={:.3e}", gap.gap),
+            None => String::new(),
+        };
         format!(
             "Result(n={}, m={}, objective={:.10}, lower_bound={:.10}, suboptimality_bound={:.3e}, \
-             certified={}, rank={})",
+             certified={}, rank={}, chi2={:.10}{chi2_gap})",
             g.n(),
             g.m(),
             self.number("objective"),
             self.number("lower_bound"),
             self.number("suboptimality_bound"),
             if self.certified { "True" } else { "False" },
-            self.rank
+            self.rank,
+            self.number("chi2"),
         )
     }
 }
 
-/// Version of the pickle states of [`PoseGraph`] and [`SolveResult`]: bump it when their
-/// content changes, so that an old pickle is rejected with a message instead of misread.
-const STATE_VERSION: u32 = 1;
+/// Version of the pickle states of [`PoseGraph`], [`SolveResult`] and [`Chi2Gap`]: bump it when
+/// their content changes, so that an old pickle is rejected with a message instead of misread
+/// (2: the numbers of a Result gained `chi2`, its report `chi2` and `chi2_gap`).
+const STATE_VERSION: u32 = 2;
 
 /// The module function that pickles call to rebuild an object (by reference: pickle stores
 /// its module and name, so it must be the very object of the module).
@@ -1413,6 +1465,16 @@ fn positive(value: i64, name: &str) -> PyResult<usize> {
 ///
 /// Args:
 ///     graph: the PoseGraph.
+///     objective: what is minimized. ``"isotropic"`` (the default): the papers' isotropic
+///         model (the objective of ``data/REFERENCE.tsv``), solved to a certified global
+///         optimum. ``"chi2"``: the file's own chi-square with the full information matrices
+///         (:attr:`Result.chi2`): the certified optimum of an isotropic minorant of it (weights
+///         with ``I_e >= diag(a_e, a_e, b_e)``, so that chi2 >= the minorant everywhere),
+///         refined by Levenberg-Marquardt on the chi-square; :attr:`Result.chi2_gap` then holds
+///         a certified lower bound on the chi-square's minimum and the gap of the returned
+///         poses. When some information matrix couples the angle with the translation, a
+///         second minorant adapted to the refined poses is solved and the larger bound kept.
+///         The other options apply to the minorants' solves.
 ///     rank: first rank of the staircase (>= 1).
 ///     max_rank: highest rank tried before giving up on a certificate (>= rank).
 ///     tolerance: relative certificate tolerance (eta = max(tolerance * f / n, floor)); the
@@ -1445,15 +1507,17 @@ fn positive(value: i64, name: &str) -> PyResult<usize> {
 ///     and ``suboptimality_bound`` says how far from optimal the poses can be).
 ///
 /// Raises:
-///     ValueError: invalid options.
+///     ValueError: invalid options (an ``objective`` other than ``"isotropic"`` or ``"chi2"``,
+///         ...).
 ///     RuntimeError: a numerical failure.
 ///     KeyboardInterrupt: Ctrl-C while solving (or whatever a signal handler raised).
 #[pyfunction]
-#[pyo3(signature = (graph, *, rank=1, max_rank=10, tolerance=1e-7, gradient_tolerance=1e-7, threads=None, verbose=false, relaxation="complex", preconditioner="auto", ordering="auto", time_limit=None))]
+#[pyo3(signature = (graph, *, objective="isotropic", rank=1, max_rank=10, tolerance=1e-7, gradient_tolerance=1e-7, threads=None, verbose=false, relaxation="complex", preconditioner="auto", ordering="auto", time_limit=None))]
 #[allow(clippy::too_many_arguments)]
 fn solve(
     py: Python<'_>,
     graph: &Bound<'_, PoseGraph>,
+    objective: &str,
     rank: i64,
     max_rank: i64,
     tolerance: f64,
@@ -1466,6 +1530,7 @@ fn solve(
     time_limit: Option<f64>,
 ) -> PyResult<SolveResult> {
     let g = graph.get();
+    let objective = parse_objective(objective)?;
     let relaxation = match relaxation {
         "complex" => Relaxation::Complex,
         "matrix" => Relaxation::Matrix,
@@ -1497,6 +1562,7 @@ fn solve(
     };
     let threads = threads.map(|t| positive(t, "threads")).transpose()?;
     let options = Options {
+        objective,
         relaxation,
         rank1_preconditioner,
         ordering,
@@ -1510,17 +1576,7 @@ fn solve(
     };
     // Reject bad options before warning about the thread count.
     options.check().map_err(to_py_err)?;
-    if let Some(requested) = threads {
-        let used = effective_threads(Some(requested));
-        if used < requested {
-            let message = format!(
-                "threads={requested} exceeds the {used} cores of this machine: using {used} \
-                 (more threads than cores only add contention)"
-            );
-            let category = py.get_type::<PyRuntimeWarning>();
-            PyErr::warn(py, &category, &CString::new(message)?, 1)?;
-        }
-    }
+    warn_threads(py, threads)?;
     let shared = Arc::clone(&g.graph);
     let mut solution =
         call_interruptible(py, options, move |options| cplsync::solve(&shared, options))?;
@@ -1535,6 +1591,33 @@ fn solve(
         print_stderr(py, &solution.report.summary(&name, true))?;
     }
     SolveResult::new(graph, solution)
+}
+
+/// The objective named by `solve(objective=...)`.
+fn parse_objective(objective: &str) -> PyResult<Objective> {
+    match objective {
+        "isotropic" => Ok(Objective::Isotropic),
+        "chi2" => Ok(Objective::Chi2),
+        other => Err(PyValueError::new_err(format!(
+            "objective must be \"isotropic\" or \"chi2\" (got {other:?})"
+        ))),
+    }
+}
+
+/// A `RuntimeWarning` when `threads` asks for more threads than the machine has cores.
+fn warn_threads(py: Python<'_>, threads: Option<usize>) -> PyResult<()> {
+    if let Some(requested) = threads {
+        let used = effective_threads(Some(requested));
+        if used < requested {
+            let message = format!(
+                "threads={requested} exceeds the {used} cores of this machine: using {used} \
+                 (more threads than cores only add contention)"
+            );
+            let category = py.get_type::<PyRuntimeWarning>();
+            PyErr::warn(py, &category, &CString::new(message)?, 1)?;
+        }
+    }
+    Ok(())
 }
 
 /// The verdict of :func:`cplsync.certify` on given poses.
@@ -1764,6 +1847,323 @@ fn given_poses(
         .collect())
 }
 
+// ---------------------------------------------------------------------------------------------
+// The chi-square: Chi2Gap, certify_chi2
+// ---------------------------------------------------------------------------------------------
+
+/// The name of a minorant rule, as in the JSON reports.
+fn rule_name(rule: MinorantRule) -> &'static str {
+    match rule {
+        MinorantRule::Scaled => "scaled",
+        MinorantRule::Adapted => "adapted",
+    }
+}
+
+fn rule_from_name(name: &str) -> PyResult<MinorantRule> {
+    match name {
+        "scaled" => Ok(MinorantRule::Scaled),
+        "adapted" => Ok(MinorantRule::Adapted),
+        other => Err(value_error(format!(
+            "chi2_gap: unknown minorant rule {other:?} (expected \"scaled\" or \"adapted\")"
+        ))),
+    }
+}
+
+/// The gap from a dict with the keys of [`Chi2Gap::to_dict`] (or of the report's JSON, where
+/// non-finite numbers are None and `lower_bounds` holds lists).
+fn chi2_gap_from_dict(d: &Bound<'_, PyDict>) -> PyResult<cplsync::Chi2Gap> {
+    let item = |key: &str| {
+        d.get_item(key)?
+            .ok_or_else(|| value_error(format!("chi2_gap: no {key:?}")))
+    };
+    let number = |key: &str| -> PyResult<f64> {
+        Ok(item(key)?.extract::<Option<f64>>()?.unwrap_or(f64::NAN))
+    };
+    let rule = match item("rule")?.extract::<Option<String>>()? {
+        Some(name) => Some(rule_from_name(&name)?),
+        None => None,
+    };
+    let mut lower_bounds = Vec::new();
+    for pair in item("lower_bounds")?.try_iter()? {
+        let pair: Vec<Bound<'_, PyAny>> = pair?.extract()?;
+        let [name, bound] = pair.as_slice() else {
+            return Err(value_error(
+                "chi2_gap: lower_bounds must hold (rule, bound) pairs",
+            ));
+        };
+        let bound: Option<f64> = bound.extract()?;
+        lower_bounds.push((
+            rule_from_name(&name.extract::<String>()?)?,
+            bound.unwrap_or(f64::NAN),
+        ));
+    }
+    Ok(cplsync::Chi2Gap {
+        chi2: number("chi2")?,
+        lower_bound: number("lower_bound")?,
+        gap: number("gap")?,
+        relative_gap: number("relative_gap")?,
+        angle_term: number("angle_term")?,
+        dropped_information: number("dropped_information")?,
+        minorant_gap: number("minorant_gap")?,
+        rule,
+        lower_bounds,
+        minorant_certified: item("minorant_certified")?.extract()?,
+        start_chi2: number("start_chi2")?,
+        refine_iterations: item("refine_iterations")?.extract()?,
+        minorant_seconds: number("minorant_seconds")?,
+        refine_seconds: number("refine_seconds")?,
+    })
+}
+
+/// A certified lower bound on the minimum of g2o's chi-square (:attr:`Result.chi2`) and the gap
+/// of given poses: :attr:`Result.chi2_gap` of ``solve(..., objective="chi2")``, and what
+/// :func:`cplsync.certify_chi2` returns.
+///
+/// The bound comes from an isotropic minorant of the chi-square: weights ``(a_e, b_e)`` with
+/// ``I_e >= diag(a_e, a_e, b_e)``, so that ``chi2(p) >= f_m(p)`` for every set of poses p, and
+/// the minorant's certified dual bound is a lower bound on its minimum, hence on the
+/// chi-square's. ``gap = chi2 - lower_bound`` bounds ``chi2(poses) - min chi2`` and splits
+/// exactly into ``angle_term + dropped_information + minorant_gap``. Read-only; picklable.
+#[pyclass(module = "cplsync", frozen, skip_from_py_object)]
+#[derive(Clone)]
+struct Chi2Gap {
+    gap: cplsync::Chi2Gap,
+}
+
+#[pymethods]
+impl Chi2Gap {
+    /// g2o's chi-square of the poses (those returned by the solve, or given to
+    /// :func:`cplsync.certify_chi2`).
+    #[getter]
+    fn chi2(&self) -> f64 {
+        self.gap.chi2
+    }
+
+    /// Certified: ``chi2(p) >= lower_bound`` for every set of poses p (the dual bound of the
+    /// minorant named by :attr:`rule`), whether or not the minorant's solve was certified.
+    #[getter]
+    fn lower_bound(&self) -> f64 {
+        self.gap.lower_bound
+    }
+
+    /// ``chi2 - lower_bound`` (at least 0): an upper bound on ``chi2 - min chi2``.
+    #[getter]
+    fn gap(&self) -> f64 {
+        self.gap.gap
+    }
+
+    /// ``gap / chi2`` (0 when the gap is 0).
+    #[getter]
+    fn relative_gap(&self) -> f64 {
+        self.gap.relative_gap
+    }
+
+    /// The part of the gap no quadratic minorant avoids: ``sum_e b_e (phi_e^2 - 4
+    /// sin^2(phi_e / 2))`` over the angle residuals phi_e (about ``b_e phi_e^4 / 12`` per
+    /// edge).
+    #[getter]
+    fn angle_term(&self) -> f64 {
+        self.gap.angle_term
+    }
+
+    /// The information the isotropic minorant drops (anisotropy, angle-translation coupling):
+    /// ``sum_e e^T (I_e - diag(a_e, a_e, b_e)) e`` at the poses.
+    #[getter]
+    fn dropped_information(&self) -> f64 {
+        self.gap.dropped_information
+    }
+
+    /// The minorant's value at the poses minus :attr:`lower_bound`: how far the poses are from
+    /// the minorant's certified optimum, measured in the minorant.
+    #[getter]
+    fn minorant_gap(&self) -> f64 {
+        self.gap.minorant_gap
+    }
+
+    /// The rule of the minorant whose bound is :attr:`lower_bound`: ``"scaled"`` (the largest
+    /// multiple of ``(lambda_min(I_xy), I_33)`` that I dominates) or ``"adapted"`` (the
+    /// frontier point that maximizes the minorant at the poses' residuals, tried when some
+    /// information matrix couples the angle with the translation); None if no minorant was
+    /// solved.
+    #[getter]
+    fn rule(&self) -> Option<&'static str> {
+        self.gap.rule.map(rule_name)
+    }
+
+    /// The lower bound of every minorant solved, in order: a list of ``(rule, bound)`` tuples
+    /// (:attr:`lower_bound` is the largest).
+    #[getter]
+    fn lower_bounds(&self) -> Vec<(&'static str, f64)> {
+        self.gap
+            .lower_bounds
+            .iter()
+            .map(|&(rule, bound)| (rule_name(rule), bound))
+            .collect()
+    }
+
+    /// Whether the minorant whose bound is used was certified at its own optimum (its bound is
+    /// valid either way).
+    #[getter]
+    fn minorant_certified(&self) -> bool {
+        self.gap.minorant_certified
+    }
+
+    /// The chi-square where the Levenberg-Marquardt refinement started (the minorant's
+    /// optimum); equal to :attr:`chi2` for :func:`cplsync.certify_chi2`.
+    #[getter]
+    fn start_chi2(&self) -> f64 {
+        self.gap.start_chi2
+    }
+
+    /// Levenberg-Marquardt steps tried (0 for :func:`cplsync.certify_chi2`).
+    #[getter]
+    fn refine_iterations(&self) -> usize {
+        self.gap.refine_iterations
+    }
+
+    /// Seconds in the minorants' certified solves.
+    #[getter]
+    fn minorant_seconds(&self) -> f64 {
+        self.gap.minorant_seconds
+    }
+
+    /// Seconds in the refinement (0 for :func:`cplsync.certify_chi2`).
+    #[getter]
+    fn refine_seconds(&self) -> f64 {
+        self.gap.refine_seconds
+    }
+
+    /// Every attribute as a dict (``lower_bounds`` as a list of ``(rule, bound)`` tuples): the
+    /// content of ``Result.report["chi2_gap"]``, with exact non-finite numbers.
+    fn to_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let g = &self.gap;
+        let d = PyDict::new(py);
+        d.set_item("chi2", g.chi2)?;
+        d.set_item("lower_bound", g.lower_bound)?;
+        d.set_item("gap", g.gap)?;
+        d.set_item("relative_gap", g.relative_gap)?;
+        d.set_item("angle_term", g.angle_term)?;
+        d.set_item("dropped_information", g.dropped_information)?;
+        d.set_item("minorant_gap", g.minorant_gap)?;
+        d.set_item("rule", self.rule())?;
+        let bounds: Vec<Bound<'py, PyTuple>> = self
+            .lower_bounds()
+            .into_iter()
+            .map(|pair| pair.into_pyobject(py))
+            .collect::<PyResult<_>>()?;
+        d.set_item("lower_bounds", PyList::new(py, bounds)?)?;
+        d.set_item("minorant_certified", g.minorant_certified)?;
+        d.set_item("start_chi2", g.start_chi2)?;
+        d.set_item("refine_iterations", g.refine_iterations)?;
+        d.set_item("minorant_seconds", g.minorant_seconds)?;
+        d.set_item("refine_seconds", g.refine_seconds)?;
+        Ok(d)
+    }
+
+    /// Pickling: ``_chi2_gap_from_state(state)`` with the version and :meth:`to_dict`.
+    fn __reduce__<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> PyResult<(Bound<'py, PyAny>, (Bound<'py, PyDict>,))> {
+        let state = self.to_dict(py)?;
+        state.set_item("version", STATE_VERSION)?;
+        Ok((reconstructor(py, "_chi2_gap_from_state")?, (state,)))
+    }
+
+    fn __repr__(&self) -> String {
+        let g = &self.gap;
+        let rule = g
+            .rule
+            .map_or("None".to_string(), |r| format!("'{}'", rule_name(r)));
+        format!(
+            "Chi2Gap(chi2={:.10}, lower_bound={:.10}, gap={:.3e}, relative_gap={:.3e}, \
+             angle_term={:.3e}, dropped_information={:.3e}, minorant_gap={:.3e}, rule={rule})",
+            g.chi2,
+            g.lower_bound,
+            g.gap,
+            g.relative_gap,
+            g.angle_term,
+            g.dropped_information,
+            g.minorant_gap,
+        )
+    }
+}
+
+/// Rebuilds a pickled :class:`Chi2Gap` (the target of ``Chi2Gap.__reduce__``).
+#[pyfunction]
+fn _chi2_gap_from_state(state: &Bound<'_, PyDict>) -> PyResult<Chi2Gap> {
+    state_item(state, "chi2", "Chi2Gap")?;
+    let gap = chi2_gap_from_dict(state).map_err(|e| {
+        value_error(format!(
+            "cannot unpickle this Chi2Gap: {}",
+            e.value(state.py())
+        ))
+    })?;
+    Ok(Chi2Gap { gap })
+}
+
+/// The certified chi-square gap of given poses (e.g. from g2o, GTSAM, Ceres): g2o's chi-square
+/// of the poses with the file's full information matrices (:attr:`Result.chi2`), a certified
+/// lower bound on its minimum over all poses, and their difference, which bounds how far the
+/// poses are from the chi-square's minimum. The lower bound is the dual bound of an isotropic
+/// minorant of the chi-square ("scaled" weights), and when some information matrix couples the
+/// angle with the translation also of a minorant adapted to these poses' residuals (solved warm
+/// from them); the larger is used. Each minorant is solved like :func:`cplsync.solve`, so this
+/// costs about as much as a solve; the GIL is released and, called from the main thread,
+/// Ctrl-C interrupts it (KeyboardInterrupt), as in :func:`cplsync.solve`.
+///
+/// Args:
+///     graph: the PoseGraph.
+///     poses: the poses, as in :func:`cplsync.certify`: an (n, 3) array of (x, y, theta) in
+///         the order of ``graph.ids``; an (n, 3) array with ``ids``; or a dict (any mapping)
+///         pose id -> (x, y, theta). Every pose of the graph is needed, each once.
+///     ids: the pose id of each row of ``poses``, or None.
+///     tolerance: relative certificate tolerance of the minorants' solves, as in
+///         :func:`cplsync.solve`.
+///     threads: threads of the minorants' solves, as in :func:`cplsync.solve` (None: all
+///         cores).
+///
+/// Returns:
+///     Chi2Gap, with ``start_chi2 == chi2`` and no refinement (``refine_iterations == 0``).
+///
+/// Raises:
+///     ValueError: ``poses`` of the wrong shape or not finite, an id that is not in the graph
+///         or that appears twice, a pose of the graph missing, ``ids`` with a dict, or invalid
+///         options.
+///     RuntimeError: a numerical failure.
+///     KeyboardInterrupt: Ctrl-C while it runs (or whatever a signal handler raised).
+#[pyfunction]
+#[pyo3(signature = (graph, poses, ids=None, *, tolerance=1e-7, threads=None))]
+fn certify_chi2(
+    py: Python<'_>,
+    graph: &Bound<'_, PoseGraph>,
+    poses: &Bound<'_, PyAny>,
+    ids: Option<&Bound<'_, PyAny>>,
+    tolerance: f64,
+    threads: Option<i64>,
+) -> PyResult<Chi2Gap> {
+    let g = graph.get();
+    let poses = given_poses(&g.graph, poses, ids)?;
+    if !(tolerance.is_finite() && tolerance > 0.0) {
+        return Err(value_error(format!(
+            "tolerance must be finite and positive (got {tolerance})"
+        )));
+    }
+    let threads = threads.map(|t| positive(t, "threads")).transpose()?;
+    let options = Options {
+        eta_relative: tolerance,
+        threads,
+        ..Options::default()
+    };
+    options.check().map_err(to_py_err)?;
+    warn_threads(py, threads)?;
+    let shared = Arc::clone(&g.graph);
+    let gap = call_interruptible(py, options, move |options| {
+        cplsync::certify_chi2(&shared, &poses, options)
+    })?;
+    Ok(Chi2Gap { gap })
+}
+
 /// The compiled core of the ``cplsync`` package (import ``cplsync``, not this module).
 #[pymodule]
 fn _cplsync(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -1771,10 +2171,13 @@ fn _cplsync(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PoseGraph>()?;
     m.add_class::<SolveResult>()?;
     m.add_class::<Certificate>()?;
+    m.add_class::<Chi2Gap>()?;
     m.add_function(wrap_pyfunction!(read, m)?)?;
     m.add_function(wrap_pyfunction!(solve, m)?)?;
     m.add_function(wrap_pyfunction!(certify, m)?)?;
+    m.add_function(wrap_pyfunction!(certify_chi2, m)?)?;
     m.add_function(wrap_pyfunction!(_pose_graph_from_state, m)?)?;
     m.add_function(wrap_pyfunction!(_result_from_state, m)?)?;
+    m.add_function(wrap_pyfunction!(_chi2_gap_from_state, m)?)?;
     Ok(())
 }

@@ -965,3 +965,211 @@ def test_type_stub_matches_the_module():
     public = {k for k in dir(ext) if not k.startswith("_")}
     stubbed = {n.name for n in stub.body if isinstance(n, (ast.FunctionDef, ast.ClassDef))}
     assert public == stubbed, public ^ stubbed
+
+
+# ------------------------------------------------------------------------------------------------
+# The chi-square: Result.chi2, solve(objective="chi2"), certify_chi2
+# ------------------------------------------------------------------------------------------------
+
+
+def g2o_chi2(graph, poses, i, j, dx, dy, dtheta, info):
+    """g2o's chi-square sum_e e^T I_e e of `poses` (rows in the order of graph.ids), computed
+    here from its definition: e = t2v(Z^-1 X_i^-1 X_j), i.e. e_t = R_z^T (R_i^T (t_j - t_i) -
+    t_z) and e_theta = wrap(theta_j - theta_i - theta_z)."""
+    index = {int(k): row for row, k in enumerate(graph.ids)}
+    pi = poses[[index[int(k)] for k in i]]
+    pj = poses[[index[int(k)] for k in j]]
+    c, s = np.cos(pi[:, 2]), np.sin(pi[:, 2])
+    d = pj[:, :2] - pi[:, :2]
+    ux = c * d[:, 0] + s * d[:, 1] - dx
+    uy = -s * d[:, 0] + c * d[:, 1] - dy
+    cz, sz = np.cos(dtheta), np.sin(dtheta)
+    e = np.stack([cz * ux + sz * uy, -sz * ux + cz * uy, wrap(pj[:, 2] - pi[:, 2] - dtheta)], axis=1)
+    return float(np.einsum("ei,eij,ej->", e, info, e))
+
+
+@pytest.fixture(scope="module")
+def chi2_solved(solved):
+    """name -> (graph, default solve, solve with objective="chi2"), computed once per module."""
+    cache = {}
+
+    def get(name):
+        if name not in cache:
+            graph, default = solved(name)
+            cache[name] = (graph, default, cplsync.solve(graph, objective="chi2"))
+        return cache[name]
+
+    return get
+
+
+def check_split(gap):
+    """The identities every Chi2Gap satisfies."""
+    assert math.isfinite(gap.chi2) and gap.chi2 > 0
+    assert 0 <= gap.lower_bound <= gap.chi2
+    assert gap.gap == pytest.approx(gap.chi2 - gap.lower_bound, rel=1e-12, abs=0)
+    assert gap.relative_gap == pytest.approx(gap.gap / gap.chi2, rel=1e-12, abs=0)
+    total = gap.angle_term + gap.dropped_information + gap.minorant_gap
+    assert total == pytest.approx(gap.gap, rel=1e-9, abs=1e-9 * gap.chi2)
+    # I_e >= diag(a_e, a_e, b_e) and phi^2 >= 4 sin^2(phi / 2): both terms are non-negative.
+    assert gap.angle_term >= 0 and gap.dropped_information >= -1e-12 * gap.chi2
+    rules = [rule for rule, _ in gap.lower_bounds]
+    assert rules[0] == "scaled" and set(rules) <= {"scaled", "adapted"}
+    assert all(isinstance(pair, tuple) and len(pair) == 2 for pair in gap.lower_bounds)
+    # The bound used is the largest of the minorants', and it is the chosen rule's.
+    assert gap.lower_bound == max(bound for _, bound in gap.lower_bounds)
+    assert (gap.rule, gap.lower_bound) in gap.lower_bounds
+    assert gap.minorant_seconds > 0
+
+
+@pytest.mark.parametrize("name", ["intel", "CSAIL"])
+def test_chi2_of_default_solve(name, solved):
+    graph, r = solved(name)
+    assert math.isfinite(r.chi2) and r.chi2 > 0
+    assert r.chi2_gap is None and r.report["chi2_gap"] is None
+    assert r.report["chi2"] == r.chi2
+    # g2o's chi-square of the returned poses, as defined (full information matrices, no 1/2).
+    expected = g2o_chi2(graph, r.poses, *edge_arrays(DATA / f"{name}.g2o"))
+    assert r.chi2 == pytest.approx(expected, rel=1e-9)
+    assert f"chi2={r.chi2:.10f}" in repr(r) and "chi2_gap" not in repr(r)
+
+
+@pytest.mark.parametrize("name", ["intel", "CSAIL"])
+def test_chi2_objective(name, chi2_solved):
+    """intel's information matrices couple the angle with the translation (two minorants,
+    scaled and adapted); CSAIL's are anisotropic but uncoupled (the scaled minorant only)."""
+    graph, default, r = chi2_solved(name)
+    gap = r.chi2_gap
+    assert isinstance(gap, cplsync.Chi2Gap)
+    check_split(gap)
+    # The refined poses do better on the chi-square than the isotropic optimum, which weighs
+    # these anisotropic measurements by two numbers each (intel 46.3 -> 45.0, CSAIL 20158 ->
+    # 40.6 on the development machine)...
+    assert r.chi2 <= default.chi2 * (1 + 1e-9)
+    assert r.chi2 < 0.99 * default.chi2
+    assert gap.chi2 == r.chi2
+    assert r.chi2 == pytest.approx(g2o_chi2(graph, r.poses, *edge_arrays(DATA / f"{name}.g2o")), rel=1e-9)
+    # ... and the lower bound holds for every set of poses: these, the default solve's, the
+    # refinement's start.
+    assert gap.lower_bound <= default.chi2 and gap.lower_bound <= gap.start_chi2
+    assert gap.chi2 <= gap.start_chi2 * (1 + 1e-12)
+    rules = [rule for rule, _ in gap.lower_bounds]
+    assert rules == (["scaled", "adapted"] if name == "intel" else ["scaled"])
+    assert gap.refine_iterations > 0 and gap.refine_seconds > 0
+    # The report, the certificate and the bounds are the chosen minorant's.
+    assert r.dual_bound == gap.lower_bound
+    assert gap.minorant_certified == r.certified
+    assert "minorant" in r.report["objective_model"]
+    assert r.poses.shape == (graph.n, 3) and np.isfinite(r.poses).all()
+    # The report holds the same numbers; to_dict() every field.
+    report = r.report
+    assert report["chi2"] == r.chi2
+    d = gap.to_dict()
+    assert set(d) == {
+        "chi2", "lower_bound", "gap", "relative_gap", "angle_term", "dropped_information",
+        "minorant_gap", "rule", "lower_bounds", "minorant_certified", "start_chi2",
+        "refine_iterations", "minorant_seconds", "refine_seconds",
+    }
+    assert {**d, "lower_bounds": [list(p) for p in d["lower_bounds"]]} == report["chi2_gap"]
+    for key, value in d.items():
+        assert getattr(gap, key) == value, key
+    assert repr(gap).startswith(f"Chi2Gap(chi2={gap.chi2:.10f}, lower_bound={gap.lower_bound:.10f}")
+    assert f"rule='{gap.rule}'" in repr(gap) and "chi2_gap=" in repr(r)
+    with pytest.raises(AttributeError):
+        gap.chi2 = 0.0
+
+
+def test_chi2_objective_isotropic_information():
+    """With isotropic information diag(t, t, w) the minorant drops nothing (but the library's
+    relative safety shrink of 1e-10 of the weights): the gap is the angle term and the minorant's
+    own gap."""
+    graph = square(information=np.diag([4.0, 4.0, 9.0]))
+    default, r = cplsync.solve(graph), cplsync.solve(graph, objective="chi2")
+    gap = r.chi2_gap
+    check_split(gap)
+    assert 0 <= gap.dropped_information <= 1e-9 * gap.chi2
+    assert [rule for rule, _ in gap.lower_bounds] == ["scaled"]
+    assert r.chi2 <= default.chi2 * (1 + 1e-9)
+    i, j = np.array([0, 1, 2, 3, 0]), np.array([1, 2, 3, 0, 2])
+    dx, dy = np.array([1.0, 1.02, 0.97, 1.01, 1.0]), np.array([0.0, 0.01, -0.02, 0.0, 1.0])
+    dtheta = np.array([1.57, 1.58, 1.56, 1.575, 3.14])
+    info = np.tile(np.diag([4.0, 4.0, 9.0]), (5, 1, 1))
+    assert r.chi2 == pytest.approx(g2o_chi2(graph, r.poses, i, j, dx, dy, dtheta, info), rel=1e-9)
+    assert default.chi2 == pytest.approx(g2o_chi2(graph, default.poses, i, j, dx, dy, dtheta, info), rel=1e-9)
+
+
+def test_certify_chi2(chi2_solved):
+    graph, default, r = chi2_solved("intel")
+    c = cplsync.certify_chi2(graph, default.poses)
+    assert isinstance(c, cplsync.Chi2Gap)
+    check_split(c)
+    assert c.chi2 == pytest.approx(default.chi2, rel=1e-12)
+    assert c.lower_bound <= c.chi2
+    # No refinement: the poses are taken as they are.
+    assert c.start_chi2 == c.chi2 and c.refine_iterations == 0 and c.refine_seconds == 0
+    assert [rule for rule, _ in c.lower_bounds] == ["scaled", "adapted"]
+    # The bound holds for every set of poses, e.g. those of the chi-square solve; the scaled
+    # minorant does not depend on the poses.
+    assert c.lower_bound <= r.chi2 * (1 + 1e-12)
+    assert c.lower_bounds[0][1] == pytest.approx(r.chi2_gap.lower_bounds[0][1], rel=1e-9)
+    # Poses given by id (dict, or rows in any order with ids) give the same numbers.
+    ids = graph.ids
+    perm = np.random.default_rng(5).permutation(graph.n)
+    for other in (
+        cplsync.certify_chi2(graph, {int(k): tuple(p) for k, p in zip(ids, default.poses)}),
+        cplsync.certify_chi2(graph, default.poses[perm], ids[perm], threads=1),
+    ):
+        assert other.chi2 == pytest.approx(c.chi2, rel=1e-12)
+        assert other.lower_bound == pytest.approx(c.lower_bound, rel=1e-9)
+    # The chi-square solve's own poses: the chi-square of that Result.
+    own = cplsync.certify_chi2(graph, r.poses)
+    assert own.chi2 == pytest.approx(r.chi2, rel=1e-12)
+    assert own.lower_bound <= own.chi2
+    # Poses far from optimal: a large gap, and still the same valid bound below the optimum.
+    initial = cplsync.certify_chi2(graph, graph.initial)
+    check_split(initial)
+    assert initial.chi2 > 1.5 * r.chi2 and initial.gap > 0.3 * initial.chi2
+    assert initial.lower_bound <= r.chi2 * (1 + 1e-12)
+    assert "Chi2Gap(" in repr(c) and "rule='" in repr(c)
+
+    with pytest.raises(ValueError, match=rf"expected an array of shape \({graph.n}, 3\)"):
+        cplsync.certify_chi2(graph, default.poses[:-1])
+    with pytest.raises(ValueError, match="finite"):
+        cplsync.certify_chi2(graph, np.full((graph.n, 3), np.nan))
+    with pytest.raises(ValueError, match="pose id 999999 is not in the graph"):
+        cplsync.certify_chi2(graph, default.poses, np.where(np.arange(graph.n) == 7, 999999, ids))
+    with pytest.raises(ValueError, match="tolerance must be finite and positive"):
+        cplsync.certify_chi2(graph, default.poses, tolerance=0.0)
+    with pytest.raises(ValueError, match="threads must be a positive integer"):
+        cplsync.certify_chi2(graph, default.poses, threads=0)
+
+
+def test_bad_objective():
+    graph = square()
+    for bad in ("bogus", "Chi2", "g2o", ""):
+        with pytest.raises(ValueError, match=r'objective must be "isotropic" or "chi2" \(got '):
+            cplsync.solve(graph, objective=bad)
+    with pytest.raises(TypeError):
+        cplsync.solve(graph, objective=2)
+    # The default is the isotropic objective, bitwise.
+    a, b = cplsync.solve(graph, threads=1), cplsync.solve(graph, objective="isotropic", threads=1)
+    assert a.objective == b.objective and a.chi2 == b.chi2 and b.chi2_gap is None
+    np.testing.assert_array_equal(a.poses, b.poses)
+
+
+def test_pickle_chi2(chi2_solved):
+    import pickle
+
+    graph, default, r = chi2_solved("intel")
+    for result in (default, r):
+        back = pickle.loads(pickle.dumps(result))
+        assert back.chi2 == result.chi2 and repr(back) == repr(result)
+        assert back.report == result.report
+        if result.chi2_gap is None:
+            assert back.chi2_gap is None
+        else:
+            assert back.chi2_gap.to_dict() == result.chi2_gap.to_dict()
+    gap = pickle.loads(pickle.dumps(r.chi2_gap))
+    assert isinstance(gap, cplsync.Chi2Gap) and gap.to_dict() == r.chi2_gap.to_dict()
+    assert repr(gap) == repr(r.chi2_gap)
+    with pytest.raises(ValueError, match="cannot unpickle this Chi2Gap"):
+        cplsync._cplsync._chi2_gap_from_state({"version": 1})

@@ -10,8 +10,11 @@ the returned poses can be.
 >>> result.certified, result.objective, result.poses.shape
 (True, 52.348227..., (1728, 3))
 
-Functions: :func:`read`, :func:`solve`, :func:`certify`. Classes: :class:`PoseGraph`,
-:class:`Result`, :class:`Certificate`. Pose arrays are (n, 3) float64 arrays of (x, y, theta)
+Functions: :func:`read`, :func:`solve`, :func:`certify`, :func:`certify_chi2`. Classes:
+:class:`PoseGraph`, :class:`Result`, :class:`Certificate`, :class:`Chi2Gap`. ``solve(graph,
+objective="chi2")`` minimizes the file's own chi-square (g2o's, with the full information
+matrices) instead of the papers' isotropic model and bounds its gap (``Result.chi2_gap``);
+``Result.chi2`` is the chi-square of the returned poses for every solve. Pose arrays are (n, 3) float64 arrays of (x, y, theta)
 rows in the order of ``graph.ids``; the arrays the package returns are new read-only arrays
 (``.copy()`` one to modify it). PoseGraph and Result can be pickled. Errors: ``ValueError`` for
 bad input (file messages name ``FILE:LINE``), ``OSError`` for I/O, ``RuntimeError`` for
@@ -21,6 +24,26 @@ The algorithm lives in the Rust library ``cplsync``; this package is a thin bind
 (``cplsync._cplsync``).
 """
 
-from ._cplsync import Certificate, PoseGraph, Result, __version__, certify, read, solve
+from ._cplsync import (
+    Certificate,
+    Chi2Gap,
+    PoseGraph,
+    Result,
+    __version__,
+    certify,
+    certify_chi2,
+    read,
+    solve,
+)
 
-__all__ = ["Certificate", "PoseGraph", "Result", "__version__", "certify", "read", "solve"]
+__all__ = [
+    "Certificate",
+    "Chi2Gap",
+    "PoseGraph",
+    "Result",
+    "__version__",
+    "certify",
+    "certify_chi2",
+    "read",
+    "solve",
+]

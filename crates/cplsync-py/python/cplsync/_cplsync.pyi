@@ -1,17 +1,28 @@
 """Type stubs of the compiled module ``cplsync._cplsync`` (re-exported by ``cplsync``)."""
 
 import os
-from typing import Any, Dict, Literal, Mapping, Optional, Sequence, Union, final
+from typing import Any, Dict, List, Literal, Mapping, Optional, Sequence, Tuple, Union, final
 
 import numpy as np
 import numpy.typing as npt
 
 __version__: str
-__all__ = ["__version__", "PoseGraph", "Result", "Certificate", "read", "solve", "certify"]
+__all__ = [
+    "__version__",
+    "PoseGraph",
+    "Result",
+    "Certificate",
+    "Chi2Gap",
+    "read",
+    "solve",
+    "certify",
+    "certify_chi2",
+]
 
 _Path = Union[str, "os.PathLike[str]"]
 _Ints = npt.ArrayLike
 _Floats = npt.ArrayLike
+_Rule = Literal["scaled", "adapted"]
 
 @final
 class PoseGraph:
@@ -72,7 +83,9 @@ class PoseGraph:
 @final
 class Result:
     """The solution of :func:`solve`. Picklable: the pickle carries the poses, the report and
-    the graph solved (which :meth:`write` needs)."""
+    the graph solved (which :meth:`write` needs). With ``objective="chi2"`` the poses minimize
+    the chi-square, :attr:`chi2_gap` bounds their gap, and ``objective``, the bounds and the
+    certificate are those of the isotropic minorant at its own optimum."""
 
     @property
     def poses(self) -> npt.NDArray[np.float64]:
@@ -103,6 +116,14 @@ class Result:
     def lambda_min_lower_bound(self) -> float: ...
     @property
     def eta(self) -> float: ...
+    @property
+    def chi2(self) -> float:
+        """g2o's chi-square ``sum_e e^T I_e e`` of the returned poses (full information
+        matrices, g2o's EdgeSE2 error, no factor 1/2), for every solve; = ``report["chi2"]``."""
+    @property
+    def chi2_gap(self) -> Optional["Chi2Gap"]:
+        """For ``objective="chi2"``: the certified chi-square lower bound and gap of the
+        returned poses (``chi2_gap.chi2 == chi2``); None for ``objective="isotropic"``."""
     @property
     def certified(self) -> bool: ...
     @property
@@ -150,12 +171,66 @@ class Certificate:
     def report(self) -> Dict[str, Any]: ...
     def __repr__(self) -> str: ...
 
+@final
+class Chi2Gap:
+    """A certified lower bound on the minimum of g2o's chi-square and the gap of given poses
+    (:attr:`Result.chi2_gap`, :func:`certify_chi2`). ``gap = chi2 - lower_bound >= chi2 - min
+    chi2``, and ``gap == angle_term + dropped_information + minorant_gap``. Read-only;
+    picklable."""
+
+    @property
+    def chi2(self) -> float:
+        """Chi-square of the poses."""
+    @property
+    def lower_bound(self) -> float:
+        """Certified: chi2(p) >= lower_bound for all poses p (a minorant's dual bound)."""
+    @property
+    def gap(self) -> float:
+        """``chi2 - lower_bound`` (>= 0)."""
+    @property
+    def relative_gap(self) -> float:
+        """``gap / chi2`` (0 when the gap is 0)."""
+    @property
+    def angle_term(self) -> float:
+        """``sum_e b_e (phi_e^2 - 4 sin^2(phi_e / 2))``: what no quadratic minorant avoids."""
+    @property
+    def dropped_information(self) -> float:
+        """``sum_e e^T (I_e - diag(a_e, a_e, b_e)) e``: the information the minorant drops."""
+    @property
+    def minorant_gap(self) -> float:
+        """The minorant at the poses minus ``lower_bound``."""
+    @property
+    def rule(self) -> Optional[_Rule]:
+        """The minorant whose bound is used: "scaled" or "adapted"."""
+    @property
+    def lower_bounds(self) -> List[Tuple[_Rule, float]]:
+        """``(rule, bound)`` of every minorant solved, in order."""
+    @property
+    def minorant_certified(self) -> bool:
+        """Whether that minorant was certified at its own optimum (the bound holds either way)."""
+    @property
+    def start_chi2(self) -> float:
+        """Chi-square where the refinement started (= ``chi2`` for :func:`certify_chi2`)."""
+    @property
+    def refine_iterations(self) -> int:
+        """Levenberg-Marquardt steps tried (0 for :func:`certify_chi2`)."""
+    @property
+    def minorant_seconds(self) -> float:
+        """Seconds in the minorants' solves."""
+    @property
+    def refine_seconds(self) -> float:
+        """Seconds in the refinement."""
+    def to_dict(self) -> Dict[str, Any]:
+        """Every attribute as a dict (``lower_bounds`` as (rule, bound) tuples)."""
+    def __repr__(self) -> str: ...
+
 def read(path: _Path) -> PoseGraph:
     """Reads a g2o or TORO file (format detected). ValueError names ``FILE:LINE``; OSError on I/O."""
 
 def solve(
     graph: PoseGraph,
     *,
+    objective: Literal["isotropic", "chi2"] = "isotropic",
     rank: int = 1,
     max_rank: int = 10,
     tolerance: float = 1e-7,
@@ -168,7 +243,10 @@ def solve(
     time_limit: Optional[float] = None,
 ) -> Result:
     """Solves to certified global optimality, with the GIL released; Ctrl-C (in the main thread)
-    raises KeyboardInterrupt. ``gradient_tolerance``: relative gradient tolerance of each
+    raises KeyboardInterrupt. ``objective``: "isotropic" (default: the papers' model, certified
+    optimum) or "chi2" (the file's chi-square: a certified isotropic minorant's optimum refined
+    by Levenberg-Marquardt, with a certified gap in ``Result.chi2_gap``); anything else raises
+    ValueError. ``gradient_tolerance``: relative gradient tolerance of each
     trust-region solve. ``threads``: threads for the sparse linear algebra (None = all cores;
     more than the cores are clamped, with a RuntimeWarning). ``verbose``: print the CLI's ``-v``
     summary to sys.stderr. ``relaxation``: "complex" (CPL-Sync, default) or "matrix" (SE-Sync's
@@ -188,3 +266,15 @@ def certify(
     """Certifies poses, or bounds their suboptimality: an (n, 3) array in the order of
     ``graph.ids``, an (n, 3) array with ``ids`` (any order), or a dict id -> (x, y, theta).
     Every pose of the graph is needed; an unknown or repeated id raises ValueError naming it."""
+
+def certify_chi2(
+    graph: PoseGraph,
+    poses: Union[_Floats, Mapping[int, Sequence[float]]],
+    ids: Optional[_Ints] = None,
+    *,
+    tolerance: float = 1e-7,
+    threads: Optional[int] = None,
+) -> Chi2Gap:
+    """The certified chi-square gap of poses computed elsewhere (given as for :func:`certify`):
+    their chi-square, a certified lower bound on its minimum (isotropic minorants solved like
+    :func:`solve`, so about a solve's cost; Ctrl-C interrupts), and the gap."""
