@@ -261,14 +261,14 @@ mod tests {
     #[test]
     fn isotropic_information_gives_its_own_weights() {
         let (a, b) = scaled_weights(&edge([50.0, 0.0, 0.0, 50.0, 0.0, 100.0]));
-        assert!((a - 50.0).abs() <= 1e-8 && (b - 100.0).abs() <= 1e-8, "{a} {b}");
+        assert!((a / 50.0 - 1.0).abs() <= 1e-9 && (b / 100.0 - 1.0).abs() <= 1e-9, "{a} {b}");
     }
 
     #[test]
     fn uncoupled_anisotropic_information_gives_the_corner() {
         // I_xy = [[3, 1], [1, 3]]: eigenvalues 2 and 4.
         let (a, b) = scaled_weights(&edge([3.0, 1.0, 0.0, 3.0, 0.0, 7.0]));
-        assert!((a - 2.0).abs() <= 1e-8 && (b - 7.0).abs() <= 1e-8, "{a} {b}");
+        assert!((a / 2.0 - 1.0).abs() <= 1e-9 && (b / 7.0 - 1.0).abs() <= 1e-9, "{a} {b}");
         // The adapted rule cannot beat the corner.
         assert_eq!(adapted_weights(&edge([3.0, 1.0, 0.0, 3.0, 0.0, 7.0]), 1.0, 0.5), (a, b));
     }
