@@ -67,9 +67,11 @@ pub fn solve(graph: &PoseGraph, options: &Options) -> Result<Solution> {
     }
 }
 
-/// The isotropic options of the minorants' solves.
-fn minorant_options(options: &Options) -> Options {
-    Options { objective: Objective::Isotropic, ..options.clone() }
+/// The isotropic options of the minorants' solves, with what is left of the time limit
+/// counted from `start`.
+fn minorant_options(options: &Options, start: Instant) -> Options {
+    let time_limit = options.time_limit.map(|t| (t - start.elapsed().as_secs_f64()).max(0.0));
+    Options { objective: Objective::Isotropic, time_limit, ..options.clone() }
 }
 
 /// Whether some measurement's information couples its angle with its translation.
@@ -85,13 +87,13 @@ struct Minorant {
 }
 
 impl Minorant {
-    fn solve(graph: &PoseGraph, rule: MinorantRule, at: Option<&[Pose]>, options: &Options) -> Result<Minorant> {
+    fn solve(graph: &PoseGraph, rule: MinorantRule, at: Option<&[Pose]>, options: &Options, start: Instant) -> Result<Minorant> {
         let residuals = at.map(|p| minorant::residuals(graph, p));
         let weights = minorant::weights(graph, rule, residuals.as_deref());
         let g = minorant::minorant_graph(graph, &weights)?;
         let solution = match at {
-            Some(p) => crate::solver::solve_from(&g, &minorant_options(options), p)?,
-            None => crate::solver::solve(&g, &minorant_options(options))?,
+            Some(p) => crate::solver::solve_from(&g, &minorant_options(options, start), p)?,
+            None => crate::solver::solve(&g, &minorant_options(options, start))?,
         };
         Ok(Minorant { rule, weights, solution })
     }
@@ -103,7 +105,9 @@ impl Minorant {
 
 /// The file's chi-square minimized from a certified start, with a certified gap (module
 /// documentation): the returned poses are the best refinement found, the report is the
-/// best-bound minorant's with [`crate::Report::chi2_gap`] filled in.
+/// best-bound minorant's with [`crate::Report::chi2_gap`] filled in. [`Options::time_limit`]
+/// counts from the start of this call across both minorants (the refinement polls only the
+/// interrupt).
 ///
 /// # Errors
 /// As [`crate::solver::solve`].
@@ -115,7 +119,7 @@ pub fn solve_chi2(graph: &PoseGraph, options: &Options) -> Result<Solution> {
     let mut minorant_seconds = 0.0;
     let mut refine_seconds = 0.0;
     let t = Instant::now();
-    let scaled = Minorant::solve(graph, MinorantRule::Scaled, None, options)?;
+    let scaled = Minorant::solve(graph, MinorantRule::Scaled, None, options, start)?;
     minorant_seconds += t.elapsed().as_secs_f64();
     let t = Instant::now();
     let first = levenberg_marquardt(graph, &scaled.solution.poses, &refine_options)?;
@@ -125,7 +129,7 @@ pub fn solve_chi2(graph: &PoseGraph, options: &Options) -> Result<Solution> {
     let mut minorants = vec![scaled];
     if coupled(graph) {
         let t = Instant::now();
-        let adapted = Minorant::solve(graph, MinorantRule::Adapted, Some(&best.poses), options)?;
+        let adapted = Minorant::solve(graph, MinorantRule::Adapted, Some(&best.poses), options, start)?;
         minorant_seconds += t.elapsed().as_secs_f64();
         // A second refinement from the adapted minorant's optimum ended at the same chi-square
         // on intel and kitti_05 (to 1e-10): not done.
@@ -193,9 +197,9 @@ pub fn certify_chi2(graph: &PoseGraph, poses: &[Pose], options: &Options) -> Res
         });
     }
     let t = Instant::now();
-    let mut minorants = vec![Minorant::solve(graph, MinorantRule::Scaled, None, options)?];
+    let mut minorants = vec![Minorant::solve(graph, MinorantRule::Scaled, None, options, t)?];
     if coupled(graph) {
-        minorants.push(Minorant::solve(graph, MinorantRule::Adapted, Some(poses), options)?);
+        minorants.push(Minorant::solve(graph, MinorantRule::Adapted, Some(poses), options, t)?);
     }
     let lower_bounds: Vec<(MinorantRule, f64)> = minorants.iter().map(|m| (m.rule, m.bound())).collect();
     let k = (0..minorants.len()).max_by(|&a, &b| minorants[a].bound().total_cmp(&minorants[b].bound())).unwrap_or(0);
