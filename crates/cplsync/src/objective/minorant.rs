@@ -112,32 +112,40 @@ fn min_eigenvalue_2x2(p: f64, q: f64, r: f64) -> f64 {
     }
 }
 
-/// The weights $(a, b)$ of [`MinorantRule::Scaled`] for one edge.
+/// The weights $(a, b)$ of [`MinorantRule::Scaled`] for one edge: with
+/// $D_0 = \operatorname{diag}(\lambda_{\min}(I_{xy}), \lambda_{\min}(I_{xy}), I_{33})$, the largest
+/// $s \le 1$ with $I \succeq sD_0$ is $\min(1, \lambda_{\min}(D_0^{-1/2}ID_0^{-1/2}))$ (closed form).
 pub fn scaled_weights(edge: &Edge) -> (f64, f64) {
     let blocks = Blocks::of(edge);
-    let (a0, b0) = (blocks.frontier(f64::NEG_INFINITY).max(0.0), blocks.w);
-    let (a0, b0) = if blocks.coupled() {
-        let a_xy = min_eigenvalue_2x2(blocks.xy[0], blocks.xy[1], blocks.xy[2]);
-        // The largest s in (0, 1] with s a_xy <= a(s I33): h(s) = a(s I33) - s a_xy decreases.
-        let h = |s: f64| blocks.frontier(s * blocks.w) - s * a_xy;
-        let (mut lo, mut hi) = (0.0, 1.0);
-        if h(1.0) >= 0.0 {
-            lo = 1.0;
-        } else {
-            for _ in 0..80 {
-                let mid = 0.5 * (lo + hi);
-                if h(mid) >= 0.0 {
-                    lo = mid;
-                } else {
-                    hi = mid;
-                }
-            }
-        }
-        (lo * a_xy, lo * blocks.w)
-    } else {
-        (a0, b0)
-    };
-    safe(&blocks, a0, b0)
+    let a_xy = min_eigenvalue_2x2(blocks.xy[0], blocks.xy[1], blocks.xy[2]).max(0.0);
+    if !blocks.coupled() {
+        return safe(&blocks, a_xy, blocks.w);
+    }
+    let (ra, rw) = (1.0 / a_xy.sqrt(), 1.0 / blocks.w.sqrt());
+    let m = [
+        [blocks.xy[0] * ra * ra, blocks.xy[1] * ra * ra, blocks.c[0] * ra * rw],
+        [blocks.xy[1] * ra * ra, blocks.xy[2] * ra * ra, blocks.c[1] * ra * rw],
+        [blocks.c[0] * ra * rw, blocks.c[1] * ra * rw, 1.0],
+    ];
+    let s = min_eigenvalue_3x3(m).clamp(0.0, 1.0);
+    safe(&blocks, s * a_xy, s * blocks.w)
+}
+
+/// $\lambda_{\min}$ of a symmetric $3\times3$ matrix (the trigonometric solution of the
+/// characteristic cubic; absolute accuracy about $\varepsilon\|M\|$, which [`safe`] absorbs).
+fn min_eigenvalue_3x3(m: [[f64; 3]; 3]) -> f64 {
+    let p1 = m[0][1] * m[0][1] + m[0][2] * m[0][2] + m[1][2] * m[1][2];
+    let q = (m[0][0] + m[1][1] + m[2][2]) / 3.0;
+    let p2 = (m[0][0] - q).powi(2) + (m[1][1] - q).powi(2) + (m[2][2] - q).powi(2) + 2.0 * p1;
+    if p2 == 0.0 {
+        return q;
+    }
+    let p = (p2 / 6.0).sqrt();
+    let b = |i: usize, j: usize| (m[i][j] - if i == j { q } else { 0.0 }) / p;
+    let det = b(0, 0) * (b(1, 1) * b(2, 2) - b(1, 2) * b(2, 1)) - b(0, 1) * (b(1, 0) * b(2, 2) - b(1, 2) * b(2, 0))
+        + b(0, 2) * (b(1, 0) * b(2, 1) - b(1, 1) * b(2, 0));
+    let phi = (0.5 * det).clamp(-1.0, 1.0).acos() / 3.0;
+    q + 2.0 * p * (phi + 2.0 * std::f64::consts::PI / 3.0).cos()
 }
 
 /// The weights $(a, b)$ of [`MinorantRule::Adapted`] for one edge with residuals
@@ -152,16 +160,14 @@ pub fn adapted_weights(edge: &Edge, u: f64, v: f64) -> (f64, f64) {
     let a_min = MIN_FRACTION * a_s;
     // Search b in [b_lo, b_hi]: b >= MIN_FRACTION b_s, a(b) >= a_min.
     let b_lo = MIN_FRACTION * b_s;
-    let (mut lo, mut hi) = (b_s, blocks.w);
-    for _ in 0..80 {
-        let mid = 0.5 * (lo + hi);
-        if blocks.frontier(mid) >= a_min {
-            lo = mid;
-        } else {
-            hi = mid;
-        }
-    }
-    let b_hi = lo;
+    // a(b) >= a_min  <=>  (I_xy - a_min) - cc^T/(I33 - b) >= 0  <=>  I33 - b >= c^T (I_xy - a_min)^-1 c
+    // (Schur complement; I_xy - a_min is positive definite since a_min < lambda_min(I_xy)).
+    let [p, q, r] = blocks.xy;
+    let (p, r) = (p - a_min, r - a_min);
+    let det = p * r - q * q;
+    let [c1, c2] = blocks.c;
+    let d_min = (r * c1 * c1 - 2.0 * q * c1 * c2 + p * c2 * c2) / det;
+    let b_hi = (blocks.w - d_min).clamp(b_s, blocks.w);
     // Golden-section search of the concave g(b) = a(b) u + b v.
     let g = |b: f64| blocks.frontier(b) * u + b * v;
     let phi = 0.5 * (5f64.sqrt() - 1.0);
@@ -169,7 +175,8 @@ pub fn adapted_weights(edge: &Edge, u: f64, v: f64) -> (f64, f64) {
     let mut x1 = x3 - phi * (x3 - x0);
     let mut x2 = x0 + phi * (x3 - x0);
     let (mut g1, mut g2) = (g(x1), g(x2));
-    for _ in 0..100 {
+    // 40 steps shrink the interval to 4e-9 of its length.
+    for _ in 0..40 {
         if g1 < g2 {
             x0 = x1;
             x1 = x2;
