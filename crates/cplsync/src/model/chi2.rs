@@ -20,9 +20,22 @@
 
 use crate::model::graph::{Edge, Pose, PoseGraph};
 
-/// An angle wrapped to $(-\pi, \pi]$ (g2o's `normalize_theta`).
+/// An angle wrapped to $(-\pi, \pi]$ (g2o's `normalize_theta`, which is
+/// $\operatorname{atan2}(\sin\theta, \cos\theta)$; here without transcendental functions, and exact
+/// for angles already in range).
 pub fn wrap_angle(theta: f64) -> f64 {
-    theta.sin().atan2(theta.cos())
+    use std::f64::consts::PI;
+    if theta > -PI && theta <= PI {
+        return theta;
+    }
+    let t = theta - 2.0 * PI * (theta / (2.0 * PI)).round();
+    if t <= -PI {
+        t + 2.0 * PI
+    } else if t > PI {
+        t - 2.0 * PI
+    } else {
+        t
+    }
 }
 
 /// The full symmetric information matrix of an edge, from g2o's upper triangle

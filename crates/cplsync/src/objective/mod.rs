@@ -122,6 +122,7 @@ pub fn solve_chi2(graph: &PoseGraph, options: &Options) -> Result<Solution> {
     let scaled = Minorant::solve(graph, MinorantRule::Scaled, None, options, start)?;
     minorant_seconds += t.elapsed().as_secs_f64();
     let t = Instant::now();
+    let refine_options = RefineOptions { lower_bound: Some(scaled.bound()), ..refine_options };
     let first = levenberg_marquardt(graph, &scaled.solution.poses, &refine_options)?;
     refine_seconds += t.elapsed().as_secs_f64();
     interrupted(options)?;

@@ -15,7 +15,7 @@
 use crate::base::HaltCheck;
 use crate::error::{Error, Result};
 use crate::linalg::{LowerCsc, SparseLlt};
-use crate::model::chi2::{information_matrix, residual_jacobians, chi2};
+use crate::model::chi2::{information_matrix, mat_vec, quadratic_form, wrap_angle};
 use crate::model::graph::{Pose, PoseGraph};
 use crate::model::ordering::{orderings, OrderingChoice, Permutation};
 
@@ -28,6 +28,13 @@ pub struct RefineOptions {
     /// converges quadratically near a minimum: the next step would gain about the square of
     /// this). Default `1e-10`.
     pub relative_decrease: f64,
+    /// A certified lower bound on the chi-square minimum, if known: then the refinement also stops
+    /// once the next decrease would change the gap $\chi^2 - $ `lower_bound` by less than
+    /// [`RefineOptions::gap_fraction`] of it (further steps cannot change the reported gap
+    /// visibly). Default `None`.
+    pub lower_bound: Option<f64>,
+    /// See [`RefineOptions::lower_bound`]. Default `1e-5`.
+    pub gap_fraction: f64,
     /// Fill-reducing ordering of the factorization (as [`crate::Options::ordering`]).
     pub ordering: OrderingChoice,
     /// Polled once per iteration; a halt stops the refinement with the best poses so far.
@@ -36,7 +43,14 @@ pub struct RefineOptions {
 
 impl Default for RefineOptions {
     fn default() -> Self {
-        RefineOptions { max_iterations: 100, relative_decrease: 1e-10, ordering: OrderingChoice::Auto, halt: HaltCheck::default() }
+        RefineOptions {
+            max_iterations: 100,
+            relative_decrease: 1e-10,
+            lower_bound: None,
+            gap_fraction: 1e-5,
+            ordering: OrderingChoice::Auto,
+            halt: HaltCheck::default(),
+        }
     }
 }
 
@@ -64,8 +78,9 @@ pub struct Refined {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum RefineStop {
-    /// An accepted step lowered $\chi^2$ by less than [`RefineOptions::relative_decrease`] (or
-    /// the next step, extrapolated from the last two decreases, would).
+    /// An accepted step lowered $\chi^2$ by less than [`RefineOptions::relative_decrease`] of it
+    /// or [`RefineOptions::gap_fraction`] of the gap (or the next step, extrapolated from the
+    /// last two decreases, would).
     Converged,
     /// No step lowers $\chi^2$ any more (the damping grew beyond any use).
     NoDecrease,
@@ -73,6 +88,68 @@ pub enum RefineStop {
     IterationLimit,
     /// [`RefineOptions::halt`] asked to stop.
     Halted,
+}
+
+/// The constants of one measurement that every evaluation of its residual needs (module
+/// [`crate::model::chi2`] computes the same residual from scratch).
+struct Measurement {
+    i: usize,
+    j: usize,
+    /// $\cos\theta_z$, $\sin\theta_z$.
+    cz: f64,
+    sz: f64,
+    dtheta: f64,
+    /// $R(-\theta_z)t_z$.
+    tz: [f64; 2],
+    info: [[f64; 3]; 3],
+}
+
+/// The chi-square and its Gauss-Newton model, with one `sin_cos` per pose (not per edge) per
+/// evaluation: $\theta_i + \theta_z$ by the angle-sum formulas.
+struct Chi2Kernel {
+    measurements: Vec<Measurement>,
+}
+
+impl Chi2Kernel {
+    fn new(graph: &PoseGraph) -> Chi2Kernel {
+        let measurements = graph
+            .edges()
+            .iter()
+            .map(|e| {
+                let (sz, cz) = e.dtheta.sin_cos();
+                Measurement {
+                    i: e.i,
+                    j: e.j,
+                    cz,
+                    sz,
+                    dtheta: e.dtheta,
+                    tz: [cz * e.dx + sz * e.dy, -sz * e.dx + cz * e.dy],
+                    info: information_matrix(e),
+                }
+            })
+            .collect();
+        Chi2Kernel { measurements }
+    }
+
+    fn angles(poses: &[Pose]) -> Vec<(f64, f64)> {
+        poses.iter().map(|p| p.theta.sin_cos()).collect()
+    }
+
+    /// Residual, $(\sin, \cos)(\theta_i + \theta_z)$ and the lever $w$ (as in [`crate::model::chi2`]).
+    fn residual(m: &Measurement, poses: &[Pose], angles: &[(f64, f64)]) -> ([f64; 3], f64, f64, [f64; 2]) {
+        let (si, ci) = angles[m.i];
+        let (s, c) = (si * m.cz + ci * m.sz, ci * m.cz - si * m.sz);
+        let (pi, pj) = (&poses[m.i], &poses[m.j]);
+        let (dx, dy) = (pj.x - pi.x, pj.y - pi.y);
+        let w = [c * dx + s * dy, -s * dx + c * dy];
+        let e = [w[0] - m.tz[0], w[1] - m.tz[1], wrap_angle(pj.theta - pi.theta - m.dtheta)];
+        (e, s, c, w)
+    }
+
+    fn chi2(&self, poses: &[Pose]) -> f64 {
+        let angles = Self::angles(poses);
+        self.measurements.iter().map(|m| quadratic_form(&m.info, &Self::residual(m, poses, &angles).0)).sum()
+    }
 }
 
 /// The Gauss-Newton system's sparse pattern: 3 unknowns per pose but the gauge pose, and for each
@@ -151,13 +228,17 @@ impl System {
     }
 
     /// Fills the Hessian $H$ into the matrix and returns the half-gradient $g$.
-    fn assemble(&mut self, graph: &PoseGraph, poses: &[Pose]) -> Vec<f64> {
+    fn assemble(&mut self, kernel: &Chi2Kernel, poses: &[Pose]) -> Vec<f64> {
         let mut g = vec![0.0; self.matrix.n()];
         let val = &mut self.matrix.val;
         val.iter_mut().for_each(|v| *v = 0.0);
-        for (e, p) in graph.edges().iter().zip(&self.positions) {
-            let (r, ji, jj) = residual_jacobians(e, &poses[e.i], &poses[e.j]);
-            let info = information_matrix(e);
+        let angles = Chi2Kernel::angles(poses);
+        for (e, p) in kernel.measurements.iter().zip(&self.positions) {
+            // The Jacobians of crate::model::chi2::residual_jacobians.
+            let (r, s, c, w) = Chi2Kernel::residual(e, poses, &angles);
+            let ji = [[-c, -s, w[1]], [s, -c, -w[0]], [0.0, 0.0, -1.0]];
+            let jj = [[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]];
+            let info = e.info;
             // I J_i and I J_j (3x3 each), and I r.
             let ij = |j: &[[f64; 3]; 3]| -> [[f64; 3]; 3] {
                 let mut out = [[0.0; 3]; 3];
@@ -169,7 +250,7 @@ impl System {
                 out
             };
             let (iji, ijj) = (ij(&ji), ij(&jj));
-            let ir = crate::model::chi2::mat_vec(&info, &r);
+            let ir = mat_vec(&info, &r);
             // J_a^T I J_b entry (k, l) = sum_c J_a[c][k] (I J_b)[c][l].
             let block = |ja: &[[f64; 3]; 3], ijb: &[[f64; 3]; 3], k: usize, l: usize| -> f64 {
                 (0..3).map(|c| ja[c][k] * ijb[c][l]).sum()
@@ -242,7 +323,8 @@ impl System {
 pub fn levenberg_marquardt(graph: &PoseGraph, start: &[Pose], options: &RefineOptions) -> Result<Refined> {
     let anchor = graph.fixed().unwrap_or(0);
     let mut poses = start.to_vec();
-    let mut f = chi2(graph, &poses);
+    let kernel = Chi2Kernel::new(graph);
+    let mut f = kernel.chi2(&poses);
     let start_chi2 = f;
     let mut system = System::new(graph, anchor);
     let dim = system.matrix.n();
@@ -254,14 +336,17 @@ pub fn levenberg_marquardt(graph: &PoseGraph, start: &[Pose], options: &RefineOp
         return Ok(finish(poses, f, 0, 0, 0.0, RefineStop::Converged));
     }
     let order = system.order(graph, options.ordering);
+    // faer's own choice of a simplicial or supernodal factor: forcing supernodal (3x3 blocks)
+    // was slower on CSAIL (6.2 -> 8.4 ms per refinement) and intel (7.0 -> 7.6 ms).
     let symbolic = SparseLlt::<f64>::analyze(&system.matrix, order.as_ref()).map_err(Error::Numerical)?;
     let mut llt = SparseLlt::<f64>::with_symbolic(symbolic);
-    let mut g = system.assemble(graph, &poses);
+    let mut g = system.assemble(&kernel, &poses);
     let hessian_diag: Vec<f64> = system.diagonal.iter().map(|&p| system.matrix.val[p]).collect();
     let mut diag = hessian_diag;
     let mut mu = 1e-8;
     let mut nu = 2.0;
-    let mut last_decrease = 0.0;
+    // The previous two accepted decreases (0: none yet).
+    let mut last_decreases = [0.0f64; 2];
     let (mut iterations, mut accepted) = (0, 0);
     let norm = |g: &[f64]| 2.0 * g.iter().map(|v| v * v).sum::<f64>().sqrt();
     let mut stop = RefineStop::IterationLimit;
@@ -297,7 +382,7 @@ pub fn levenberg_marquardt(graph: &PoseGraph, start: &[Pose], options: &RefineOp
         let ddd: f64 = delta.iter().enumerate().map(|(d, v)| v * v * diag[d].max(floor)).sum();
         let predicted = -gd + mu * ddd;
         let candidate = step(&poses, &delta, &system.slot);
-        let f_new = chi2(graph, &candidate);
+        let f_new = kernel.chi2(&candidate);
         if f_new.is_finite() && f_new < f {
             let decrease = f - f_new;
             let rho = if predicted > 0.0 { decrease / predicted } else { 1.0 };
@@ -306,14 +391,18 @@ pub fn levenberg_marquardt(graph: &PoseGraph, start: &[Pose], options: &RefineOp
             accepted += 1;
             mu *= (1.0f64 / 3.0).max(1.0 - (2.0 * rho - 1.0).powi(3));
             nu = 2.0;
-            g = system.assemble(graph, &poses);
+            g = system.assemble(&kernel, &poses);
             diag = system.diagonal.iter().map(|&p| system.matrix.val[p]).collect();
-            // Converged when this decrease, or the next one extrapolated from the last two
-            // (d_k^2 / d_{k-1}: the ratio of successive decreases holds near a minimum), is
-            // below the tolerance: saves the factorization that would only confirm it.
-            let next = if last_decrease > 0.0 { decrease * (decrease / last_decrease) } else { f64::INFINITY };
-            last_decrease = decrease;
-            if decrease <= options.relative_decrease * f || next <= options.relative_decrease * f {
+            // Converged when this decrease, or the next one extrapolated from the last three
+            // (d_k times the larger of the last two ratios of successive decreases: far from
+            // the minimum one ratio can be tiny and the next one large, as on CSAIL), is below
+            // the tolerance: saves the factorization that would only confirm it.
+            let [d1, d2] = last_decreases;
+            let next = if d1 > 0.0 && d2 > 0.0 { decrease * (decrease / d1).max(d1 / d2) } else { f64::INFINITY };
+            last_decreases = [decrease, d1];
+            let gap_tolerance = options.lower_bound.map_or(0.0, |lb| options.gap_fraction * (f - lb).max(0.0));
+            let tolerance = (options.relative_decrease * f).max(gap_tolerance);
+            if decrease <= tolerance || next <= tolerance {
                 stop = RefineStop::Converged;
                 break;
             }
