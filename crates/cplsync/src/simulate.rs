@@ -7,6 +7,23 @@
 //! The file's information matrices are $\operatorname{diag}(\tau, \tau, \kappa/2)$, so that the
 //! solver's weights are exactly $\kappa$ and $\tau$ (module [`crate::model::graph`]).
 //! Deterministic per seed (ChaCha8).
+//!
+//! # Anisotropic, correlated noise ([`CityNoise::Gaussian`])
+//! [`simulate_city_with_noise`] can instead draw each measurement's noise as a Gaussian
+//! $n \sim N(0, \Sigma)$ in g2o's error coordinates $(e_x, e_y, e_\theta)$ of the measurement's
+//! frame (module [`crate::model::chi2`]), with
+//! $$\Sigma = \begin{pmatrix} \sigma_t^2\sqrt A & 0 & 0\\ 0 & \sigma_t^2/\sqrt A & R\,\sigma_y\sigma_\theta \\ 0 & R\,\sigma_y\sigma_\theta & \sigma_\theta^2\end{pmatrix},$$
+//! $\sigma_t^2 = 1/\tau$ (so $A = 1$ keeps the translational variances' geometric mean),
+//! $\sigma_y^2 = \sigma_t^2/\sqrt A$, $\sigma_\theta^2$ the von Mises angular variance of
+//! $\kappa$ ([`angular_rmse`] squared), anisotropy $A$ (forward variance over lateral variance)
+//! and correlation $R$ between the lateral error and the angle error (the coupling of real
+//! odometry). The measurement is $Z = T\,\operatorname{v2t}(n)^{-1}$ with $T = X_i^{-1}X_j$ the
+//! true relative pose, so that g2o's error $\operatorname{t2v}(Z^{-1}X_i^{-1}X_j)$ at the true
+//! poses is exactly $n$ ([`measurement_with_g2o_error`]; $n_\theta$ is wrapped to $(-\pi, \pi]$, a
+//! wrapped normal, indistinguishable from the normal for $\sigma_\theta \ll \pi$), and the file's
+//! information matrix is $I = \Sigma^{-1}$ (all edges alike; [`gaussian_noise_covariance`]).
+//! Note the convention differs from the paper model's $I_{33} = \kappa/2$: here
+//! $I_{33} = 1/(\sigma_\theta^2(1 - R^2)) \approx \kappa/(1 - R^2)$, the angle's true inverse variance.
 
 use std::collections::HashMap;
 
@@ -46,6 +63,85 @@ impl Default for CityOptions {
             seed: 0,
         }
     }
+}
+
+/// The measurement noise of [`simulate_city_with_noise`].
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub enum CityNoise {
+    /// The paper's Eq. 10 (module documentation): complex normal translations of precision
+    /// $\tau$, von Mises rotations of concentration $\kappa$, information
+    /// $\operatorname{diag}(\tau, \tau, \kappa/2)$. Exactly [`simulate_city`]'s graphs.
+    #[default]
+    Paper,
+    /// Gaussian noise in g2o's error coordinates with covariance $\Sigma$ and information
+    /// $I = \Sigma^{-1}$ (module documentation), whatever the values (also at $A = 1$, $R = 0$,
+    /// where it differs from [`CityNoise::Paper`]: Gaussian angles, $I_{33} \approx \kappa$).
+    Gaussian {
+        /// $A$: the ratio of the forward (measurement frame x) to the lateral (y) translational
+        /// variance, their geometric mean staying $1/\tau$. Finite and positive: $A > 1$
+        /// makes the forward axis the noisier one, $A < 1$ the lateral one, $A = 1$ is isotropic.
+        anisotropy: f64,
+        /// $R \in (-1, 1)$: the correlation between the lateral error $e_y$ and the angle error
+        /// $e_\theta$.
+        correlation: f64,
+    },
+}
+
+impl CityNoise {
+    /// The command line's convention: [`CityNoise::Paper`] for anisotropy 1 and correlation 0
+    /// (the defaults, today's graphs bitwise), else [`CityNoise::Gaussian`].
+    pub fn from_anisotropy(anisotropy: f64, correlation: f64) -> CityNoise {
+        if anisotropy == 1.0 && correlation == 0.0 {
+            CityNoise::Paper
+        } else {
+            CityNoise::Gaussian { anisotropy, correlation }
+        }
+    }
+}
+
+/// The covariance $\Sigma$ of [`CityNoise::Gaussian`] noise in g2o's error coordinates
+/// $(e_x, e_y, e_\theta)$ (module documentation): $\Sigma_{11} = \sqrt A/\tau$,
+/// $\Sigma_{22} = 1/(\tau\sqrt A)$, $\Sigma_{33} = $ [`angular_rmse`]$(\kappa)^2$,
+/// $\Sigma_{23} = R\sqrt{\Sigma_{22}\Sigma_{33}}$, the rest 0.
+///
+/// # Errors
+/// [`Error::InvalidOptions`] unless $\tau$ and $\kappa$ are finite and positive, $A$ is finite and
+/// positive and $|R| < 1$.
+pub fn gaussian_noise_covariance(tau: f64, kappa: f64, anisotropy: f64, correlation: f64) -> Result<[[f64; 3]; 3]> {
+    let bad = |m: String| Err(Error::InvalidOptions(m));
+    if !(tau.is_finite() && tau > 0.0 && kappa.is_finite() && kappa > 0.0) {
+        return bad(format!("tau and kappa must be finite and positive (got {tau}, {kappa})"));
+    }
+    if !(anisotropy.is_finite() && anisotropy > 0.0) {
+        return bad(format!("anisotropy must be finite and positive (got {anisotropy})"));
+    }
+    if !(correlation.abs() < 1.0) {
+        return bad(format!("correlation must be in (-1, 1) (got {correlation})"));
+    }
+    let root = anisotropy.sqrt();
+    let (sxx, syy, stt) = (root / tau, 1.0 / (tau * root), angular_rmse(kappa).powi(2));
+    let syt = correlation * (syy * stt).sqrt();
+    Ok([[sxx, 0.0, 0.0], [0.0, syy, syt], [0.0, syt, stt]])
+}
+
+/// $\Sigma^{-1}$ of a covariance of [`gaussian_noise_covariance`] in g2o's upper-triangle order
+/// `[I11, I12, I13, I22, I23, I33]`, in closed form (block diagonal: $x$, then $(y, \theta)$).
+fn gaussian_information(sigma: &[[f64; 3]; 3]) -> [f64; 6] {
+    let (syy, syt, stt) = (sigma[1][1], sigma[1][2], sigma[2][2]);
+    let det = syy * stt - syt * syt;
+    [1.0 / sigma[0][0], 0.0, 0.0, stt / det, -syt / det, syy / det]
+}
+
+/// The measurement $Z = T\,\operatorname{v2t}(n)^{-1}$ of `b` in the frame of `a`
+/// ($T = X_a^{-1}X_b$) whose g2o error $\operatorname{t2v}(Z^{-1}X_a^{-1}X_b)$ at `a`, `b` is
+/// `n` $= (e_x, e_y, e_\theta)$ (up to round-off, for $e_\theta \in (-\pi, \pi]$):
+/// $\theta_z = \theta_T - e_\theta$, $t_z = t_T - R(\theta_z)\,e_t$. Returns $(dx, dy, d\theta)$
+/// with $d\theta$ wrapped to $(-\pi, \pi]$.
+pub fn measurement_with_g2o_error(a: Pose, b: Pose, n: [f64; 3]) -> (f64, f64, f64) {
+    let t = a.rotation().conj() * (b.translation() - a.translation());
+    let theta = wrap(wrap(b.theta - a.theta) - n[2]);
+    let t = t - c64::from_polar(1.0, theta) * c64::new(n[0], n[1]);
+    (t.re, t.im, theta)
 }
 
 /// A simulated graph with its ground truth.
@@ -135,14 +231,27 @@ pub const MAX_POSES: usize = 100_000_000;
 /// integers. (Memory does not grow with the grid: only visited nodes are stored.)
 pub const MAX_GRID: usize = 1 << 31;
 
-/// Simulates a city graph. Memory and time are linear in the number of poses and edges,
-/// whatever the grid.
+/// Simulates a city graph with the paper's noise ([`CityNoise::Paper`]). Memory and time are
+/// linear in the number of poses and edges, whatever the grid.
 ///
 /// # Errors
 /// [`Error::InvalidOptions`], before any work, for a grid below 2 or above [`MAX_GRID`], fewer
 /// than 2 or more than [`MAX_POSES`] poses, a loop probability outside $[0, 1]$, or weights
 /// that are not finite and positive.
 pub fn simulate_city(opts: &CityOptions) -> Result<Simulation> {
+    simulate_city_with_noise(opts, CityNoise::Paper)
+}
+
+/// Simulates a city graph with the given measurement noise: the same path and loop closures for
+/// a seed whatever the noise (the path is drawn first; every [`CityNoise::Gaussian`] noise draws
+/// the same standard normals for a seed, so graphs of one seed differ only by $\Sigma$).
+/// [`CityNoise::Paper`] gives [`simulate_city`]'s graphs bitwise.
+///
+/// # Errors
+/// As [`simulate_city`], and for [`CityNoise::Gaussian`] those of
+/// [`gaussian_noise_covariance`], or an information matrix $\Sigma^{-1}$ that a pose graph does
+/// not accept (e.g. overflowing for $|R|$ within round-off of 1).
+pub fn simulate_city_with_noise(opts: &CityOptions, noise: CityNoise) -> Result<Simulation> {
     let bad = |m: String| Err(Error::InvalidOptions(m));
     if !(2..=MAX_GRID).contains(&opts.grid) {
         return bad(format!("grid must be between 2 and {MAX_GRID} (got {})", opts.grid));
@@ -156,6 +265,20 @@ pub fn simulate_city(opts: &CityOptions) -> Result<Simulation> {
     if !(opts.tau.is_finite() && opts.tau > 0.0 && opts.kappa.is_finite() && opts.kappa > 0.0) {
         return bad(format!("tau and kappa must be finite and positive (got {}, {})", opts.tau, opts.kappa));
     }
+    // For Gaussian noise: the Cholesky factor of Sigma (lower) and the information Sigma^-1.
+    let gaussian = match noise {
+        CityNoise::Paper => None,
+        CityNoise::Gaussian { anisotropy, correlation } => {
+            let sigma = gaussian_noise_covariance(opts.tau, opts.kappa, anisotropy, correlation)?;
+            let information = gaussian_information(&sigma);
+            if let Err(m) = crate::model::graph::edge_weights(0.0, 0.0, 0.0, Weights::Information(information)) {
+                return bad(format!("anisotropy {anisotropy}, correlation {correlation}: {m}"));
+            }
+            let st = sigma[2][2].sqrt();
+            let chol = [sigma[0][0].sqrt(), sigma[1][1].sqrt(), correlation * st, st * (1.0 - correlation * correlation).sqrt()];
+            Some((chol, information))
+        }
+    };
     let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
     let g = opts.grid as i64;
     // Directions 0..4: +x, +y, -x, -y (heading k * pi/2).
@@ -195,6 +318,14 @@ pub fn simulate_city(opts: &CityOptions) -> Result<Simulation> {
     let information = [opts.tau, 0.0, 0.0, opts.tau, 0.0, 0.5 * opts.kappa];
     let measure = |graph: &mut PoseGraph, rng: &mut ChaCha8Rng, i: usize, j: usize| -> Result<(f64, f64, f64)> {
         let (a, b) = (truth[i], truth[j]);
+        if let Some(([lx, ly, lty, ltt], info)) = gaussian {
+            // n = L z with z standard normal: n_x = lx z1, n_y = ly z2, n_theta = lty z2 + ltt z3.
+            let (z1, z2, z3) = (normal(rng), normal(rng), normal(rng));
+            let n = [lx * z1, ly * z2, wrap(lty * z2 + ltt * z3)];
+            let (dx, dy, dtheta) = measurement_with_g2o_error(a, b, n);
+            graph.add_edge(i as u64, j as u64, dx, dy, dtheta, Weights::Information(info))?;
+            return Ok((dx, dy, dtheta));
+        }
         let t = a.rotation().conj() * (b.translation() - a.translation());
         let sd = (1.0 / opts.tau).sqrt();
         let t = t + c64::new(normal(rng) * sd, normal(rng) * sd);
