@@ -11,6 +11,7 @@ use std::time::Instant;
 mod bench;
 mod plot;
 mod study;
+mod study_chi2;
 
 use clap::{Args, Parser, Subcommand};
 use cplsync::model::ordering::OrderingChoice;
@@ -84,6 +85,46 @@ enum StudyCommand {
     /// The paper's Fig. 3: exact recovery of the optimum from each relaxation on City graphs
     /// of growing angular noise. Writes trials.tsv/json, summary.tsv and the three panels.
     Tightness(TightnessArgs),
+    /// The chi-square gap against noise anisotropy: City graphs with anisotropic, correlated
+    /// Gaussian noise (information = inverse covariance), each solved with the default
+    /// (isotropic) objective and with --objective chi2. Writes results.tsv, summary.md, gap.svg/.png.
+    Chi2(Chi2StudyArgs),
+}
+
+#[derive(Args)]
+struct Chi2StudyArgs {
+    /// Poses per graph.
+    #[arg(long, default_value_t = 2000)]
+    poses: usize,
+    /// Anisotropies A (forward / lateral translational variance), comma-separated, each
+    /// finite and positive.
+    #[arg(long, value_delimiter = ',', default_value = "1,2,5,10,30,100", allow_hyphen_values = true)]
+    anisotropy: Vec<f64>,
+    /// Correlations R of the lateral and angle errors, comma-separated, each in (-1, 1).
+    #[arg(long, value_delimiter = ',', default_value = "0,0.5", allow_hyphen_values = true)]
+    correlation: Vec<f64>,
+    /// Seeds (graphs) per (anisotropy, correlation); seed k is --seed + k for every pair, so
+    /// the pairs share paths, loop closures and normal draws.
+    #[arg(long, default_value_t = 3)]
+    seeds: usize,
+    /// Base seed.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Grid nodes per side [default: ceil(sqrt(poses / 5)): 20 for 2000 poses].
+    #[arg(long)]
+    grid: Option<usize>,
+    /// Loop-closure probability.
+    #[arg(long = "loop-prob", default_value_t = 0.1)]
+    loop_prob: f64,
+    /// Translational precision tau (geometric mean of the two axes' inverse variances).
+    #[arg(long, default_value_t = 88.89)]
+    tau: f64,
+    /// Angular RMSE in radians (the angle's variance is its square).
+    #[arg(long, default_value_t = 0.05)]
+    angular_rmse: f64,
+    /// Output directory (created if missing).
+    #[arg(short = 'o', long = "output", value_name = "DIR")]
+    output: PathBuf,
 }
 
 #[derive(Args)]
@@ -208,6 +249,16 @@ struct CityArgs {
     /// Angular RMSE in radians instead of kappa [default: 0.05].
     #[arg(long)]
     angular_rmse: Option<f64>,
+    /// Noise anisotropy A > 0: the forward (measurement frame x) translational variance over the
+    /// lateral (y) one, geometric mean 1/tau. Other than 1, or with --correlation other than 0,
+    /// the noise is Gaussian in g2o's error coordinates (angle variance from kappa) and the
+    /// information is its inverse covariance; at the defaults it is the paper's noise.
+    #[arg(long, default_value_t = 1.0, allow_hyphen_values = true)]
+    anisotropy: f64,
+    /// Correlation R in (-1, 1) of the lateral and angle errors (with Gaussian noise, see
+    /// --anisotropy).
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    correlation: f64,
     #[command(flatten)]
     out: SimulationOutput,
 }
@@ -307,6 +358,7 @@ fn main() -> ExitCode {
         Command::Bench(args) => run_bench(&args),
         Command::Plot(args) => run_plot(&args),
         Command::Study(StudyCommand::Tightness(args)) => run_tightness(&args),
+        Command::Study(StudyCommand::Chi2(args)) => run_chi2_study(&args),
     }
     .unwrap_or_else(|e| {
         eprintln!("cplsync: error: {e}");
@@ -479,10 +531,17 @@ fn run_city(args: &CityArgs) -> Result<ExitCode, Error> {
         kappa,
         seed: args.out.seed,
     };
-    let sim = cplsync::simulate::simulate_city(&opts)?;
+    let noise = cplsync::simulate::CityNoise::from_anisotropy(args.anisotropy, args.correlation);
+    let sim = cplsync::simulate::simulate_city_with_noise(&opts, noise)?;
     args.out.write(&sim)?;
+    let noise = match noise {
+        cplsync::simulate::CityNoise::Paper => String::new(),
+        cplsync::simulate::CityNoise::Gaussian { anisotropy, correlation } => {
+            format!(", Gaussian noise: anisotropy {anisotropy}, correlation {correlation}")
+        }
+    };
     eprintln!(
-        "city: n = {}, m = {} ({} loop closures), grid {}x{}, tau {}, kappa {:.6} ({:.4} rad RMSE), seed {}",
+        "city: n = {}, m = {} ({} loop closures), grid {}x{}, tau {}, kappa {:.6} ({:.4} rad RMSE){noise}, seed {}",
         sim.graph.n(),
         sim.graph.m(),
         sim.graph.m() + 1 - sim.graph.n(),
@@ -679,6 +738,34 @@ fn run_tightness(args: &TightnessArgs) -> Result<ExitCode, Error> {
     let wall = clock.elapsed().as_secs_f64();
     let out = study::write_outputs(&args.output, &config, &rows, wall)?;
     eprint!("{}", study::summary_markdown(&out.summary));
+    eprintln!("{} solves in {wall:.1} s; wrote {} files to {}", rows.len(), out.files.len(), args.output.display());
+    Ok(ExitCode::SUCCESS)
+}
+
+fn run_chi2_study(args: &Chi2StudyArgs) -> Result<ExitCode, Error> {
+    let config = study_chi2::Config {
+        poses: args.poses,
+        grid: args.grid.unwrap_or_else(|| ((args.poses as f64 / 5.0).sqrt().ceil() as usize).max(2)),
+        loop_probability: args.loop_prob,
+        tau: args.tau,
+        angular_rmse: args.angular_rmse,
+        anisotropy: args.anisotropy.clone(),
+        correlation: args.correlation.clone(),
+        seeds: args.seeds,
+        seed: args.seed,
+    };
+    study_chi2::check(&config)?;
+    std::fs::create_dir_all(&args.output).map_err(|e| Error::Io { path: args.output.clone(), source: e })?;
+    io::check_writable(&args.output.join("summary.md"))?;
+    eprintln!(
+        "chi2 study: anisotropies {:?} x correlations {:?} x {} seeds, n = {}, grid {}",
+        config.anisotropy, config.correlation, config.seeds, config.poses, config.grid
+    );
+    let clock = Instant::now();
+    let rows = study_chi2::run(&config, true)?;
+    let wall = clock.elapsed().as_secs_f64();
+    let out = study_chi2::write_outputs(&args.output, &config, &rows, wall)?;
+    eprint!("{}", out.table);
     eprintln!("{} solves in {wall:.1} s; wrote {} files to {}", rows.len(), out.files.len(), args.output.display());
     Ok(ExitCode::SUCCESS)
 }

@@ -126,7 +126,7 @@ pub fn default_rmse() -> Vec<f64> {
 }
 
 /// A well-mixed 64-bit function (SplitMix64's finalizer) for per-trial seeds.
-fn mix(mut z: u64) -> u64 {
+pub(crate) fn mix(mut z: u64) -> u64 {
     z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
@@ -277,7 +277,7 @@ pub fn run(config: &Config, progress: bool) -> Result<Vec<Trial>, Error> {
 }
 
 /// The `q`-quantile (linear interpolation) of `v`; NaN when empty.
-fn quantile(v: &[f64], q: f64) -> f64 {
+pub(crate) fn quantile(v: &[f64], q: f64) -> f64 {
     if v.is_empty() {
         return f64::NAN;
     }
@@ -643,7 +643,8 @@ impl Picture for PanelPlot<'_> {
     }
 }
 
-fn legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::CoordTranslate>(
+/// Draws the series labels of `chart` at `position` (the studies' legend style).
+pub(crate) fn legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::CoordTranslate>(
     chart: &mut ChartContext<'a, DB, CT>,
     position: SeriesLabelPosition,
 ) -> DrawResult {
@@ -663,16 +664,19 @@ pub struct Outputs {
     pub summary: Vec<Summary>,
 }
 
+/// Writes `content` to `dir/name` atomically and appends the path to `files`.
+pub(crate) fn write_text(dir: &Path, name: &str, content: &str, files: &mut Vec<PathBuf>) -> Result<(), Error> {
+    let path = dir.join(name);
+    io::write_atomic(&path, |w| w.write_all(content.as_bytes()).map_err(|source| Error::Io { path: path.clone(), source }))?;
+    files.push(path);
+    Ok(())
+}
+
 /// Writes the tables and the panels into `dir` (created if missing), each file atomically.
 pub fn write_outputs(dir: &Path, config: &Config, rows: &[Trial], wall_seconds: f64) -> Result<Outputs, Error> {
     let summary = summarize(config, rows);
     let mut files = Vec::new();
-    let mut text = |name: &str, content: String| -> Result<(), Error> {
-        let path = dir.join(name);
-        io::write_atomic(&path, |w| w.write_all(content.as_bytes()).map_err(|source| Error::Io { path: path.clone(), source }))?;
-        files.push(path);
-        Ok(())
-    };
+    let mut text = |name: &str, content: String| write_text(dir, name, &content, &mut files);
     text("trials.tsv", trials_tsv(rows))?;
     text("summary.tsv", summary_tsv(&summary))?;
     let json = serde_json::json!({
