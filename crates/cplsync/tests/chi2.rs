@@ -295,15 +295,22 @@ fn an_isotropic_graphs_chi_square_optimum_is_certified_to_within_1e_3() {
 
 #[test]
 fn coupled_information_solves_an_adapted_minorant_with_a_better_bound() {
-    // intel: information with angle-translation coupling; the adapted minorant raised the
-    // bound from 30.7 to 39.7 when measured.
+    // intel: information with angle-translation coupling; the solve certifies one minorant,
+    // adapted to the refined poses, whose bound beats the scaled minorant's (30.7 -> 39.7 when
+    // measured); certify_chi2 solves both and keeps the larger.
     let graph = data("intel.g2o");
     let sol = cplsync::solve(&graph, &chi2_options()).unwrap();
     let gap = sol.report.chi2_gap.as_ref().unwrap();
-    assert_eq!(gap.lower_bounds.len(), 2);
-    assert_eq!(gap.lower_bounds[0].0, MinorantRule::Scaled);
-    assert!(gap.lower_bounds[1].1 > gap.lower_bounds[0].1, "{:?}", gap.lower_bounds);
+    assert_eq!(gap.lower_bounds.len(), 1);
+    assert_eq!(gap.lower_bounds[0].0, MinorantRule::Adapted);
+    assert!(sol.report.certified && gap.minorant_certified);
+    let scaled = cplsync::solver::solve(&minorant_graph(&graph, &weights(&graph, MinorantRule::Scaled, None)).unwrap(), &Options::default()).unwrap();
+    assert!(gap.lower_bound > scaled.report.dual_bound * 1.1, "{} vs {}", gap.lower_bound, scaled.report.dual_bound);
     assert!(gap.lower_bound <= gap.chi2 && gap.chi2 < cplsync::solve(&graph, &Options::default()).unwrap().report.chi2);
+    let again = cplsync::certify_chi2(&graph, &sol.poses, &Options::default()).unwrap();
+    assert_eq!(again.lower_bounds.len(), 2);
+    assert!((again.lower_bounds[0].1 - scaled.report.dual_bound).abs() <= 1e-9 * scaled.report.dual_bound);
+    assert!(again.lower_bound >= again.lower_bounds[0].1 && again.lower_bound <= gap.chi2);
 }
 
 #[test]

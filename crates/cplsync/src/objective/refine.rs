@@ -321,26 +321,56 @@ impl System {
 /// # Errors
 /// [`Error::Numerical`] if the symbolic analysis fails (a bug).
 pub fn levenberg_marquardt(graph: &PoseGraph, start: &[Pose], options: &RefineOptions) -> Result<Refined> {
-    let anchor = graph.fixed().unwrap_or(0);
+    Refiner::new(graph, options.ordering)?.run(start, options)
+}
+
+/// [`levenberg_marquardt`] for several starts on one graph: the measurements' constants, the
+/// system's pattern and its symbolic analysis are made once.
+pub struct Refiner {
+    kernel: Chi2Kernel,
+    system: System,
+    llt: Option<SparseLlt<f64>>,
+}
+
+impl Refiner {
+    /// The refiner of `graph` (its gauge pose: the fixed one, else the first).
+    ///
+    /// # Errors
+    /// [`Error::Numerical`] if the symbolic analysis fails (a bug).
+    pub fn new(graph: &PoseGraph, ordering: OrderingChoice) -> Result<Refiner> {
+        let system = System::new(graph, graph.fixed().unwrap_or(0));
+        let llt = if system.matrix.n() == 0 {
+            None
+        } else {
+            let order = system.order(graph, ordering);
+            // faer's own choice of a simplicial or supernodal factor: forcing supernodal (3x3
+            // blocks) was slower on CSAIL (6.2 -> 8.4 ms per refinement) and intel (7.0 -> 7.6 ms).
+            let symbolic = SparseLlt::<f64>::analyze(&system.matrix, order.as_ref()).map_err(Error::Numerical)?;
+            Some(SparseLlt::<f64>::with_symbolic(symbolic))
+        };
+        Ok(Refiner { kernel: Chi2Kernel::new(graph), system, llt })
+    }
+
+    /// Refines `start` (module documentation); `options.ordering` is the refiner's.
+    pub fn run(&mut self, start: &[Pose], options: &RefineOptions) -> Result<Refined> {
+        let Refiner { kernel, system, llt } = self;
+        refine_from(kernel, system, llt, start, options)
+    }
+}
+
+fn refine_from(kernel: &Chi2Kernel, system: &mut System, llt: &mut Option<SparseLlt<f64>>, start: &[Pose], options: &RefineOptions) -> Result<Refined> {
     let mut poses = start.to_vec();
-    let kernel = Chi2Kernel::new(graph);
     let mut f = kernel.chi2(&poses);
     let start_chi2 = f;
-    let mut system = System::new(graph, anchor);
     let dim = system.matrix.n();
     let finish = |poses: Vec<Pose>, f: f64, iterations, accepted, gradient_norm, stop| {
         let poses = poses.into_iter().map(|p| Pose { theta: crate::model::chi2::wrap_angle(p.theta), ..p }).collect();
         Refined { poses, start_chi2, chi2: f, iterations, accepted, gradient_norm, stop }
     };
-    if dim == 0 {
+    let Some(llt) = llt.as_mut() else {
         return Ok(finish(poses, f, 0, 0, 0.0, RefineStop::Converged));
-    }
-    let order = system.order(graph, options.ordering);
-    // faer's own choice of a simplicial or supernodal factor: forcing supernodal (3x3 blocks)
-    // was slower on CSAIL (6.2 -> 8.4 ms per refinement) and intel (7.0 -> 7.6 ms).
-    let symbolic = SparseLlt::<f64>::analyze(&system.matrix, order.as_ref()).map_err(Error::Numerical)?;
-    let mut llt = SparseLlt::<f64>::with_symbolic(symbolic);
-    let mut g = system.assemble(&kernel, &poses);
+    };
+    let mut g = system.assemble(kernel, &poses);
     let hessian_diag: Vec<f64> = system.diagonal.iter().map(|&p| system.matrix.val[p]).collect();
     let mut diag = hessian_diag;
     let mut mu = 1e-8;
@@ -391,7 +421,7 @@ pub fn levenberg_marquardt(graph: &PoseGraph, start: &[Pose], options: &RefineOp
             accepted += 1;
             mu *= (1.0f64 / 3.0).max(1.0 - (2.0 * rho - 1.0).powi(3));
             nu = 2.0;
-            g = system.assemble(&kernel, &poses);
+            g = system.assemble(kernel, &poses);
             diag = system.diagonal.iter().map(|&p| system.matrix.val[p]).collect();
             // Converged when this decrease, or the next one extrapolated from the last three
             // (d_k times the larger of the last two ratios of successive decreases: far from
