@@ -34,7 +34,7 @@ pub const SAFETY: f64 = 1e-10;
 
 /// No weight of [`MinorantRule::Adapted`] goes below this fraction of the scaled rule's (the
 /// minorant graph keeps every measurement's translation and rotation).
-pub const MIN_FRACTION: f64 = 1e-2;
+pub const MIN_FRACTION: f64 = 0.5;
 
 /// The blocks of an information matrix: $I_{xy}$ (upper triangle `[I11, I12, I22]`), $c$, $I_{33}$.
 struct Blocks {
@@ -152,14 +152,19 @@ fn min_eigenvalue_3x3(m: [[f64; 3]; 3]) -> f64 {
 /// $u = \|e_t\|^2$ and $v = 4\sin^2(e_\theta/2)$: the maximizer of $a u + b v$ over the frontier,
 /// with neither weight below [`MIN_FRACTION`] of the scaled rule's.
 pub fn adapted_weights(edge: &Edge, u: f64, v: f64) -> (f64, f64) {
+    adapted_weights_with_floor(edge, u, v, MIN_FRACTION)
+}
+
+/// [`adapted_weights`] with neither weight below `floor` times the scaled rule's.
+pub fn adapted_weights_with_floor(edge: &Edge, u: f64, v: f64, floor: f64) -> (f64, f64) {
     let blocks = Blocks::of(edge);
     let (a_s, b_s) = scaled_weights(edge);
     if !blocks.coupled() || !(u >= 0.0 && v >= 0.0) || u + v == 0.0 {
         return (a_s, b_s);
     }
-    let a_min = MIN_FRACTION * a_s;
-    // Search b in [b_lo, b_hi]: b >= MIN_FRACTION b_s, a(b) >= a_min.
-    let b_lo = MIN_FRACTION * b_s;
+    let a_min = floor * a_s;
+    // Search b in [b_lo, b_hi]: b >= floor b_s, a(b) >= a_min.
+    let b_lo = floor * b_s;
     // a(b) >= a_min  <=>  (I_xy - a_min) - cc^T/(I33 - b) >= 0  <=>  I33 - b >= c^T (I_xy - a_min)^-1 c
     // (Schur complement; I_xy - a_min is positive definite since a_min < lambda_min(I_xy)).
     let [p, q, r] = blocks.xy;
