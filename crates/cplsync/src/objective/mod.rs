@@ -36,9 +36,10 @@
 //! [`MinorantRule::Adapted`] minorant at the refined poses' residuals is solved (warm from
 //! them, certified), and its certified optimum is refined too, in case it lies in a better
 //! basin; the lower chi-square is returned. One certified solve either way. (Measured: the
-//! adapted bound is above the scaled one on intel, 39.72 against 30.70, and kitti_05, 148.01
-//! against 145.41; adapting again at that minorant's own optimum lowered the bound on intel:
-//! 39.72 -> 37.84 -> 39.22; both refinements ended at the same chi-square on every bundled
+//! adapted bound, with weights floored at half the scaled ones ([`minorant::MIN_FRACTION`]),
+//! is above the scaled one on intel, 40.24 against 30.70, kitti_05, 148.03 against 145.41,
+//! and correlated Cities; adapting again at that minorant's own optimum lowered the bound on
+//! intel; both refinements ended at the same chi-square on every bundled
 //! graph.) [`certify_chi2`] solves both minorants and keeps the larger bound.
 
 pub mod minorant;
