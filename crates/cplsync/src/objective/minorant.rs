@@ -53,22 +53,6 @@ impl Blocks {
         self.c != [0.0, 0.0]
     }
 
-    /// $a(b) = \lambda_{\min}(I_{xy} - cc^\top/(I_{33} - b))$ for $b < I_{33}$ ($\lambda_{\min}(I_{xy})$
-    /// when $c = 0$).
-    fn frontier(&self, b: f64) -> f64 {
-        let [mut p, mut q, mut r] = self.xy;
-        if self.coupled() {
-            let d = self.w - b;
-            if d <= 0.0 {
-                return f64::NEG_INFINITY;
-            }
-            p -= self.c[0] * self.c[0] / d;
-            q -= self.c[0] * self.c[1] / d;
-            r -= self.c[1] * self.c[1] / d;
-        }
-        min_eigenvalue_2x2(p, q, r)
-    }
-
     /// Whether $I - \operatorname{diag}(a, a, b) \succeq 0$ in floating point (LDL pivots).
     fn dominates(&self, a: f64, b: f64) -> bool {
         let [p, q, r] = self.xy;
@@ -162,45 +146,81 @@ pub fn adapted_weights_with_floor(edge: &Edge, u: f64, v: f64, floor: f64) -> (f
     if !blocks.coupled() || !(u >= 0.0 && v >= 0.0) || u + v == 0.0 {
         return (a_s, b_s);
     }
-    let a_min = floor * a_s;
-    // Search b in [b_lo, b_hi]: b >= floor b_s, a(b) >= a_min.
-    let b_lo = floor * b_s;
-    // a(b) >= a_min  <=>  (I_xy - a_min) - cc^T/(I33 - b) >= 0  <=>  I33 - b >= c^T (I_xy - a_min)^-1 c
-    // (Schur complement; I_xy - a_min is positive definite since a_min < lambda_min(I_xy)).
+    // In the eigenbasis of I_xy (eigenvalues l1 <= l2, c's components squared k1, k2), the
+    // frontier is b(a) = I33 - k1/(l1 - a) - k2/(l2 - a) for a < l1 (the Schur complement), and
+    // g(a) = a u + b(a) v is concave with g'(a) = u - v s(a), s(a) = k1/(l1 - a)^2 + k2/(l2 - a)^2
+    // increasing: the optimum is the root of s(a) = u/v, clamped to the floors a >= floor a_s
+    // and b(a) >= floor b_s. Both roots by safeguarded Newton (each residual is nearly linear
+    // near the pole l1: one or two steps).
     let [p, q, r] = blocks.xy;
-    let (p, r) = (p - a_min, r - a_min);
-    let det = p * r - q * q;
+    let l1 = min_eigenvalue_2x2(p, q, r);
+    let l2 = p + r - l1;
+    // The eigenvector of l1: the larger of the two candidate columns of I_xy - l2 I.
+    let (e1, e2) = if (p - l2).abs() >= (r - l2).abs() { (p - l2, q) } else { (q, r - l2) };
+    let norm = e1.hypot(e2);
+    let (q1, q2) = if norm > 0.0 { (e1 / norm, e2 / norm) } else { (1.0, 0.0) };
     let [c1, c2] = blocks.c;
-    let d_min = (r * c1 * c1 - 2.0 * q * c1 * c2 + p * c2 * c2) / det;
-    let b_hi = (blocks.w - d_min).clamp(b_s, blocks.w);
-    // Golden-section search of the concave g(b) = a(b) u + b v.
-    let g = |b: f64| blocks.frontier(b) * u + b * v;
-    let phi = 0.5 * (5f64.sqrt() - 1.0);
-    let (mut x0, mut x3) = (b_lo, b_hi);
-    let mut x1 = x3 - phi * (x3 - x0);
-    let mut x2 = x0 + phi * (x3 - x0);
-    let (mut g1, mut g2) = (g(x1), g(x2));
-    // 40 steps shrink the interval to 4e-9 of its length.
-    for _ in 0..40 {
-        if g1 < g2 {
-            x0 = x1;
-            x1 = x2;
-            g1 = g2;
-            x2 = x0 + phi * (x3 - x0);
-            g2 = g(x2);
-        } else {
-            x3 = x2;
-            x2 = x1;
-            g2 = g1;
-            x1 = x3 - phi * (x3 - x0);
-            g1 = g(x1);
-        }
-    }
-    let b = 0.5 * (x0 + x3);
-    let (a, b) = (blocks.frontier(b).max(a_min), b);
+    let k1 = (q1 * c1 + q2 * c2).powi(2);
+    let k2 = (-q2 * c1 + q1 * c2).powi(2);
+    let b_of = |a: f64| blocks.w - k1 / (l1 - a) - k2 / (l2 - a);
+    let a_lo = floor * a_s;
+    let top = l1 - 1e-12 * l1.abs();
+    // a_hi: b(a_hi) = floor b_s (b decreases in a).
+    let b_floor = floor * b_s;
+    let a_hi = decreasing_root(|a| (b_of(a) - b_floor, -k1 / (l1 - a).powi(2) - k2 / (l2 - a).powi(2)), a_lo, top);
+    let a = if v == 0.0 {
+        a_hi
+    } else if u == 0.0 {
+        a_lo
+    } else {
+        // psi(a) = s(a)^(-1/2) - sqrt(v/u), decreasing.
+        let target = (v / u).sqrt();
+        decreasing_root(
+            |a| {
+                let (d1, d2) = (l1 - a, l2 - a);
+                let s = k1 / (d1 * d1) + k2 / (d2 * d2);
+                let ds = 2.0 * k1 / (d1 * d1 * d1) + 2.0 * k2 / (d2 * d2 * d2);
+                (1.0 / s.sqrt() - target, -0.5 * ds / (s * s.sqrt()))
+            },
+            a_lo,
+            a_hi,
+        )
+    };
+    let (a, b) = (a, b_of(a).max(b_floor));
     // Keep the better of this and the scaled point at these residuals (round-off guard).
     let (a, b) = safe(&blocks, a, b);
     if a * u + b * v >= a_s * u + b_s * v { (a, b) } else { (a_s, b_s) }
+}
+
+/// The root of a decreasing function given with its derivative, `f(x) -> (value, slope)`, in
+/// `[lo, hi]` by Newton steps kept inside the bracket (bisection otherwise); `lo` if the
+/// function is not positive there, `hi` if it is not negative there.
+fn decreasing_root(f: impl Fn(f64) -> (f64, f64), mut lo: f64, mut hi: f64) -> f64 {
+    if f(lo).0 <= 0.0 {
+        return lo;
+    }
+    if f(hi).0 >= 0.0 {
+        return hi;
+    }
+    let mut x = 0.5 * (lo + hi);
+    for _ in 0..100 {
+        let (fx, dfx) = f(x);
+        if fx == 0.0 {
+            return x;
+        }
+        if fx > 0.0 {
+            lo = x;
+        } else {
+            hi = x;
+        }
+        let newton = x - fx / dfx;
+        let next = if dfx < 0.0 && newton > lo && newton < hi { newton } else { 0.5 * (lo + hi) };
+        if (next - x).abs() <= 1e-14 * x.abs().max(f64::MIN_POSITIVE) || hi - lo <= 1e-15 * hi.abs() {
+            return next;
+        }
+        x = next;
+    }
+    x
 }
 
 /// `(a, b)` shrunk by [`SAFETY`] and halved towards 0 until $I$ dominates them in floating point.
@@ -283,6 +303,35 @@ mod tests {
         assert!((a / 2.0 - 1.0).abs() <= 1e-9 && (b / 7.0 - 1.0).abs() <= 1e-9, "{a} {b}");
         // The adapted rule cannot beat the corner.
         assert_eq!(adapted_weights(&edge([3.0, 1.0, 0.0, 3.0, 0.0, 7.0]), 1.0, 0.5), (a, b));
+    }
+
+    #[test]
+    fn adapted_weights_maximize_the_minorant_at_the_residuals() {
+        // Against a brute-force search of the frontier a(b) = lambda_min(I_xy - cc^T/(I33 - b)).
+        let infos = [[115.0, -9.8, -7.0, 347.0, 185.0, 224.0], [578.0, -38.7, 1294.3, 812.3, 446.1, 1464942.2], [4.0, 1.0, 1.5, 3.0, -0.8, 2.0]];
+        for info in infos {
+            let e = edge(info);
+            let (a_s, b_s) = scaled_weights(&e);
+            for (u, v) in [(1.0, 1.0), (1.0, 0.01), (0.01, 1.0), (0.3, 2.0)] {
+                let (a, b) = adapted_weights(&e, u, v);
+                let [p, q, r, c1, c2, w] = [info[0], info[1], info[3], info[2], info[4], info[5]];
+                let mut best = f64::NEG_INFINITY;
+                for k in 0..=200_000 {
+                    let bb = MIN_FRACTION * b_s + (w - MIN_FRACTION * b_s) * k as f64 / 200_000.0;
+                    let d = w - bb;
+                    if d <= 0.0 {
+                        continue;
+                    }
+                    let aa = min_eigenvalue_2x2(p - c1 * c1 / d, q - c1 * c2 / d, r - c2 * c2 / d);
+                    if aa >= MIN_FRACTION * a_s {
+                        best = best.max(aa * u + bb * v);
+                    }
+                }
+                let got = a * u + b * v;
+                assert!(got >= best * (1.0 - 1e-6), "{info:?} ({u}, {v}): {got} < grid {best}");
+                assert!(a >= MIN_FRACTION * a_s * (1.0 - 1e-9) && b >= MIN_FRACTION * b_s * (1.0 - 1e-9));
+            }
+        }
     }
 
     #[test]
