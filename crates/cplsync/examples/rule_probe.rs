@@ -17,6 +17,16 @@ fn main() {
             let w: Vec<(f64, f64)> = graph.edges().iter().zip(&res).map(|(e, &(u, v))| minorant::adapted_weights_with_floor(e, u, v, floor)).collect();
             line += &format!(" adapted({floor}) {:.4}", bound(w));
         }
+        // Adapted at the chordal start's residuals (no refinement first), and at the scaled
+        // minorant's optimum.
+        let res0 = minorant::residuals(&graph, &c);
+        let w: Vec<(f64, f64)> = graph.edges().iter().zip(&res0).map(|(e, &(u, v))| minorant::adapted_weights(e, u, v)).collect();
+        line += &format!(" | at chordal {:.4}", bound(w));
+        let gs = minorant::minorant_graph(&graph, &minorant::weights(&graph, minorant::MinorantRule::Scaled, None)).unwrap();
+        let ps = cplsync::solver::solve(&gs, &Options::default()).unwrap().poses;
+        let res1 = minorant::residuals(&graph, &ps);
+        let w: Vec<(f64, f64)> = graph.edges().iter().zip(&res1).map(|(e, &(u, v))| minorant::adapted_weights(e, u, v)).collect();
+        line += &format!(" at scaled optimum {:.4}", bound(w));
         println!("{line}");
     }
 }

@@ -646,12 +646,12 @@ pub const COARSE_MIN_POSES: usize = 1000;
 /// count as `init`).
 fn solve_started(graph: &PoseGraph, options: &Options, start: Instant, given: Option<Vec<c64>>) -> Result<Solution> {
     if given.is_some() {
-        return solve_here(graph, options, start, given);
+        return solve_here(graph, options, start, given.map(|x| (x, Start::Given)));
     }
     let t = Instant::now();
     let x0 = coarse_start(graph, options, start)?;
     let coarse_seconds = if x0.is_some() { t.elapsed().as_secs_f64() } else { 0.0 };
-    let mut solution = solve_here(graph, options, start, x0)?;
+    let mut solution = solve_here(graph, options, start, x0.map(|x| (x, Start::Coarse)))?;
     solution.report.timings.init += coarse_seconds;
     Ok(solution)
 }
@@ -682,7 +682,16 @@ fn coarse_start(core: &PoseGraph, options: &Options, start: Instant) -> Result<O
     Ok(Some(coarse.interpolate(&x_coarse)))
 }
 
-fn solve_here(graph: &PoseGraph, options: &Options, start: Instant, x0: Option<Vec<c64>>) -> Result<Solution> {
+/// Where a start other than the chordal rotations came from.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Start {
+    /// The caller's ([`solve_from`]).
+    Given,
+    /// The coarse graph's optimum ([`coarse_start`]): a graph of long chains.
+    Coarse,
+}
+
+fn solve_here(graph: &PoseGraph, options: &Options, start: Instant, x0: Option<(Vec<c64>, Start)>) -> Result<Solution> {
     let clock = Instant::now();
     let mut timings = Timings::default();
     let opts = options.staircase_options_from(start);
@@ -715,7 +724,7 @@ fn solve_here(graph: &PoseGraph, options: &Options, start: Instant, x0: Option<V
         Relaxation::Matrix => {
             let t = Instant::now();
             let x0 = match x0 {
-                Some(x0) => x0,
+                Some((x0, _)) => x0,
                 None => chordal_rotations(graph, &q)?,
             };
             timings.init = t.elapsed().as_secs_f64();
@@ -748,12 +757,14 @@ impl ComplexStart {
     /// analyses of $K$ and $K_\theta$ (which do not depend on it); its factor is freed before
     /// the largest ones are allocated. Should $K_\theta$ fail to be positive definite
     /// (round-off only: $\Re(D^H\tilde QD) \succeq 0$), $K(\delta\mathbf 1)$ serves instead.
-    fn new(graph: &PoseGraph, q: &DataMatrix, options: &Options, given: Option<Vec<c64>>) -> Result<Self> {
+    fn new(graph: &PoseGraph, q: &DataMatrix, options: &Options, given: Option<(Vec<c64>, Start)>) -> Result<Self> {
         // Auto: not on graphs of long chains (a coarse start was given), whose lever arms the
         // single-precision factor cannot resolve.
         let use_tangent = options.initial_rank == 1
             && match options.rank1_preconditioner {
-                Rank1Preconditioner::Auto => graph.n() >= TANGENT_MIN_POSES && given.is_none(),
+                Rank1Preconditioner::Auto => {
+                    graph.n() >= TANGENT_MIN_POSES && given.as_ref().is_none_or(|(_, s)| *s != Start::Coarse)
+                }
                 Rank1Preconditioner::Tangent => true,
                 Rank1Preconditioner::Complex => false,
             };
@@ -761,7 +772,7 @@ impl ComplexStart {
         let chordal = || {
             let t = Instant::now();
             let x0 = match given {
-                Some(x0) => Ok(x0),
+                Some((x0, _)) => Ok(x0),
                 None => chordal_rotations_with(graph, laplacian),
             };
             (x0, t.elapsed().as_secs_f64())

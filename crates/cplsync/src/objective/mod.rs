@@ -28,19 +28,18 @@
 //! $f_m(\hat p) - \underline f_m$ ([`Chi2Gap`]). For isotropic information $\operatorname{diag}(t, t, w)$,
 //! $D_e = I_e$ and only the angle term and the minorant's gap remain.
 //!
-//! # The weights and the order of the steps
+//! # The weights
 //! Without coupling of angle and translation in any information matrix ($I_{13} = I_{23} = 0$),
 //! the [`MinorantRule::Scaled`] weights are the frontier's corner, which dominates every other
-//! choice: its certified optimum is refined, and its bound used. With coupling (then the
-//! frontier of feasible $(a, b)$ is a curve), the chordal initialization is refined first, the
-//! [`MinorantRule::Adapted`] minorant at the refined poses' residuals is solved (warm from
-//! them, certified), and its certified optimum is refined too, in case it lies in a better
-//! basin; the lower chi-square is returned. One certified solve either way. (Measured: the
-//! adapted bound, with weights floored at half the scaled ones ([`minorant::MIN_FRACTION`]),
-//! is above the scaled one on intel, 40.24 against 30.70, kitti_05, 148.03 against 145.41,
-//! and correlated Cities; adapting again at that minorant's own optimum lowered the bound on
-//! intel; both refinements ended at the same chi-square on every bundled
-//! graph.) [`certify_chi2`] solves both minorants and keeps the larger bound.
+//! choice. With coupling (then the frontier of feasible $(a, b)$ is a curve), the
+//! [`MinorantRule::Adapted`] weights at the chordal start's residuals, floored at half the
+//! scaled ones ([`minorant::MIN_FRACTION`]). Either way one certified solve, whose optimum is
+//! refined. Bounds measured (scaled / adapted at the chordal start / adapted at the refined
+//! poses, which needs a refinement first): intel 30.70 / 40.07 / 40.24, kitti_05 145.41 /
+//! 147.77 / 148.03, a City with correlation 0.5 989.5 / 1101.5 / 1116.6, one with anisotropy
+//! 10 and correlation 0.5 1010.0 / 1165.8 / 1157.8 (`examples/rule_probe.rs`); a 1 % floor
+//! instead of one half lowered the bound to 697 on that City. [`certify_chi2`] solves the
+//! scaled minorant and the one adapted to the given poses, and keeps the larger bound.
 
 pub mod minorant;
 pub mod refine;
@@ -51,7 +50,7 @@ use crate::error::Result;
 use crate::model::chi2::{chi2, minorant_split, Chi2Gap, MinorantRule};
 use crate::model::graph::{Pose, PoseGraph};
 use crate::solver::{Objective, Options, Solution};
-use refine::{levenberg_marquardt, RefineOptions, Refiner};
+use refine::{levenberg_marquardt, RefineOptions};
 
 /// The objective certified by a chi-square solve's report: the minorant's.
 pub const MINORANT_MODEL: &str = "isotropic minorant of the file's chi-square: \
@@ -91,11 +90,13 @@ struct Minorant {
 }
 
 impl Minorant {
-    fn solve(graph: &PoseGraph, rule: MinorantRule, at: Option<&[Pose]>, options: &Options, start: Instant) -> Result<Minorant> {
+    /// The minorant of `rule` (adapted at the residuals of `at`), solved warm from `at` when
+    /// `warm`, else from its own chordal start.
+    fn solve(graph: &PoseGraph, rule: MinorantRule, at: Option<&[Pose]>, warm: bool, options: &Options, start: Instant) -> Result<Minorant> {
         let residuals = at.map(|p| minorant::residuals(graph, p));
         let weights = minorant::weights(graph, rule, residuals.as_deref());
         let g = minorant::minorant_graph(graph, &weights)?;
-        let solution = match at {
+        let solution = match at.filter(|_| warm) {
             Some(p) => crate::solver::solve_from(&g, &minorant_options(options, start), p)?,
             None => crate::solver::solve(&g, &minorant_options(options, start))?,
         };
@@ -122,39 +123,25 @@ pub fn solve_chi2(graph: &PoseGraph, options: &Options) -> Result<Solution> {
     let refine_options = RefineOptions { ordering: options.ordering, halt: options.interrupt_check(), ..Default::default() };
     let mut minorant_seconds = 0.0;
     let mut refine_seconds = 0.0;
-    let (best, minorants) = if coupled(graph) {
-        // Chordal start refined, the adapted minorant at the refined poses (warm from them,
-        // certified), and a second refinement from that minorant's certified optimum, in case
-        // it lies in a better basin: one certified solve instead of two (the scaled minorant's
-        // bound, below the adapted one's on intel and kitti_05, is not computed).
-        let t = Instant::now();
-        let chordal = crate::solver::chordal_initialization(graph)?;
-        let mut refiner = Refiner::new(graph, options.ordering)?;
-        let first = refiner.run(&chordal, &refine_options)?;
-        refine_seconds += t.elapsed().as_secs_f64();
-        interrupted(options)?;
-        let t = Instant::now();
-        let adapted = Minorant::solve(graph, MinorantRule::Adapted, Some(&first.poses), options, start)?;
-        minorant_seconds += t.elapsed().as_secs_f64();
-        let t = Instant::now();
-        let refine_options = RefineOptions { lower_bound: Some(adapted.bound()), ..refine_options };
-        let second = refiner.run(&adapted.solution.poses, &refine_options)?;
-        refine_seconds += t.elapsed().as_secs_f64();
-        interrupted(options)?;
-        (if second.chi2 < first.chi2 { second } else { first }, vec![adapted])
+    // Coupled information: the weights adapted at the chordal start's residuals (uncoupled
+    // edges keep the scaled corner); otherwise the scaled minorant. Its certified optimum,
+    // refined.
+    let t = Instant::now();
+    let (rule, at) = if coupled(graph) {
+        (MinorantRule::Adapted, Some(crate::solver::chordal_initialization(graph)?))
     } else {
-        // The scaled minorant's weights are the frontier's corner, which dominates every other
-        // choice: its certified optimum, refined.
-        let t = Instant::now();
-        let scaled = Minorant::solve(graph, MinorantRule::Scaled, None, options, start)?;
-        minorant_seconds += t.elapsed().as_secs_f64();
-        let t = Instant::now();
-        let refine_options = RefineOptions { lower_bound: Some(scaled.bound()), ..refine_options };
-        let refined = levenberg_marquardt(graph, &scaled.solution.poses, &refine_options)?;
-        refine_seconds += t.elapsed().as_secs_f64();
-        interrupted(options)?;
-        (refined, vec![scaled])
+        (MinorantRule::Scaled, None)
     };
+    // Warm from the chordal start when it was computed (the minorant's own would be about the
+    // same rotations).
+    let chosen = Minorant::solve(graph, rule, at.as_deref(), true, options, start)?;
+    minorant_seconds += t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let refine_options = RefineOptions { lower_bound: Some(chosen.bound()), ..refine_options };
+    let best = levenberg_marquardt(graph, &chosen.solution.poses, &refine_options)?;
+    refine_seconds += t.elapsed().as_secs_f64();
+    interrupted(options)?;
+    let minorants = vec![chosen];
     let mut minorants = minorants;
     let lower_bounds: Vec<(MinorantRule, f64)> = minorants.iter().map(|m| (m.rule, m.bound())).collect();
     let k = (0..minorants.len()).max_by(|&a, &b| minorants[a].bound().total_cmp(&minorants[b].bound())).unwrap_or(0);
@@ -218,9 +205,9 @@ pub fn certify_chi2(graph: &PoseGraph, poses: &[Pose], options: &Options) -> Res
         });
     }
     let t = Instant::now();
-    let mut minorants = vec![Minorant::solve(graph, MinorantRule::Scaled, None, options, t)?];
+    let mut minorants = vec![Minorant::solve(graph, MinorantRule::Scaled, None, false, options, t)?];
     if coupled(graph) {
-        minorants.push(Minorant::solve(graph, MinorantRule::Adapted, Some(poses), options, t)?);
+        minorants.push(Minorant::solve(graph, MinorantRule::Adapted, Some(poses), true, options, t)?);
     }
     let lower_bounds: Vec<(MinorantRule, f64)> = minorants.iter().map(|m| (m.rule, m.bound())).collect();
     let k = (0..minorants.len()).max_by(|&a, &b| minorants[a].bound().total_cmp(&minorants[b].bound())).unwrap_or(0);
