@@ -54,8 +54,10 @@ impl Chi2Gap {
         let mut s = String::new();
         let _ = writeln!(
             s,
-            "  chi-square {:.10}   certified lower bound {:.10}   gap <= {:.3e} ({:.2e} relative)",
-            self.chi2, self.lower_bound, self.gap, self.relative_gap
+            "  chi-square {:.10}   certified lower bound {:.10}   gap <= {}",
+            self.chi2,
+            self.lower_bound,
+            bound_text(self.gap, self.relative_gap, self.chi2, self.round_off_level)
         );
         let rule = match self.rule {
             Some(MinorantRule::Scaled) => "scaled",

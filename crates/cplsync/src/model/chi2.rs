@@ -145,8 +145,11 @@ pub struct Chi2Gap {
     pub lower_bound: f64,
     /// `chi2 - lower_bound` (at least 0).
     pub gap: f64,
-    /// `gap / chi2` (0 when the gap is 0).
+    /// `gap / chi2` (0 when the gap is 0). Meaningless when `chi2` is at or below
+    /// `round_off_level` (a tree, a noise-free graph): read `gap` then.
     pub relative_gap: f64,
+    /// The round-off level of the minorant's certificate ([`crate::Report::round_off_level`]).
+    pub round_off_level: f64,
     /// $\sum_e b_e(\phi_e^2 - 4\sin^2(\phi_e/2))$ at the poses: what no quadratic minorant in
     /// $x$ avoids (about $b_e\phi_e^4/12$ per edge).
     pub angle_term: f64,

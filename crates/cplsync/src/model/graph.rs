@@ -330,6 +330,26 @@ impl PoseGraph {
         Ok(index)
     }
 
+    /// This graph with every measurement's weights replaced by `weights[e] = (kappa, tau)`, as
+    /// [`Weights::KappaTau`] would give them (information $\operatorname{diag}(\tau, \tau, \kappa/2)$),
+    /// with the same checks of each weight; poses, ids and measurements are copied, not re-read.
+    ///
+    /// # Errors
+    /// [`Error::InvalidEdge`] for a weight that [`PoseGraph::add_edge`] would reject, or a
+    /// `weights` of the wrong length.
+    pub fn reweighted(&self, weights: &[(f64, f64)]) -> Result<PoseGraph> {
+        if weights.len() != self.m() {
+            return Err(Error::InvalidEdge { index: self.m(), message: format!("{} weights for {} edges", weights.len(), self.m()) });
+        }
+        let mut out = self.clone();
+        for (index, (e, &(kappa, tau))) in out.edges.iter_mut().zip(weights).enumerate() {
+            let (information, kappa, tau) = edge_weights(e.dx, e.dy, e.dtheta, Weights::KappaTau { kappa, tau })
+                .map_err(|message| Error::InvalidEdge { index, message })?;
+            (e.information, e.kappa, e.tau) = (information, kappa, tau);
+        }
+        Ok(out)
+    }
+
     /// Appends a measurement that is already checked and weighted (an edge of another graph,
     /// re-indexed): no validation, weights kept bitwise.
     pub(crate) fn push_edge(&mut self, edge: Edge) {

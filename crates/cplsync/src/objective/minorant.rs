@@ -24,7 +24,7 @@
 //! $I - \operatorname{diag}(a, a, b)$ must be non-negative in floating point.
 
 use crate::error::Result;
-use crate::model::graph::{Edge, PoseGraph, Weights};
+use crate::model::graph::{Edge, PoseGraph};
 
 pub use crate::model::chi2::MinorantRule;
 
@@ -261,25 +261,8 @@ pub fn residuals(graph: &PoseGraph, poses: &[crate::model::graph::Pose]) -> Vec<
 /// and measurements, with $\tau_e = a_e$ and $\kappa_e = b_e$ (the papers' cost with these
 /// weights is $\sum_e b_e|x_i\tilde x_{ij} - x_j|^2 + a_e|\rho_j - \rho_i - x_i\tilde\rho_{ij}|^2$).
 pub fn minorant_graph(graph: &PoseGraph, weights: &[(f64, f64)]) -> Result<PoseGraph> {
-    let mut out = PoseGraph::new(graph.name());
-    for (k, &id) in graph.ids().iter().enumerate() {
-        match graph.initial()[k] {
-            Some(p) => {
-                out.add_vertex(id, p)?;
-            }
-            None => {
-                out.add_id(id);
-            }
-        }
-    }
-    if let Some(k) = graph.fixed() {
-        out.fix(graph.ids()[k]);
-    }
-    for (e, &(a, b)) in graph.edges().iter().zip(weights) {
-        let (from, to) = (graph.ids()[e.i], graph.ids()[e.j]);
-        out.add_edge(from, to, e.dx, e.dy, e.dtheta, Weights::KappaTau { kappa: b, tau: a })?;
-    }
-    Ok(out)
+    let kappa_tau: Vec<(f64, f64)> = weights.iter().map(|&(a, b)| (b, a)).collect();
+    graph.reweighted(&kappa_tau)
 }
 
 #[cfg(test)]

@@ -137,7 +137,11 @@ pub fn solve_chi2(graph: &PoseGraph, options: &Options) -> Result<Solution> {
     let chosen = Minorant::solve(graph, rule, at.as_deref(), true, options, start)?;
     minorant_seconds += t.elapsed().as_secs_f64();
     let t = Instant::now();
-    let refine_options = RefineOptions { lower_bound: Some(chosen.bound()), ..refine_options };
+    let refine_options = RefineOptions {
+        lower_bound: Some(chosen.bound()),
+        absolute_floor: chosen.solution.report.round_off_level,
+        ..refine_options
+    };
     let best = levenberg_marquardt(graph, &chosen.solution.poses, &refine_options)?;
     refine_seconds += t.elapsed().as_secs_f64();
     interrupted(options)?;
@@ -183,6 +187,7 @@ fn gap_of(graph: &PoseGraph, poses: &[Pose], minorant: &Minorant, lower_bounds: 
         rule: Some(minorant.rule),
         lower_bounds,
         minorant_certified: minorant.solution.report.certified,
+        round_off_level: minorant.solution.report.round_off_level,
         start_chi2: chi,
         ..Default::default()
     }

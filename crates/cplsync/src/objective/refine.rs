@@ -35,6 +35,9 @@ pub struct RefineOptions {
     pub lower_bound: Option<f64>,
     /// See [`RefineOptions::lower_bound`]. Default `1e-5`.
     pub gap_fraction: f64,
+    /// Stop at once when $\chi^2$ is at or below this (its round-off level: a tree's, a
+    /// noise-free graph's). Default 0.
+    pub absolute_floor: f64,
     /// Fill-reducing ordering of the factorization (as [`crate::Options::ordering`]).
     pub ordering: OrderingChoice,
     /// Polled once per iteration; a halt stops the refinement with the best poses so far.
@@ -48,6 +51,7 @@ impl Default for RefineOptions {
             relative_decrease: 1e-10,
             lower_bound: None,
             gap_fraction: 1e-5,
+            absolute_floor: 0.0,
             ordering: OrderingChoice::Auto,
             halt: HaltCheck::default(),
         }
@@ -321,6 +325,12 @@ impl System {
 /// # Errors
 /// [`Error::Numerical`] if the symbolic analysis fails (a bug).
 pub fn levenberg_marquardt(graph: &PoseGraph, start: &[Pose], options: &RefineOptions) -> Result<Refined> {
+    // Nothing to refine at the round-off level (a tree's exact poses): no system to build.
+    let f = Chi2Kernel::new(graph).chi2(start);
+    if f <= options.absolute_floor {
+        let poses = start.iter().map(|p| Pose { theta: crate::model::chi2::wrap_angle(p.theta), ..*p }).collect();
+        return Ok(Refined { poses, start_chi2: f, chi2: f, iterations: 0, accepted: 0, gradient_norm: 0.0, stop: RefineStop::Converged });
+    }
     Refiner::new(graph, options.ordering)?.run(start, options)
 }
 
@@ -381,6 +391,10 @@ fn refine_from(kernel: &Chi2Kernel, system: &mut System, llt: &mut Option<Sparse
     let norm = |g: &[f64]| 2.0 * g.iter().map(|v| v * v).sum::<f64>().sqrt();
     let mut stop = RefineStop::IterationLimit;
     while iterations < options.max_iterations {
+        if f <= options.absolute_floor {
+            stop = RefineStop::Converged;
+            break;
+        }
         if options.halt.poll().is_some() {
             stop = RefineStop::Halted;
             break;
