@@ -337,3 +337,29 @@ fn solver_solve_refuses_the_chi_square_objective() {
     let err = cplsync::solver::solve(&graph, &chi2_options()).unwrap_err();
     assert!(matches!(err, cplsync::Error::InvalidOptions(_)));
 }
+
+#[test]
+fn a_tree_needs_no_refinement_and_its_gap_is_at_round_off() {
+    use cplsync::simulate::{simulate_shape, Shape, ShapeOptions};
+    let sim = simulate_shape(&ShapeOptions { shape: Shape::Star, poses: 500, ..Default::default() }).unwrap();
+    let sol = cplsync::solve(&sim.graph, &chi2_options()).unwrap();
+    let gap = sol.report.chi2_gap.as_ref().unwrap();
+    // Every measurement is met exactly by composition: chi2 ~ 0, no Levenberg-Marquardt step.
+    assert_eq!(gap.refine_iterations, 0);
+    assert!(gap.chi2 <= gap.round_off_level && gap.lower_bound >= 0.0, "{gap:?}");
+    let text = sol.report.summary("star", false);
+    assert!(text.contains("relative bound undefined"), "{text}");
+}
+
+#[test]
+fn reweighting_checks_every_weight() {
+    let graph = data("intel.g2o");
+    assert!(graph.reweighted(&[(1.0, 1.0)]).is_err(), "wrong length");
+    let mut w = vec![(2.0, 3.0); graph.m()];
+    let g = graph.reweighted(&w).unwrap();
+    assert!(g.edges().iter().all(|e| e.kappa == 2.0 && e.tau == 3.0 && e.information == [3.0, 0.0, 0.0, 3.0, 0.0, 1.0]));
+    assert_eq!((g.ids(), g.initial()), (graph.ids(), graph.initial()));
+    w[7] = (f64::NAN, 1.0);
+    let err = graph.reweighted(&w).unwrap_err().to_string();
+    assert!(err.starts_with("edge 7:"), "{err}");
+}
