@@ -1908,6 +1908,10 @@ fn chi2_gap_from_dict(d: &Bound<'_, PyDict>) -> PyResult<cplsync::Chi2Gap> {
         rule,
         lower_bounds,
         minorant_certified: item("minorant_certified")?.extract()?,
+        round_off_level: match d.get_item("round_off_level")? {
+            Some(v) => v.extract::<Option<f64>>()?.unwrap_or(f64::NAN),
+            None => 0.0,
+        },
         start_chi2: number("start_chi2")?,
         refine_iterations: item("refine_iterations")?.extract()?,
         minorant_seconds: number("minorant_seconds")?,
@@ -2008,6 +2012,13 @@ impl Chi2Gap {
         self.gap.minorant_certified
     }
 
+    /// The round-off level of the minorant's certificate: a ``chi2`` at or below it (a tree, a
+    /// noise-free graph) is zero up to round-off, and ``relative_gap`` means nothing then.
+    #[getter]
+    fn round_off_level(&self) -> f64 {
+        self.gap.round_off_level
+    }
+
     /// The chi-square where the Levenberg-Marquardt refinement started (the minorant's
     /// optimum); equal to :attr:`chi2` for :func:`cplsync.certify_chi2`.
     #[getter]
@@ -2053,6 +2064,7 @@ impl Chi2Gap {
             .collect::<PyResult<_>>()?;
         d.set_item("lower_bounds", PyList::new(py, bounds)?)?;
         d.set_item("minorant_certified", g.minorant_certified)?;
+        d.set_item("round_off_level", g.round_off_level)?;
         d.set_item("start_chi2", g.start_chi2)?;
         d.set_item("refine_iterations", g.refine_iterations)?;
         d.set_item("minorant_seconds", g.minorant_seconds)?;

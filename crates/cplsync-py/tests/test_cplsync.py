@@ -1013,7 +1013,7 @@ def check_split(gap):
     # I_e >= diag(a_e, a_e, b_e) and phi^2 >= 4 sin^2(phi / 2): both terms are non-negative.
     assert gap.angle_term >= 0 and gap.dropped_information >= -1e-12 * gap.chi2
     rules = [rule for rule, _ in gap.lower_bounds]
-    assert rules[0] == "scaled" and set(rules) <= {"scaled", "adapted"}
+    assert rules and set(rules) <= {"scaled", "adapted"}
     assert all(isinstance(pair, tuple) and len(pair) == 2 for pair in gap.lower_bounds)
     # The bound used is the largest of the minorants', and it is the chosen rule's.
     assert gap.lower_bound == max(bound for _, bound in gap.lower_bounds)
@@ -1053,7 +1053,8 @@ def test_chi2_objective(name, chi2_solved):
     assert gap.lower_bound <= default.chi2 and gap.lower_bound <= gap.start_chi2
     assert gap.chi2 <= gap.start_chi2 * (1 + 1e-12)
     rules = [rule for rule, _ in gap.lower_bounds]
-    assert rules == (["scaled", "adapted"] if name == "intel" else ["scaled"])
+    # One certified minorant: adapted where the information couples angle and translation.
+    assert rules == (["adapted"] if name == "intel" else ["scaled"])
     assert gap.refine_iterations > 0 and gap.refine_seconds > 0
     # The report, the certificate and the bounds are the chosen minorant's.
     assert r.dual_bound == gap.lower_bound
@@ -1066,7 +1067,7 @@ def test_chi2_objective(name, chi2_solved):
     d = gap.to_dict()
     assert set(d) == {
         "chi2", "lower_bound", "gap", "relative_gap", "angle_term", "dropped_information",
-        "minorant_gap", "rule", "lower_bounds", "minorant_certified", "start_chi2",
+        "minorant_gap", "rule", "lower_bounds", "minorant_certified", "round_off_level", "start_chi2",
         "refine_iterations", "minorant_seconds", "refine_seconds",
     }
     assert {**d, "lower_bounds": [list(p) for p in d["lower_bounds"]]} == report["chi2_gap"]
@@ -1110,7 +1111,8 @@ def test_certify_chi2(chi2_solved):
     # The bound holds for every set of poses, e.g. those of the chi-square solve; the scaled
     # minorant does not depend on the poses.
     assert c.lower_bound <= r.chi2 * (1 + 1e-12)
-    assert c.lower_bounds[0][1] == pytest.approx(r.chi2_gap.lower_bounds[0][1], rel=1e-9)
+    # certify_chi2's scaled bound is below its adapted one here (30.7 against 38-40 measured).
+    assert c.lower_bounds[0][1] < c.lower_bounds[1][1] == c.lower_bound
     # Poses given by id (dict, or rows in any order with ids) give the same numbers.
     ids = graph.ids
     perm = np.random.default_rng(5).permutation(graph.n)

@@ -209,6 +209,9 @@ class Chi2Gap:
     def minorant_certified(self) -> bool:
         """Whether that minorant was certified at its own optimum (the bound holds either way)."""
     @property
+    def round_off_level(self) -> float:
+        """The minorant certificate's round-off level (``relative_gap`` means nothing below it)."""
+    @property
     def start_chi2(self) -> float:
         """Chi-square where the refinement started (= ``chi2`` for :func:`certify_chi2`)."""
     @property
