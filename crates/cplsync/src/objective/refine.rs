@@ -83,8 +83,8 @@ pub struct Refined {
 #[serde(rename_all = "snake_case")]
 pub enum RefineStop {
     /// An accepted step lowered $\chi^2$ by less than [`RefineOptions::relative_decrease`] of it
-    /// or [`RefineOptions::gap_fraction`] of the gap (or the next step, extrapolated from the
-    /// last two decreases, would).
+    /// or [`RefineOptions::gap_fraction`] of the gap (or the next step would: extrapolated from
+    /// the last three decreases, or estimated with the last factor).
     Converged,
     /// No step lowers $\chi^2$ any more (the damping grew beyond any use).
     NoDecrease,
@@ -447,6 +447,25 @@ fn refine_from(kernel: &Chi2Kernel, system: &mut System, llt: &mut Option<Sparse
             let gap_tolerance = options.lower_bound.map_or(0.0, |lb| options.gap_fraction * (f - lb).max(0.0));
             let tolerance = (options.relative_decrease * f).max(gap_tolerance);
             if decrease <= tolerance || next <= tolerance {
+                stop = RefineStop::Converged;
+                break;
+            }
+            // The next step's decrease estimated with the factor just used (one triangular
+            // solve, no factorization): -g.d for (H + mu D) d = -g. Below the tolerance, that
+            // step is taken when it lowers chi2, and the refinement ends, saving the
+            // factorization that would only confirm convergence.
+            let mut chord: Vec<f64> = g.iter().map(|v| -v).collect();
+            llt.solve_in_place(faer::MatMut::from_column_major_slice_mut(&mut chord, dim, 1));
+            let estimate = -g.iter().zip(&chord).map(|(a, b)| a * b).sum::<f64>();
+            if estimate <= tolerance {
+                let candidate = step(&poses, &chord, &system.slot);
+                let f_chord = kernel.chi2(&candidate);
+                if f_chord < f {
+                    poses = candidate;
+                    f = f_chord;
+                    accepted += 1;
+                    g = system.assemble(kernel, &poses);
+                }
                 stop = RefineStop::Converged;
                 break;
             }
