@@ -363,3 +363,17 @@ fn reweighting_checks_every_weight() {
     let err = graph.reweighted(&w).unwrap_err().to_string();
     assert!(err.starts_with("edge 7:"), "{err}");
 }
+
+#[test]
+fn a_time_limit_stops_the_chi_square_solve_with_a_valid_bound() {
+    let graph = data("CSAIL.g2o");
+    let options = Options { objective: Objective::Chi2, time_limit: Some(0.0), ..Default::default() };
+    let sol = cplsync::solve(&graph, &options).unwrap();
+    let gap = sol.report.chi2_gap.as_ref().unwrap();
+    assert_eq!(sol.report.halted, Some(cplsync::base::Halt::TimeLimit));
+    assert!(!sol.report.certified);
+    assert_eq!(gap.refine_iterations, 0, "the refinement polls the limit first");
+    assert!((gap.chi2 - chi2(&graph, &sol.poses)).abs() <= 1e-9 * gap.chi2);
+    assert!(gap.lower_bound >= 0.0 && gap.lower_bound <= gap.chi2);
+    assert!(sol.report.summary("CSAIL", false).contains("time limit"));
+}

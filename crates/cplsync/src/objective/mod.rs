@@ -111,8 +111,8 @@ impl Minorant {
 /// The file's chi-square minimized from a certified start, with a certified gap (module
 /// documentation): the returned poses are the best refinement found, the report is the
 /// best-bound minorant's with [`crate::Report::chi2_gap`] filled in. [`Options::time_limit`]
-/// counts from the start of this call across both minorants (the refinement polls only the
-/// interrupt).
+/// counts from the start of this call across the minorant's solve and the refinement (which
+/// then returns its best poses so far, and the report's `halted` says so; the bound stands).
 ///
 /// # Errors
 /// As [`crate::solver::solve`].
@@ -120,7 +120,9 @@ pub fn solve_chi2(graph: &PoseGraph, options: &Options) -> Result<Solution> {
     let start = Instant::now();
     options.check()?;
     graph.validate()?;
-    let refine_options = RefineOptions { ordering: options.ordering, halt: options.interrupt_check(), ..Default::default() };
+    // The refinement polls the interrupt and the time limit (counted from this call's start).
+    let halt = options.staircase_options_from(start).trust_region.halt;
+    let refine_options = RefineOptions { ordering: options.ordering, halt: halt.clone(), ..Default::default() };
     let mut minorant_seconds = 0.0;
     let mut refine_seconds = 0.0;
     // Coupled information: the weights adapted at the chordal start's residuals (uncoupled
@@ -145,6 +147,7 @@ pub fn solve_chi2(graph: &PoseGraph, options: &Options) -> Result<Solution> {
     let best = levenberg_marquardt(graph, &chosen.solution.poses, &refine_options)?;
     refine_seconds += t.elapsed().as_secs_f64();
     interrupted(options)?;
+    let halted = (best.stop == refine::RefineStop::Halted).then(|| halt.poll()).flatten();
     let minorants = vec![chosen];
     let mut minorants = minorants;
     let lower_bounds: Vec<(MinorantRule, f64)> = minorants.iter().map(|m| (m.rule, m.bound())).collect();
@@ -159,6 +162,10 @@ pub fn solve_chi2(graph: &PoseGraph, options: &Options) -> Result<Solution> {
     solution.poses = best.poses;
     solution.report.chi2 = gap.chi2;
     solution.report.chi2_gap = Some(gap);
+    // A refinement stopped by the time limit: the bound stands, the poses are the best so far.
+    if halted.is_some() && solution.report.halted.is_none() {
+        solution.report.halted = halted;
+    }
     solution.report.objective_model = MINORANT_MODEL;
     solution.report.timings.total = start.elapsed().as_secs_f64();
     Ok(solution)
