@@ -5,18 +5,17 @@ fn main() {
     let path = std::env::args().nth(1).unwrap();
     let (graph, _) = read_graph(path.as_ref()).unwrap();
     let o = Options { threads: Some(1), ..Default::default() };
-    let (mut td, mut tc, mut tl1, mut tw, mut ts, mut tl2, mut tr) = (vec![], vec![], vec![], vec![], vec![], vec![], vec![]);
+    let (mut td, mut tc, mut tl1, mut tw, mut ts, mut tl2) = (vec![], vec![], vec![], vec![], vec![], vec![]);
     for _ in 0..15 {
         let t = Instant::now(); let _ = cplsync::solver::solve(&graph, &o).unwrap(); td.push(t.elapsed().as_secs_f64());
         let t = Instant::now(); let c = cplsync::solver::chordal_initialization(&graph).unwrap(); tc.push(t.elapsed().as_secs_f64());
-        let t = Instant::now(); let mut rf = refine::Refiner::new(&graph, cplsync::OrderingChoice::Auto).unwrap(); tr.push(t.elapsed().as_secs_f64());
-        let t = Instant::now(); let r1 = rf.run(&c, &Default::default()).unwrap(); tl1.push(t.elapsed().as_secs_f64());
+        let t = Instant::now(); let r1 = refine::levenberg_marquardt(&graph, &c, &Default::default()).unwrap(); tl1.push(t.elapsed().as_secs_f64());
         let t = Instant::now();
         let res = minorant::residuals(&graph, &r1.poses);
         let w = minorant::weights(&graph, minorant::MinorantRule::Adapted, Some(&res));
         let g = minorant::minorant_graph(&graph, &w).unwrap(); tw.push(t.elapsed().as_secs_f64());
         let t = Instant::now(); let s = cplsync::solver::solve_from(&g, &o, &r1.poses).unwrap(); ts.push(t.elapsed().as_secs_f64());
-        let t = Instant::now(); let _ = rf.run(&s.poses, &Default::default()).unwrap(); tl2.push(t.elapsed().as_secs_f64());
+        let t = Instant::now(); let _ = refine::levenberg_marquardt(&graph, &s.poses, &Default::default()).unwrap(); tl2.push(t.elapsed().as_secs_f64());
     }
     {
         let c = cplsync::solver::chordal_initialization(&graph).unwrap();
@@ -34,7 +33,5 @@ fn main() {
             println!("{name}: {} it {} tcg pruned {} {:?}", r.iterations, r.inner_iterations, r.pruned, r.timings);
         }
     }
-    println!("default {:.4} | chordal {:.4} refiner::new {:.4} lm1 {:.4} weights+graph {:.4} warm solve {:.4} lm2 {:.4}", med(td), med(tc), med(tr), med(tl1), med(tw), med(ts), med(tl2));
+    println!("default {:.4} | chordal {:.4} lm1 {:.4} weights+graph {:.4} warm solve {:.4} lm2 {:.4}", med(td), med(tc), med(tl1), med(tw), med(ts), med(tl2));
 }
-#[allow(dead_code)]
-fn unused() {}

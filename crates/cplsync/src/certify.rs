@@ -65,9 +65,11 @@ pub struct CertifyReport {
     pub pinned: Option<PinnedCertificate>,
 }
 
-/// Certifies `poses` (by internal index, i.e. in the order of `graph.ids()`).
-pub fn certify(graph: &PoseGraph, poses: &[Pose], options: &Options) -> Result<CertifyReport> {
-    options.check()?;
+/// Checks that `poses` has one finite pose per pose of `graph`.
+///
+/// # Errors
+/// [`Error::InvalidGraph`] naming the count or the first pose that is not finite.
+pub(crate) fn check_poses(graph: &PoseGraph, poses: &[Pose]) -> Result<()> {
     if poses.len() != graph.n() {
         return Err(Error::InvalidGraph {
             source_name: graph.name().to_string(),
@@ -80,6 +82,13 @@ pub fn certify(graph: &PoseGraph, poses: &[Pose], options: &Options) -> Result<C
             message: format!("pose {} is not finite", graph.ids()[k]),
         });
     }
+    Ok(())
+}
+
+/// Certifies `poses` (by internal index, i.e. in the order of `graph.ids()`).
+pub fn certify(graph: &PoseGraph, poses: &[Pose], options: &Options) -> Result<CertifyReport> {
+    options.check()?;
+    check_poses(graph, poses)?;
     let q = DataMatrix::new(graph)?;
     let n = q.n();
     let x: Vec<c64> = poses.iter().map(|p| p.rotation()).collect();

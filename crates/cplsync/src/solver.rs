@@ -249,7 +249,7 @@ impl Options {
     /// returned true, [`Halt::TimeLimit`] once [`Options::time_limit`] seconds have passed
     /// since `start` (no limit without a start). The first answer is latched, so that every
     /// later poll sees the same reason.
-    fn halt_check(&self, start: Option<Instant>) -> HaltCheck {
+    pub(crate) fn halt_check(&self, start: Option<Instant>) -> HaltCheck {
         let deadline = start.zip(self.time_limit).map(|(t, limit)| (t, limit));
         let interrupt = self.interrupt.clone();
         if deadline.is_none() && interrupt.is_none() {

@@ -528,17 +528,6 @@ impl<T: faer::traits::ComplexField + Copy> SparseLlt<T> {
         order: Option<&crate::base::Permutation>,
     ) -> Result<std::sync::Arc<faer::sparse::linalg::cholesky::SymbolicCholesky<usize>>, String>
     {
-        Self::analyze_with(a, order, faer::sparse::linalg::SupernodalThreshold::AUTO)
-    }
-
-    /// [`Self::analyze`] with faer's choice between a simplicial and a supernodal factor set by
-    /// `supernodal` (its flop-ratio threshold: `AUTO`, `FORCE_SUPERNODAL`, ...).
-    pub fn analyze_with<U: Copy + std::ops::AddAssign>(
-        a: &LowerCsc<U>,
-        order: Option<&crate::base::Permutation>,
-        supernodal: faer::sparse::linalg::SupernodalThreshold,
-    ) -> Result<std::sync::Arc<faer::sparse::linalg::cholesky::SymbolicCholesky<usize>>, String>
-    {
         use faer::sparse::linalg::cholesky::{
             factorize_symbolic_cholesky, CholeskySymbolicParams, SymmetricOrdering,
         };
@@ -550,7 +539,8 @@ impl<T: faer::traits::ComplexField + Copy> SparseLlt<T> {
             &a.row_idx,
         );
         let params = CholeskySymbolicParams {
-            supernodal_flop_ratio_threshold: supernodal,
+            supernodal_flop_ratio_threshold:
+                faer::sparse::linalg::SupernodalThreshold::AUTO,
             ..Default::default()
         };
         let ordering = match order {

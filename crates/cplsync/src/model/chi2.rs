@@ -63,14 +63,27 @@ pub fn residual(edge: &Edge, pi: &Pose, pj: &Pose) -> [f64; 3] {
 
 /// The residual and $w = A(t_j - t_i)$ with $A = R(-(\theta_i + \theta_z))$: $e_t = w - R(-\theta_z)t_z$.
 fn residual_and_lever(edge: &Edge, pi: &Pose, pj: &Pose) -> ([f64; 3], [f64; 2]) {
-    let (s, c) = (pi.theta + edge.dtheta).sin_cos();
+    let (sz, cz) = edge.dtheta.sin_cos();
+    let tz = [cz * edge.dx + sz * edge.dy, -sz * edge.dx + cz * edge.dy];
+    residual_from(tz, edge.dtheta, (pi.theta + edge.dtheta).sin_cos(), pi, pj)
+}
+
+/// [`residual_and_lever`] from the measurement's constants: `tz` $= R(-\theta_z)t_z$, the
+/// measured angle, and `(s, c)` $= (\sin, \cos)(\theta_i + \theta_z)$ (the refinement computes
+/// them once per measurement and pose, module [`crate::objective::refine`]).
+pub(crate) fn residual_from(tz: [f64; 2], dtheta: f64, (s, c): (f64, f64), pi: &Pose, pj: &Pose) -> ([f64; 3], [f64; 2]) {
     let (dx, dy) = (pj.x - pi.x, pj.y - pi.y);
     // A d with A = R(-(theta_i + theta_z)).
     let w = [c * dx + s * dy, -s * dx + c * dy];
-    let (sz, cz) = edge.dtheta.sin_cos();
-    let tz = [cz * edge.dx + sz * edge.dy, -sz * edge.dx + cz * edge.dy];
-    let e = [w[0] - tz[0], w[1] - tz[1], wrap_angle(pj.theta - pi.theta - edge.dtheta)];
+    let e = [w[0] - tz[0], w[1] - tz[1], wrap_angle(pj.theta - pi.theta - dtheta)];
     (e, w)
+}
+
+/// The Jacobians of [`residual_jacobians`] from $(\sin, \cos)(\theta_i + \theta_z)$ and the lever $w$.
+pub(crate) fn jacobians((s, c): (f64, f64), w: [f64; 2]) -> ([[f64; 3]; 3], [[f64; 3]; 3]) {
+    let ji = [[-c, -s, w[1]], [s, -c, -w[0]], [0.0, 0.0, -1.0]];
+    let jj = [[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]];
+    (ji, jj)
 }
 
 /// The residual with its Jacobians with respect to pose $i$ and pose $j$, each $3\times3$ with
@@ -80,9 +93,7 @@ fn residual_and_lever(edge: &Edge, pi: &Pose, pj: &Pose) -> ([f64; 3], [f64; 2])
 /// $\partial e_\theta/\partial\theta_j = 1$.
 pub fn residual_jacobians(edge: &Edge, pi: &Pose, pj: &Pose) -> ([f64; 3], [[f64; 3]; 3], [[f64; 3]; 3]) {
     let (e, w) = residual_and_lever(edge, pi, pj);
-    let (s, c) = (pi.theta + edge.dtheta).sin_cos();
-    let ji = [[-c, -s, w[1]], [s, -c, -w[0]], [0.0, 0.0, -1.0]];
-    let jj = [[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]];
+    let (ji, jj) = jacobians((pi.theta + edge.dtheta).sin_cos(), w);
     (e, ji, jj)
 }
 

@@ -90,13 +90,13 @@ struct Minorant {
 }
 
 impl Minorant {
-    /// The minorant of `rule` (adapted at the residuals of `at`), solved warm from `at` when
-    /// `warm`, else from its own chordal start.
-    fn solve(graph: &PoseGraph, rule: MinorantRule, at: Option<&[Pose]>, warm: bool, options: &Options, start: Instant) -> Result<Minorant> {
+    /// The minorant of `rule` (adapted at the residuals of `at`), solved warm from `at` if
+    /// given, else from its own chordal start.
+    fn solve(graph: &PoseGraph, rule: MinorantRule, at: Option<&[Pose]>, options: &Options, start: Instant) -> Result<Minorant> {
         let residuals = at.map(|p| minorant::residuals(graph, p));
         let weights = minorant::weights(graph, rule, residuals.as_deref());
         let g = minorant::minorant_graph(graph, &weights)?;
-        let solution = match at.filter(|_| warm) {
+        let solution = match at {
             Some(p) => crate::solver::solve_from(&g, &minorant_options(options, start), p)?,
             None => crate::solver::solve(&g, &minorant_options(options, start))?,
         };
@@ -109,8 +109,8 @@ impl Minorant {
 }
 
 /// The file's chi-square minimized from a certified start, with a certified gap (module
-/// documentation): the returned poses are the best refinement found, the report is the
-/// best-bound minorant's with [`crate::Report::chi2_gap`] filled in. [`Options::time_limit`]
+/// documentation): the returned poses are the refinement of the minorant's certified optimum,
+/// the report is the minorant's with [`crate::Report::chi2_gap`] filled in. [`Options::time_limit`]
 /// counts from the start of this call across the minorant's solve and the refinement (which
 /// then returns its best poses so far, and the report's `halted` says so; the bound stands).
 ///
@@ -120,40 +120,32 @@ pub fn solve_chi2(graph: &PoseGraph, options: &Options) -> Result<Solution> {
     let start = Instant::now();
     options.check()?;
     graph.validate()?;
-    // The refinement polls the interrupt and the time limit (counted from this call's start).
-    let halt = options.staircase_options_from(start).trust_region.halt;
-    let refine_options = RefineOptions { ordering: options.ordering, halt: halt.clone(), ..Default::default() };
-    let mut minorant_seconds = 0.0;
-    let mut refine_seconds = 0.0;
     // Coupled information: the weights adapted at the chordal start's residuals (uncoupled
-    // edges keep the scaled corner); otherwise the scaled minorant. Its certified optimum,
-    // refined.
+    // edges keep the scaled corner), solved warm from that start; otherwise the scaled
+    // minorant. Its certified optimum, refined.
     let t = Instant::now();
     let (rule, at) = if coupled(graph) {
         (MinorantRule::Adapted, Some(crate::solver::chordal_initialization(graph)?))
     } else {
         (MinorantRule::Scaled, None)
     };
-    // Warm from the chordal start when it was computed (the minorant's own would be about the
-    // same rotations).
-    let chosen = Minorant::solve(graph, rule, at.as_deref(), true, options, start)?;
-    minorant_seconds += t.elapsed().as_secs_f64();
+    let chosen = Minorant::solve(graph, rule, at.as_deref(), options, start)?;
+    let minorant_seconds = t.elapsed().as_secs_f64();
     let t = Instant::now();
+    // The refinement polls the interrupt and the time limit (counted from this call's start).
+    let halt = options.halt_check(Some(start));
     let refine_options = RefineOptions {
         lower_bound: Some(chosen.bound()),
         absolute_floor: chosen.solution.report.round_off_level,
-        ..refine_options
+        ordering: options.ordering,
+        halt: halt.clone(),
+        ..Default::default()
     };
     let best = levenberg_marquardt(graph, &chosen.solution.poses, &refine_options)?;
-    refine_seconds += t.elapsed().as_secs_f64();
+    let refine_seconds = t.elapsed().as_secs_f64();
     interrupted(options)?;
     let halted = (best.stop == refine::RefineStop::Halted).then(|| halt.poll()).flatten();
-    let minorants = vec![chosen];
-    let mut minorants = minorants;
-    let lower_bounds: Vec<(MinorantRule, f64)> = minorants.iter().map(|m| (m.rule, m.bound())).collect();
-    let k = (0..minorants.len()).max_by(|&a, &b| minorants[a].bound().total_cmp(&minorants[b].bound())).unwrap_or(0);
-    let chosen = minorants.swap_remove(k);
-    let mut gap = gap_of(graph, &best.poses, &chosen, lower_bounds);
+    let mut gap = gap_of(graph, &best.poses, &chosen, vec![(chosen.rule, chosen.bound())]);
     gap.start_chi2 = best.start_chi2;
     gap.refine_iterations = best.iterations;
     gap.minorant_seconds = minorant_seconds;
@@ -163,7 +155,7 @@ pub fn solve_chi2(graph: &PoseGraph, options: &Options) -> Result<Solution> {
     solution.report.chi2 = gap.chi2;
     solution.report.chi2_gap = Some(gap);
     // A refinement stopped by the time limit: the bound stands, the poses are the best so far.
-    if halted.is_some() && solution.report.halted.is_none() {
+    if solution.report.halted.is_none() {
         solution.report.halted = halted;
     }
     solution.report.objective_model = MINORANT_MODEL;
@@ -210,16 +202,11 @@ fn gap_of(graph: &PoseGraph, poses: &[Pose], minorant: &Minorant, lower_bounds: 
 pub fn certify_chi2(graph: &PoseGraph, poses: &[Pose], options: &Options) -> Result<Chi2Gap> {
     options.check()?;
     graph.validate()?;
-    if poses.len() != graph.n() || poses.iter().any(|p| !(p.x.is_finite() && p.y.is_finite() && p.theta.is_finite())) {
-        return Err(crate::error::Error::InvalidGraph {
-            source_name: graph.name().to_string(),
-            message: format!("{} finite poses are needed for a graph of {} poses (got {})", graph.n(), graph.n(), poses.len()),
-        });
-    }
+    crate::certify::check_poses(graph, poses)?;
     let t = Instant::now();
-    let mut minorants = vec![Minorant::solve(graph, MinorantRule::Scaled, None, false, options, t)?];
+    let mut minorants = vec![Minorant::solve(graph, MinorantRule::Scaled, None, options, t)?];
     if coupled(graph) {
-        minorants.push(Minorant::solve(graph, MinorantRule::Adapted, Some(poses), true, options, t)?);
+        minorants.push(Minorant::solve(graph, MinorantRule::Adapted, Some(poses), options, t)?);
     }
     let lower_bounds: Vec<(MinorantRule, f64)> = minorants.iter().map(|m| (m.rule, m.bound())).collect();
     let k = (0..minorants.len()).max_by(|&a, &b| minorants[a].bound().total_cmp(&minorants[b].bound())).unwrap_or(0);

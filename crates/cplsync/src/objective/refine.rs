@@ -15,7 +15,7 @@
 use crate::base::HaltCheck;
 use crate::error::{Error, Result};
 use crate::linalg::{LowerCsc, SparseLlt};
-use crate::model::chi2::{information_matrix, mat_vec, quadratic_form, wrap_angle};
+use crate::model::chi2::{information_matrix, jacobians, mat_vec, quadratic_form, residual_from, wrap_angle};
 use crate::model::graph::{Pose, PoseGraph};
 use crate::model::ordering::{orderings, OrderingChoice, Permutation};
 
@@ -139,15 +139,12 @@ impl Chi2Kernel {
         poses.iter().map(|p| p.theta.sin_cos()).collect()
     }
 
-    /// Residual, $(\sin, \cos)(\theta_i + \theta_z)$ and the lever $w$ (as in [`crate::model::chi2`]).
-    fn residual(m: &Measurement, poses: &[Pose], angles: &[(f64, f64)]) -> ([f64; 3], f64, f64, [f64; 2]) {
+    /// Residual, $(\sin, \cos)(\theta_i + \theta_z)$ and the lever $w$ ([`residual_from`]).
+    fn residual(m: &Measurement, poses: &[Pose], angles: &[(f64, f64)]) -> ([f64; 3], (f64, f64), [f64; 2]) {
         let (si, ci) = angles[m.i];
-        let (s, c) = (si * m.cz + ci * m.sz, ci * m.cz - si * m.sz);
-        let (pi, pj) = (&poses[m.i], &poses[m.j]);
-        let (dx, dy) = (pj.x - pi.x, pj.y - pi.y);
-        let w = [c * dx + s * dy, -s * dx + c * dy];
-        let e = [w[0] - m.tz[0], w[1] - m.tz[1], wrap_angle(pj.theta - pi.theta - m.dtheta)];
-        (e, s, c, w)
+        let sc = (si * m.cz + ci * m.sz, ci * m.cz - si * m.sz);
+        let (e, w) = residual_from(m.tz, m.dtheta, sc, &poses[m.i], &poses[m.j]);
+        (e, sc, w)
     }
 
     fn chi2(&self, poses: &[Pose]) -> f64 {
@@ -238,10 +235,8 @@ impl System {
         val.iter_mut().for_each(|v| *v = 0.0);
         let angles = Chi2Kernel::angles(poses);
         for (e, p) in kernel.measurements.iter().zip(&self.positions) {
-            // The Jacobians of crate::model::chi2::residual_jacobians.
-            let (r, s, c, w) = Chi2Kernel::residual(e, poses, &angles);
-            let ji = [[-c, -s, w[1]], [s, -c, -w[0]], [0.0, 0.0, -1.0]];
-            let jj = [[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]];
+            let (r, sc, w) = Chi2Kernel::residual(e, poses, &angles);
+            let (ji, jj) = jacobians(sc, w);
             let info = e.info;
             // I J_i and I J_j (3x3 each), and I r.
             let ij = |j: &[[f64; 3]; 3]| -> [[f64; 3]; 3] {
@@ -325,62 +320,29 @@ impl System {
 /// # Errors
 /// [`Error::Numerical`] if the symbolic analysis fails (a bug).
 pub fn levenberg_marquardt(graph: &PoseGraph, start: &[Pose], options: &RefineOptions) -> Result<Refined> {
-    // Nothing to refine at the round-off level (a tree's exact poses): no system to build.
-    let f = Chi2Kernel::new(graph).chi2(start);
-    if f <= options.absolute_floor {
-        let poses = start.iter().map(|p| Pose { theta: crate::model::chi2::wrap_angle(p.theta), ..*p }).collect();
-        return Ok(Refined { poses, start_chi2: f, chi2: f, iterations: 0, accepted: 0, gradient_norm: 0.0, stop: RefineStop::Converged });
-    }
-    Refiner::new(graph, options.ordering)?.run(start, options)
-}
-
-/// [`levenberg_marquardt`] for several starts on one graph: the measurements' constants, the
-/// system's pattern and its symbolic analysis are made once.
-pub struct Refiner {
-    kernel: Chi2Kernel,
-    system: System,
-    llt: Option<SparseLlt<f64>>,
-}
-
-impl Refiner {
-    /// The refiner of `graph` (its gauge pose: the fixed one, else the first).
-    ///
-    /// # Errors
-    /// [`Error::Numerical`] if the symbolic analysis fails (a bug).
-    pub fn new(graph: &PoseGraph, ordering: OrderingChoice) -> Result<Refiner> {
-        let system = System::new(graph, graph.fixed().unwrap_or(0));
-        let llt = if system.matrix.n() == 0 {
-            None
-        } else {
-            let order = system.order(graph, ordering);
-            // faer's own choice of a simplicial or supernodal factor: forcing supernodal (3x3
-            // blocks) was slower on CSAIL (6.2 -> 8.4 ms per refinement) and intel (7.0 -> 7.6 ms).
-            let symbolic = SparseLlt::<f64>::analyze(&system.matrix, order.as_ref()).map_err(Error::Numerical)?;
-            Some(SparseLlt::<f64>::with_symbolic(symbolic))
-        };
-        Ok(Refiner { kernel: Chi2Kernel::new(graph), system, llt })
-    }
-
-    /// Refines `start` (module documentation); `options.ordering` is the refiner's.
-    pub fn run(&mut self, start: &[Pose], options: &RefineOptions) -> Result<Refined> {
-        let Refiner { kernel, system, llt } = self;
-        refine_from(kernel, system, llt, start, options)
-    }
-}
-
-fn refine_from(kernel: &Chi2Kernel, system: &mut System, llt: &mut Option<SparseLlt<f64>>, start: &[Pose], options: &RefineOptions) -> Result<Refined> {
+    let kernel = Chi2Kernel::new(graph);
     let mut poses = start.to_vec();
     let mut f = kernel.chi2(&poses);
     let start_chi2 = f;
-    let dim = system.matrix.n();
     let finish = |poses: Vec<Pose>, f: f64, iterations, accepted, gradient_norm, stop| {
-        let poses = poses.into_iter().map(|p| Pose { theta: crate::model::chi2::wrap_angle(p.theta), ..p }).collect();
+        let poses = poses.into_iter().map(|p| Pose { theta: wrap_angle(p.theta), ..p }).collect();
         Refined { poses, start_chi2, chi2: f, iterations, accepted, gradient_norm, stop }
     };
-    let Some(llt) = llt.as_mut() else {
+    // Nothing to refine at the round-off level (a tree's exact poses): no system to build.
+    if f <= options.absolute_floor {
         return Ok(finish(poses, f, 0, 0, 0.0, RefineStop::Converged));
-    };
-    let mut g = system.assemble(kernel, &poses);
+    }
+    let mut system = System::new(graph, graph.fixed().unwrap_or(0));
+    let dim = system.matrix.n();
+    if dim == 0 {
+        return Ok(finish(poses, f, 0, 0, 0.0, RefineStop::Converged));
+    }
+    let order = system.order(graph, options.ordering);
+    // faer's own choice of a simplicial or supernodal factor: forcing supernodal (3x3 blocks)
+    // was slower on CSAIL (6.2 -> 8.4 ms per refinement) and intel (7.0 -> 7.6 ms).
+    let symbolic = SparseLlt::<f64>::analyze(&system.matrix, order.as_ref()).map_err(Error::Numerical)?;
+    let mut llt = SparseLlt::<f64>::with_symbolic(symbolic);
+    let mut g = system.assemble(&kernel, &poses);
     let hessian_diag: Vec<f64> = system.diagonal.iter().map(|&p| system.matrix.val[p]).collect();
     let mut diag = hessian_diag;
     let mut mu = 1e-8;
@@ -435,7 +397,7 @@ fn refine_from(kernel: &Chi2Kernel, system: &mut System, llt: &mut Option<Sparse
             accepted += 1;
             mu *= (1.0f64 / 3.0).max(1.0 - (2.0 * rho - 1.0).powi(3));
             nu = 2.0;
-            g = system.assemble(kernel, &poses);
+            g = system.assemble(&kernel, &poses);
             diag = system.diagonal.iter().map(|&p| system.matrix.val[p]).collect();
             // Converged when this decrease, or the next one extrapolated from the last three
             // (d_k times the larger of the last two ratios of successive decreases: far from
@@ -464,7 +426,7 @@ fn refine_from(kernel: &Chi2Kernel, system: &mut System, llt: &mut Option<Sparse
                     poses = candidate;
                     f = f_chord;
                     accepted += 1;
-                    g = system.assemble(kernel, &poses);
+                    g = system.assemble(&kernel, &poses);
                 }
                 stop = RefineStop::Converged;
                 break;
