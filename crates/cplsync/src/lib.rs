@@ -15,6 +15,7 @@
 //! | [`relaxation`] | chordal start, manifolds, cost, trust regions, the staircase (Algorithm 1), the certificate (Lemmas 1-3), rounding (Algorithm 2, Eq. 12) |
 //! | [`solver`] | Algorithm 3 end to end: [`Options`], [`solve`], [`Report`] |
 //! | [`objective`] | which objective: the papers' model, or the file's chi-square with a certified gap ([`solve`] dispatches) |
+//! | [`robust`] | wrong loop closures: truncated least squares by GNC, every step certified |
 //! | [`mod@certify`] | certificates for poses computed elsewhere |
 //! | [`simulate`] | synthetic graphs (the paper's City) |
 //!
@@ -32,6 +33,7 @@ pub mod linalg;
 pub mod model;
 pub mod objective;
 pub mod relaxation;
+pub mod robust;
 pub mod simulate;
 pub mod solver;
 pub mod summary;
