@@ -44,6 +44,7 @@
 //! output); [`remove_temp_files`] lets a signal handler clean up the temporary files of writes in
 //! progress.
 
+pub mod labels;
 mod read;
 mod write;
 
