@@ -13,9 +13,9 @@
 //! | [`model`] | the pose graph ([`model::graph`]), orderings, the data matrix $\tilde Q$ (Eq. 13/16) |
 //! | [`io`] | g2o / TORO reading and writing |
 //! | [`relaxation`] | chordal start, manifolds, cost, trust regions, the staircase (Algorithm 1), the certificate (Lemmas 1-3), rounding (Algorithm 2, Eq. 12) |
+//! | [`robust`] | wrong loop closures: the truncated-least-squares cost, whitened residuals, GNC weights and schedule |
 //! | [`solver`] | Algorithm 3 end to end: [`Options`], [`solve`], [`Report`] |
-//! | [`objective`] | which objective: the papers' model, or the file's chi-square with a certified gap ([`solve`] dispatches) |
-//! | [`robust`] | wrong loop closures: truncated least squares by GNC, every step certified |
+//! | [`objective`] | which objective: the papers' model, or the file's chi-square with a certified gap, or truncated least squares by GNC with certified steps ([`solve`] dispatches) |
 //! | [`mod@certify`] | certificates for poses computed elsewhere |
 //! | [`simulate`] | synthetic graphs (the paper's City) |
 //!
@@ -45,4 +45,5 @@ pub use model::ordering::OrderingChoice;
 pub use relaxation::Relaxation;
 pub use objective::{certify_chi2, solve};
 pub use model::chi2::Chi2Gap;
+pub use robust::{KnownInliers, Robust, RobustReport, TlsOptions};
 pub use solver::{Objective, Options, Rank1Preconditioner, Report, Solution, Timings};

@@ -9,6 +9,7 @@ use crate::base::{Halt, HaltCheck};
 use crate::error::{Error, Result};
 use crate::relaxation::factors::Factorizations;
 use crate::model::graph::{Pose, PoseGraph};
+use crate::robust::Robust;
 use crate::relaxation::chordal::{chordal_rotations, chordal_rotations_with};
 use crate::linalg::CMat;
 use crate::relaxation::optimizer::{trust_region, TrustRegionOptions};
@@ -66,6 +67,10 @@ pub struct Options {
     /// The objective ([`crate::solve`] dispatches on it; [`solve`] of this module solves the
     /// isotropic model only). Default [`Objective::Isotropic`].
     pub objective: Objective,
+    /// Least squares, or truncated least squares against wrong loop closures
+    /// ([`crate::robust`]; [`crate::solve`] dispatches on it, [`solve`] of this module refuses
+    /// it). Default [`Robust::None`].
+    pub robust: Robust,
     /// The relaxation solved. Default [`Relaxation::Complex`]. Both give the same kind of
     /// [`Report`]; for [`Relaxation::Matrix`], `lower_bound` is the real SDP's value and
     /// `dual_bound` $= \operatorname{tr}\Lambda + 2n\min(\underline\lambda, 0)$. ([`crate::certify()`]
@@ -174,6 +179,7 @@ impl Default for Options {
     fn default() -> Self {
         Options {
             objective: Objective::Isotropic,
+            robust: Robust::None,
             relaxation: Relaxation::Complex,
             initial_rank: 1,
             max_rank: 10,
@@ -422,6 +428,9 @@ pub struct Report {
     /// of the returned poses. Then the returned poses are the refined ones, while `objective`,
     /// the bounds and the certificate above are the minorant's, at its own optimum.
     pub chi2_gap: Option<crate::model::chi2::Chi2Gap>,
+    /// For a robust solve ([`Options::robust`]): labels, weights and the GNC trace; then the
+    /// certificate above is that of least squares on the accepted edges.
+    pub robust: Option<crate::robust::RobustReport>,
     /// Seconds per phase.
     pub timings: Timings,
     /// One record per staircase level, with per-iteration traces.
@@ -468,6 +477,7 @@ impl Report {
             objective_model: OBJECTIVE_MODEL,
             chi2: 0.0,
             chi2_gap: None,
+            robust: None,
             timings: Timings::default(),
             levels: Vec::new(),
         }
@@ -538,9 +548,11 @@ pub fn solve_from(graph: &PoseGraph, options: &Options, start: &[Pose]) -> Resul
 fn solve_with(graph: &PoseGraph, options: &Options, x0: Option<&[c64]>) -> Result<Solution> {
     let start = Instant::now();
     options.check()?;
-    if options.objective != Objective::Isotropic {
+    if options.objective != Objective::Isotropic || options.robust != Robust::None {
         return Err(Error::InvalidOptions(
-            "solver::solve solves the isotropic model; cplsync::solve dispatches on Options::objective".into(),
+            "solver::solve solves the isotropic model by least squares; cplsync::solve dispatches on \
+             Options::objective and Options::robust"
+                .into(),
         ));
     }
     graph.validate()?;
@@ -932,6 +944,7 @@ fn solve_relaxation(
         objective_model: OBJECTIVE_MODEL,
         chi2: 0.0,
         chi2_gap: None,
+        robust: None,
         timings,
         levels: result.levels,
     };

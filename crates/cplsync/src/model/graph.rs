@@ -350,6 +350,21 @@ impl PoseGraph {
         Ok(out)
     }
 
+    /// This graph with only the measurements `keep[e]` (same poses, ids, internal indices,
+    /// initial estimates and fixed pose; measurements keep their order and weights). The result
+    /// may be disconnected: [`PoseGraph::validate`] says so.
+    ///
+    /// # Errors
+    /// [`Error::InvalidEdge`] for a `keep` of the wrong length.
+    pub fn with_edges(&self, keep: &[bool]) -> Result<PoseGraph> {
+        if keep.len() != self.m() {
+            return Err(Error::InvalidEdge { index: self.m(), message: format!("{} flags for {} edges", keep.len(), self.m()) });
+        }
+        let mut out = PoseGraph { edges: Vec::new(), ..self.clone() };
+        out.edges = self.edges.iter().zip(keep).filter(|(_, &k)| k).map(|(e, _)| *e).collect();
+        Ok(out)
+    }
+
     /// Appends a measurement that is already checked and weighted (an edge of another graph,
     /// re-indexed): no validation, weights kept bitwise.
     pub(crate) fn push_edge(&mut self, edge: Edge) {
@@ -441,26 +456,35 @@ impl PoseGraph {
     /// For every pose, a representative of its connected component (poses `a`, `b` are
     /// connected iff their labels are equal; a representative is labelled by itself).
     fn component_labels(&self) -> Vec<usize> {
-        let mut parent: Vec<usize> = (0..self.n()).collect();
-        fn find(parent: &mut [usize], mut a: usize) -> usize {
-            while parent[a] != a {
-                parent[a] = parent[parent[a]];
-                a = parent[a];
-            }
-            a
-        }
-        for e in &self.edges {
-            let (a, b) = (find(&mut parent, e.i), find(&mut parent, e.j));
-            if a != b {
-                parent[a] = b;
-            }
-        }
-        (0..self.n()).map(|k| find(&mut parent, k)).collect()
+        component_labels(self.n(), self.edges.iter().map(|e| (e.i, e.j)))
     }
 
     fn graph_error(&self, message: String) -> Error {
         Error::InvalidGraph { source_name: self.name.clone(), message }
     }
+}
+
+/// For every one of `n` poses, a representative of its connected component in the graph of
+/// `edges` (poses `a`, `b` are connected iff their labels are equal; a representative is
+/// labelled by itself). Union-find with path halving.
+pub(crate) fn component_labels(n: usize, edges: impl Iterator<Item = (usize, usize)>) -> Vec<usize> {
+    let mut parent: Vec<usize> = (0..n).collect();
+    for (i, j) in edges {
+        let (a, b) = (find(&mut parent, i), find(&mut parent, j));
+        if a != b {
+            parent[a] = b;
+        }
+    }
+    (0..n).map(|k| find(&mut parent, k)).collect()
+}
+
+/// The representative of `a` in a union-find forest, halving the path on the way.
+pub(crate) fn find(parent: &mut [usize], mut a: usize) -> usize {
+    while parent[a] != a {
+        parent[a] = parent[parent[a]];
+        a = parent[a];
+    }
+    a
 }
 
 /// The number of components of [`PoseGraph::component_labels`]' labels (the self-labelled

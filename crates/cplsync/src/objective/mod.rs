@@ -6,6 +6,7 @@
 //! |---|---|
 //! | [`minorant`] | isotropic weights $(a_e, b_e)$ with $I_e \succeq \operatorname{diag}(a_e, a_e, b_e)$ |
 //! | [`refine`] | Levenberg-Marquardt on $\chi^2$ (sparse, our own factorization) |
+//! | [`tls`] | truncated least squares by GNC with certified steps ([`crate::robust`]) |
 //!
 //! # A certified lower bound on the chi-square (the proof)
 //! Let an edge $e = (i, j)$ have information $I_e$, g2o error $(e_t, \phi)$ at poses $p$ (module
@@ -43,6 +44,7 @@
 
 pub mod minorant;
 pub mod refine;
+pub mod tls;
 
 use std::time::Instant;
 
@@ -59,11 +61,15 @@ pub const MINORANT_MODEL: &str = "isotropic minorant of the file's chi-square: \
     optimum refined on chi2; see chi2_gap)";
 
 /// Solves `graph` for [`Options::objective`]: the isotropic model ([`crate::solver::solve`]) or
-/// the chi-square ([`solve_chi2`]).
+/// the chi-square ([`solve_chi2`]); with [`Options::robust`], by truncated least squares
+/// ([`tls::solve_tls`], whose final problem is solved for the objective).
 ///
 /// # Errors
 /// As [`crate::solver::solve`].
 pub fn solve(graph: &PoseGraph, options: &Options) -> Result<Solution> {
+    if let crate::robust::Robust::Tls(tls) = &options.robust {
+        return tls::solve_tls(graph, options, tls);
+    }
     match options.objective {
         Objective::Isotropic => crate::solver::solve(graph, options),
         Objective::Chi2 => solve_chi2(graph, options),

@@ -1,0 +1,346 @@
+//! Truncated least squares by graduated non-convexity (GNC), every weighted least-squares step
+//! solved to a certified global optimum (the cost, weights and schedule: [`crate::robust`]).
+//!
+//! # What is certified, and what is not
+//! [`solve_tls`] runs GNC ([`gnc`]): plain least squares, then weighted least squares with the
+//! TLS weights at the previous step's residuals, $\mu$ growing by 1.4, until every weight is 0
+//! or 1. Each weighted problem is solved by the certified solver, warm-started from the
+//! previous step's poses; its certificate is recorded per step ([`GncStep::certified`]). The
+//! edges with weight 1 are *accepted*, and the least-squares problem on the accepted edges alone
+//! is solved once more, exactly: the returned poses are its certified global optimum (the
+//! report's `certified`, bounds and $\lambda_{\min}$ are that problem's). That is the claim.
+//! Whether the accepted set is the TLS problem's optimal set is *not* certified (TLS is
+//! combinatorial); the report says how the final poses sit against the threshold
+//! ([`RobustReport::accepted_above_threshold`], [`RobustReport::rejected_below_threshold`]).
+//!
+//! # Known inliers
+//! Edges known to be inliers ([`KnownInliers`]: by default the odometry, edges between
+//! consecutive ids, as GTSAM's `GncParams::setKnownInliers`) keep weight 1 throughout and are
+//! never truncated. Should the weighted graph fall apart (a pose whose every edge lost its
+//! weight: possible with [`KnownInliers::None`]), the edges that join the pieces again, odometry
+//! first, then the smallest residuals, keep weight 1 ([`RobustReport::reconnected`]).
+//!
+//! # Zero weights
+//! An edge whose GNC weight is below [`TlsOptions::weight_floor`] enters an intermediate
+//! weighted problem with that floor instead of 0, so that every step has the same sparsity
+//! pattern and stays connected; the final problem has no such edge (rejected edges are
+//! removed, not down-weighted).
+
+
+use std::time::Instant;
+
+use crate::error::Result;
+use crate::model::graph::{component_labels, find, PoseGraph};
+use crate::robust::{gnc, residual, GncStep, Robust, RobustReport, TlsOptions};
+use crate::solver::{Objective, Options, Solution};
+
+/// Truncated least squares by GNC with certified steps (module documentation). The returned
+/// poses are the certified optimum of least squares on the accepted edges (for
+/// [`Options::objective`]: the isotropic model or the file's chi-square); the report is that
+/// problem's, with [`crate::Report::robust`] filled in and `m` the number of all edges.
+///
+/// # Errors
+/// As [`crate::solve`]; [`crate::Error::InvalidOptions`] for bad [`TlsOptions`].
+pub fn solve_tls(graph: &PoseGraph, options: &Options, tls: &TlsOptions) -> Result<Solution> {
+    let start = Instant::now();
+    options.check()?;
+    tls.check(graph)?;
+    graph.validate()?;
+    let c2 = tls.threshold;
+    let known = tls.known(graph);
+    let m = graph.m();
+    let gnc = Gnc { graph, known: &known, tls, options: Options { robust: Robust::None, objective: Objective::Isotropic, ..options.clone() }, start };
+
+    // Pass 1 at the threshold as given; with calibration, pass 2 at the threshold scaled to the
+    // noise of the edges pass 1 accepted; the final problem of each, and the one of lower TLS
+    // objective kept (module documentation).
+    let first = gnc.first_step()?;
+    let pass = gnc.pass(&first, c2)?;
+    let mut steps = pass.steps.clone();
+    let mut iterations = pass.iterations;
+    let scale = if tls.calibrate { gnc.noise_scale(&pass) } else { 1.0 };
+    let calibrated = !(CALIBRATION_BAND.0..=CALIBRATION_BAND.1).contains(&scale);
+    let acceptance_threshold = if calibrated { c2 * scale.max(1.0) } else { c2 };
+    let mut chosen = gnc.accept(pass, acceptance_threshold)?;
+    let mut noise_scale = 1.0;
+    if calibrated {
+        let pass = gnc.pass(&first, c2 * scale)?;
+        steps.extend(pass.steps.iter().skip(1).cloned());
+        iterations += pass.iterations;
+        let other = gnc.accept(pass, acceptance_threshold)?;
+        if other.tls_objective < chosen.tls_objective {
+            chosen = other;
+            noise_scale = scale;
+        }
+    }
+    let detection_threshold = c2 * noise_scale;
+    let gnc_seconds = start.elapsed().as_secs_f64() - chosen.seconds;
+    let t = Instant::now();
+    let Accepted { inlier, mut solution, reconnected, readmitted, converged, mut weights, seconds, .. } = chosen;
+    if options.objective == Objective::Chi2 {
+        solution = crate::objective::solve(&graph.with_edges(&inlier)?, &gnc.remaining(&Options { robust: Robust::None, ..options.clone() }))?;
+    }
+    let mut final_solution = solution;
+    let final_seconds = seconds + t.elapsed().as_secs_f64();
+    let r2 = residual::residuals(graph, &final_solution.poses);
+    let above = (0..m).filter(|&e| inlier[e] && !known[e] && r2[e] > acceptance_threshold).count();
+    let below = (0..m).filter(|&e| !inlier[e] && r2[e] <= acceptance_threshold).count();
+    for (w, (&k, &a)) in weights.iter_mut().zip(known.iter().zip(&inlier)) {
+        if k || (a && *w < 0.5) {
+            *w = 1.0;
+        }
+    }
+    let accepted = inlier.iter().filter(|&&a| a).count();
+    let report = &mut final_solution.report;
+    report.m = m;
+    report.chi2 = crate::model::chi2::chi2(graph, &final_solution.poses);
+    report.timings.total = start.elapsed().as_secs_f64();
+    report.robust = Some(RobustReport {
+        kind: "tls",
+        threshold: c2,
+        noise_scale,
+        detection_threshold,
+        acceptance_threshold,
+        tls_objective: gnc::tls_objective(&r2, &known, acceptance_threshold),
+        known_inliers: known.iter().filter(|&&k| k).count(),
+        accepted,
+        rejected: m - accepted,
+        reconnected,
+        readmitted,
+        iterations,
+        converged,
+        steps_certified: steps.iter().all(|s| s.certified),
+        accepted_above_threshold: above,
+        rejected_below_threshold: below,
+        inlier,
+        weights,
+        steps,
+        gnc_seconds,
+        final_seconds,
+    });
+    Ok(final_solution)
+}
+
+/// Calibration leaves the threshold alone when the noise scale is within this band.
+pub const CALIBRATION_BAND: (f64, f64) = (0.5, 2.0);
+
+/// At most this many final solves (each re-admitting the rejected edges below the acceptance
+/// threshold at the previous one's optimum).
+pub const MAX_READMISSIONS: usize = 5;
+
+/// The median of $\chi^2_3$ ([`residual::chi2_3_quantile`] of 1/2): what the median whitened
+/// residual of inliers is when the information matrices are right.
+pub const CHI2_3_MEDIAN: f64 = 2.365973884375338;
+
+/// One GNC run's result.
+struct Pass {
+    /// Final weights (binary when converged).
+    weights: Vec<f64>,
+    /// The last weighted problem's solution and its residuals.
+    solution: Solution,
+    r2: Vec<f64>,
+    steps: Vec<GncStep>,
+    iterations: usize,
+    converged: bool,
+}
+
+/// A pass's final problem: least squares on its accepted edges.
+struct Accepted {
+    inlier: Vec<bool>,
+    weights: Vec<f64>,
+    solution: Solution,
+    reconnected: Vec<usize>,
+    readmitted: usize,
+    converged: bool,
+    /// The TLS objective at the acceptance threshold, at `solution`'s poses.
+    tls_objective: f64,
+    /// Seconds of the final solves.
+    seconds: f64,
+}
+
+/// What every GNC pass of one solve shares.
+struct Gnc<'a> {
+    graph: &'a PoseGraph,
+    known: &'a [bool],
+    tls: &'a TlsOptions,
+    /// The weighted problems' options (least squares, isotropic).
+    options: Options,
+    start: Instant,
+}
+
+impl Gnc<'_> {
+    /// `options` with what is left of the time limit.
+    fn remaining(&self, options: &Options) -> Options {
+        let time_limit = options.time_limit.map(|t| (t - self.start.elapsed().as_secs_f64()).max(0.0));
+        Options { time_limit, ..options.clone() }
+    }
+
+    /// The first step, $w = $ the known inliers when they reach every pose (the odometry: its
+    /// measurements compose), else $w = \mathbf 1$: weights, solution, record.
+    fn first_step(&self) -> Result<(Vec<f64>, Solution)> {
+        let (graph, known) = (self.graph, self.known);
+        let spanning = known.iter().any(|&k| k) && graph.with_edges(known)?.validate().is_ok();
+        let weights: Vec<f64> = if spanning { known.iter().map(|&k| f64::from(u8::from(k))).collect() } else { vec![1.0; graph.m()] };
+        let first = if spanning { graph.with_edges(known)? } else { graph.clone() };
+        let solution = crate::solver::solve(&first, &self.options)?;
+        Ok((weights, solution))
+    }
+
+    /// GNC at threshold `c2` from the first step ([`crate::robust::gnc`]).
+    fn pass(&self, (first_weights, first): &(Vec<f64>, Solution), c2: f64) -> Result<Pass> {
+        let (graph, known, tls) = (self.graph, self.known, self.tls);
+        let mut weights = first_weights.clone();
+        let mut solution = first.clone();
+        let mut r2 = residual::residuals(graph, &solution.poses);
+        let mut steps = vec![step_record(0.0, &weights, &solution, &r2, known, c2, 0.0)];
+        let r2_max = r2.iter().zip(known).filter(|(_, &k)| !k).map(|(&r, _)| r).fold(0.0, f64::max);
+        let mut mu = gnc::initial_mu(r2_max, c2);
+        let (mut iterations, mut converged) = (0, mu.is_none());
+        while let Some(mu_k) = mu {
+            for (w, (&r, &k)) in weights.iter_mut().zip(r2.iter().zip(known)) {
+                *w = if k { 1.0 } else { gnc::tls_weight(r, mu_k, c2) };
+            }
+            if gnc::binary(&weights) {
+                converged = true;
+                break;
+            }
+            if iterations == tls.max_iterations {
+                break;
+            }
+            let t = Instant::now();
+            let weighted = weighted_graph(graph, &weights, known, &r2, tls.weight_floor)?;
+            solution = crate::solver::solve_from(&weighted, &self.remaining(&self.options), &solution.poses)?;
+            r2 = residual::residuals(graph, &solution.poses);
+            steps.push(step_record(mu_k, &weights, &solution, &r2, known, c2, t.elapsed().as_secs_f64()));
+            iterations += 1;
+            mu = Some(mu_k * gnc::MU_FACTOR);
+        }
+        Ok(Pass { weights, solution, r2, steps, iterations, converged })
+    }
+
+    /// The final problem of `pass`: least squares on the edges of weight at least 1/2 (kept
+    /// connected), solved warm from the pass's poses, then with the rejected edges below
+    /// `threshold` at its optimum re-admitted, until none is left (at most
+    /// [`MAX_READMISSIONS`] solves).
+    fn accept(&self, pass: Pass, threshold: f64) -> Result<Accepted> {
+        let t = Instant::now();
+        let (graph, known, m) = (self.graph, self.known, self.graph.m());
+        let mut inlier: Vec<bool> = pass.weights.iter().map(|&w| w >= 0.5).collect();
+        let mut reconnected = reconnect(graph, &mut inlier, known, &pass.r2);
+        let options = self.remaining(&self.options);
+        let (mut readmitted, mut poses) = (0, pass.solution.poses);
+        let mut last = None;
+        for _ in 0..MAX_READMISSIONS {
+            let solution = crate::solver::solve_from(&graph.with_edges(&inlier)?, &options, &poses)?;
+            let r2 = residual::residuals(graph, &solution.poses);
+            let back: Vec<usize> = (0..m).filter(|&e| !inlier[e] && r2[e] <= threshold).collect();
+            poses = solution.poses.clone();
+            last = Some((solution, r2));
+            if back.is_empty() {
+                break;
+            }
+            readmitted += back.len();
+            for e in back {
+                inlier[e] = true;
+            }
+        }
+        let (solution, r2) = last.expect("MAX_READMISSIONS >= 1");
+        // Edges joining pieces that are consistent at the optimum count as accepted on their own.
+        reconnected.retain(|&e| r2[e] > threshold);
+        Ok(Accepted {
+            tls_objective: gnc::tls_objective(&r2, known, threshold),
+            inlier,
+            weights: pass.weights,
+            solution,
+            reconnected,
+            readmitted,
+            converged: pass.converged,
+            seconds: t.elapsed().as_secs_f64(),
+        })
+    }
+
+    /// The noise scale $s$: the median whitened residual of the edges a pass accepted, at its
+    /// poses, over [`CHI2_3_MEDIAN`] (1 when the information matrices are right).
+    fn noise_scale(&self, pass: &Pass) -> f64 {
+        let mut accepted: Vec<f64> = pass.r2.iter().zip(&pass.weights).filter(|(_, &w)| w >= 0.5).map(|(&r, _)| r).collect();
+        if accepted.is_empty() {
+            return 1.0;
+        }
+        let mid = accepted.len() / 2;
+        let (_, median, _) = accepted.select_nth_unstable_by(mid, f64::total_cmp);
+        let s = *median / CHI2_3_MEDIAN;
+        if s.is_finite() && s > 0.0 { s } else { 1.0 }
+    }
+}
+
+fn step_record(mu: f64, weights: &[f64], solution: &Solution, r2: &[f64], known: &[bool], c2: f64, seconds: f64) -> GncStep {
+    let tol = gnc::WEIGHT_TOLERANCE;
+    let accepted = weights.iter().filter(|&&w| w >= 1.0 - tol).count();
+    let rejected = weights.iter().filter(|&&w| w <= tol).count();
+    GncStep {
+        mu,
+        accepted,
+        fractional: weights.len() - accepted - rejected,
+        rejected,
+        objective: solution.report.objective,
+        certified: solution.report.certified,
+        tls_objective: gnc::tls_objective(r2, known, c2),
+        rank: solution.report.rank,
+        iterations: solution.report.iterations,
+        seconds,
+    }
+}
+
+/// The weighted problem of one GNC step: the edges with weight above `floor`, scaled to
+/// $w_e(\kappa_e, \tau_e)$, and the edges needed to keep them connected at weight 1
+/// ([`reconnect`]); the other edges leave the problem (and its sparsity pattern).
+fn weighted_graph(graph: &PoseGraph, weights: &[f64], known: &[bool], r2: &[f64], floor: f64) -> Result<PoseGraph> {
+    let mut kept: Vec<bool> = weights.iter().map(|&w| w > floor).collect();
+    let added = reconnect(graph, &mut kept, known, r2);
+    let scaled: Vec<(f64, f64)> = graph
+        .edges()
+        .iter()
+        .enumerate()
+        .map(|(k, e)| {
+            let w = if added.binary_search(&k).is_ok() { 1.0 } else { weights[k].max(floor) };
+            (w * e.kappa, w * e.tau)
+        })
+        .collect();
+    graph.reweighted(&scaled)?.with_edges(&kept)
+}
+
+/// Makes the graph of the edges `keep` connected by adding rejected edges (setting `keep`):
+/// first known inliers, then odometry (consecutive ids), then the rest by increasing residual
+/// `r2`, each only when it joins two pieces (Kruskal). Returns the edges added, ascending.
+fn reconnect(graph: &PoseGraph, keep: &mut [bool], known: &[bool], r2: &[f64]) -> Vec<usize> {
+    let edges = graph.edges();
+    let mut parent = component_labels(graph.n(), edges.iter().zip(keep.iter()).filter(|(_, &k)| k).map(|(e, _)| (e.i, e.j)));
+    let root = find(&mut parent, 0);
+    if (0..graph.n()).all(|v| find(&mut parent, v) == root) {
+        return Vec::new();
+    }
+    let ids = graph.ids();
+    let class = |k: usize| {
+        let e = &edges[k];
+        if known[k] {
+            0
+        } else if ids[e.i].abs_diff(ids[e.j]) == 1 {
+            1
+        } else {
+            2
+        }
+    };
+    let mut candidates: Vec<usize> = (0..edges.len()).filter(|&k| !keep[k]).collect();
+    candidates.sort_by(|&a, &b| class(a).cmp(&class(b)).then(r2[a].total_cmp(&r2[b])).then(a.cmp(&b)));
+    let mut added = Vec::new();
+    for k in candidates {
+        let (a, b) = (find(&mut parent, edges[k].i), find(&mut parent, edges[k].j));
+        if a != b {
+            parent[a] = b;
+            keep[k] = true;
+            added.push(k);
+        }
+    }
+    added.sort_unstable();
+    added
+}
