@@ -341,6 +341,31 @@ struct SolveArgs {
     /// minorant refined by Levenberg-Marquardt, with a certified lower bound and gap.
     #[arg(long, default_value = "isotropic", value_parser = ["isotropic", "chi2"])]
     objective: String,
+    /// none: least squares; tls: truncated least squares against wrong loop closures (GNC,
+    /// every weighted step a certified solve; the certificate is of least squares on the
+    /// accepted edges).
+    #[arg(long, default_value = "none", value_parser = ["none", "tls"])]
+    robust: String,
+    /// With --robust tls: the threshold on each edge's whitened residual r^2 (chi-square units,
+    /// 3 dof) [default: the chi-square(3) quantile of --inlier-probability].
+    #[arg(long, value_name = "R2", allow_hyphen_values = true, conflicts_with = "inlier_probability")]
+    inlier_threshold: Option<f64>,
+    /// With --robust tls: the threshold as the probability that an inlier stays below it.
+    #[arg(long, value_name = "P", allow_hyphen_values = true)]
+    inlier_probability: Option<f64>,
+    /// With --robust tls: edges never rejected: odometry (edges between consecutive ids), none,
+    /// or a FILE of edge indices (0-based, one per line, or a labels file).
+    #[arg(long, default_value = "odometry", value_name = "odometry|none|FILE")]
+    known_inliers: String,
+    /// With --robust tls: GNC at the threshold as given only (no noise-scale calibration pass).
+    #[arg(long)]
+    no_calibrate: bool,
+    /// With --robust tls: write per-edge labels as TSV (edge, from, to, inlier, weight).
+    #[arg(long, value_name = "LABELS.tsv")]
+    labels: Option<PathBuf>,
+    /// With --robust tls and -o: write only the accepted edges.
+    #[arg(long)]
+    drop_outliers: bool,
 }
 
 fn main() -> ExitCode {
@@ -458,9 +483,58 @@ fn solve_options(args: &SolveArgs) -> Result<Options, Error> {
             "nd" => OrderingChoice::NestedDissection,
             _ => OrderingChoice::Auto,
         },
+        robust: robust_options(args)?,
         ..Options::default()
     };
     Ok(if args.verbose { options.with_progress(print_progress) } else { options })
+}
+
+/// The robust options of `solve` (a `--known-inliers FILE` is read with the graph, by
+/// [`known_inliers_file`]).
+fn robust_options(args: &SolveArgs) -> Result<cplsync::Robust, Error> {
+    let bad = |message: String| Err(Error::InvalidOptions(message));
+    let robust_flags = [
+        ("--inlier-threshold", args.inlier_threshold.is_some()),
+        ("--inlier-probability", args.inlier_probability.is_some()),
+        ("--known-inliers", args.known_inliers != "odometry"),
+        ("--no-calibrate", args.no_calibrate),
+        ("--labels", args.labels.is_some()),
+        ("--drop-outliers", args.drop_outliers),
+    ];
+    if args.robust != "tls" {
+        if let Some((flag, _)) = robust_flags.iter().find(|(_, given)| *given) {
+            return bad(format!("{flag} needs --robust tls"));
+        }
+        return Ok(cplsync::Robust::None);
+    }
+    if args.drop_outliers && args.output.is_none() {
+        return bad("--drop-outliers needs -o".into());
+    }
+    let threshold = match (args.inlier_threshold, args.inlier_probability) {
+        (Some(t), _) if !(t.is_finite() && t > 0.0) => return bad(format!("--inlier-threshold must be finite and positive (got {t})")),
+        (Some(t), _) => t,
+        (None, Some(p)) => match cplsync::robust::residual::chi2_3_quantile(p) {
+            Some(t) => t,
+            None => return bad(format!("--inlier-probability must be strictly between 0 and 1 (got {p})")),
+        },
+        (None, None) => cplsync::robust::residual::default_threshold(),
+    };
+    let known_inliers = match args.known_inliers.as_str() {
+        "odometry" => cplsync::KnownInliers::Odometry,
+        "none" => cplsync::KnownInliers::None,
+        _ => cplsync::KnownInliers::Edges(Vec::new()),
+    };
+    Ok(cplsync::Robust::Tls(cplsync::TlsOptions { threshold, known_inliers, calibrate: !args.no_calibrate, ..Default::default() }))
+}
+
+/// `--known-inliers FILE`: the edge list, read once the graph (its edge count) is known.
+fn known_inliers_file(args: &SolveArgs, options: &mut Options, m: usize) -> Result<(), Error> {
+    if let cplsync::Robust::Tls(tls) = &mut options.robust {
+        if let cplsync::KnownInliers::Edges(list) = &mut tls.known_inliers {
+            *list = io::labels::read_edge_list(Path::new(&args.known_inliers), m)?;
+        }
+    }
+    Ok(())
 }
 
 /// `solve -v`: prints each trust-region iteration and each staircase level to stderr as it
@@ -812,9 +886,14 @@ fn run_certify(args: &CertifyArgs) -> Result<ExitCode, Error> {
 fn run_solve(args: &SolveArgs) -> Result<ExitCode, Error> {
     let clock = Instant::now();
     // Fail before minutes of work, not after.
-    let options = solve_options(args)?;
-    check_distinct_outputs(&[("-o", args.output.as_ref()), ("--report", args.report.as_ref()), ("--plot", args.plot.as_ref())])?;
-    for path in [&args.output, &args.report].into_iter().flatten() {
+    let mut options = solve_options(args)?;
+    check_distinct_outputs(&[
+        ("-o", args.output.as_ref()),
+        ("--report", args.report.as_ref()),
+        ("--plot", args.plot.as_ref()),
+        ("--labels", args.labels.as_ref()),
+    ])?;
+    for path in [&args.output, &args.report, &args.labels].into_iter().flatten() {
         io::check_writable(path)?;
     }
     if let Some(path) = &args.plot {
@@ -828,6 +907,7 @@ fn run_solve(args: &SolveArgs) -> Result<ExitCode, Error> {
     }
     let t = Instant::now();
     let (graph, format) = io::read_graph(&args.input)?;
+    known_inliers_file(args, &mut options, graph.m())?;
     let read = t.elapsed().as_secs_f64();
     let mut solution = cplsync::solve(&graph, &options).map_err(|e| match e {
         Error::Numerical(m) => Error::Numerical(format!("{}: {m}", args.input.display())),
@@ -836,8 +916,16 @@ fn run_solve(args: &SolveArgs) -> Result<ExitCode, Error> {
     let report = &mut solution.report;
     report.timings.read = read;
     report.timings.total = clock.elapsed().as_secs_f64();
+    let robust = solution.report.robust.as_ref();
     if let Some(path) = &args.output {
-        io::write_atomic(path, |w| io::write_g2o(&graph, &solution.poses, w))?;
+        match robust.filter(|_| args.drop_outliers) {
+            Some(r) => io::write_atomic(path, |w| io::write_g2o(&graph.with_edges(&r.inlier)?, &solution.poses, w))?,
+            None => io::write_atomic(path, |w| io::write_g2o(&graph, &solution.poses, w))?,
+        }
+    }
+    if let (Some(path), Some(r)) = (&args.labels, robust) {
+        let labels = io::labels::labels_of(&graph, &r.inlier, &r.weights);
+        io::write_atomic(path, |w| io::labels::write_labels(&labels, w))?;
     }
     let report = &solution.report;
     if let Some(path) = &args.report {

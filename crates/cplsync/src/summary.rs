@@ -165,12 +165,59 @@ impl Report {
                 let _ = writeln!(s, "  chi-square of these poses (g2o, full information): {:.10}", self.chi2);
             }
         }
+        if let Some(robust) = &self.robust {
+            s.push_str(&robust.summary());
+        }
         let t = &self.timings;
         let _ = writeln!(
             s,
             "  seconds: read {:.4} build {:.4} init {:.4} optimize {:.4} verify {:.4} round {:.4} total {:.4}",
             t.read, t.build, t.init, t.optimize, t.verify, t.round, t.total
         );
+        s
+    }
+}
+
+impl crate::robust::RobustReport {
+    /// The robust solve's lines of [`Report::summary`]: what was accepted, at which threshold,
+    /// and what the certificate above is of.
+    pub fn summary(&self) -> String {
+        let mut s = String::new();
+        let _ = writeln!(
+            s,
+            "  robust (truncated least squares, GNC): {} of {} edges accepted, {} rejected ({} known inliers); \
+             the certificate above is of least squares on the accepted edges",
+            self.accepted,
+            self.accepted + self.rejected,
+            self.rejected,
+            self.known_inliers
+        );
+        let calibration = if self.noise_scale != 1.0 {
+            format!(", GNC at the calibrated {:.4e} (noise scale {:.3e})", self.detection_threshold, self.noise_scale)
+        } else {
+            String::new()
+        };
+        let _ = writeln!(
+            s,
+            "  threshold r^2 <= {:.4}{calibration}; {} GNC solves, {}; TLS objective {:.10}",
+            self.acceptance_threshold,
+            self.iterations,
+            if self.steps_certified { "every step certified" } else { "NOT every step certified" },
+            self.tls_objective
+        );
+        if !self.reconnected.is_empty() {
+            let _ = writeln!(s, "  {} rejected edges kept to keep the graph connected", self.reconnected.len());
+        }
+        if !self.converged {
+            let _ = writeln!(s, "  GNC did not converge: edges of weight >= 1/2 accepted");
+        }
+        if self.accepted_above_threshold + self.rejected_below_threshold > 0 {
+            let _ = writeln!(
+                s,
+                "  at these poses {} accepted edges exceed the threshold, {} rejected edges meet it",
+                self.accepted_above_threshold, self.rejected_below_threshold
+            );
+        }
         s
     }
 }

@@ -55,7 +55,7 @@ pub fn solve_tls(graph: &PoseGraph, options: &Options, tls: &TlsOptions) -> Resu
     // noise of the edges pass 1 accepted; the final problem of each, and the one of lower TLS
     // objective kept (module documentation).
     let first = gnc.first_step()?;
-    let pass = gnc.pass(&first, c2)?;
+    let pass = gnc.pass(&first, None, c2)?;
     let mut steps = pass.steps.clone();
     let mut iterations = pass.iterations;
     let scale = if tls.calibrate { gnc.noise_scale(&pass) } else { 1.0 };
@@ -64,7 +64,9 @@ pub fn solve_tls(graph: &PoseGraph, options: &Options, tls: &TlsOptions) -> Resu
     let mut chosen = gnc.accept(pass, acceptance_threshold)?;
     let mut noise_scale = 1.0;
     if calibrated {
-        let pass = gnc.pass(&first, c2 * scale)?;
+        // Among the edges pass 1 accepted, from its final problem's optimum.
+        let start = (chosen.inlier.iter().map(|&a| f64::from(u8::from(a))).collect(), chosen.solution.clone());
+        let pass = gnc.pass(&start, Some(&chosen.inlier), c2 * scale)?;
         steps.extend(pass.steps.iter().skip(1).cloned());
         iterations += pass.iterations;
         let other = gnc.accept(pass, acceptance_threshold)?;
@@ -93,7 +95,7 @@ pub fn solve_tls(graph: &PoseGraph, options: &Options, tls: &TlsOptions) -> Resu
     let accepted = inlier.iter().filter(|&&a| a).count();
     let report = &mut final_solution.report;
     report.m = m;
-    report.chi2 = crate::model::chi2::chi2(graph, &final_solution.poses);
+    report.chi2 = crate::model::chi2::chi2(&graph.with_edges(&inlier)?, &final_solution.poses);
     report.timings.total = start.elapsed().as_secs_f64();
     report.robust = Some(RobustReport {
         kind: "tls",
@@ -186,19 +188,27 @@ impl Gnc<'_> {
         Ok((weights, solution))
     }
 
-    /// GNC at threshold `c2` from the first step ([`crate::robust::gnc`]).
-    fn pass(&self, (first_weights, first): &(Vec<f64>, Solution), c2: f64) -> Result<Pass> {
+    /// GNC at threshold `c2` ([`crate::robust::gnc`]) from a first step (weights and their
+    /// solution), over the `candidates` edges (default all; the others keep weight 0).
+    fn pass(&self, (first_weights, first): &(Vec<f64>, Solution), candidates: Option<&[bool]>, c2: f64) -> Result<Pass> {
         let (graph, known, tls) = (self.graph, self.known, self.tls);
         let mut weights = first_weights.clone();
         let mut solution = first.clone();
         let mut r2 = residual::residuals(graph, &solution.poses);
         let mut steps = vec![step_record(0.0, &weights, &solution, &r2, known, c2, 0.0)];
-        let r2_max = r2.iter().zip(known).filter(|(_, &k)| !k).map(|(&r, _)| r).fold(0.0, f64::max);
+        let candidate = |e: usize| candidates.is_none_or(|c| c[e]);
+        let r2_max = (0..graph.m()).filter(|&e| !known[e] && candidate(e)).map(|e| r2[e]).fold(0.0, f64::max);
         let mut mu = gnc::initial_mu(r2_max, c2);
         let (mut iterations, mut converged) = (0, mu.is_none());
         while let Some(mu_k) = mu {
-            for (w, (&r, &k)) in weights.iter_mut().zip(r2.iter().zip(known)) {
-                *w = if k { 1.0 } else { gnc::tls_weight(r, mu_k, c2) };
+            for (e, w) in weights.iter_mut().enumerate() {
+                *w = if known[e] {
+                    1.0
+                } else if candidate(e) {
+                    gnc::tls_weight(r2[e], mu_k, c2)
+                } else {
+                    0.0
+                };
             }
             if gnc::binary(&weights) {
                 converged = true;
