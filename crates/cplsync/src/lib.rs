@@ -17,7 +17,8 @@
 //! | [`objective`] | which objective: the papers' model, or the file's chi-square with a certified gap ([`solve`] dispatches) |
 //! | [`robust`] | wrong loop closures: truncated least squares by GNC, every step certified |
 //! | [`mod@certify`] | certificates for poses computed elsewhere |
-//! | [`simulate`] | synthetic graphs (the paper's City) |
+//! | [`simulate`] | synthetic graphs (the paper's City), wrong loop closures added to a graph ([`simulate::outliers`]) |
+//! | [`eval`] | an estimate against a reference: ATE, RPE, precision and recall of outlier detection |
 //!
 //! The same planar problem can also be solved through SE-Sync's real relaxation
 //! ([`Relaxation::Matrix`]): [`model::real_problem`] (the $2n\times 2n$ real data matrix) and
@@ -28,6 +29,7 @@
 pub mod base;
 pub mod certify;
 pub mod error;
+pub mod eval;
 pub mod io;
 pub mod linalg;
 pub mod model;

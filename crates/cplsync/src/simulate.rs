@@ -24,6 +24,10 @@
 //! information matrix is $I = \Sigma^{-1}$ (all edges alike; [`gaussian_noise_covariance`]).
 //! Note the convention differs from the paper model's $I_{33} = \kappa/2$: here
 //! $I_{33} = 1/(\sigma_\theta^2(1 - R^2)) \approx \kappa/(1 - R^2)$, the angle's true inverse variance.
+//!
+//! # Outliers
+//! [`outliers`] adds wrong loop closures (random, local or grouped) to a clean graph, each
+//! inconsistent with the clean optimum, for robust-estimation experiments.
 
 use std::collections::HashMap;
 
@@ -33,6 +37,8 @@ use rand_chacha::ChaCha8Rng;
 use crate::error::{Error, Result};
 use crate::model::graph::{Pose, PoseGraph, Weights};
 use crate::linalg::c64;
+
+pub mod outliers;
 
 /// Parameters of the city simulator.
 #[derive(Clone, Debug)]
