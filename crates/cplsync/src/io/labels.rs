@@ -102,7 +102,9 @@ pub fn parse_labels<R: BufRead>(reader: R, source_name: &str, graph: &PoseGraph)
             return Err(fail(format!("expected 5 fields (edge from to inlier weight), found {}", fields.len())));
         };
         let edge: usize = edge.parse().map_err(|_| fail(format!("edge index `{edge}` is not a non-negative integer")))?;
-        if edge != labels.len() {
+        // Out of range first: a file with more lines than the graph has edges reaches
+        // `edge == labels.len() == m`.
+        if edge != labels.len() || edge >= graph.m() {
             return Err(fail(if edge >= graph.m() {
                 format!("edge index {edge} out of range (the graph has {} edges)", graph.m())
             } else {
@@ -218,6 +220,7 @@ mod tests {
             ("0 5 6 1 NaN\n", 1, "not in [0, 1]"),
             ("0 5 6 1 1.5\n", 1, "not in [0, 1]"),
             ("0 5 6 1 1\n1 6 7 1 1\n", 3, "2 labels for a graph of 3 edges"),
+            ("0 5 6 1 1\n1 6 7 1 1\n2 5 7 0 0\n3 5 7 0 0\n", 4, "edge index 3 out of range"),
         ];
         for (text, line, message) in cases {
             match parse_labels(text.as_bytes(), "bad.tsv", &g) {
