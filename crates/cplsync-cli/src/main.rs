@@ -9,6 +9,8 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 mod bench;
+mod eval;
+mod outliers;
 mod plot;
 mod study;
 mod study_chi2;
@@ -48,6 +50,9 @@ enum Command {
     /// Studies over simulated graphs.
     #[command(subcommand)]
     Study(StudyCommand),
+    /// Compare estimated poses with reference poses (ATE after alignment, RPE), and with labels
+    /// the precision and recall of an outlier detection.
+    Eval(eval::EvalArgs),
 }
 
 #[derive(Args)]
@@ -195,6 +200,9 @@ enum SimulateCommand {
     Star(ShapeArgs),
     /// A grid: poses on a square lattice, each measured to its right and upper neighbours.
     Grid(ShapeArgs),
+    /// Add wrong loop closures (random, local or grouped) to a graph, each inconsistent with
+    /// its certified clean optimum, with the truth per edge.
+    Outliers(outliers::OutliersArgs),
 }
 
 #[derive(Args)]
@@ -355,10 +363,12 @@ fn main() -> ExitCode {
         Command::Simulate(SimulateCommand::Chain(args)) => run_shape(cplsync::simulate::Shape::Chain, &args),
         Command::Simulate(SimulateCommand::Star(args)) => run_shape(cplsync::simulate::Shape::Star, &args),
         Command::Simulate(SimulateCommand::Grid(args)) => run_shape(cplsync::simulate::Shape::Grid, &args),
+        Command::Simulate(SimulateCommand::Outliers(args)) => outliers::run(&args),
         Command::Bench(args) => run_bench(&args),
         Command::Plot(args) => run_plot(&args),
         Command::Study(StudyCommand::Tightness(args)) => run_tightness(&args),
         Command::Study(StudyCommand::Chi2(args)) => run_chi2_study(&args),
+        Command::Eval(args) => eval::run(&args),
     }
     .unwrap_or_else(|e| {
         eprintln!("cplsync: error: {e}");
