@@ -183,11 +183,11 @@ pub fn is_odometry(graph: &PoseGraph, edge: &Edge) -> bool {
 /// # Errors
 /// [`Error::InvalidOptions`] for a rate outside $[0, 1)$ or more than [`MAX_OUTLIERS`].
 pub fn outlier_count(rate: f64, loop_closures: usize) -> Result<usize> {
-    if !(rate >= 0.0 && rate < 1.0) {
+    if !(0.0..1.0).contains(&rate) {
         return Err(Error::InvalidOptions(format!("outlier rate must be in [0, 1) (got {rate})")));
     }
     let count = (rate * loop_closures as f64 / (1.0 - rate)).round();
-    if !(count <= MAX_OUTLIERS as f64) {
+    if count > MAX_OUTLIERS as f64 {
         return Err(Error::InvalidOptions(format!(
             "outlier rate {rate} asks for {count:e} outliers to {loop_closures} loop closures, more than {MAX_OUTLIERS}"
         )));
@@ -283,7 +283,7 @@ pub fn add_outliers(graph: &PoseGraph, clean_poses: &[Pose], opts: &OutlierOptio
             let mut all_wrong = true;
             for &(i, j, z) in &members {
                 let r2 = residual(clean_poses[i], clean_poses[j], z, info).map_err(|message| Error::InvalidEdge { index: out.m(), message })?;
-                if !(r2 > opts.threshold) {
+                if r2.is_nan() || r2 <= opts.threshold {
                     all_wrong = false;
                     break;
                 }
