@@ -17,7 +17,8 @@
 //! | [`solver`] | Algorithm 3 end to end: [`Options`], [`solve`], [`Report`] |
 //! | [`objective`] | which objective: the papers' model, or the file's chi-square with a certified gap, or truncated least squares by GNC with certified steps ([`solve`] dispatches) |
 //! | [`mod@certify`] | certificates for poses computed elsewhere |
-//! | [`simulate`] | synthetic graphs (the paper's City) |
+//! | [`simulate`] | synthetic graphs (the paper's City), wrong loop closures added to a graph ([`simulate::outliers`]) |
+//! | [`eval`] | an estimate against a reference: ATE, RPE, precision and recall of outlier detection |
 //!
 //! The same planar problem can also be solved through SE-Sync's real relaxation
 //! ([`Relaxation::Matrix`]): [`model::real_problem`] (the $2n\times 2n$ real data matrix) and
@@ -28,6 +29,7 @@
 pub mod base;
 pub mod certify;
 pub mod error;
+pub mod eval;
 pub mod io;
 pub mod linalg;
 pub mod model;
