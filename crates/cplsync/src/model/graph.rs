@@ -350,6 +350,17 @@ impl PoseGraph {
         Ok(out)
     }
 
+    /// Whether `edge` (one of this graph's) is odometry: its poses have consecutive ids,
+    /// $|\mathrm{id}_j - \mathrm{id}_i| = 1$. Every other edge is a loop closure.
+    pub fn is_odometry(&self, edge: &Edge) -> bool {
+        self.ids[edge.i].abs_diff(self.ids[edge.j]) == 1
+    }
+
+    /// Per edge, [`PoseGraph::is_odometry`].
+    pub fn odometry(&self) -> Vec<bool> {
+        self.edges.iter().map(|e| self.is_odometry(e)).collect()
+    }
+
     /// This graph with only the measurements `keep[e]` (same poses, ids, internal indices,
     /// initial estimates and fixed pose; measurements keep their order and weights). The result
     /// may be disconnected: [`PoseGraph::validate`] says so.

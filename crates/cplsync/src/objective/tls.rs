@@ -58,7 +58,9 @@ pub fn solve_tls(graph: &PoseGraph, options: &Options, tls: &TlsOptions) -> Resu
     let pass = gnc.pass(&first, None, c2)?;
     let mut steps = pass.steps.clone();
     let mut iterations = pass.iterations;
-    let scale = if tls.calibrate { gnc.noise_scale(&pass) } else { 1.0 };
+    // Nothing rejected: no outlier to calibrate against (and on exact data the scale is 0).
+    let rejected_any = pass.weights.iter().any(|&w| w < 0.5);
+    let scale = if tls.calibrate && rejected_any { gnc.noise_scale(&pass) } else { 1.0 };
     let calibrated = !(CALIBRATION_BAND.0..=CALIBRATION_BAND.1).contains(&scale);
     let acceptance_threshold = if calibrated { c2 * scale.max(1.0) } else { c2 };
     let mut chosen = gnc.accept(pass, acceptance_threshold)?;
@@ -177,15 +179,23 @@ impl Gnc<'_> {
         Options { time_limit, ..options.clone() }
     }
 
-    /// The first step, $w = $ the known inliers when they reach every pose (the odometry: its
-    /// measurements compose), else $w = \mathbf 1$: weights, solution, record.
+    /// The first step: least squares on the known inliers when they reach every pose, else on
+    /// the odometry (edges between consecutive ids) when it does, else on every edge; its
+    /// weights (1 on the edges solved, 0 elsewhere) and solution. The odometry is only a start
+    /// here: unless known, its weights follow the residuals from the next step on.
     fn first_step(&self) -> Result<(Vec<f64>, Solution)> {
-        let (graph, known) = (self.graph, self.known);
-        let spanning = known.iter().any(|&k| k) && graph.with_edges(known)?.validate().is_ok();
-        let weights: Vec<f64> = if spanning { known.iter().map(|&k| f64::from(u8::from(k))).collect() } else { vec![1.0; graph.m()] };
-        let first = if spanning { graph.with_edges(known)? } else { graph.clone() };
-        let solution = crate::solver::solve(&first, &self.options)?;
-        Ok((weights, solution))
+        let graph = self.graph;
+        let odometry = graph.odometry();
+        let spans = |edges: &[bool]| -> Result<bool> { Ok(edges.iter().any(|&k| k) && graph.with_edges(edges)?.validate().is_ok()) };
+        let subset = if spans(self.known)? {
+            self.known.to_vec()
+        } else if spans(&odometry)? {
+            odometry
+        } else {
+            vec![true; graph.m()]
+        };
+        let solution = crate::solver::solve(&graph.with_edges(&subset)?, &self.options)?;
+        Ok((subset.iter().map(|&k| f64::from(u8::from(k))).collect(), solution))
     }
 
     /// GNC at threshold `c2` ([`crate::robust::gnc`]) from a first step (weights and their
@@ -236,7 +246,7 @@ impl Gnc<'_> {
         let t = Instant::now();
         let (graph, known, m) = (self.graph, self.known, self.graph.m());
         let mut inlier: Vec<bool> = pass.weights.iter().map(|&w| w >= 0.5).collect();
-        let mut reconnected = reconnect(graph, &mut inlier, known, &pass.r2);
+        let reconnected = reconnect(graph, &mut inlier, known, &pass.r2);
         let options = self.remaining(&self.options);
         let (mut readmitted, mut poses) = (0, pass.solution.poses);
         let mut last = None;
@@ -255,8 +265,6 @@ impl Gnc<'_> {
             }
         }
         let (solution, r2) = last.expect("MAX_READMISSIONS >= 1");
-        // Edges joining pieces that are consistent at the optimum count as accepted on their own.
-        reconnected.retain(|&e| r2[e] > threshold);
         Ok(Accepted {
             tls_objective: gnc::tls_objective(&r2, known, threshold),
             inlier,
@@ -329,12 +337,11 @@ fn reconnect(graph: &PoseGraph, keep: &mut [bool], known: &[bool], r2: &[f64]) -
     if (0..graph.n()).all(|v| find(&mut parent, v) == root) {
         return Vec::new();
     }
-    let ids = graph.ids();
     let class = |k: usize| {
         let e = &edges[k];
         if known[k] {
             0
-        } else if ids[e.i].abs_diff(ids[e.j]) == 1 {
+        } else if graph.is_odometry(e) {
             1
         } else {
             2
@@ -353,4 +360,39 @@ fn reconnect(graph: &PoseGraph, keep: &mut [bool], known: &[bool], r2: &[f64]) -
     }
     added.sort_unstable();
     added
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Weights;
+
+    /// Poses 0..5 in a chain with a loop closure 0-4, and pose 9 joined to 5 by odometry (5-6 is
+    /// not: ids 5 and 9) and two loop closures. With every edge of pose 9 dropped, the
+    /// odometry-like edge between consecutive ids comes back first, then the smallest residual.
+    #[test]
+    fn reconnect_prefers_known_then_odometry_then_small_residuals() {
+        let w = Weights::KappaTau { kappa: 1.0, tau: 1.0 };
+        let mut g = PoseGraph::new("r");
+        for k in 0..4u64 {
+            g.add_edge(k, k + 1, 1.0, 0.0, 0.0, w).unwrap(); // edges 0..3
+        }
+        g.add_edge(0, 4, 4.0, 0.0, 0.0, w).unwrap(); // 4
+        g.add_edge(4, 9, 1.0, 0.0, 0.0, w).unwrap(); // 5: not consecutive ids
+        g.add_edge(2, 9, 3.0, 0.0, 0.0, w).unwrap(); // 6
+        g.add_edge(9, 10, 1.0, 0.0, 0.0, w).unwrap(); // 7: odometry of pose 10
+        let r2 = [0.0, 0.0, 0.0, 0.0, 0.0, 5.0, 2.0, 9.0];
+        let known = [false; 8];
+        // Pose 9 and 10 cut off: 6 (smaller residual than 5) joins 9; 7 (odometry) joins 10.
+        let mut keep = [true, true, true, true, true, false, false, false];
+        assert_eq!(reconnect(&g, &mut keep, &known, &r2), vec![6, 7]);
+        assert_eq!(keep, [true, true, true, true, true, false, true, true]);
+        // A known inlier goes first, whatever its residual.
+        let mut keep = [true, true, true, true, true, false, false, false];
+        let known = [false, false, false, false, false, true, false, false];
+        assert_eq!(reconnect(&g, &mut keep, &known, &r2), vec![5, 7]);
+        // Connected: nothing added.
+        let mut keep = [true; 8];
+        assert!(reconnect(&g, &mut keep, &known, &r2).is_empty());
+    }
 }

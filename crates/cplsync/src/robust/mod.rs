@@ -93,10 +93,7 @@ impl TlsOptions {
     /// Per edge, whether it is a known inlier.
     pub fn known(&self, graph: &PoseGraph) -> Vec<bool> {
         match &self.known_inliers {
-            KnownInliers::Odometry => {
-                let ids = graph.ids();
-                graph.edges().iter().map(|e| ids[e.i].abs_diff(ids[e.j]) == 1).collect()
-            }
+            KnownInliers::Odometry => graph.odometry(),
             KnownInliers::None => vec![false; graph.m()],
             KnownInliers::Edges(list) => {
                 let mut known = vec![false; graph.m()];

@@ -172,10 +172,10 @@ pub const MAX_ATTEMPTS: usize = 10_000;
 /// solved).
 pub const MAX_OUTLIERS: usize = super::MAX_POSES;
 
-/// Whether `edge` is odometry: its poses have consecutive ids in `graph`.
+/// Whether `edge` is odometry: its poses have consecutive ids in `graph`
+/// ([`PoseGraph::is_odometry`]).
 pub fn is_odometry(graph: &PoseGraph, edge: &Edge) -> bool {
-    let ids = graph.ids();
-    ids[edge.i].abs_diff(ids[edge.j]) == 1
+    graph.is_odometry(edge)
 }
 
 /// $N = \operatorname{round}(PL/(1 - P))$ outliers for rate $P$ and $L$ inlier loop closures.
