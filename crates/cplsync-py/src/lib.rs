@@ -1061,6 +1061,8 @@ struct SolveResult {
     halted: Option<String>,
     /// The report's `chi2_gap` (solves with `objective="chi2"` only).
     chi2_gap: Option<cplsync::Chi2Gap>,
+    /// The robust report's per-edge labels and weights (solves with `robust="tls"` only).
+    robust: Option<(Vec<bool>, Vec<f64>)>,
     report: ReportSource,
 }
 
@@ -1104,6 +1106,7 @@ impl SolveResult {
             iterations: r.iterations,
             halted,
             chi2_gap: r.chi2_gap.clone(),
+            robust: r.robust.as_ref().map(|x| (x.inlier.clone(), x.weights.clone())),
             report: ReportSource::Live {
                 report: Box::new(r),
                 input: g.graph.name().to_string(),
@@ -1139,7 +1142,17 @@ impl SolveResult {
                 .map_err(|_| value_error("the report's chi2_gap is not a dict"))?;
             Some(chi2_gap_from_dict(gap)?)
         };
+        // Reports written before robust solves existed have no `robust`: None.
+        let robust = match report.get_item("robust")? {
+            Some(r) if !r.is_none() => {
+                let r = r.cast::<PyDict>().map_err(|_| value_error("the report's robust is not a dict"))?;
+                let field = |key: &str| r.get_item(key)?.ok_or_else(|| value_error(format!("no robust.{key} in the report")));
+                Some((field("inlier")?.extract()?, field("weights")?.extract()?))
+            }
+            _ => None,
+        };
         Ok(SolveResult {
+            robust,
             certified: item("certified")?.extract()?,
             rank: item("rank")?.extract()?,
             iterations: item("iterations")?.extract()?,
@@ -1195,6 +1208,22 @@ impl SolveResult {
     #[getter]
     fn ids<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<u64>> {
         read_only(PyArray1::from_slice(py, self.graph.get().graph.ids()))
+    }
+
+    /// For ``solve(..., robust="tls")``: per edge (in the graph's edge order), whether it was
+    /// accepted, i.e. used in the final least-squares problem that ``certified`` is about
+    /// (read-only bool array); None for least-squares solves.
+    #[getter]
+    fn inliers<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray1<bool>>> {
+        self.robust.as_ref().map(|(inlier, _)| read_only(PyArray1::from_slice(py, inlier)))
+    }
+
+    /// For ``solve(..., robust="tls")``: per edge, the final GNC weight in [0, 1] (1 for known
+    /// inliers; read-only float64 array); None for least-squares solves. The rest of the robust
+    /// report (threshold, GNC trace, TLS objective) is ``report["robust"]``.
+    #[getter]
+    fn weights<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray1<f64>>> {
+        self.robust.as_ref().map(|(_, w)| read_only(PyArray1::from_slice(py, w)))
     }
 
     /// The :class:`PoseGraph` that was solved.
@@ -1497,6 +1526,17 @@ fn positive(value: i64, name: &str) -> PyResult<usize> {
 ///     ordering: fill-reducing ordering of the sparse factorizations: ``"auto"`` (the default:
 ///         METIS nested dissection from 50 000 poses, AMD below), ``"amd"`` or ``"nd"`` (nested
 ///         dissection). The same as the CLI's ``--ordering``.
+///     robust: None (the default) or ``"none"``: least squares; ``"tls"``: truncated least
+///         squares against wrong loop closures, by graduated non-convexity with every weighted
+///         step a certified solve (the certificate is of least squares on the accepted edges;
+///         :attr:`Result.inliers`, :attr:`Result.weights`, ``report["robust"]``).
+///     inlier_threshold: with ``robust="tls"``, the threshold on each edge's whitened residual
+///         r^2 (chi-square units, 3 dof); default the chi-square(3) quantile of 0.99 (11.345).
+///     inlier_probability: with ``robust="tls"``, the threshold as a probability instead.
+///     known_inliers: with ``robust="tls"``, the edges never rejected: ``"odometry"`` (the
+///         default: edges between consecutive ids), ``"none"``, or a sequence of edge indices.
+///     calibrate: with ``robust="tls"``, also run GNC at the threshold scaled to the accepted
+///         edges' noise and keep the answer of lower TLS objective (default True).
 ///     time_limit: wall-clock budget in seconds (>= 0), or None (the default) for none. When it
 ///         runs out, the solve stops and returns the best poses so far, uncertified, with
 ///         :attr:`Result.halted` ``== "time_limit"`` (the only lower bound is then f* >= 0,
@@ -1512,12 +1552,17 @@ fn positive(value: i64, name: &str) -> PyResult<usize> {
 ///     RuntimeError: a numerical failure.
 ///     KeyboardInterrupt: Ctrl-C while solving (or whatever a signal handler raised).
 #[pyfunction]
-#[pyo3(signature = (graph, *, objective="isotropic", rank=1, max_rank=10, tolerance=1e-7, gradient_tolerance=1e-7, threads=None, verbose=false, relaxation="complex", preconditioner="auto", ordering="auto", time_limit=None))]
+#[pyo3(signature = (graph, *, objective="isotropic", robust=None, inlier_threshold=None, inlier_probability=None, known_inliers=None, calibrate=true, rank=1, max_rank=10, tolerance=1e-7, gradient_tolerance=1e-7, threads=None, verbose=false, relaxation="complex", preconditioner="auto", ordering="auto", time_limit=None))]
 #[allow(clippy::too_many_arguments)]
 fn solve(
     py: Python<'_>,
     graph: &Bound<'_, PoseGraph>,
     objective: &str,
+    robust: Option<&str>,
+    inlier_threshold: Option<f64>,
+    inlier_probability: Option<f64>,
+    known_inliers: Option<&Bound<'_, PyAny>>,
+    calibrate: bool,
     rank: i64,
     max_rank: i64,
     tolerance: f64,
@@ -1561,8 +1606,10 @@ fn solve(
         }
     };
     let threads = threads.map(|t| positive(t, "threads")).transpose()?;
+    let robust = robust_options(&g.graph, robust, inlier_threshold, inlier_probability, known_inliers, calibrate)?;
     let options = Options {
         objective,
+        robust,
         relaxation,
         rank1_preconditioner,
         ordering,
@@ -1591,6 +1638,70 @@ fn solve(
         print_stderr(py, &solution.report.summary(&name, true))?;
     }
     SolveResult::new(graph, solution)
+}
+
+/// The robust options of `solve(robust=..., inlier_threshold=..., inlier_probability=...,
+/// known_inliers=..., calibrate=...)`.
+fn robust_options(
+    graph: &cplsync::PoseGraph,
+    robust: Option<&str>,
+    threshold: Option<f64>,
+    probability: Option<f64>,
+    known: Option<&Bound<'_, PyAny>>,
+    calibrate: bool,
+) -> PyResult<cplsync::Robust> {
+    match robust {
+        None | Some("none") => {
+            if threshold.is_some() || probability.is_some() || known.is_some() || !calibrate {
+                return Err(PyValueError::new_err(
+                    "inlier_threshold, inlier_probability, known_inliers and calibrate need robust=\"tls\"",
+                ));
+            }
+            return Ok(cplsync::Robust::None);
+        }
+        Some("tls") => {}
+        Some(other) => return Err(PyValueError::new_err(format!("robust must be None, \"none\" or \"tls\" (got {other:?})"))),
+    }
+    let threshold = match (threshold, probability) {
+        (Some(_), Some(_)) => return Err(PyValueError::new_err("give inlier_threshold or inlier_probability, not both")),
+        (Some(t), None) => t,
+        (None, Some(p)) => cplsync::robust::residual::chi2_3_quantile(p)
+            .ok_or_else(|| PyValueError::new_err(format!("inlier_probability must be strictly between 0 and 1 (got {p})")))?,
+        (None, None) => cplsync::robust::residual::default_threshold(),
+    };
+    let known_inliers = match known {
+        None => cplsync::KnownInliers::Odometry,
+        Some(k) => match k.extract::<String>() {
+            Ok(name) if name == "odometry" => cplsync::KnownInliers::Odometry,
+            Ok(name) if name == "none" => cplsync::KnownInliers::None,
+            Ok(name) => {
+                return Err(PyValueError::new_err(format!(
+                    "known_inliers must be \"odometry\", \"none\" or a sequence of edge indices (got {name:?})"
+                )))
+            }
+            Err(_) => {
+                let list: Vec<i64> = k.extract().map_err(|_| {
+                    PyValueError::new_err("known_inliers must be \"odometry\", \"none\" or a sequence of edge indices")
+                })?;
+                let mut edges = Vec::with_capacity(list.len());
+                for k in list {
+                    match usize::try_from(k) {
+                        Ok(k) if k < graph.m() => edges.push(k),
+                        _ => {
+                            return Err(PyValueError::new_err(format!(
+                                "known_inliers: edge index {k} out of range (the graph has {} edges)",
+                                graph.m()
+                            )))
+                        }
+                    }
+                }
+                cplsync::KnownInliers::Edges(edges)
+            }
+        },
+    };
+    let tls = cplsync::TlsOptions { threshold, known_inliers, calibrate, ..Default::default() };
+    tls.check(graph).map_err(to_py_err)?;
+    Ok(cplsync::Robust::Tls(tls))
 }
 
 /// The objective named by `solve(objective=...)`.

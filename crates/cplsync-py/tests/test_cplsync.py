@@ -1175,3 +1175,66 @@ def test_pickle_chi2(chi2_solved):
     assert repr(gap) == repr(r.chi2_gap)
     with pytest.raises(ValueError, match="cannot unpickle this Chi2Gap"):
         cplsync._cplsync._chi2_gap_from_state({"version": 1})
+
+
+# --- robust: truncated least squares against wrong loop closures ---------------------------
+
+
+@pytest.fixture(scope="session")
+def corrupted_intel(cli_binary, tmp_path_factory):
+    """intel with random wrong loop closures at rate 0.3 (`cplsync simulate outliers`), and the
+    truth labels."""
+    d = tmp_path_factory.mktemp("outliers")
+    out, labels = d / "intel_out.g2o", d / "labels.tsv"
+    subprocess.run(
+        [str(cli_binary), "simulate", "outliers", str(DATA / "intel.g2o"), "-o", str(out), "--rate", "0.3",
+         "--kind", "random", "--seed", "2", "--labels", str(labels)],
+        check=True, capture_output=True,
+    )
+    truth = np.loadtxt(labels, skiprows=1, usecols=3).astype(bool)
+    return cplsync.read(out), truth
+
+
+def test_robust_tls_rejects_the_outliers(corrupted_intel):
+    graph, truth = corrupted_intel
+    clean = cplsync.solve(cplsync.read(DATA / "intel.g2o"))
+    r = cplsync.solve(graph, robust="tls")
+    assert r.inliers.dtype == bool and r.inliers.shape == (graph.m,)
+    np.testing.assert_array_equal(r.inliers, truth)
+    assert r.weights.shape == (graph.m,) and np.all((r.weights >= 0) & (r.weights <= 1))
+    assert r.certified and abs(r.objective - clean.objective) <= 1e-6 * clean.objective
+    robust = r.report["robust"]
+    assert robust["kind"] == "tls" and robust["accepted"] == truth.sum()
+    assert robust["steps"] and robust["steps"][0]["mu"] == 0.0
+    # Least-squares solves have no labels.
+    assert clean.inliers is None and clean.weights is None and clean.report["robust"] is None
+    # Pickling keeps them.
+    import pickle
+
+    back = pickle.loads(pickle.dumps(r))
+    np.testing.assert_array_equal(back.inliers, r.inliers)
+    np.testing.assert_array_equal(back.weights, r.weights)
+
+
+def test_robust_known_inliers(corrupted_intel):
+    graph, truth = corrupted_intel
+    wrong = int(np.flatnonzero(~truth)[0])
+    r = cplsync.solve(graph, robust="tls", known_inliers=[wrong], calibrate=False)
+    assert r.inliers[wrong] and r.weights[wrong] == 1.0 and r.report["robust"]["known_inliers"] == 1
+
+
+def test_robust_bad_options(corrupted_intel):
+    graph, _ = corrupted_intel
+    for kwargs, message in [
+        (dict(robust="huber"), "robust must be"),
+        (dict(robust="tls", inlier_threshold=-1.0), "threshold"),
+        (dict(robust="tls", inlier_threshold=float("nan")), "threshold"),
+        (dict(robust="tls", inlier_probability=1.5), "inlier_probability"),
+        (dict(robust="tls", inlier_threshold=3.0, inlier_probability=0.9), "not both"),
+        (dict(robust="tls", known_inliers="all"), "known_inliers"),
+        (dict(robust="tls", known_inliers=[graph.m]), "out of range"),
+        (dict(robust="tls", known_inliers=[-1]), "out of range"),
+        (dict(inlier_threshold=3.0), "need robust"),
+    ]:
+        with pytest.raises(ValueError, match=message):
+            cplsync.solve(graph, **kwargs)

@@ -121,6 +121,12 @@ class Result:
         """g2o's chi-square ``sum_e e^T I_e e`` of the returned poses (full information
         matrices, g2o's EdgeSE2 error, no factor 1/2), for every solve; = ``report["chi2"]``."""
     @property
+    def inliers(self) -> Optional[np.ndarray]:
+        """For ``robust="tls"``: per edge, accepted (bool array); None otherwise."""
+    @property
+    def weights(self) -> Optional[np.ndarray]:
+        """For ``robust="tls"``: per edge, the final GNC weight (float64 array); None otherwise."""
+    @property
     def chi2_gap(self) -> Optional["Chi2Gap"]:
         """For ``objective="chi2"``: the certified chi-square lower bound and gap of the
         returned poses (``chi2_gap.chi2 == chi2``); None for ``objective="isotropic"``."""
@@ -234,6 +240,11 @@ def solve(
     graph: PoseGraph,
     *,
     objective: Literal["isotropic", "chi2"] = "isotropic",
+    robust: Optional[Literal["none", "tls"]] = None,
+    inlier_threshold: Optional[float] = None,
+    inlier_probability: Optional[float] = None,
+    known_inliers: Union[Literal["odometry", "none"], Sequence[int], None] = None,
+    calibrate: bool = True,
     rank: int = 1,
     max_rank: int = 10,
     tolerance: float = 1e-7,
@@ -249,7 +260,11 @@ def solve(
     raises KeyboardInterrupt. ``objective``: "isotropic" (default: the papers' model, certified
     optimum) or "chi2" (the file's chi-square: a certified isotropic minorant's optimum refined
     by Levenberg-Marquardt, with a certified gap in ``Result.chi2_gap``); anything else raises
-    ValueError. ``gradient_tolerance``: relative gradient tolerance of each
+    ValueError. ``robust="tls"``: truncated least squares against wrong loop closures (GNC,
+    every weighted step a certified solve; the certificate is of least squares on the accepted
+    edges, ``Result.inliers``; ``inlier_threshold`` on the whitened r^2 or ``inlier_probability``
+    (default 0.99, chi-square 3 dof), ``known_inliers`` "odometry" (default), "none" or edge
+    indices, ``calibrate`` the noise-scale pass). ``gradient_tolerance``: relative gradient tolerance of each
     trust-region solve. ``threads``: threads for the sparse linear algebra (None = all cores;
     more than the cores are clamped, with a RuntimeWarning). ``verbose``: print the CLI's ``-v``
     summary to sys.stderr. ``relaxation``: "complex" (CPL-Sync, default) or "matrix" (SE-Sync's

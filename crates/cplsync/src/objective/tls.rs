@@ -51,31 +51,35 @@ pub fn solve_tls(graph: &PoseGraph, options: &Options, tls: &TlsOptions) -> Resu
     let m = graph.m();
     let gnc = Gnc { graph, known: &known, tls, options: Options { robust: Robust::None, objective: Objective::Isotropic, ..options.clone() }, start };
 
-    // Pass 1 at the threshold as given; with calibration, pass 2 at the threshold scaled to the
-    // noise of the edges pass 1 accepted; the final problem of each, and the one of lower TLS
-    // objective kept (module documentation).
+    // With calibration: a quick pass (schedule factor SCALE_PASS_FACTOR) at the threshold as
+    // given estimates the noise scale s of the edges it accepts; GNC then runs at s c^2 (or c^2
+    // when s is within CALIBRATION_BAND), and of the final problems of the two passes the one
+    // of lower TLS objective is kept (module documentation).
     let first = gnc.first_step()?;
-    let pass = gnc.pass(&first, None, c2)?;
-    let mut steps = pass.steps.clone();
-    let mut iterations = pass.iterations;
-    // Nothing rejected: no outlier to calibrate against (and on exact data the scale is 0).
-    let rejected_any = pass.weights.iter().any(|&w| w < 0.5);
-    let scale = if tls.calibrate && rejected_any { gnc.noise_scale(&pass) } else { 1.0 };
-    let calibrated = !(CALIBRATION_BAND.0..=CALIBRATION_BAND.1).contains(&scale);
-    let acceptance_threshold = if calibrated { c2 * scale.max(1.0) } else { c2 };
-    let mut chosen = gnc.accept(pass, acceptance_threshold)?;
-    let mut noise_scale = 1.0;
-    if calibrated {
-        // Among the edges pass 1 accepted, from its final problem's optimum.
-        let start = (chosen.inlier.iter().map(|&a| f64::from(u8::from(a))).collect(), chosen.solution.clone());
-        let pass = gnc.pass(&start, Some(&chosen.inlier), c2 * scale)?;
-        steps.extend(pass.steps.iter().skip(1).cloned());
-        iterations += pass.iterations;
-        let other = gnc.accept(pass, acceptance_threshold)?;
+    let (mut chosen, mut steps, iterations, mut noise_scale, acceptance_threshold);
+    if tls.calibrate {
+        let quick = gnc.pass(&first, c2, SCALE_PASS_FACTOR)?;
+        // Nothing rejected: no outlier to calibrate against (and on exact data the scale is 0).
+        let scale = if quick.weights.iter().any(|&w| w < 0.5) { gnc.noise_scale(&quick) } else { 1.0 };
+        let s = if (CALIBRATION_BAND.0..=CALIBRATION_BAND.1).contains(&scale) { 1.0 } else { scale };
+        acceptance_threshold = c2 * s.max(1.0);
+        let full = gnc.pass(&first, c2 * s, gnc::MU_FACTOR)?;
+        steps = quick.steps.clone();
+        steps.extend(full.steps.iter().skip(1).cloned());
+        iterations = quick.iterations + full.iterations;
+        chosen = gnc.accept(full, acceptance_threshold)?;
+        noise_scale = s;
+        let other = gnc.accept(quick, acceptance_threshold)?;
         if other.tls_objective < chosen.tls_objective {
             chosen = other;
-            noise_scale = scale;
+            noise_scale = 1.0;
         }
+    } else {
+        let pass = gnc.pass(&first, c2, gnc::MU_FACTOR)?;
+        (steps, iterations) = (pass.steps.clone(), pass.iterations);
+        chosen = gnc.accept(pass, c2)?;
+        noise_scale = 1.0;
+        acceptance_threshold = c2;
     }
     let detection_threshold = c2 * noise_scale;
     let gnc_seconds = start.elapsed().as_secs_f64() - chosen.seconds;
@@ -124,6 +128,10 @@ pub fn solve_tls(graph: &PoseGraph, options: &Options, tls: &TlsOptions) -> Resu
     });
     Ok(final_solution)
 }
+
+/// The schedule factor of the calibration's quick pass ($\mu \leftarrow 4\mu$): it only has to
+/// find most outliers, for the noise scale of the rest.
+pub const SCALE_PASS_FACTOR: f64 = 4.0;
 
 /// Calibration leaves the threshold alone when the noise scale is within this band.
 pub const CALIBRATION_BAND: (f64, f64) = (0.5, 2.0);
@@ -199,26 +207,19 @@ impl Gnc<'_> {
     }
 
     /// GNC at threshold `c2` ([`crate::robust::gnc`]) from a first step (weights and their
-    /// solution), over the `candidates` edges (default all; the others keep weight 0).
-    fn pass(&self, (first_weights, first): &(Vec<f64>, Solution), candidates: Option<&[bool]>, c2: f64) -> Result<Pass> {
+    /// solution), $\mu$ growing by `factor` per step.
+    fn pass(&self, (first_weights, first): &(Vec<f64>, Solution), c2: f64, factor: f64) -> Result<Pass> {
         let (graph, known, tls) = (self.graph, self.known, self.tls);
         let mut weights = first_weights.clone();
         let mut solution = first.clone();
         let mut r2 = residual::residuals(graph, &solution.poses);
         let mut steps = vec![step_record(0.0, &weights, &solution, &r2, known, c2, 0.0)];
-        let candidate = |e: usize| candidates.is_none_or(|c| c[e]);
-        let r2_max = (0..graph.m()).filter(|&e| !known[e] && candidate(e)).map(|e| r2[e]).fold(0.0, f64::max);
+        let r2_max = (0..graph.m()).filter(|&e| !known[e]).map(|e| r2[e]).fold(0.0, f64::max);
         let mut mu = gnc::initial_mu(r2_max, c2);
         let (mut iterations, mut converged) = (0, mu.is_none());
         while let Some(mu_k) = mu {
-            for (e, w) in weights.iter_mut().enumerate() {
-                *w = if known[e] {
-                    1.0
-                } else if candidate(e) {
-                    gnc::tls_weight(r2[e], mu_k, c2)
-                } else {
-                    0.0
-                };
+            for (w, (&r, &k)) in weights.iter_mut().zip(r2.iter().zip(known)) {
+                *w = if k { 1.0 } else { gnc::tls_weight(r, mu_k, c2) };
             }
             if gnc::binary(&weights) {
                 converged = true;
@@ -233,7 +234,7 @@ impl Gnc<'_> {
             r2 = residual::residuals(graph, &solution.poses);
             steps.push(step_record(mu_k, &weights, &solution, &r2, known, c2, t.elapsed().as_secs_f64()));
             iterations += 1;
-            mu = Some(mu_k * gnc::MU_FACTOR);
+            mu = Some(mu_k * factor);
         }
         Ok(Pass { weights, solution, r2, steps, iterations, converged })
     }
