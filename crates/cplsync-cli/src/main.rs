@@ -14,10 +14,12 @@ mod outliers;
 mod plot;
 mod study;
 mod study_chi2;
+mod study_robust;
 
 use clap::{Args, Parser, Subcommand};
 use cplsync::model::ordering::OrderingChoice;
 use cplsync::relaxation::staircase::Progress;
+use cplsync::simulate::outliers::OutlierKind;
 use cplsync::{io, summary, Error, Objective, Options, Rank1Preconditioner, Relaxation};
 
 #[derive(Parser)]
@@ -94,6 +96,45 @@ enum StudyCommand {
     /// Gaussian noise (information = inverse covariance), each solved with the default
     /// (isotropic) objective and with --objective chi2. Writes results.tsv, summary.md, gap.svg/.png.
     Chi2(Chi2StudyArgs),
+    /// Truncated least squares against wrong loop closures: bundled graphs and simulated Cities
+    /// x outlier kinds x rates x seeds; precision, recall, the clean objective at the returned
+    /// poses, ATE, certificates, time. Writes results.tsv, summary.md, success.svg/.png.
+    Robust(RobustStudyArgs),
+}
+
+#[derive(Args)]
+struct RobustStudyArgs {
+    /// A small, fast study for CI: intel and CSAIL and a 500-pose City, random and grouped
+    /// outliers at rates 0.2 and 0.5, one seed (unless given explicitly).
+    #[arg(long)]
+    quick: bool,
+    /// Bundled graphs (names of DATA/NAME.g2o), comma-separated [default:
+    /// intel,CSAIL,MIT,M3500,city10000; --quick: intel,CSAIL].
+    #[arg(long, value_delimiter = ',')]
+    graphs: Option<Vec<String>>,
+    /// Directory of the bundled graphs.
+    #[arg(long, default_value = "data")]
+    data: PathBuf,
+    /// Simulated Cities (with ground truth) of these pose counts, comma-separated [default:
+    /// 2000; --quick: 500]; 0 for none.
+    #[arg(long, value_delimiter = ',')]
+    cities: Option<Vec<usize>>,
+    /// Outlier kinds, comma-separated (random, local, grouped) [default: all; --quick:
+    /// random,grouped].
+    #[arg(long, value_delimiter = ',')]
+    kinds: Option<Vec<String>>,
+    /// Outlier rates in [0, 1), comma-separated [default: 0.1,0.2,...,0.9; --quick: 0.2,0.5].
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+    rates: Option<Vec<f64>>,
+    /// Seeds per (graph, kind, rate) [default: 10; --quick: 1].
+    #[arg(long)]
+    seeds: Option<usize>,
+    /// Base seed.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Output directory (created if missing).
+    #[arg(short = 'o', long = "output", value_name = "DIR")]
+    output: PathBuf,
 }
 
 #[derive(Args)]
@@ -393,6 +434,7 @@ fn main() -> ExitCode {
         Command::Plot(args) => run_plot(&args),
         Command::Study(StudyCommand::Tightness(args)) => run_tightness(&args),
         Command::Study(StudyCommand::Chi2(args)) => run_chi2_study(&args),
+        Command::Study(StudyCommand::Robust(args)) => run_robust_study(&args),
         Command::Eval(args) => eval::run(&args),
     }
     .unwrap_or_else(|e| {
@@ -851,6 +893,40 @@ fn run_chi2_study(args: &Chi2StudyArgs) -> Result<ExitCode, Error> {
     let out = study_chi2::write_outputs(&args.output, &config, &rows, wall)?;
     eprint!("{}", out.table);
     eprintln!("{} solves in {wall:.1} s; wrote {} files to {}", rows.len(), out.files.len(), args.output.display());
+    Ok(ExitCode::SUCCESS)
+}
+
+fn run_robust_study(args: &RobustStudyArgs) -> Result<ExitCode, Error> {
+    let q = args.quick;
+    let graphs = args.graphs.clone().unwrap_or_else(|| {
+        let names: &[&str] = if q { &["intel", "CSAIL"] } else { &["intel", "CSAIL", "MIT", "M3500", "city10000"] };
+        names.iter().map(|s| s.to_string()).collect()
+    });
+    let mut sources: Vec<study_robust::Source> =
+        graphs.iter().filter(|g| !g.is_empty()).map(|g| study_robust::Source::File(g.clone(), args.data.join(format!("{g}.g2o")))).collect();
+    for &poses in args.cities.as_deref().unwrap_or(if q { &[500] } else { &[2000] }) {
+        if poses > 0 {
+            let grid = ((poses as f64 / 5.0).sqrt().ceil() as usize).max(2);
+            let options = cplsync::simulate::CityOptions { poses, grid, seed: args.seed, ..Default::default() };
+            sources.push(study_robust::Source::City(format!("City{poses}"), options));
+        }
+    }
+    let kinds = match &args.kinds {
+        Some(k) => k.iter().map(|k| k.parse()).collect::<Result<Vec<_>, _>>()?,
+        None if q => vec![OutlierKind::Random, OutlierKind::Grouped],
+        None => vec![OutlierKind::Random, OutlierKind::Local, OutlierKind::Grouped],
+    };
+    let rates = args.rates.clone().unwrap_or_else(|| if q { vec![0.2, 0.5] } else { (1..=9).map(|k| k as f64 / 10.0).collect() });
+    let config = study_robust::Config { sources, kinds, rates, seeds: args.seeds.unwrap_or(if q { 1 } else { 10 }), seed: args.seed };
+    study_robust::check(&config)?;
+    std::fs::create_dir_all(&args.output).map_err(|e| Error::Io { path: args.output.clone(), source: e })?;
+    io::check_writable(&args.output.join("summary.md"))?;
+    let clock = Instant::now();
+    let rows = study_robust::run(&config, true)?;
+    let wall = clock.elapsed().as_secs_f64();
+    let out = study_robust::write_outputs(&args.output, &config, &rows, wall)?;
+    eprint!("{}", out.table);
+    eprintln!("{} trials in {wall:.1} s; wrote {} files to {}", rows.len(), out.files.len(), args.output.display());
     Ok(ExitCode::SUCCESS)
 }
 

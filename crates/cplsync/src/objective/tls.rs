@@ -278,10 +278,19 @@ impl Gnc<'_> {
         })
     }
 
-    /// The noise scale $s$: the median whitened residual of the edges a pass accepted, at its
-    /// poses, over [`CHI2_3_MEDIAN`] (1 when the information matrices are right).
+    /// The noise scale $s$: the median whitened residual of the loop closures (edges not known
+    /// to be inliers) a pass accepted, at its poses, over [`CHI2_3_MEDIAN`] (1 when the
+    /// information matrices are right). Known inliers are left out: the odometry's residuals
+    /// are small whatever the noise (a chain absorbs its own errors). All accepted edges when
+    /// no loop closure was accepted.
     fn noise_scale(&self, pass: &Pass) -> f64 {
-        let mut accepted: Vec<f64> = pass.r2.iter().zip(&pass.weights).filter(|(_, &w)| w >= 0.5).map(|(&r, _)| r).collect();
+        let accepted = |loops: bool| -> Vec<f64> {
+            (0..pass.r2.len()).filter(|&e| pass.weights[e] >= 0.5 && (!loops || !self.known[e])).map(|e| pass.r2[e]).collect()
+        };
+        let mut accepted = accepted(true);
+        if accepted.is_empty() {
+            accepted = (0..pass.r2.len()).filter(|&e| pass.weights[e] >= 0.5).map(|e| pass.r2[e]).collect();
+        }
         if accepted.is_empty() {
             return 1.0;
         }
