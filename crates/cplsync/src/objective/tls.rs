@@ -58,12 +58,12 @@ pub fn solve_tls(graph: &PoseGraph, options: &Options, tls: &TlsOptions) -> Resu
     let first = gnc.first_step()?;
     let (mut chosen, mut steps, iterations, mut noise_scale, acceptance_threshold);
     if tls.calibrate {
-        let quick = gnc.pass(&first, c2, SCALE_PASS_FACTOR)?;
+        let quick = gnc.pass(&first, c2, SCALE_PASS_FACTOR, c2)?;
         // Nothing rejected: no outlier to calibrate against (and on exact data the scale is 0).
         let scale = if quick.weights.iter().any(|&w| w < 0.5) { gnc.noise_scale(&quick) } else { 1.0 };
         let s = if (CALIBRATION_BAND.0..=CALIBRATION_BAND.1).contains(&scale) { 1.0 } else { scale };
         acceptance_threshold = c2 * s.max(1.0);
-        let full = gnc.pass(&first, c2 * s, gnc::MU_FACTOR)?;
+        let full = gnc.pass(&first, c2 * s, gnc::MU_FACTOR, acceptance_threshold)?;
         steps = quick.steps.clone();
         steps.extend(full.steps.iter().skip(1).cloned());
         iterations = quick.iterations + full.iterations;
@@ -75,7 +75,7 @@ pub fn solve_tls(graph: &PoseGraph, options: &Options, tls: &TlsOptions) -> Resu
             noise_scale = 1.0;
         }
     } else {
-        let pass = gnc.pass(&first, c2, gnc::MU_FACTOR)?;
+        let pass = gnc.pass(&first, c2, gnc::MU_FACTOR, c2)?;
         (steps, iterations) = (pass.steps.clone(), pass.iterations);
         chosen = gnc.accept(pass, c2)?;
         noise_scale = 1.0;
@@ -208,7 +208,9 @@ impl Gnc<'_> {
 
     /// GNC at threshold `c2` ([`crate::robust::gnc`]) from a first step (weights and their
     /// solution), $\mu$ growing by `factor` per step.
-    fn pass(&self, (first_weights, first): &(Vec<f64>, Solution), c2: f64, factor: f64) -> Result<Pass> {
+    /// Stops when the weights are binary, or [`gnc::settled`] against `acceptance` (then the
+    /// edges with residual below it get weight 1, the others 0).
+    fn pass(&self, (first_weights, first): &(Vec<f64>, Solution), c2: f64, factor: f64, acceptance: f64) -> Result<Pass> {
         let (graph, known, tls) = (self.graph, self.known, self.tls);
         let mut weights = first_weights.clone();
         let mut solution = first.clone();
@@ -222,6 +224,13 @@ impl Gnc<'_> {
                 *w = if k { 1.0 } else { gnc::tls_weight(r, mu_k, c2) };
             }
             if gnc::binary(&weights) {
+                converged = true;
+                break;
+            }
+            if gnc::settled(&weights, &r2, known, acceptance) {
+                for (w, (&r, &k)) in weights.iter_mut().zip(r2.iter().zip(known)) {
+                    *w = if k || r <= acceptance { 1.0 } else { 0.0 };
+                }
                 converged = true;
                 break;
             }
@@ -304,7 +313,7 @@ impl Gnc<'_> {
 fn step_record(mu: f64, weights: &[f64], solution: &Solution, r2: &[f64], known: &[bool], c2: f64, seconds: f64) -> GncStep {
     let tol = gnc::WEIGHT_TOLERANCE;
     let accepted = weights.iter().filter(|&&w| w >= 1.0 - tol).count();
-    let rejected = weights.iter().filter(|&&w| w <= tol).count();
+    let rejected = weights.iter().filter(|&&w| w == 0.0).count();
     GncStep {
         mu,
         accepted,

@@ -14,13 +14,18 @@
 //! Start with $w = \mathbf 1$ (plain least squares), then $\mu_0 = \bar c^2/(2r_{\max}^2 - \bar c^2)$ for the
 //! largest residual $r_{\max}$ of that solution ([`initial_mu`]), and after every weight update
 //! $\mu \leftarrow 1.4\,\mu$ ([`MU_FACTOR`]). GNC stops when every weight is within
-//! [`WEIGHT_TOLERANCE`] of 0 or 1 ([`binary`]); the weighted problem is then least squares on
-//! the accepted edges.
+//! [`WEIGHT_TOLERANCE`] of 1 or exactly 0 ([`binary`]); the weighted problem is then least squares on
+//! the accepted edges. A robust solve also stops it as soon as the weights are [`settled`]
+//! (every edge rejected or below the acceptance threshold), which at a calibrated threshold
+//! below the acceptance one saves the slow last part of the schedule.
 
 /// The factor of the schedule $\mu \leftarrow 1.4\mu$ (the paper's value, also GTSAM's default).
 pub const MU_FACTOR: f64 = 1.4;
 
-/// Weights within this distance of 0 or 1 count as converged (GTSAM's `weightsTol` default).
+/// Weights within this distance of 1 count as 1 (GTSAM's `weightsTol` default). Rejection needs
+/// an exact 0 ([`tls_weight`] is exactly 0 for $r^2 \ge \frac{\mu+1}{\mu}\bar c^2$): at the small
+/// $\mu$ of the schedule's start every weight is tiny, and a tolerance near 0 would count the
+/// whole graph as rejected.
 pub const WEIGHT_TOLERANCE: f64 = 1e-4;
 
 /// The TLS weight of a residual $r^2$ at $\mu$ (threshold $\bar c^2$):
@@ -44,9 +49,20 @@ pub fn initial_mu(r2_max: f64, c2: f64) -> Option<f64> {
     (r2_max > c2).then(|| c2 / (2.0 * r2_max - c2))
 }
 
-/// Whether every weight is within [`WEIGHT_TOLERANCE`] of 0 or 1.
+/// Whether every weight is 0 or within [`WEIGHT_TOLERANCE`] of 1.
 pub fn binary(weights: &[f64]) -> bool {
-    weights.iter().all(|&w| w <= WEIGHT_TOLERANCE || w >= 1.0 - WEIGHT_TOLERANCE)
+    weights.iter().all(|&w| w == 0.0 || w >= 1.0 - WEIGHT_TOLERANCE)
+}
+
+/// Whether the weights are *settled* against an acceptance threshold $\bar a^2$: every edge not
+/// known to be an inlier either has weight 0 or a residual
+/// $r_e^2 \le \bar a^2$. Then accepting exactly the edges with $r_e^2 \le \bar a^2$ is consistent
+/// at the current poses (every rejected edge is above the threshold, every accepted one below):
+/// the point further GNC steps would round to, unless the poses still move. A robust solve stops
+/// GNC there ([`crate::objective::tls`]); with $\bar a^2 = \bar c^2$ it is reached no later than
+/// [`binary`] weights whose accepted residuals are below $\bar c^2$.
+pub fn settled(weights: &[f64], r2: &[f64], known: &[bool], acceptance: f64) -> bool {
+    weights.iter().zip(r2.iter().zip(known)).all(|(&w, (&r, &k))| k || w == 0.0 || r <= acceptance)
 }
 
 /// The TLS objective $\sum_e \min(r_e^2, \bar c^2)$ over the edges not known to be inliers, plus
@@ -80,6 +96,17 @@ mod tests {
                 last = w;
             }
         }
+    }
+
+    #[test]
+    fn settled_weights() {
+        let known = [false, false, true];
+        // Rejected above, accepted below, known ignored: settled.
+        assert!(settled(&[0.0, 0.3, 0.2], &[50.0, 2.0, 99.0], &known, 3.0));
+        // A fractional weight above the acceptance threshold: not yet.
+        assert!(!settled(&[0.1, 0.3, 1.0], &[50.0, 2.0, 0.0], &known, 3.0));
+        assert!(!settled(&[1e-9, 0.3, 1.0], &[50.0, 2.0, 0.0], &known, 3.0));
+        assert!(!settled(&[0.0, 0.3, 1.0], &[50.0, 4.0, 0.0], &known, 3.0));
     }
 
     #[test]

@@ -111,7 +111,7 @@ impl TlsOptions {
 pub struct GncStep {
     /// The $\mu$ of the weights solved for (0 for the first, plain, solve).
     pub mu: f64,
-    /// Edges with weight 1, strictly between 0 and 1, and 0 (within [`gnc::WEIGHT_TOLERANCE`]).
+    /// Edges with weight 1 (within [`gnc::WEIGHT_TOLERANCE`]).
     pub accepted: usize,
     /// Edges with a fractional weight.
     pub fractional: usize,
