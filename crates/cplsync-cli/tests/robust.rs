@@ -1,0 +1,111 @@
+//! `cplsync solve --robust tls` as a user runs it: labels, `--drop-outliers`, the report, the
+//! summary, `--known-inliers FILE`, and bad options (exit 2, a message, no output).
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn data(name: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../data").join(name)
+}
+
+fn tmpdir(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("cplsync-cli-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn run(args: &[&dyn AsRef<std::ffi::OsStr>]) -> Output {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_cplsync"));
+    for a in args {
+        c.arg(a);
+    }
+    c.output().unwrap()
+}
+
+fn stderr(out: &Output) -> String {
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+/// CSAIL with random wrong loop closures at rate 0.5, and its truth labels.
+fn corrupted(dir: &Path) -> (PathBuf, PathBuf) {
+    let (g, l) = (dir.join("csail_out.g2o"), dir.join("truth.tsv"));
+    let out = run(&[&"simulate", &"outliers", &data("CSAIL.g2o"), &"-o", &g, &"--rate", &"0.5", &"--kind", &"random", &"--seed", &"4", &"--labels", &l]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    (g, l)
+}
+
+fn inlier_column(path: &Path) -> Vec<String> {
+    std::fs::read_to_string(path).unwrap().lines().skip(1).map(|l| l.split('\t').nth(3).unwrap().to_string()).collect()
+}
+
+#[test]
+fn robust_solve_writes_true_labels_accepted_edges_and_the_report() {
+    let dir = tmpdir("robust");
+    let (g, truth) = corrupted(&dir);
+    let (labels, report, out) = (dir.join("labels.tsv"), dir.join("r.json"), dir.join("out.g2o"));
+    let o = run(&[&"solve", &g, &"--robust", &"tls", &"--labels", &labels, &"--report", &report, &"-o", &out, &"--drop-outliers", &"--require-certificate"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = stderr(&o);
+    assert!(text.contains("robust (truncated least squares, GNC)") && text.contains("CERTIFIED"), "{text}");
+    // The labels are the truth (every outlier rejected, no inlier lost).
+    assert_eq!(inlier_column(&labels), inlier_column(&truth));
+    let header = std::fs::read_to_string(&labels).unwrap();
+    assert!(header.starts_with("edge\tfrom\tto\tinlier\tweight\n"));
+    // -o --drop-outliers: only the accepted edges, i.e. the clean file's.
+    let clean_edges = std::fs::read_to_string(data("CSAIL.g2o")).unwrap().lines().filter(|l| l.starts_with("EDGE_SE2")).count();
+    let written = std::fs::read_to_string(&out).unwrap().lines().filter(|l| l.starts_with("EDGE_SE2")).count();
+    assert_eq!(written, clean_edges);
+    let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    let robust = &r["robust"];
+    assert_eq!(robust["kind"], "tls");
+    assert_eq!(robust["accepted"].as_u64().unwrap() as usize, clean_edges);
+    assert_eq!(robust["inlier"].as_array().unwrap().len(), r["m"].as_u64().unwrap() as usize);
+    assert!(robust["steps"].as_array().unwrap().len() > 1 && robust["steps_certified"].is_boolean());
+    // The certificate is the final problem's: certify the written poses on the clean graph.
+    let c = run(&[&"certify", &data("CSAIL.g2o"), &out]);
+    assert!(c.status.success() && stderr(&c).contains("CERTIFIED"), "{}", stderr(&c));
+}
+
+#[test]
+fn known_inliers_from_a_file_are_kept() {
+    let dir = tmpdir("robust-known");
+    let (g, truth) = corrupted(&dir);
+    let wrong = inlier_column(&truth).iter().position(|f| f == "0").unwrap();
+    let list = dir.join("known.txt");
+    std::fs::write(&list, format!("# the first outlier, declared known\n{wrong}\n")).unwrap();
+    let labels = dir.join("labels.tsv");
+    let o = run(&[&"solve", &g, &"--robust", &"tls", &"--known-inliers", &list, &"--labels", &labels]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(inlier_column(&labels)[wrong], "1");
+    assert!(stderr(&o).contains("(1 known inliers)"), "{}", stderr(&o));
+}
+
+#[test]
+fn bad_robust_options_exit_2_with_a_message_and_no_output() {
+    let dir = tmpdir("robust-bad");
+    let (g, _) = corrupted(&dir);
+    let out = dir.join("never.json");
+    let bad_list = dir.join("bad.txt");
+    std::fs::write(&bad_list, "0\nseven\n").unwrap();
+    let far = dir.join("far.txt");
+    std::fs::write(&far, "0\n999999\n").unwrap();
+    let cases: Vec<(Vec<&dyn AsRef<std::ffi::OsStr>>, String)> = vec![
+        (vec![&"--robust", &"tls", &"--inlier-threshold", &"-1"], "finite and positive".into()),
+        (vec![&"--robust", &"tls", &"--inlier-threshold", &"nan"], "finite and positive".into()),
+        (vec![&"--robust", &"tls", &"--inlier-probability", &"1.5"], "strictly between 0 and 1".into()),
+        (vec![&"--robust", &"huber"], "invalid value 'huber'".into()),
+        (vec![&"--inlier-threshold", &"3"], "needs --robust tls".into()),
+        (vec![&"--robust", &"tls", &"--drop-outliers"], "needs -o".into()),
+        (vec![&"--robust", &"tls", &"--known-inliers", &bad_list], format!("{}:2: edge index `seven`", bad_list.display())),
+        (vec![&"--robust", &"tls", &"--known-inliers", &far], format!("{}:2: edge index 999999 out of range", far.display())),
+    ];
+    for (extra, message) in cases {
+        let mut args: Vec<&dyn AsRef<std::ffi::OsStr>> = vec![&"solve", &g, &"--report", &out];
+        args.extend(extra);
+        let o = run(&args);
+        assert_eq!(o.status.code(), Some(2), "{message}: {}", stderr(&o));
+        assert!(stderr(&o).contains(&message), "expected {message:?} in {}", stderr(&o));
+        assert!(!out.exists(), "no output after a bad option");
+    }
+}
