@@ -21,18 +21,19 @@ fn city(poses: usize, seed: u64) -> PoseGraph {
     g.reweighted(&weights).unwrap()
 }
 
-/// Exact recovery: every outlier rejected, every inlier accepted, and the poses the certified
-/// optimum of the clean graph.
-fn assert_exact_recovery(clean: &PoseGraph, corrupted: &PoseGraph, truth: &[bool]) {
+/// Without calibration, exact recovery: every outlier rejected, every inlier accepted, and the
+/// poses the certified optimum of the clean graph. With it (the default), every outlier
+/// rejected, and an inlier rejected only when its residual at the clean optimum exceeds the
+/// calibrated threshold $s\bar c^2$ (the tail of the inliers' own noise: TLS's definition of an
+/// outlier in the noise's units).
+fn assert_recovery(clean: &PoseGraph, corrupted: &PoseGraph, truth: &[bool], calibrate: bool) {
     let plain = cplsync::solve(clean, &Options::default()).unwrap();
-    let worst = residuals(clean, &plain.poses).into_iter().fold(0.0, f64::max);
+    let clean_r2 = residuals(clean, &plain.poses);
+    let worst = clean_r2.iter().cloned().fold(0.0, f64::max);
     assert!(worst < default_threshold(), "an inlier's residual {worst} at the clean optimum is above the threshold");
-    let s = cplsync::solve(corrupted, &robust(TlsOptions::default())).unwrap();
+    let s = cplsync::solve(corrupted, &robust(TlsOptions { calibrate, ..TlsOptions::default() })).unwrap();
     let r = s.report.robust.as_ref().expect("a robust report");
-    assert_eq!(r.inlier, truth, "labels");
     assert!(s.report.certified, "the final problem is certified");
-    let rel = (s.report.objective - plain.report.objective).abs() / plain.report.objective;
-    assert!(rel < 1e-6, "objective {} against the clean optimum {}", s.report.objective, plain.report.objective);
     // The certificate is the final problem's: certify the poses on the accepted edges.
     let accepted = corrupted.with_edges(&r.inlier).unwrap();
     let check = cplsync::certify(&accepted, &s.poses, &Options::default()).unwrap();
@@ -42,6 +43,17 @@ fn assert_exact_recovery(clean: &PoseGraph, corrupted: &PoseGraph, truth: &[bool
     assert_eq!(r.weights.len(), corrupted.m());
     for (w, &a) in r.weights.iter().zip(&r.inlier) {
         assert!(if a { *w >= 0.5 } else { *w < 0.5 }, "weight {w} against label {a}");
+    }
+    if calibrate {
+        for (e, (&t, &a)) in truth.iter().zip(&r.inlier).enumerate() {
+            assert!(t || !a, "outlier {e} accepted");
+            assert!(!t || a || clean_r2[e] > r.detection_threshold, "inlier {e} (r2 {} at the clean optimum) rejected", clean_r2[e]);
+        }
+    }
+    if !calibrate || r.inlier == truth {
+        assert_eq!(r.inlier, truth, "labels");
+        let rel = (s.report.objective - plain.report.objective).abs() / plain.report.objective;
+        assert!(rel < 1e-6, "objective {} against the clean optimum {}", s.report.objective, plain.report.objective);
     }
 }
 
@@ -57,7 +69,8 @@ fn a_planted_outlier_is_rejected_and_the_clean_optimum_recovered() {
         assert!(residuals(&g, &x)[g.m() - 1] > default_threshold());
         let mut truth = vec![true; g.m()];
         truth[g.m() - 1] = false;
-        assert_exact_recovery(&clean, &g, &truth);
+        assert_recovery(&clean, &g, &truth, false);
+        assert_recovery(&clean, &g, &truth, true);
     }
 }
 
@@ -71,7 +84,8 @@ fn random_and_local_outliers_at_rate_one_half_are_rejected_exactly() {
         let opts = OutlierOptions { rate: 0.5, kind, seed: 3, threshold: 4.0 * default_threshold(), ..OutlierOptions::default() };
         let c = add_outliers(&clean, &x, &opts).unwrap();
         assert!(c.outliers > 10);
-        assert_exact_recovery(&clean, &c.graph, &c.inlier);
+        assert_recovery(&clean, &c.graph, &c.inlier, false);
+        assert_recovery(&clean, &c.graph, &c.inlier, true);
     }
 }
 

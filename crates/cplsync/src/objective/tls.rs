@@ -1,31 +1,42 @@
 //! Truncated least squares by graduated non-convexity (GNC), every weighted least-squares step
 //! solved to a certified global optimum (the cost, weights and schedule: [`crate::robust`]).
 //!
+//! # The steps
+//! 1. The first step: least squares on the known inliers when they reach every pose, else on
+//!    the odometry (edges between consecutive ids), else on every edge.
+//! 2. GNC ([`gnc`]): weighted least squares with the TLS weights at the previous step's
+//!    residuals, $\mu$ growing by 1.4 from $\mu_0$, until the weights are binary or
+//!    [`gnc::settled`]. Each weighted problem is solved by the certified solver, warm-started
+//!    from the previous step's poses; its certificate is recorded ([`GncStep::certified`]).
+//!    Edges of weight at most [`TlsOptions::weight_floor`] leave the step's problem (and its
+//!    sparsity pattern: an outlier's fill disappears with it).
+//! 3. The final problem: least squares on the accepted edges (weight at least 1/2), solved
+//!    warm; rejected edges whose residual at its optimum is below the acceptance threshold are
+//!    re-admitted and the problem solved again, at most [`MAX_READMISSIONS`] times.
+//!
+//! # Calibration ([`TlsOptions::calibrate`])
+//! Real files' information matrices are rarely right (intel's loop closures sit at 1/30 to
+//! 1/70 of what their information says). With that much slack GNC at $\bar c^2$ can bend the map
+//! until outliers fit while every inlier stays below $\bar c^2$. So a quick pass (schedule
+//! factor [`SCALE_PASS_FACTOR`]) at $\bar c^2$ gives the noise scale $s$ (the median residual of
+//! the loop closures it accepted over [`CHI2_3_MEDIAN`]); outside [`CALIBRATION_BAND`] GNC then
+//! runs at $s\bar c^2$ (acceptance at $\max(1, s)\bar c^2$), and of the two passes' final problems
+//! the one of lower TLS objective at $s\bar c^2$ is kept.
+//!
 //! # What is certified, and what is not
-//! [`solve_tls`] runs GNC ([`gnc`]): plain least squares, then weighted least squares with the
-//! TLS weights at the previous step's residuals, $\mu$ growing by 1.4, until every weight is 0
-//! or 1. Each weighted problem is solved by the certified solver, warm-started from the
-//! previous step's poses; its certificate is recorded per step ([`GncStep::certified`]). The
-//! edges with weight 1 are *accepted*, and the least-squares problem on the accepted edges alone
-//! is solved once more, exactly: the returned poses are its certified global optimum (the
-//! report's `certified`, bounds and $\lambda_{\min}$ are that problem's). That is the claim.
-//! Whether the accepted set is the TLS problem's optimal set is *not* certified (TLS is
-//! combinatorial); the report says how the final poses sit against the threshold
+//! The returned poses are the certified global optimum of the final problem (the report's
+//! `certified`, bounds and $\lambda_{\min}$ are that problem's). That is the claim. Whether the
+//! accepted set is the TLS problem's optimal set is *not* certified (TLS is combinatorial); the
+//! report says how the final poses sit against the threshold
 //! ([`RobustReport::accepted_above_threshold`], [`RobustReport::rejected_below_threshold`]).
 //!
 //! # Known inliers
-//! Edges known to be inliers ([`KnownInliers`]: by default the odometry, edges between
+//! Edges known to be inliers ([`crate::KnownInliers`]: by default the odometry, edges between
 //! consecutive ids, as GTSAM's `GncParams::setKnownInliers`) keep weight 1 throughout and are
 //! never truncated. Should the weighted graph fall apart (a pose whose every edge lost its
-//! weight: possible with [`KnownInliers::None`]), the edges that join the pieces again, odometry
-//! first, then the smallest residuals, keep weight 1 ([`RobustReport::reconnected`]).
-//!
-//! # Zero weights
-//! An edge whose GNC weight is below [`TlsOptions::weight_floor`] enters an intermediate
-//! weighted problem with that floor instead of 0, so that every step has the same sparsity
-//! pattern and stays connected; the final problem has no such edge (rejected edges are
-//! removed, not down-weighted).
-
+//! weight: possible with [`crate::KnownInliers::None`]), the edges that join the pieces again, known
+//! ones first, then odometry, then the smallest residuals, keep weight 1
+//! ([`RobustReport::reconnected`]).
 
 use std::time::Instant;
 
@@ -70,7 +81,11 @@ pub fn solve_tls(graph: &PoseGraph, options: &Options, tls: &TlsOptions) -> Resu
         chosen = gnc.accept(full, acceptance_threshold)?;
         noise_scale = s;
         let other = gnc.accept(quick, acceptance_threshold)?;
-        if other.tls_objective < chosen.tls_objective {
+        // Compared in the noise's own units: at s c^2 (bending the map to fit an outlier costs
+        // the inliers far more there than at c^2, where the slack of underconfident
+        // information hides it).
+        let tls = |a: &Accepted| gnc::tls_objective(&residual::residuals(graph, &a.solution.poses), &known, c2 * s);
+        if tls(&other) < tls(&chosen) {
             chosen = other;
             noise_scale = 1.0;
         }
@@ -164,8 +179,6 @@ struct Accepted {
     reconnected: Vec<usize>,
     readmitted: usize,
     converged: bool,
-    /// The TLS objective at the acceptance threshold, at `solution`'s poses.
-    tls_objective: f64,
     /// Seconds of the final solves.
     seconds: f64,
 }
@@ -265,7 +278,7 @@ impl Gnc<'_> {
             let r2 = residual::residuals(graph, &solution.poses);
             let back: Vec<usize> = (0..m).filter(|&e| !inlier[e] && r2[e] <= threshold).collect();
             poses = solution.poses.clone();
-            last = Some((solution, r2));
+            last = Some(solution);
             if back.is_empty() {
                 break;
             }
@@ -274,9 +287,8 @@ impl Gnc<'_> {
                 inlier[e] = true;
             }
         }
-        let (solution, r2) = last.expect("MAX_READMISSIONS >= 1");
+        let solution = last.expect("MAX_READMISSIONS >= 1");
         Ok(Accepted {
-            tls_objective: gnc::tls_objective(&r2, known, threshold),
             inlier,
             weights: pass.weights,
             solution,

@@ -19,7 +19,7 @@ pub enum Robust {
     /// Least squares: every measurement is trusted.
     #[default]
     None,
-    /// Truncated least squares by GNC ([`solve_tls`]).
+    /// Truncated least squares by GNC ([`crate::objective::tls::solve_tls`]).
     Tls(TlsOptions),
 }
 
@@ -46,8 +46,8 @@ pub struct TlsOptions {
     /// At most this many weighted solves after the first (plain) one; then edges with weight
     /// at least 1/2 are accepted. Default 100 (GTSAM's `maxIterations`).
     pub max_iterations: usize,
-    /// The weight that stands in for 0 in the intermediate weighted problems (module
-    /// documentation), relative to the edge's own weights. Default $10^{-9}$.
+    /// Edges whose GNC weight is at most this leave the step's weighted problem (counted as 0
+    /// there). Default $10^{-9}$.
     pub weight_floor: f64,
     /// Calibrate the threshold to the noise of the accepted edges (module documentation of
     /// [`crate::objective::tls`]). Default `true`.
