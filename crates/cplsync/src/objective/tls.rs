@@ -17,11 +17,15 @@
 //! # Calibration ([`TlsOptions::calibrate`])
 //! Real files' information matrices are rarely right (intel's loop closures sit at 1/30 to
 //! 1/70 of what their information says). With that much slack GNC at $\bar c^2$ can bend the map
-//! until outliers fit while every inlier stays below $\bar c^2$. So a quick pass (schedule
-//! factor [`SCALE_PASS_FACTOR`]) at $\bar c^2$ gives the noise scale $s$ (the median residual of
+//! until outliers fit while every inlier stays below $\bar c^2$. So GNC at $\bar c^2$ (the first
+//! pass) gives the noise scale $s$ (the median residual of
 //! the loop closures it accepted over [`CHI2_3_MEDIAN`]); outside [`CALIBRATION_BAND`] GNC then
 //! runs at $s\bar c^2$ (acceptance at $\max(1, s)\bar c^2$), and of the two passes' final problems
-//! the one of lower TLS objective at $s\bar c^2$ is kept.
+//! the one of lower TLS objective at the acceptance threshold is kept: the problem the caller
+//! stated. Where that objective itself prefers a wrong answer, so does the solve: intel with 785
+//! random outliers (seed 3) has two outliers that fit at a TLS objective of 8956.5, below the
+//! truth's 8958.1, with the clean objective 1.37 times its optimum. (Comparing at $s\bar c^2$
+//! avoids that one, but on MIT, 20 loop closures and a noisy $s$, rejected 18 of them.)
 //!
 //! # What is certified, and what is not
 //! The returned poses are the certified global optimum of the final problem (the report's
@@ -62,40 +66,37 @@ pub fn solve_tls(graph: &PoseGraph, options: &Options, tls: &TlsOptions) -> Resu
     let m = graph.m();
     let gnc = Gnc { graph, known: &known, tls, options: Options { robust: Robust::None, objective: Objective::Isotropic, ..options.clone() }, start };
 
-    // With calibration: a quick pass (schedule factor SCALE_PASS_FACTOR) at the threshold as
-    // given estimates the noise scale s of the edges it accepts; GNC then runs at s c^2 (or c^2
-    // when s is within CALIBRATION_BAND), and of the final problems of the two passes the one
-    // of lower TLS objective is kept (module documentation).
+    // With calibration: GNC at the threshold as given, whose accepted loop closures give the
+    // noise scale s; when s is outside CALIBRATION_BAND, GNC again at s c^2; of the final
+    // problems of the passes the one of lower TLS objective is kept (module documentation).
     let first = gnc.first_step()?;
-    let (mut chosen, mut steps, iterations, mut noise_scale, acceptance_threshold);
-    if tls.calibrate {
-        let quick = gnc.pass(&first, c2, SCALE_PASS_FACTOR, c2)?;
-        // Nothing rejected: no outlier to calibrate against (and on exact data the scale is 0).
-        let scale = if quick.weights.iter().any(|&w| w < 0.5) { gnc.noise_scale(&quick) } else { 1.0 };
-        let s = if (CALIBRATION_BAND.0..=CALIBRATION_BAND.1).contains(&scale) { 1.0 } else { scale };
-        acceptance_threshold = c2 * s.max(1.0);
-        let full = gnc.pass(&first, c2 * s, gnc::MU_FACTOR, acceptance_threshold)?;
-        steps = quick.steps.clone();
-        steps.extend(full.steps.iter().skip(1).cloned());
-        iterations = quick.iterations + full.iterations;
-        chosen = gnc.accept(full, acceptance_threshold)?;
-        noise_scale = s;
-        let other = gnc.accept(quick, acceptance_threshold)?;
-        // Compared in the noise's own units: at s c^2 (bending the map to fit an outlier costs
-        // the inliers far more there than at c^2, where the slack of underconfident
-        // information hides it).
-        let tls = |a: &Accepted| gnc::tls_objective(&residual::residuals(graph, &a.solution.poses), &known, c2 * s);
-        if tls(&other) < tls(&chosen) {
-            chosen = other;
-            noise_scale = 1.0;
+    let nominal = gnc.pass(&first, c2, gnc::MU_FACTOR, c2)?;
+    // Nothing rejected: no outlier to calibrate against (and on exact data the scale is 0).
+    let scale = if tls.calibrate && nominal.weights.iter().any(|&w| w < 0.5) { gnc.noise_scale(&nominal) } else { 1.0 };
+    let (mut chosen, mut steps, mut iterations) = (None, nominal.steps.clone(), nominal.iterations);
+    let (mut noise_scale, mut acceptance_threshold) = (1.0, c2);
+    if !(CALIBRATION_BAND.0..=CALIBRATION_BAND.1).contains(&scale) {
+        acceptance_threshold = c2 * scale.max(1.0);
+        let calibrated = gnc.pass(&first, c2 * scale, gnc::MU_FACTOR, acceptance_threshold)?;
+        steps.extend(calibrated.steps.iter().skip(1).cloned());
+        iterations += calibrated.iterations;
+        let (a, b) = (gnc.accept(calibrated, acceptance_threshold)?, gnc.accept(nominal.clone(), acceptance_threshold)?);
+        // Compared by the objective the caller stated: TLS at the acceptance threshold. (At the
+        // calibrated one, a graph with few loop closures and a noisy scale estimate, MIT, lost
+        // 18 of its 20 inliers; at the given one, intel once keeps two outliers that TLS itself
+        // prefers there: the threshold's slack, module documentation.)
+        let tls = |x: &Accepted| gnc::tls_objective(&residual::residuals(graph, &x.solution.poses), &known, acceptance_threshold);
+        if tls(&a) <= tls(&b) {
+            noise_scale = scale;
+            chosen = Some(a);
+        } else {
+            chosen = Some(b);
         }
-    } else {
-        let pass = gnc.pass(&first, c2, gnc::MU_FACTOR, c2)?;
-        (steps, iterations) = (pass.steps.clone(), pass.iterations);
-        chosen = gnc.accept(pass, c2)?;
-        noise_scale = 1.0;
-        acceptance_threshold = c2;
     }
+    let chosen = match chosen {
+        Some(c) => c,
+        None => gnc.accept(nominal, c2)?,
+    };
     let detection_threshold = c2 * noise_scale;
     let gnc_seconds = start.elapsed().as_secs_f64() - chosen.seconds;
     let t = Instant::now();
@@ -144,10 +145,6 @@ pub fn solve_tls(graph: &PoseGraph, options: &Options, tls: &TlsOptions) -> Resu
     Ok(final_solution)
 }
 
-/// The schedule factor of the calibration's quick pass ($\mu \leftarrow 4\mu$): it only has to
-/// find most outliers, for the noise scale of the rest.
-pub const SCALE_PASS_FACTOR: f64 = 4.0;
-
 /// Calibration leaves the threshold alone when the noise scale is within this band.
 pub const CALIBRATION_BAND: (f64, f64) = (0.5, 2.0);
 
@@ -160,6 +157,7 @@ pub const MAX_READMISSIONS: usize = 5;
 pub const CHI2_3_MEDIAN: f64 = 2.365973884375338;
 
 /// One GNC run's result.
+#[derive(Clone)]
 struct Pass {
     /// Final weights (binary when converged).
     weights: Vec<f64>,
