@@ -22,10 +22,10 @@
 //! the loop closures it accepted over [`CHI2_3_MEDIAN`]); outside [`CALIBRATION_BAND`] GNC then
 //! runs at $s\bar c^2$ (acceptance at $\max(1, s)\bar c^2$), and of the two passes' final problems
 //! the one of lower TLS objective at the acceptance threshold is kept: the problem the caller
-//! stated. Where that objective itself prefers a wrong answer, so does the solve: intel with 785
+//! stated (comparing at $s\bar c^2$ instead rejected 18 of MIT's 20 loop closures: few loop
+//! closures, a noisy $s$). TLS itself can prefer a wrong answer in such slack: intel with 785
 //! random outliers (seed 3) has two outliers that fit at a TLS objective of 8956.5, below the
-//! truth's 8958.1, with the clean objective 1.37 times its optimum. (Comparing at $s\bar c^2$
-//! avoids that one, but on MIT, 20 loop closures and a noisy $s$, rejected 18 of them.)
+//! truth's 8958.1, with the clean objective 1.37 times its optimum; neither pass ends there.
 //!
 //! # What is certified, and what is not
 //! The returned poses are the certified global optimum of the final problem (the report's
@@ -81,10 +81,8 @@ pub fn solve_tls(graph: &PoseGraph, options: &Options, tls: &TlsOptions) -> Resu
         steps.extend(calibrated.steps.iter().skip(1).cloned());
         iterations += calibrated.iterations;
         let (a, b) = (gnc.accept(calibrated, acceptance_threshold)?, gnc.accept(nominal.clone(), acceptance_threshold)?);
-        // Compared by the objective the caller stated: TLS at the acceptance threshold. (At the
-        // calibrated one, a graph with few loop closures and a noisy scale estimate, MIT, lost
-        // 18 of its 20 inliers; at the given one, intel once keeps two outliers that TLS itself
-        // prefers there: the threshold's slack, module documentation.)
+        // Compared by the objective the caller stated: TLS at the acceptance threshold (module
+        // documentation: at the calibrated one MIT lost 18 of its 20 loop closures).
         let tls = |x: &Accepted| gnc::tls_objective(&residual::residuals(graph, &x.solution.poses), &known, acceptance_threshold);
         if tls(&a) <= tls(&b) {
             noise_scale = scale;
