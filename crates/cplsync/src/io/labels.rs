@@ -1,11 +1,12 @@
 //! Per-edge inlier labels as tab-separated text, and lists of edge indices.
 //!
 //! # Labels (`solve --labels`, `simulate outliers --labels`, `eval --labels`)
-//! One header line, then one line per edge of the graph in edge order:
+//! One header line, then one line per edge of the graph in edge order, fields separated by
+//! one tab (shown here as spaces):
 //! ```text
-//! edge	from	to	inlier	weight
-//! 0	0	1	1	1
-//! 17	3	12	0	0
+//! edge  from  to  inlier  weight
+//! 0     0     1   1       1
+//! 17    3     12  0       0
 //! ```
 //! `edge` is the 0-based index of the measurement in the file's order of edge lines, `from` and
 //! `to` its pose ids, `inlier` 1 or 0, `weight` the final weight in $[0, 1]$ (a generator writes

@@ -42,7 +42,7 @@ pub fn residuals(graph: &PoseGraph, poses: &[Pose]) -> Vec<f64> {
 /// $P(a, z) = \frac{z^a e^{-z}}{\Gamma(a + 1)}\sum_{k\ge0}\frac{z^k}{(a+1)\cdots(a+k)}$,
 /// which converges for every $z$ (used here for $z \le 200$, where it needs under 600 terms).
 pub fn chi2_3_cdf(x: f64) -> f64 {
-    if !(x > 0.0) {
+    if x.is_nan() || x <= 0.0 {
         return 0.0;
     }
     let (a, z) = (1.5, 0.5 * x);
