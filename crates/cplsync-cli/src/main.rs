@@ -848,8 +848,7 @@ fn run_tightness(args: &TightnessArgs) -> Result<ExitCode, Error> {
         jobs: args.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |k| k.get())),
     };
     study::check(&config)?;
-    std::fs::create_dir_all(&args.output).map_err(|e| Error::Io { path: args.output.clone(), source: e })?;
-    io::check_writable(&args.output.join("summary.tsv"))?;
+    study::prepare_output(&args.output, "summary.tsv")?;
     eprintln!(
         "tightness study: {} RMSEs x {} trials, n = {}, grid {}, relaxations {}, {} parallel trials",
         config.rmse.len(),
@@ -881,8 +880,7 @@ fn run_chi2_study(args: &Chi2StudyArgs) -> Result<ExitCode, Error> {
         seed: args.seed,
     };
     study_chi2::check(&config)?;
-    std::fs::create_dir_all(&args.output).map_err(|e| Error::Io { path: args.output.clone(), source: e })?;
-    io::check_writable(&args.output.join("summary.md"))?;
+    study::prepare_output(&args.output, "summary.md")?;
     eprintln!(
         "chi2 study: anisotropies {:?} x correlations {:?} x {} seeds, n = {}, grid {}",
         config.anisotropy, config.correlation, config.seeds, config.poses, config.grid
@@ -919,8 +917,7 @@ fn run_robust_study(args: &RobustStudyArgs) -> Result<ExitCode, Error> {
     let rates = args.rates.clone().unwrap_or_else(|| if q { vec![0.2, 0.5] } else { (1..=9).map(|k| k as f64 / 10.0).collect() });
     let config = study_robust::Config { sources, kinds, rates, seeds: args.seeds.unwrap_or(if q { 1 } else { 10 }), seed: args.seed };
     study_robust::check(&config)?;
-    std::fs::create_dir_all(&args.output).map_err(|e| Error::Io { path: args.output.clone(), source: e })?;
-    io::check_writable(&args.output.join("summary.md"))?;
+    study::prepare_output(&args.output, "summary.md")?;
     let clock = Instant::now();
     let rows = study_robust::run(&config, true)?;
     let wall = clock.elapsed().as_secs_f64();

@@ -664,6 +664,29 @@ pub struct Outputs {
     pub summary: Vec<Summary>,
 }
 
+/// What the chi-square and robust studies wrote, and their summary table (markdown).
+pub struct TableOutputs {
+    pub files: Vec<PathBuf>,
+    pub table: String,
+}
+
+/// The line colours of the studies' figures (one per series, cycled).
+pub(crate) const PALETTE: [RGBColor; 6] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(148, 103, 189),
+    RGBColor(255, 127, 14),
+    RGBColor(140, 86, 75),
+];
+
+/// Creates a study's output directory (if missing) and checks, before the study runs, that
+/// `probe` can be written in it.
+pub(crate) fn prepare_output(dir: &Path, probe: &str) -> Result<(), Error> {
+    std::fs::create_dir_all(dir).map_err(|e| Error::Io { path: dir.to_path_buf(), source: e })?;
+    io::check_writable(&dir.join(probe))
+}
+
 /// Writes `content` to `dir/name` atomically and appends the path to `files`.
 pub(crate) fn write_text(dir: &Path, name: &str, content: &str, files: &mut Vec<PathBuf>) -> Result<(), Error> {
     let path = dir.join(name);

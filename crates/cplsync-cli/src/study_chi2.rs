@@ -25,7 +25,7 @@
 //! gap against $A$ on log-log axes, one line per $R$ (solid: the chi-square solve; dashed: the
 //! default solve's poses against the same bound).
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::Instant;
 
 use cplsync::simulate::{kappa_from_angular_rmse, simulate_city_with_noise, CityNoise, CityOptions};
@@ -34,7 +34,7 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 
 use crate::plot::{draw_err, DrawResult, Picture};
-use crate::study::{legend, quantile, write_text};
+use crate::study::{legend, quantile, write_text, TableOutputs as Outputs, PALETTE};
 
 /// Relative gaps below this are drawn at it on the log scale.
 const LOG_FLOOR: f64 = 1e-12;
@@ -376,15 +376,6 @@ pub struct GapPlot<'a> {
     pub summary: &'a [Summary],
 }
 
-const PALETTE: [RGBColor; 6] = [
-    RGBColor(31, 119, 180),
-    RGBColor(214, 39, 40),
-    RGBColor(44, 160, 44),
-    RGBColor(148, 103, 189),
-    RGBColor(255, 127, 14),
-    RGBColor(140, 86, 75),
-];
-
 impl Picture for GapPlot<'_> {
     fn size(&self) -> (u32, u32) {
         (900, 650)
@@ -462,12 +453,6 @@ impl Picture for GapPlot<'_> {
         legend(&mut chart, SeriesLabelPosition::LowerRight)?;
         Ok(())
     }
-}
-
-/// What a study wrote, and its table.
-pub struct Outputs {
-    pub files: Vec<PathBuf>,
-    pub table: String,
 }
 
 /// Writes `results.tsv`, `summary.md` and `gap.svg` (and `gap.png`) into `dir`, each atomically.

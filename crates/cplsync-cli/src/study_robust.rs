@@ -34,7 +34,7 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 
 use crate::plot::{draw_err, DrawResult, Picture};
-use crate::study::{legend, quantile, write_text};
+use crate::study::{legend, quantile, write_text, TableOutputs as Outputs, PALETTE};
 
 /// A trial succeeds when the clean objective at its poses is at most this times the optimum.
 pub const SUCCESS_RATIO: f64 = 1.01;
@@ -408,15 +408,6 @@ pub struct SuccessPlot<'a> {
     pub summary: &'a [Summary],
 }
 
-const PALETTE: [RGBColor; 6] = [
-    RGBColor(31, 119, 180),
-    RGBColor(214, 39, 40),
-    RGBColor(44, 160, 44),
-    RGBColor(148, 103, 189),
-    RGBColor(255, 127, 14),
-    RGBColor(140, 86, 75),
-];
-
 impl Picture for SuccessPlot<'_> {
     fn size(&self) -> (u32, u32) {
         (420 * self.config.kinds.len().max(1) as u32, 460)
@@ -464,12 +455,6 @@ impl Picture for SuccessPlot<'_> {
         }
         Ok(())
     }
-}
-
-/// What a study wrote, and its table.
-pub struct Outputs {
-    pub files: Vec<PathBuf>,
-    pub table: String,
 }
 
 /// Writes `results.tsv`, `summary.md` and `success.svg` (and `.png`) into `dir`, atomically.
