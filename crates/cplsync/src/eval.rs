@@ -36,6 +36,7 @@
 
 use crate::base::c64;
 use crate::error::{Error, Result};
+use crate::model::chi2::wrap_angle;
 use crate::model::graph::Pose;
 
 /// Two pose lists matched by id: `estimate[k]` and `reference[k]` are the poses of `ids[k]`.
@@ -65,7 +66,7 @@ impl Alignment {
     /// The pose `p` moved by the alignment.
     pub fn apply(&self, p: Pose) -> Pose {
         let t = c64::from_polar(1.0, self.theta) * p.translation() + c64::new(self.tx, self.ty);
-        Pose { x: t.re, y: t.im, theta: wrap(p.theta + self.theta) }
+        Pose { x: t.re, y: t.im, theta: wrap_angle(p.theta + self.theta) }
     }
 }
 
@@ -265,7 +266,7 @@ pub fn ate(estimate: &[Pose], reference: &[Pose]) -> Result<Ate> {
     for (p, q) in estimate.iter().zip(reference) {
         let a = alignment.apply(*p);
         sum_t += (a.translation() - q.translation()).norm_sqr();
-        sum_r += wrap(p.theta + theta - q.theta).powi(2);
+        sum_r += wrap_angle(p.theta + theta - q.theta).powi(2);
     }
     Ok(Ate { poses: estimate.len(), translation_rmse: (sum_t / n).sqrt(), rotation_rmse: (sum_r / n).sqrt(), alignment })
 }
@@ -299,7 +300,7 @@ pub fn rpe(estimate: &[Pose], reference: &[Pose], ids: &[u64]) -> Result<Option<
         let (te, he) = relative(estimate, a, b);
         let (tr, hr) = relative(reference, a, b);
         sum_t += (te - tr).norm_sqr();
-        sum_r += wrap(he - hr).powi(2);
+        sum_r += wrap_angle(he - hr).powi(2);
         pairs += 1;
     }
     Ok((pairs > 0).then(|| Rpe {
@@ -340,14 +341,4 @@ pub fn detection(truth_inlier: &[bool], estimated_inlier: &[bool]) -> Result<Det
         precision: ratio(tp, fp),
         recall: ratio(tp, fn_),
     })
-}
-
-/// An angle wrapped into $(-\pi, \pi]$.
-fn wrap(a: f64) -> f64 {
-    let t = a.rem_euclid(2.0 * std::f64::consts::PI);
-    if t > std::f64::consts::PI {
-        t - 2.0 * std::f64::consts::PI
-    } else {
-        t
-    }
 }

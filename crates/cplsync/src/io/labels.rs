@@ -138,9 +138,10 @@ pub fn parse_labels<R: BufRead>(reader: R, source_name: &str, graph: &PoseGraph)
     Ok(labels)
 }
 
-/// Reads a labels file (`-` for standard input); see [`parse_labels`].
+/// Reads a labels file (`-` for standard input, gzip-compressed or not, as graphs are read);
+/// see [`parse_labels`].
 pub fn read_labels(path: &Path, graph: &PoseGraph) -> Result<Vec<Label>> {
-    with_file(path, |reader, name| parse_labels(reader, name, graph))
+    super::read::with_input(path, |reader, name| parse_labels(reader, name, graph))
 }
 
 /// Parses an edge list (module documentation): indices below `m`, each at most once, in any
@@ -168,19 +169,12 @@ pub fn parse_edge_list<R: BufRead>(reader: R, source_name: &str, m: usize) -> Re
     Ok(out)
 }
 
-/// Reads an edge list (`-` for standard input); see [`parse_edge_list`].
+/// Reads an edge list (`-` for standard input, gzip-compressed or not); see
+/// [`parse_edge_list`].
 pub fn read_edge_list(path: &Path, m: usize) -> Result<Vec<usize>> {
-    with_file(path, |reader, name| parse_edge_list(reader, name, m))
+    super::read::with_input(path, |reader, name| parse_edge_list(reader, name, m))
 }
 
-fn with_file<T>(path: &Path, parse: impl FnOnce(&mut dyn BufRead, &str) -> Result<T>) -> Result<T> {
-    if path == Path::new("-") {
-        let stdin = std::io::stdin();
-        return parse(&mut stdin.lock(), "<stdin>");
-    }
-    let file = std::fs::File::open(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })?;
-    parse(&mut std::io::BufReader::new(file), &path.display().to_string())
-}
 
 #[cfg(test)]
 mod tests {

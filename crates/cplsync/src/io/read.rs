@@ -508,7 +508,7 @@ fn with_decompression<T>(
 
 /// Opens `path` for [`read_graph`] / [`read_poses`]; `-` means standard input. Calls `parse`
 /// with the reader (decompressed if the content is gzip-compressed) and the source name.
-fn with_input<T>(
+pub(super) fn with_input<T>(
     path: &Path,
     parse: impl FnOnce(&mut dyn BufRead, &str) -> Result<T>,
 ) -> Result<T> {
