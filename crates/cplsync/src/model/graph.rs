@@ -371,9 +371,14 @@ impl PoseGraph {
         if keep.len() != self.m() {
             return Err(Error::InvalidEdge { index: self.m(), message: format!("{} flags for {} edges", keep.len(), self.m()) });
         }
-        let mut out = PoseGraph { edges: Vec::new(), ..self.clone() };
-        out.edges = self.edges.iter().zip(keep).filter(|(_, &k)| k).map(|(e, _)| *e).collect();
-        Ok(out)
+        Ok(PoseGraph {
+            name: self.name.clone(),
+            ids: self.ids.clone(),
+            index: self.index.clone(),
+            initial: self.initial.clone(),
+            edges: self.edges.iter().zip(keep).filter(|(_, &k)| k).map(|(e, _)| *e).collect(),
+            fixed: self.fixed.clone(),
+        })
     }
 
     /// Appends a measurement that is already checked and weighted (an edge of another graph,

@@ -83,7 +83,7 @@ pub fn solve_tls(graph: &PoseGraph, options: &Options, tls: &TlsOptions) -> Resu
         let (a, b) = (gnc.accept(calibrated, acceptance_threshold)?, gnc.accept(nominal.clone(), acceptance_threshold)?);
         // Compared by the objective the caller stated: TLS at the acceptance threshold (module
         // documentation: at the calibrated one MIT lost 18 of its 20 loop closures).
-        let tls = |x: &Accepted| gnc::tls_objective(&residual::residuals(graph, &x.solution.poses), &known, acceptance_threshold);
+        let tls = |x: &Accepted| gnc::tls_objective(&x.r2, &known, acceptance_threshold);
         if tls(&a) <= tls(&b) {
             noise_scale = scale;
             chosen = Some(a);
@@ -98,13 +98,13 @@ pub fn solve_tls(graph: &PoseGraph, options: &Options, tls: &TlsOptions) -> Resu
     let detection_threshold = c2 * noise_scale;
     let gnc_seconds = start.elapsed().as_secs_f64() - chosen.seconds;
     let t = Instant::now();
-    let Accepted { inlier, mut solution, reconnected, readmitted, converged, mut weights, seconds, .. } = chosen;
+    let Accepted { inlier, mut solution, mut r2, reconnected, readmitted, converged, mut weights, seconds } = chosen;
     if options.objective == Objective::Chi2 {
         solution = crate::objective::solve(&graph.with_edges(&inlier)?, &gnc.remaining(&Options { robust: Robust::None, ..options.clone() }))?;
+        r2 = residual::residuals(graph, &solution.poses);
     }
     let mut final_solution = solution;
     let final_seconds = seconds + t.elapsed().as_secs_f64();
-    let r2 = residual::residuals(graph, &final_solution.poses);
     let above = (0..m).filter(|&e| inlier[e] && !known[e] && r2[e] > acceptance_threshold).count();
     let below = (0..m).filter(|&e| !inlier[e] && r2[e] <= acceptance_threshold).count();
     for (w, (&k, &a)) in weights.iter_mut().zip(known.iter().zip(&inlier)) {
@@ -172,6 +172,8 @@ struct Accepted {
     inlier: Vec<bool>,
     weights: Vec<f64>,
     solution: Solution,
+    /// The residuals at `solution`'s poses.
+    r2: Vec<f64>,
     reconnected: Vec<usize>,
     readmitted: usize,
     converged: bool,
@@ -203,15 +205,20 @@ impl Gnc<'_> {
     fn first_step(&self) -> Result<(Vec<f64>, Solution)> {
         let graph = self.graph;
         let odometry = graph.odometry();
-        let spans = |edges: &[bool]| -> Result<bool> { Ok(edges.iter().any(|&k| k) && graph.with_edges(edges)?.validate().is_ok()) };
-        let subset = if spans(self.known)? {
-            self.known.to_vec()
-        } else if spans(&odometry)? {
-            odometry
-        } else {
-            vec![true; graph.m()]
+        // The first subset whose graph reaches every pose (every edge does: the input is valid).
+        let mut candidates = [self.known.to_vec(), odometry].into_iter().filter(|edges| edges.iter().any(|&k| k));
+        let (subset, first) = loop {
+            match candidates.next() {
+                Some(edges) => {
+                    let g = graph.with_edges(&edges)?;
+                    if g.validate().is_ok() {
+                        break (edges, g);
+                    }
+                }
+                None => break (vec![true; graph.m()], graph.clone()),
+            }
         };
-        let solution = crate::solver::solve(&graph.with_edges(&subset)?, &self.options)?;
+        let solution = crate::solver::solve(&first, &self.options)?;
         Ok((subset.iter().map(|&k| f64::from(u8::from(k))).collect(), solution))
     }
 
@@ -274,7 +281,7 @@ impl Gnc<'_> {
             let r2 = residual::residuals(graph, &solution.poses);
             let back: Vec<usize> = (0..m).filter(|&e| !inlier[e] && r2[e] <= threshold).collect();
             poses = solution.poses.clone();
-            last = Some(solution);
+            last = Some((solution, r2));
             if back.is_empty() {
                 break;
             }
@@ -283,11 +290,12 @@ impl Gnc<'_> {
                 inlier[e] = true;
             }
         }
-        let solution = last.expect("MAX_READMISSIONS >= 1");
+        let (solution, r2) = last.expect("MAX_READMISSIONS >= 1");
         Ok(Accepted {
             inlier,
             weights: pass.weights,
             solution,
+            r2,
             reconnected,
             readmitted,
             converged: pass.converged,
