@@ -1,35 +1,12 @@
 //! `cplsync simulate outliers` and `cplsync eval` as a user runs them: outputs, determinism,
 //! exit codes and messages.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod common;
 
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_cplsync"))
-}
+use std::path::Path;
+use std::process::Output;
 
-fn data(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../data").join(name)
-}
-
-fn tmpdir(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("cplsync-cli-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn run(args: &[&dyn AsRef<std::ffi::OsStr>]) -> Output {
-    let mut c = bin();
-    for a in args {
-        c.arg(a);
-    }
-    c.output().unwrap()
-}
-
-fn stderr(out: &Output) -> String {
-    String::from_utf8_lossy(&out.stderr).into_owned()
-}
+use common::{bin, data, run, stderr, tmpdir};
 
 fn outliers(input: &Path, output: &Path, labels: &Path, rate: &str, kind: &str, seed: &str) -> Output {
     run(&[&"simulate", &"outliers", &input, &"-o", &output, &"--rate", &rate, &"--kind", &kind, &"--seed", &seed, &"--labels", &labels])

@@ -1,31 +1,11 @@
 //! `cplsync solve --robust tls` as a user runs it: labels, `--drop-outliers`, the report, the
 //! summary, `--known-inliers FILE`, and bad options (exit 2, a message, no output).
 
+mod common;
+
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 
-fn data(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../data").join(name)
-}
-
-fn tmpdir(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("cplsync-cli-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn run(args: &[&dyn AsRef<std::ffi::OsStr>]) -> Output {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_cplsync"));
-    for a in args {
-        c.arg(a);
-    }
-    c.output().unwrap()
-}
-
-fn stderr(out: &Output) -> String {
-    String::from_utf8_lossy(&out.stderr).into_owned()
-}
+use common::{data, run, stderr, tmpdir};
 
 /// CSAIL with random wrong loop closures at rate 0.5, and its truth labels.
 fn corrupted(dir: &Path) -> (PathBuf, PathBuf) {
