@@ -26,6 +26,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use cplsync::robust::gnc::tls_objective;
 use cplsync::robust::residual::residuals;
 use cplsync::simulate::outliers::{add_outliers, OutlierKind, OutlierOptions};
 use cplsync::simulate::{simulate_city, CityOptions};
@@ -38,6 +39,9 @@ use crate::study::{legend, quantile, write_text, TableOutputs as Outputs, PALETT
 
 /// A trial succeeds when the clean objective at its poses is at most this times the optimum.
 pub const SUCCESS_RATIO: f64 = 1.01;
+
+/// Relative slack of the comparison of TLS objectives with the truth's (round-off).
+pub const TLS_TOLERANCE: f64 = 1e-9;
 
 /// A graph of the study.
 #[derive(Clone, Debug)]
@@ -81,6 +85,10 @@ pub struct Row {
     pub outliers_kept: usize,
     pub inliers_lost: usize,
     pub clean_ratio: f64,
+    /// The TLS objective at the returned poses over the true inliers' (their least-squares
+    /// optimum, the clean one, with every outlier truncated): at most 1 when the search found
+    /// an answer at least as good as the truth for the problem it solves.
+    pub tls_ratio: f64,
     pub ate_t: f64,
     pub ate_r: f64,
     pub ate_t_truth: f64,
@@ -153,6 +161,7 @@ fn trial(source: &Source, clean: &Clean, kind: OutlierKind, rate: f64, seed: u64
         outliers_kept: 0,
         inliers_lost: 0,
         clean_ratio: f64::NAN,
+        tls_ratio: f64::NAN,
         ate_t: f64::NAN,
         ate_r: f64::NAN,
         ate_t_truth: f64::NAN,
@@ -173,7 +182,10 @@ fn run_trial(clean: &Clean, kind: OutlierKind, rate: f64, seed: u64, row: &mut R
     let corrupted = add_outliers(&clean.graph, &clean.optimum, &OutlierOptions { rate, kind, seed, ..OutlierOptions::default() })?;
     row.m = corrupted.graph.m();
     row.outliers = corrupted.outliers;
-    let options = Options { robust: Robust::Tls(TlsOptions::default()), ..Options::default() };
+    let tls = TlsOptions::default();
+    let known = tls.known(&corrupted.graph);
+    let truth_tls = tls_objective(&residuals(&corrupted.graph, &clean.optimum), &known, tls.threshold);
+    let options = Options { robust: Robust::Tls(tls), ..Options::default() };
     let t = Instant::now();
     let solution = cplsync::solve(&corrupted.graph, &options)?;
     row.seconds = t.elapsed().as_secs_f64();
@@ -184,6 +196,7 @@ fn run_trial(clean: &Clean, kind: OutlierKind, rate: f64, seed: u64, row: &mut R
     (row.outliers_kept, row.inliers_lost) = (d.false_negatives, d.false_positives);
     let f: f64 = residuals(&clean.graph, &solution.poses).iter().sum();
     row.clean_ratio = f / clean.objective;
+    row.tls_ratio = robust.tls_objective / truth_tls;
     let ate = cplsync::eval::ate(&solution.poses, &clean.optimum)?;
     (row.ate_t, row.ate_r) = (ate.translation_rmse, ate.rotation_rmse);
     if let Some(truth) = &clean.truth {
@@ -241,6 +254,8 @@ pub struct Summary {
     pub successes: usize,
     pub clean_ratio: f64,
     pub clean_ratio_max: f64,
+    /// Trials whose TLS objective is at most the true inliers' ([`Row::tls_ratio`] <= 1).
+    pub tls_at_most_truth: usize,
     pub ate_t: f64,
     pub ate_t_truth: f64,
     pub certified: usize,
@@ -274,6 +289,7 @@ pub fn summarize(rows: &[Row]) -> Vec<Summary> {
                 successes: group.iter().filter(|r| r.succeeded()).count(),
                 clean_ratio: median(|r| r.clean_ratio),
                 clean_ratio_max: ok.iter().map(|r| r.clean_ratio).fold(f64::NAN, f64::max),
+                tls_at_most_truth: ok.iter().filter(|r| r.tls_ratio <= 1.0 + TLS_TOLERANCE).count(),
                 ate_t: median(|r| r.ate_t),
                 ate_t_truth: median(|r| r.ate_t_truth),
                 certified: ok.iter().filter(|r| r.certified).count(),
@@ -303,7 +319,7 @@ pub fn breakdown(summary: &[Summary]) -> Vec<(String, &'static str, Option<f64>,
 
 pub fn results_tsv(rows: &[Row]) -> String {
     let mut s = String::from(
-        "graph\tkind\trate\tseed\tn\tm\toutliers\tprecision\trecall\toutliers_kept\tinliers_lost\tclean_ratio\tate_t\tate_r\tate_t_truth\tcertified\tsteps_certified\tgnc_solves\tseconds\tplain_seconds\terror\n",
+        "graph\tkind\trate\tseed\tn\tm\toutliers\tprecision\trecall\toutliers_kept\tinliers_lost\tclean_ratio\ttls_ratio\tate_t\tate_r\tate_t_truth\tcertified\tsteps_certified\tgnc_solves\tseconds\tplain_seconds\terror\n",
     );
     for r in rows {
         let fields = [
@@ -319,6 +335,7 @@ pub fn results_tsv(rows: &[Row]) -> String {
             r.outliers_kept.to_string(),
             r.inliers_lost.to_string(),
             format!("{:.9}", r.clean_ratio),
+            format!("{:.9}", r.tls_ratio),
             format!("{:.6e}", r.ate_t),
             format!("{:.6e}", r.ate_r),
             if r.ate_t_truth.is_nan() { String::new() } else { format!("{:.6e}", r.ate_t_truth) },
@@ -337,13 +354,13 @@ pub fn results_tsv(rows: &[Row]) -> String {
 
 pub fn summary_table(rows: &[Summary]) -> String {
     let mut s = String::from(
-        "| graph | kind | rate | outliers | trials | succeeded | precision | recall | clean ratio (median / max) | ATE vs clean opt. | ATE vs truth | final certified | every step certified | GNC solves | s | x plain solve |\n\
-         |---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n",
+        "| graph | kind | rate | outliers | trials | succeeded | precision | recall | clean ratio (median / max) | TLS <= truth's | ATE vs clean opt. | ATE vs truth | final certified | every step certified | GNC solves | s | x plain solve |\n\
+         |---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n",
     );
     let g = |v: f64| if v.is_finite() { crate::plot::significant(v, 4) } else { "-".into() };
     for r in rows {
         s.push_str(&format!(
-            "| {} | {} | {} | {:.0} | {}{} | {} | {:.4} | {:.4} | {} / {} | {} | {} | {}/{} | {}/{} | {:.0} | {:.3} | {:.1} |\n",
+            "| {} | {} | {} | {:.0} | {}{} | {} | {:.4} | {:.4} | {} / {} | {}/{} | {} | {} | {}/{} | {}/{} | {:.0} | {:.3} | {:.1} |\n",
             r.graph,
             r.kind,
             r.rate,
@@ -355,6 +372,8 @@ pub fn summary_table(rows: &[Summary]) -> String {
             r.recall,
             g(r.clean_ratio),
             g(r.clean_ratio_max),
+            r.tls_at_most_truth,
+            r.trials - r.errors,
             g(r.ate_t),
             g(r.ate_t_truth),
             r.certified,
@@ -386,6 +405,9 @@ pub fn summary_markdown(config: &Config, summary: &[Summary], wall_seconds: f64)
          {}\n\
          A trial succeeds when every outlier is rejected and the clean graph's objective at the \
          returned poses is at most {SUCCESS_RATIO} times its certified optimum (clean ratio). \
+         TLS <= truth's: trials whose TLS objective is at most that of the true inliers at \
+         their (clean) optimum: where such a trial fails, TLS at this threshold prefers the \
+         wrong answer, and no search would do better. \
          Precision and recall: positive = outlier. ATE: translation RMSE after the best SE(2) \
          alignment. final certified: least squares on the accepted edges certified; s: wall \
          seconds of the robust solve, x plain solve: over the plain solve of the clean graph \

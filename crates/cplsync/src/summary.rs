@@ -193,15 +193,16 @@ impl crate::robust::RobustReport {
             self.known_inliers
         );
         let calibration = if self.noise_scale != 1.0 {
-            format!(", GNC at the calibrated {:.4e} (noise scale {:.3e})", self.detection_threshold, self.noise_scale)
+            format!(", found by the strict start at {:.4e} (noise scale {:.3e})", self.detection_threshold, self.noise_scale)
         } else {
             String::new()
         };
         let _ = writeln!(
             s,
-            "  threshold r^2 <= {:.4}{calibration}; {} GNC solves, {}; TLS objective {:.10}",
+            "  threshold r^2 <= {:.4}{calibration}; {} GNC solves, {} local-search moves, {}; TLS objective {:.10}",
             self.acceptance_threshold,
             self.iterations,
+            self.local_moves,
             if self.steps_certified { "every step certified" } else { "NOT every step certified" },
             self.tls_objective
         );

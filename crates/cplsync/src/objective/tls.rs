@@ -11,21 +11,30 @@
 //!    Edges of weight at most [`TlsOptions::weight_floor`] leave the step's problem (and its
 //!    sparsity pattern: an outlier's fill disappears with it).
 //! 3. The final problem: least squares on the accepted edges (weight at least 1/2), solved
-//!    warm; rejected edges whose residual at its optimum is below the acceptance threshold are
+//!    warm; rejected edges whose residual at its optimum is below the threshold are
 //!    re-admitted and the problem solved again, at most [`MAX_READMISSIONS`] times.
+//! 4. The local search ([`Gnc::improve`]): a move re-admits one rejected loop closure (of the
+//!    [`LOCAL_SEARCH_CANDIDATES`] of smallest residual) and settles as in 3; a move that lowers
+//!    the TLS objective is kept. Re-admission by residual misses inliers that close long
+//!    loops: at the optimum without such an edge its residual can be far above the threshold
+//!    while adding it costs far less, as the loop absorbs most of its error (MIT's came back
+//!    at residuals up to 800 times the threshold).
 //!
-//! # Calibration ([`TlsOptions::calibrate`])
-//! Real files' information matrices are rarely right (intel's loop closures sit at 1/30 to
-//! 1/70 of what their information says). With that much slack GNC at $\bar c^2$ can bend the map
-//! until outliers fit while every inlier stays below $\bar c^2$. So GNC at $\bar c^2$ (the first
-//! pass) gives the noise scale $s$ (the median residual of
-//! the loop closures it accepted over [`CHI2_3_MEDIAN`]); outside [`CALIBRATION_BAND`] GNC then
-//! runs at $s\bar c^2$ (acceptance at $\max(1, s)\bar c^2$), and of the two passes' final problems
-//! the one of lower TLS objective at the acceptance threshold is kept: the problem the caller
-//! stated (comparing at $s\bar c^2$ instead rejected 18 of MIT's 20 loop closures: few loop
-//! closures, a noisy $s$). TLS itself can prefer a wrong answer in such slack: intel with 785
-//! random outliers (seed 3) has two outliers that fit at a TLS objective of 8956.5, below the
-//! truth's 8958.1, with the clean objective 1.37 times its optimum; neither pass ends there.
+//! # Two starts ([`TlsOptions::calibrate`])
+//! Real files' information matrices are rarely right (intel's residuals sit at about 1/45 of
+//! what its information says: $\sum_e r_e^2 / (3(m - n + 1)) = 0.022$ at the clean optimum).
+//! With that much slack GNC at $\bar c^2$ can bend the map until an outlier fits, and on a
+//! graph with few, long loops (MIT) it stops in a local minimum with inliers rejected. So a
+//! second, strict start: the median residual of the loop closures the first start accepted
+//! gives a noise scale $s$ ([`Gnc::noise_scale`], biased low by leverage); when $s$ is below
+//! [`CALIBRATION_BELOW`], GNC runs again at $s\bar c^2$, which rejects nearly every doubtful
+//! edge, and steps 3 and 4 at $\bar c^2$ grow its answer back. Of the two answers the one of
+//! lower TLS objective at $\bar c^2$ is kept: the problem the caller stated. (Running the
+//! whole answer at $s\bar c^2$ instead, with $s$ from the residual sum, lost 6 of CSAIL's
+//! inliers: real residuals have heavy tails.) TLS itself can prefer a wrong answer in such
+//! slack: intel with 785 random outliers (seed 3) has an outlier that fits at a TLS objective
+//! of 8952.0, below the truth's 8958.1, with the clean objective 1.07 times its optimum; the
+//! local search finds it.
 //!
 //! # What is certified, and what is not
 //! The returned poses are the certified global optimum of the final problem (the report's
@@ -66,39 +75,37 @@ pub fn solve_tls(graph: &PoseGraph, options: &Options, tls: &TlsOptions) -> Resu
     let m = graph.m();
     let gnc = Gnc { graph, known: &known, tls, options: Options { robust: Robust::None, objective: Objective::Isotropic, ..options.clone() }, start };
 
-    // With calibration: GNC at the threshold as given, whose accepted loop closures give the
-    // noise scale s; when s is outside CALIBRATION_BAND, GNC again at s c^2; of the final
-    // problems of the passes the one of lower TLS objective is kept (module documentation).
+    // Two starts (module documentation): GNC at the threshold as given, and with calibration,
+    // when the loop closures it accepted put the noise scale s below CALIBRATION_BELOW, a
+    // strict GNC at s c^2. Each start's accepted edges are settled (re-admission at c^2) and
+    // improved by the local search; the one of lower TLS objective at c^2 is kept.
     let first = gnc.first_step()?;
     let nominal = gnc.pass(&first, c2, gnc::MU_FACTOR, c2)?;
+    let (mut steps, mut iterations) = (nominal.steps.clone(), nominal.iterations);
+    let nominal = gnc.accept(nominal, c2)?;
     // Nothing rejected: no outlier to calibrate against (and on exact data the scale is 0).
-    let scale = if tls.calibrate && nominal.weights.iter().any(|&w| w < 0.5) { gnc.noise_scale(&nominal) } else { 1.0 };
-    let (mut chosen, mut steps, mut iterations) = (None, nominal.steps.clone(), nominal.iterations);
-    let (mut noise_scale, mut acceptance_threshold) = (1.0, c2);
-    if !(CALIBRATION_BAND.0..=CALIBRATION_BAND.1).contains(&scale) {
-        acceptance_threshold = c2 * scale.max(1.0);
-        let calibrated = gnc.pass(&first, c2 * scale, gnc::MU_FACTOR, acceptance_threshold)?;
-        steps.extend(calibrated.steps.iter().skip(1).cloned());
-        iterations += calibrated.iterations;
-        let (a, b) = (gnc.accept(calibrated, acceptance_threshold)?, gnc.accept(nominal.clone(), acceptance_threshold)?);
-        // Compared by the objective the caller stated: TLS at the acceptance threshold (module
-        // documentation: at the calibrated one MIT lost 18 of its 20 loop closures).
-        let tls = |x: &Accepted| gnc::tls_objective(&x.r2, &known, acceptance_threshold);
-        if tls(&a) <= tls(&b) {
-            noise_scale = scale;
-            chosen = Some(a);
-        } else {
-            chosen = Some(b);
+    let scale = if tls.calibrate && nominal.inlier.iter().any(|&a| !a) { gnc.noise_scale(&nominal) } else { None };
+    let mut starts = vec![(nominal, 1.0)];
+    if let Some(s) = scale.filter(|&s| s < CALIBRATION_BELOW) {
+        let strict = gnc.pass(&first, c2 * s, gnc::MU_FACTOR, c2)?;
+        steps.extend(strict.steps.iter().skip(1).cloned());
+        iterations += strict.iterations;
+        starts.push((gnc.accept(strict, c2)?, s));
+    }
+    let tls_at = |x: &Accepted| gnc::tls_objective(&x.r2, &known, c2);
+    let mut best: Option<(Accepted, f64)> = None;
+    for (start, s) in starts {
+        let improved = gnc.improve(start, c2)?;
+        if best.as_ref().map_or(true, |(b, _)| tls_at(&improved) < tls_at(b)) {
+            best = Some((improved, s));
         }
     }
-    let chosen = match chosen {
-        Some(c) => c,
-        None => gnc.accept(nominal, c2)?,
-    };
+    let (chosen, noise_scale) = best.expect("the nominal start");
+    let acceptance_threshold = c2;
     let detection_threshold = c2 * noise_scale;
     let gnc_seconds = start.elapsed().as_secs_f64() - chosen.seconds;
     let t = Instant::now();
-    let Accepted { inlier, mut solution, mut r2, reconnected, readmitted, converged, mut weights, seconds } = chosen;
+    let Accepted { inlier, mut solution, mut r2, reconnected, readmitted, local_moves, converged, mut weights, seconds } = chosen;
     if options.objective == Objective::Chi2 {
         solution = crate::objective::solve(&graph.with_edges(&inlier)?, &gnc.remaining(&Options { robust: Robust::None, ..options.clone() }))?;
         r2 = residual::residuals(graph, &solution.poses);
@@ -129,6 +136,7 @@ pub fn solve_tls(graph: &PoseGraph, options: &Options, tls: &TlsOptions) -> Resu
         rejected: m - accepted,
         reconnected,
         readmitted,
+        local_moves,
         iterations,
         converged,
         steps_certified: steps.iter().all(|s| s.certified),
@@ -143,16 +151,16 @@ pub fn solve_tls(graph: &PoseGraph, options: &Options, tls: &TlsOptions) -> Resu
     Ok(final_solution)
 }
 
-/// Calibration leaves the threshold alone when the noise scale is within this band.
-pub const CALIBRATION_BAND: (f64, f64) = (0.5, 2.0);
-
-/// At most this many final solves (each re-admitting the rejected edges below the acceptance
-/// threshold at the previous one's optimum).
-pub const MAX_READMISSIONS: usize = 5;
+/// The strict start runs when the noise scale is below this ([`TlsOptions::calibrate`]).
+pub const CALIBRATION_BELOW: f64 = 0.5;
 
 /// The median of $\chi^2_3$ ([`residual::chi2_3_quantile`] of 1/2): what the median whitened
 /// residual of inliers is when the information matrices are right.
 pub const CHI2_3_MEDIAN: f64 = 2.365973884375338;
+
+/// At most this many final solves (each re-admitting the rejected edges below the acceptance
+/// threshold at the previous one's optimum).
+pub const MAX_READMISSIONS: usize = 5;
 
 /// One GNC run's result.
 #[derive(Clone)]
@@ -167,6 +175,23 @@ struct Pass {
     converged: bool,
 }
 
+/// Least squares on a set of accepted edges, with re-admission ([`Gnc::settle`]).
+struct Settled {
+    inlier: Vec<bool>,
+    solution: Solution,
+    r2: Vec<f64>,
+    readmitted: usize,
+}
+
+/// At most this many moves of the local search ([`Gnc::improve`]).
+pub const MAX_LOCAL_MOVES: usize = 100;
+
+/// A move of the local search tries this many rejected loop closures ([`Gnc::improve`]).
+pub const LOCAL_SEARCH_CANDIDATES: usize = 10;
+
+/// A move is kept when it lowers the TLS objective by more than this (relative).
+pub const MOVE_TOLERANCE: f64 = 1e-9;
+
 /// A pass's final problem: least squares on its accepted edges.
 struct Accepted {
     inlier: Vec<bool>,
@@ -176,6 +201,8 @@ struct Accepted {
     r2: Vec<f64>,
     reconnected: Vec<usize>,
     readmitted: usize,
+    /// Moves the local search made ([`Gnc::improve`]).
+    local_moves: usize,
     converged: bool,
     /// Seconds of the final solves.
     seconds: f64,
@@ -265,22 +292,64 @@ impl Gnc<'_> {
     }
 
     /// The final problem of `pass`: least squares on the edges of weight at least 1/2 (kept
-    /// connected), solved warm from the pass's poses, then with the rejected edges below
-    /// `threshold` at its optimum re-admitted, until none is left (at most
-    /// [`MAX_READMISSIONS`] solves).
+    /// connected), solved warm from the pass's poses, with re-admission ([`Gnc::settle`]).
     fn accept(&self, pass: Pass, threshold: f64) -> Result<Accepted> {
         let t = Instant::now();
-        let (graph, known, m) = (self.graph, self.known, self.graph.m());
         let mut inlier: Vec<bool> = pass.weights.iter().map(|&w| w >= 0.5).collect();
-        let reconnected = reconnect(graph, &mut inlier, known, &pass.r2);
+        let reconnected = reconnect(self.graph, &mut inlier, self.known, &pass.r2);
+        let Settled { inlier, solution, r2, readmitted } = self.settle(inlier, &pass.solution.poses, threshold)?;
+        let seconds = t.elapsed().as_secs_f64();
+        Ok(Accepted { inlier, weights: pass.weights, solution, r2, reconnected, readmitted, local_moves: 0, converged: pass.converged, seconds })
+    }
+
+    /// The local search on a final problem: a move re-admits one rejected loop closure (of the
+    /// [`LOCAL_SEARCH_CANDIDATES`] of smallest residual, in that order) and settles; the
+    /// first move that lowers the TLS objective at `threshold` is kept, at most
+    /// [`MAX_LOCAL_MOVES`] times. Re-admission by residual misses such edges: an inlier
+    /// closing a long loop can have a residual far above the threshold at the optimum without
+    /// it while adding it costs far less (the loop absorbs most of its error; MIT's loop
+    /// closures came back at residuals up to 800 times the threshold).
+    fn improve(&self, mut best: Accepted, threshold: f64) -> Result<Accepted> {
+        let t = Instant::now();
+        let (graph, known) = (self.graph, self.known);
+        let tls = |r2: &[f64]| gnc::tls_objective(r2, known, threshold);
+        let mut current = tls(&best.r2);
+        while best.local_moves < MAX_LOCAL_MOVES {
+            let mut candidates: Vec<usize> = (0..graph.m()).filter(|&e| !best.inlier[e] && !known[e]).collect();
+            candidates.sort_by(|&a, &b| best.r2[a].total_cmp(&best.r2[b]).then(a.cmp(&b)));
+            let mut moved = None;
+            for &e in candidates.iter().take(LOCAL_SEARCH_CANDIDATES) {
+                let mut inlier = best.inlier.clone();
+                inlier[e] = true;
+                let trial = self.settle(inlier, &best.solution.poses, threshold)?;
+                let value = tls(&trial.r2);
+                if value < current * (1.0 - MOVE_TOLERANCE) {
+                    moved = Some((trial, value));
+                    break;
+                }
+            }
+            let Some((trial, value)) = moved else { break };
+            current = value;
+            best.readmitted += trial.readmitted + 1;
+            best = Accepted { inlier: trial.inlier, solution: trial.solution, r2: trial.r2, local_moves: best.local_moves + 1, ..best };
+        }
+        best.seconds += t.elapsed().as_secs_f64();
+        Ok(best)
+    }
+
+    /// Least squares on the edges `inlier`, solved warm from `poses`, then with the rejected
+    /// edges below `threshold` at its optimum re-admitted, until none is left
+    /// (at most [`MAX_READMISSIONS`] solves).
+    fn settle(&self, mut inlier: Vec<bool>, poses: &[crate::Pose], threshold: f64) -> Result<Settled> {
+        let (graph, m) = (self.graph, self.graph.m());
         let options = self.remaining(&self.options);
-        let (mut readmitted, mut poses) = (0, pass.solution.poses);
+        let (mut readmitted, mut poses) = (0, poses.to_vec());
         let mut last = None;
         for _ in 0..MAX_READMISSIONS {
             let solution = crate::solver::solve_from(&graph.with_edges(&inlier)?, &options, &poses)?;
             let r2 = residual::residuals(graph, &solution.poses);
             let back: Vec<usize> = (0..m).filter(|&e| !inlier[e] && r2[e] <= threshold).collect();
-            poses = solution.poses.clone();
+            poses.clone_from(&solution.poses);
             last = Some((solution, r2));
             if back.is_empty() {
                 break;
@@ -291,38 +360,34 @@ impl Gnc<'_> {
             }
         }
         let (solution, r2) = last.expect("MAX_READMISSIONS >= 1");
-        Ok(Accepted {
-            inlier,
-            weights: pass.weights,
-            solution,
-            r2,
-            reconnected,
-            readmitted,
-            converged: pass.converged,
-            seconds: t.elapsed().as_secs_f64(),
-        })
+        Ok(Settled { inlier, solution, r2, readmitted })
     }
 
-    /// The noise scale $s$: the median whitened residual of the loop closures (edges not known
-    /// to be inliers) a pass accepted, at its poses, over [`CHI2_3_MEDIAN`] (1 when the
-    /// information matrices are right). Known inliers are left out: the odometry's residuals
-    /// are small whatever the noise (a chain absorbs its own errors). All accepted edges when
-    /// no loop closure was accepted.
-    fn noise_scale(&self, pass: &Pass) -> f64 {
-        let accepted = |loops: bool| -> Vec<f64> {
-            (0..pass.r2.len()).filter(|&e| pass.weights[e] >= 0.5 && (!loops || !self.known[e])).map(|e| pass.r2[e]).collect()
-        };
-        let mut accepted = accepted(true);
-        if accepted.is_empty() {
-            accepted = (0..pass.r2.len()).filter(|&e| pass.weights[e] >= 0.5).map(|e| pass.r2[e]).collect();
+    /// The noise scale $s$ of least squares on the edges `inlier` at its optimum (residuals
+    /// `r2`): $\sum_e r_e^2 / (3(m - n + 1))$, the residual sum over its degrees of freedom
+    /// (each independent loop adds three; 1 when the information matrices are right: an inlier's
+    /// $r_e^2$ is about $\chi^2_3$ at the truth, and the optimum absorbs $3(n - 1)$ of the
+    /// $3m$). `None` with fewer than [`MIN_CALIBRATION_LOOPS`] loops. Per-edge statistics
+    /// (the median loop closure) are biased by leverage: a long loop's optimum absorbs nearly
+    /// all of its loop closure's error (MIT's median put $s$ at 0.04 where the sum says 1.0).
+    /// The noise scale $s$ of a settled start: the median whitened residual of the loop closures
+    /// (edges not known to be inliers) it accepted, over [`CHI2_3_MEDIAN`] (1 when the
+    /// information matrices are right and the loop closures' residuals at the optimum were
+    /// their noise). `None` when no loop closure was accepted. The known inliers are left out:
+    /// the odometry's residuals are small whatever the noise. This scale is biased low by
+    /// leverage (an optimum absorbs most of a long loop's error, so its loop closure's residual
+    /// is smaller than its noise: MIT's median says 0.04 where the residual sum over the
+    /// degrees of freedom, $\sum_e r_e^2 / (3(m - n + 1))$, says 1.0), which is why it only
+    /// sets the strict start and never the threshold of the answer.
+    fn noise_scale(&self, start: &Accepted) -> Option<f64> {
+        let mut r2: Vec<f64> = (0..start.r2.len()).filter(|&e| start.inlier[e] && !self.known[e]).map(|e| start.r2[e]).collect();
+        if r2.is_empty() {
+            return None;
         }
-        if accepted.is_empty() {
-            return 1.0;
-        }
-        let mid = accepted.len() / 2;
-        let (_, median, _) = accepted.select_nth_unstable_by(mid, f64::total_cmp);
+        let mid = r2.len() / 2;
+        let (_, median, _) = r2.select_nth_unstable_by(mid, f64::total_cmp);
         let s = *median / CHI2_3_MEDIAN;
-        if s.is_finite() && s > 0.0 { s } else { 1.0 }
+        (s.is_finite() && s > 0.0).then_some(s)
     }
 }
 
@@ -401,6 +466,48 @@ fn reconnect(graph: &PoseGraph, keep: &mut [bool], known: &[bool], r2: &[f64]) -
 mod tests {
     use super::*;
     use crate::Weights;
+
+    /// A straight chain whose odometry turns `delta` too much per step, closed by a loop closure
+    /// from its first pose to its last that measures the truth.
+    fn bent_loop(n: u64, delta: f64) -> PoseGraph {
+        let w = Weights::KappaTau { kappa: 100.0, tau: 100.0 };
+        let mut g = PoseGraph::new("bent loop");
+        for k in 0..n - 1 {
+            g.add_edge(k, k + 1, 1.0, 0.0, delta, w).unwrap();
+        }
+        g.add_edge(0, n - 1, (n - 1) as f64, 0.0, 0.0, w).unwrap();
+        g
+    }
+
+    /// The loop closure of [`bent_loop`] is far above the threshold at the odometry's optimum,
+    /// so re-admission by residual leaves it out, while adding it costs less than the threshold
+    /// (the loop absorbs its error): the local search brings it back, at a lower TLS objective,
+    /// and ends at least squares on every edge.
+    #[test]
+    fn the_local_search_readmits_a_loop_closure_whose_loop_absorbs_it() {
+        let g = bent_loop(40, 0.002);
+        let tls = TlsOptions::default();
+        let (known, c2) = (tls.known(&g), tls.threshold);
+        let options = Options::default();
+        let gnc = Gnc { graph: &g, known: &known, tls: &tls, options: options.clone(), start: Instant::now() };
+        let lc = g.m() - 1;
+        let mut inlier = vec![true; g.m()];
+        inlier[lc] = false;
+        let odometry = crate::solver::solve(&g.with_edges(&inlier).unwrap(), &options).unwrap();
+        let Settled { inlier, solution, r2, readmitted } = gnc.settle(inlier, &odometry.poses, c2).unwrap();
+        let all = crate::solver::solve(&g, &options).unwrap().report.objective;
+        assert!(!inlier[lc] && r2[lc] > 5.0 * c2 && readmitted == 0, "residual {} at the odometry's optimum", r2[lc]);
+        assert!(all < c2, "least squares on every edge costs {all}");
+        let before = gnc::tls_objective(&r2, &known, c2);
+        let start = Accepted { inlier, weights: vec![1.0; g.m()], solution, r2, reconnected: Vec::new(), readmitted, local_moves: 0, converged: true, seconds: 0.0 };
+        let improved = gnc.improve(start, c2).unwrap();
+        assert!(improved.inlier[lc]);
+        assert_eq!((improved.local_moves, improved.readmitted), (1, 1));
+        let after = gnc::tls_objective(&improved.r2, &known, c2);
+        assert!(after < before && (after - all).abs() <= 1e-6 * all, "TLS {before} -> {after}, least squares {all}");
+        // Nothing left to add: a second search makes no move.
+        assert_eq!(gnc.improve(improved, c2).unwrap().local_moves, 1);
+    }
 
     /// Poses 0..5 in a chain with a loop closure 0-4, and pose 9 joined to 5 by odometry (5-6 is
     /// not: ids 5 and 9) and two loop closures. With every edge of pose 9 dropped, the

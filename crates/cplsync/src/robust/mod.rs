@@ -49,8 +49,8 @@ pub struct TlsOptions {
     /// Edges whose GNC weight is at most this leave the step's weighted problem (counted as 0
     /// there). Default $10^{-9}$.
     pub weight_floor: f64,
-    /// Calibrate the threshold to the noise of the accepted edges (module documentation of
-    /// [`crate::objective::tls`]). Default `true`.
+    /// A second, strict start at the threshold scaled to the noise of the accepted loop
+    /// closures (module documentation of [`crate::objective::tls`]). Default `true`.
     pub calibrate: bool,
 }
 
@@ -138,12 +138,13 @@ pub struct RobustReport {
     pub kind: &'static str,
     /// The threshold $\bar c^2$ on $r_e^2$ as given ([`TlsOptions::threshold`]).
     pub threshold: f64,
-    /// The noise scale $s$ of the calibration (1 without, or when within
-    /// [`crate::objective::tls::CALIBRATION_BAND`]).
+    /// The noise scale $s$ of the strict start when its answer was kept, else 1
+    /// (module documentation of [`crate::objective::tls`]).
     pub noise_scale: f64,
-    /// The threshold GNC ran with at the end: $s\bar c^2$.
+    /// The threshold of the GNC pass whose answer was kept: $s\bar c^2$.
     pub detection_threshold: f64,
-    /// The threshold of the final acceptance: $\max(1, s)\bar c^2$.
+    /// The threshold of the final acceptance, the local search and the reported TLS objective:
+    /// $\bar c^2$.
     pub acceptance_threshold: f64,
     /// Per edge: used in the final least-squares problem.
     pub inlier: Vec<bool>,
@@ -160,6 +161,9 @@ pub struct RobustReport {
     /// Rejected edges re-admitted because their residual at the final problem's optimum was
     /// below the acceptance threshold.
     pub readmitted: usize,
+    /// Moves of the local search after GNC, each re-admitting one rejected edge (with what
+    /// re-admission brought back after it; module documentation of [`crate::objective::tls`]).
+    pub local_moves: usize,
     /// The TLS objective $\sum_e \min(r_e^2, \bar c^2)$ (known inliers untruncated) at the
     /// returned poses.
     pub tls_objective: f64,
