@@ -1535,8 +1535,9 @@ fn positive(value: i64, name: &str) -> PyResult<usize> {
 ///     inlier_probability: with ``robust="tls"``, the threshold as a probability instead.
 ///     known_inliers: with ``robust="tls"``, the edges never rejected: ``"odometry"`` (the
 ///         default: edges between consecutive ids), ``"none"``, or a sequence of edge indices.
-///     calibrate: with ``robust="tls"``, also run GNC at the threshold scaled to the accepted
-///         edges' noise and keep the answer of lower TLS objective (default True).
+///     calibrate: with ``robust="tls"``, also run a strict GNC start at the threshold scaled to
+///         the noise of the accepted loop closures and keep the answer of lower TLS objective
+///         at the given threshold (default True).
 ///     time_limit: wall-clock budget in seconds (>= 0), or None (the default) for none. When it
 ///         runs out, the solve stops and returns the best poses so far, uncertified, with
 ///         :attr:`Result.halted` ``== "time_limit"`` (the only lower bound is then f* >= 0,

@@ -264,7 +264,7 @@ def solve(
     every weighted step a certified solve; the certificate is of least squares on the accepted
     edges, ``Result.inliers``; ``inlier_threshold`` on the whitened r^2 or ``inlier_probability``
     (default 0.99, chi-square 3 dof), ``known_inliers`` "odometry" (default), "none" or edge
-    indices, ``calibrate`` the noise-scale pass). ``gradient_tolerance``: relative gradient tolerance of each
+    indices, ``calibrate`` the strict second start). ``gradient_tolerance``: relative gradient tolerance of each
     trust-region solve. ``threads``: threads for the sparse linear algebra (None = all cores;
     more than the cores are clamped, with a RuntimeWarning). ``verbose``: print the CLI's ``-v``
     summary to sys.stderr. ``relaxation``: "complex" (CPL-Sync, default) or "matrix" (SE-Sync's
