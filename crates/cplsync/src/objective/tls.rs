@@ -94,8 +94,19 @@ pub fn solve_tls(graph: &PoseGraph, options: &Options, tls: &TlsOptions) -> Resu
     }
     let tls_at = |x: &Accepted| gnc::tls_objective(&x.r2, &known, c2);
     let mut best: Option<(Accepted, f64)> = None;
+    // A start whose accepted set another start had, or reached by its search, would search
+    // the same way (the settled optimum is unique): skipped.
+    let mut searched: Vec<Vec<bool>> = Vec::new();
+    let mut search_seconds = 0.0;
     for (start, s) in starts {
+        if searched.contains(&start.inlier) {
+            continue;
+        }
+        searched.push(start.inlier.clone());
+        let t = Instant::now();
         let improved = gnc.improve(start, c2)?;
+        search_seconds += t.elapsed().as_secs_f64();
+        searched.push(improved.inlier.clone());
         if best.as_ref().map_or(true, |(b, _)| tls_at(&improved) < tls_at(b)) {
             best = Some((improved, s));
         }
@@ -147,6 +158,7 @@ pub fn solve_tls(graph: &PoseGraph, options: &Options, tls: &TlsOptions) -> Resu
         steps,
         gnc_seconds,
         final_seconds,
+        search_seconds,
     });
     Ok(final_solution)
 }
