@@ -406,9 +406,14 @@ struct SolveArgs {
     /// or a FILE of edge indices (0-based, one per line, or a labels file).
     #[arg(long, default_value = "odometry", value_name = "odometry|none|FILE")]
     known_inliers: String,
-    /// With --robust tls: GNC at the threshold as given only (no noise-scale calibration pass).
+    /// With --robust tls: GNC at the threshold as given only (no strict second start).
     #[arg(long)]
     no_calibrate: bool,
+    /// With --robust tls: edges whose GNC weight is at most W leave each weighted step's problem
+    /// (and its fill). Larger is faster on graphs with many loop closures and risks losing
+    /// long loops' inliers early (README: measured 1e-3 on the robust study) [default: 1e-9].
+    #[arg(long, value_name = "W", allow_hyphen_values = true)]
+    weight_floor: Option<f64>,
     /// With --robust tls: write per-edge labels as TSV (edge, from, to, inlier, weight).
     #[arg(long, value_name = "LABELS.tsv")]
     labels: Option<PathBuf>,
@@ -550,6 +555,7 @@ fn robust_options(args: &SolveArgs) -> Result<cplsync::Robust, Error> {
         ("--inlier-probability", args.inlier_probability.is_some()),
         ("--known-inliers", args.known_inliers != "odometry"),
         ("--no-calibrate", args.no_calibrate),
+        ("--weight-floor", args.weight_floor.is_some()),
         ("--labels", args.labels.is_some()),
         ("--drop-outliers", args.drop_outliers),
     ];
@@ -576,7 +582,12 @@ fn robust_options(args: &SolveArgs) -> Result<cplsync::Robust, Error> {
         "none" => cplsync::KnownInliers::None,
         _ => cplsync::KnownInliers::Edges(Vec::new()),
     };
-    Ok(cplsync::Robust::Tls(cplsync::TlsOptions { threshold, known_inliers, calibrate: !args.no_calibrate, ..Default::default() }))
+    let defaults = cplsync::TlsOptions::default();
+    let weight_floor = args.weight_floor.unwrap_or(defaults.weight_floor);
+    if !(weight_floor > 0.0 && weight_floor < 1.0) {
+        return bad(format!("--weight-floor must be strictly between 0 and 1 (got {weight_floor})"));
+    }
+    Ok(cplsync::Robust::Tls(cplsync::TlsOptions { threshold, known_inliers, calibrate: !args.no_calibrate, weight_floor, ..defaults }))
 }
 
 /// `--known-inliers FILE`: the edge list, read once the graph (its edge count) is known.

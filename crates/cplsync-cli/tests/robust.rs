@@ -47,6 +47,17 @@ fn robust_solve_writes_true_labels_accepted_edges_and_the_report() {
     assert!(c.status.success() && stderr(&c).contains("CERTIFIED"), "{}", stderr(&c));
 }
 
+/// A larger weight floor (fewer edges in the early GNC steps) finds the same labels on CSAIL.
+#[test]
+fn a_weight_floor_keeps_the_labels_on_csail() {
+    let dir = tmpdir("robust-floor");
+    let (g, truth) = corrupted(&dir);
+    let labels = dir.join("labels.tsv");
+    let o = run(&[&"solve", &g, &"--robust", &"tls", &"--weight-floor", &"1e-3", &"--labels", &labels]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(inlier_column(&labels), inlier_column(&truth));
+}
+
 #[test]
 fn known_inliers_from_a_file_are_kept() {
     let dir = tmpdir("robust-known");
@@ -76,6 +87,10 @@ fn bad_robust_options_exit_2_with_a_message_and_no_output() {
         (vec![&"--robust", &"tls", &"--inlier-probability", &"1.5"], "strictly between 0 and 1".into()),
         (vec![&"--robust", &"huber"], "invalid value 'huber'".into()),
         (vec![&"--inlier-threshold", &"3"], "needs --robust tls".into()),
+        (vec![&"--weight-floor", &"1e-3"], "--weight-floor needs --robust tls".into()),
+        (vec![&"--robust", &"tls", &"--weight-floor", &"0"], "--weight-floor must be strictly between 0 and 1".into()),
+        (vec![&"--robust", &"tls", &"--weight-floor", &"1"], "--weight-floor must be strictly between 0 and 1".into()),
+        (vec![&"--robust", &"tls", &"--weight-floor", &"nan"], "--weight-floor must be strictly between 0 and 1".into()),
         (vec![&"--robust", &"tls", &"--drop-outliers"], "needs -o".into()),
         (vec![&"--robust", &"tls", &"--known-inliers", &bad_list], format!("{}:2: edge index `seven`", bad_list.display())),
         (vec![&"--robust", &"tls", &"--known-inliers", &far], format!("{}:2: edge index 999999 out of range", far.display())),

@@ -1538,6 +1538,9 @@ fn positive(value: i64, name: &str) -> PyResult<usize> {
 ///     calibrate: with ``robust="tls"``, also run a strict GNC start at the threshold scaled to
 ///         the noise of the accepted loop closures and keep the answer of lower TLS objective
 ///         at the given threshold (default True).
+///     weight_floor: with ``robust="tls"``, edges whose GNC weight is at most this leave each
+///         weighted step's problem (default 1e-9). Larger (1e-3) is faster on graphs with many
+///         loop closures and can lose long loops' inliers (the README's measurements).
 ///     time_limit: wall-clock budget in seconds (>= 0), or None (the default) for none. When it
 ///         runs out, the solve stops and returns the best poses so far, uncertified, with
 ///         :attr:`Result.halted` ``== "time_limit"`` (the only lower bound is then f* >= 0,
@@ -1553,7 +1556,7 @@ fn positive(value: i64, name: &str) -> PyResult<usize> {
 ///     RuntimeError: a numerical failure.
 ///     KeyboardInterrupt: Ctrl-C while solving (or whatever a signal handler raised).
 #[pyfunction]
-#[pyo3(signature = (graph, *, objective="isotropic", robust=None, inlier_threshold=None, inlier_probability=None, known_inliers=None, calibrate=true, rank=1, max_rank=10, tolerance=1e-7, gradient_tolerance=1e-7, threads=None, verbose=false, relaxation="complex", preconditioner="auto", ordering="auto", time_limit=None))]
+#[pyo3(signature = (graph, *, objective="isotropic", robust=None, inlier_threshold=None, inlier_probability=None, known_inliers=None, calibrate=true, weight_floor=None, rank=1, max_rank=10, tolerance=1e-7, gradient_tolerance=1e-7, threads=None, verbose=false, relaxation="complex", preconditioner="auto", ordering="auto", time_limit=None))]
 #[allow(clippy::too_many_arguments)]
 fn solve(
     py: Python<'_>,
@@ -1564,6 +1567,7 @@ fn solve(
     inlier_probability: Option<f64>,
     known_inliers: Option<&Bound<'_, PyAny>>,
     calibrate: bool,
+    weight_floor: Option<f64>,
     rank: i64,
     max_rank: i64,
     tolerance: f64,
@@ -1607,7 +1611,7 @@ fn solve(
         }
     };
     let threads = threads.map(|t| positive(t, "threads")).transpose()?;
-    let robust = robust_options(&g.graph, robust, inlier_threshold, inlier_probability, known_inliers, calibrate)?;
+    let robust = robust_options(&g.graph, robust, inlier_threshold, inlier_probability, known_inliers, calibrate, weight_floor)?;
     let options = Options {
         objective,
         robust,
@@ -1650,12 +1654,13 @@ fn robust_options(
     probability: Option<f64>,
     known: Option<&Bound<'_, PyAny>>,
     calibrate: bool,
+    weight_floor: Option<f64>,
 ) -> PyResult<cplsync::Robust> {
     match robust {
         None | Some("none") => {
-            if threshold.is_some() || probability.is_some() || known.is_some() || !calibrate {
+            if threshold.is_some() || probability.is_some() || known.is_some() || !calibrate || weight_floor.is_some() {
                 return Err(PyValueError::new_err(
-                    "inlier_threshold, inlier_probability, known_inliers and calibrate need robust=\"tls\"",
+                    "inlier_threshold, inlier_probability, known_inliers, calibrate and weight_floor need robust=\"tls\"",
                 ));
             }
             return Ok(cplsync::Robust::None);
@@ -1700,7 +1705,9 @@ fn robust_options(
             }
         },
     };
-    let tls = cplsync::TlsOptions { threshold, known_inliers, calibrate, ..Default::default() };
+    let defaults = cplsync::TlsOptions::default();
+    let weight_floor = weight_floor.unwrap_or(defaults.weight_floor);
+    let tls = cplsync::TlsOptions { threshold, known_inliers, calibrate, weight_floor, ..defaults };
     tls.check(graph).map_err(to_py_err)?;
     Ok(cplsync::Robust::Tls(tls))
 }

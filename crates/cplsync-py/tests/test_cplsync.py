@@ -1216,6 +1216,12 @@ def test_robust_tls_rejects_the_outliers(corrupted_intel):
     np.testing.assert_array_equal(back.weights, r.weights)
 
 
+def test_robust_weight_floor_keeps_the_labels(corrupted_intel):
+    graph, truth = corrupted_intel
+    r = cplsync.solve(graph, robust="tls", weight_floor=1e-3)
+    np.testing.assert_array_equal(r.inliers, truth)
+
+
 def test_robust_known_inliers(corrupted_intel):
     graph, truth = corrupted_intel
     wrong = int(np.flatnonzero(~truth)[0])
@@ -1235,6 +1241,9 @@ def test_robust_bad_options(corrupted_intel):
         (dict(robust="tls", known_inliers=[graph.m]), "out of range"),
         (dict(robust="tls", known_inliers=[-1]), "out of range"),
         (dict(inlier_threshold=3.0), "need robust"),
+        (dict(weight_floor=1e-3), "need robust"),
+        (dict(robust="tls", weight_floor=0.0), "weight_floor"),
+        (dict(robust="tls", weight_floor=1.5), "weight_floor"),
     ]:
         with pytest.raises(ValueError, match=message):
             cplsync.solve(graph, **kwargs)
