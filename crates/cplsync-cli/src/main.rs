@@ -132,6 +132,9 @@ struct RobustStudyArgs {
     /// Base seed.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// The robust solves' --weight-floor [default: the solve's, 1e-9].
+    #[arg(long, value_name = "W", allow_hyphen_values = true)]
+    weight_floor: Option<f64>,
     /// Output directory (created if missing).
     #[arg(short = 'o', long = "output", value_name = "DIR")]
     output: PathBuf,
@@ -926,7 +929,8 @@ fn run_robust_study(args: &RobustStudyArgs) -> Result<ExitCode, Error> {
         None => vec![OutlierKind::Random, OutlierKind::Local, OutlierKind::Grouped],
     };
     let rates = args.rates.clone().unwrap_or_else(|| if q { vec![0.2, 0.5] } else { (1..=9).map(|k| k as f64 / 10.0).collect() });
-    let config = study_robust::Config { sources, kinds, rates, seeds: args.seeds.unwrap_or(if q { 1 } else { 10 }), seed: args.seed };
+    let weight_floor = args.weight_floor.unwrap_or(cplsync::TlsOptions::default().weight_floor);
+    let config = study_robust::Config { sources, kinds, rates, seeds: args.seeds.unwrap_or(if q { 1 } else { 10 }), seed: args.seed, weight_floor };
     study_robust::check(&config)?;
     study::prepare_output(&args.output, "summary.md")?;
     let clock = Instant::now();

@@ -68,6 +68,8 @@ pub struct Config {
     pub rates: Vec<f64>,
     pub seeds: usize,
     pub seed: u64,
+    /// [`TlsOptions::weight_floor`] of the robust solves.
+    pub weight_floor: f64,
 }
 
 /// One trial (`error` set, and the figures NaN, when a step failed).
@@ -118,6 +120,9 @@ pub fn check(config: &Config) -> Result<(), Error> {
     if config.seeds == 0 {
         return bad("--seeds must be at least 1".into());
     }
+    if !(config.weight_floor > 0.0 && config.weight_floor < 1.0) {
+        return bad(format!("--weight-floor must be strictly between 0 and 1 (got {})", config.weight_floor));
+    }
     Ok(())
 }
 
@@ -147,7 +152,7 @@ fn clean(source: &Source) -> Result<Clean, Error> {
     Ok(Clean { objective: solution.report.objective, optimum: solution.poses, truth, graph, seconds })
 }
 
-fn trial(source: &Source, clean: &Clean, kind: OutlierKind, rate: f64, seed: u64) -> Row {
+fn trial(source: &Source, clean: &Clean, kind: OutlierKind, rate: f64, seed: u64, weight_floor: f64) -> Row {
     let mut row = Row {
         graph: source.name().to_string(),
         kind: kind.name(),
@@ -172,17 +177,17 @@ fn trial(source: &Source, clean: &Clean, kind: OutlierKind, rate: f64, seed: u64
         plain_seconds: clean.seconds,
         error: String::new(),
     };
-    if let Err(e) = run_trial(clean, kind, rate, seed, &mut row) {
+    if let Err(e) = run_trial(clean, kind, rate, seed, weight_floor, &mut row) {
         row.error = e.to_string();
     }
     row
 }
 
-fn run_trial(clean: &Clean, kind: OutlierKind, rate: f64, seed: u64, row: &mut Row) -> Result<(), Error> {
+fn run_trial(clean: &Clean, kind: OutlierKind, rate: f64, seed: u64, weight_floor: f64, row: &mut Row) -> Result<(), Error> {
     let corrupted = add_outliers(&clean.graph, &clean.optimum, &OutlierOptions { rate, kind, seed, ..OutlierOptions::default() })?;
     row.m = corrupted.graph.m();
     row.outliers = corrupted.outliers;
-    let tls = TlsOptions::default();
+    let tls = TlsOptions { weight_floor, ..TlsOptions::default() };
     let known = tls.known(&corrupted.graph);
     let truth_tls = tls_objective(&residuals(&corrupted.graph, &clean.optimum), &known, tls.threshold);
     let options = Options { robust: Robust::Tls(tls), ..Options::default() };
@@ -216,7 +221,7 @@ pub fn run(config: &Config, progress: bool) -> Result<Vec<Row>, Error> {
         for &kind in &config.kinds {
             for &rate in &config.rates {
                 for k in 0..config.seeds {
-                    let row = trial(source, &clean, kind, rate, config.seed + k as u64);
+                    let row = trial(source, &clean, kind, rate, config.seed + k as u64, config.weight_floor);
                     if progress {
                         eprintln!(
                             "{} {} {:.1} seed {}: precision {:.4} recall {:.4} clean ratio {:.6} certified {} {:.2} s{}",
@@ -401,7 +406,7 @@ pub fn summary_markdown(config: &Config, summary: &[Summary], wall_seconds: f64)
         "# Robust solve against wrong loop closures\n\n\
          Graphs: {}; kinds: {}; rates: {:?}; {} seeds per (graph, kind, rate) (seed {} + k). \
          `cplsync solve --robust tls` with its defaults (threshold: the chi-square(3) quantile at \
-         0.99, odometry known, calibration on). {:.1} s in all.\n\n\
+         0.99, odometry known, calibration on), weight floor {:e}. {:.1} s in all.\n\n\
          {}\n\
          A trial succeeds when every outlier is rejected and the clean graph's objective at the \
          returned poses is at most {SUCCESS_RATIO} times its certified optimum (clean ratio). \
@@ -418,6 +423,7 @@ pub fn summary_markdown(config: &Config, summary: &[Summary], wall_seconds: f64)
         config.rates,
         config.seeds,
         config.seed,
+        config.weight_floor,
         wall_seconds,
         summary_table(summary),
         breakdown_table,

@@ -1,5 +1,6 @@
 //! `cplsync solve --robust tls` as a user runs it: labels, `--drop-outliers`, the report, the
-//! summary, `--known-inliers FILE`, and bad options (exit 2, a message, no output).
+//! summary, `--known-inliers FILE`, `--weight-floor`, bad options (exit 2, a message, no
+//! output), and `study robust` on a small grid.
 
 mod common;
 
@@ -103,4 +104,33 @@ fn bad_robust_options_exit_2_with_a_message_and_no_output() {
         assert!(stderr(&o).contains(&message), "expected {message:?} in {}", stderr(&o));
         assert!(!out.exists(), "no output after a bad option");
     }
+}
+
+/// `study robust` on one small grid: the summary has the TLS-against-truth column, every trial's
+/// TLS objective is at most the true inliers' (CSAIL at rate 0.2 is recovered exactly), and a
+/// bad weight floor is rejected before anything is written.
+#[test]
+fn the_robust_study_scores_the_search_against_the_truth() {
+    let dir = tmpdir("robust-study");
+    let data_dir = data("CSAIL.g2o").parent().unwrap().to_path_buf();
+    let out = dir.join("study");
+    let args: [&dyn AsRef<std::ffi::OsStr>; 16] =
+        [&"study", &"robust", &"--data", &data_dir, &"--graphs", &"CSAIL", &"--cities", &"0", &"--kinds", &"random", &"--rates", &"0.2", &"--seeds", &"1", &"-o", &out];
+    let o = run(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let summary = std::fs::read_to_string(out.join("summary.md")).unwrap();
+    assert!(summary.contains("TLS <= truth's") && summary.contains("weight floor 1e-9"), "{summary}");
+    let tsv = std::fs::read_to_string(out.join("results.tsv")).unwrap();
+    let header: Vec<&str> = tsv.lines().next().unwrap().split('\t').collect();
+    let column = header.iter().position(|&h| h == "tls_ratio").expect("a tls_ratio column");
+    let row: Vec<&str> = tsv.lines().nth(1).unwrap().split('\t').collect();
+    let ratio: f64 = row[column].parse().unwrap();
+    assert!((ratio - 1.0).abs() <= 1e-9, "TLS over the truth's: {ratio}");
+    let bad = dir.join("bad");
+    let mut bad_args: Vec<&dyn AsRef<std::ffi::OsStr>> = args[..14].to_vec();
+    bad_args.extend([&"--weight-floor" as &dyn AsRef<std::ffi::OsStr>, &"0", &"-o", &bad]);
+    let o = run(&bad_args);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("--weight-floor must be strictly between 0 and 1"), "{}", stderr(&o));
+    assert!(!bad.join("summary.md").exists());
 }
