@@ -274,6 +274,7 @@ impl Gnc<'_> {
         let r2_max = (0..graph.m()).filter(|&e| !known[e]).map(|e| r2[e]).fold(0.0, f64::max);
         let mut mu = gnc::initial_mu(r2_max, c2);
         let (mut iterations, mut converged) = (0, mu.is_none());
+        let mut climb_failed = false;
         while let Some(mu_k) = mu {
             for (w, (&r, &k)) in weights.iter_mut().zip(r2.iter().zip(known)) {
                 *w = if k { 1.0 } else { gnc::tls_weight(r, mu_k, c2) };
@@ -294,7 +295,16 @@ impl Gnc<'_> {
             }
             let t = Instant::now();
             let weighted = weighted_graph(graph, &weights, known, &r2, tls.weight_floor)?;
-            solution = crate::solver::solve_from(&weighted, &self.remaining(&self.options), &solution.poses)?;
+            // After a step that climbed the staircase and still was not certified, the next
+            // step does not climb (a weighted problem that still carries outliers is often not
+            // tight: city10000's first 13 steps climbed to rank 2-3 for 452 s and certified
+            // none), nor the steps after it until one is certified at the first rank.
+            let mut step_options = self.remaining(&self.options);
+            if climb_failed {
+                step_options.max_rank = step_options.initial_rank;
+            }
+            solution = crate::solver::solve_from(&weighted, &step_options, &solution.poses)?;
+            climb_failed = !solution.report.certified && (climb_failed || solution.report.rank > step_options.initial_rank);
             r2 = residual::residuals(graph, &solution.poses);
             steps.push(step_record(mu_k, &weights, &solution, &r2, known, c2, t.elapsed().as_secs_f64()));
             iterations += 1;
