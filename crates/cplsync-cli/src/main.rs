@@ -585,12 +585,18 @@ fn robust_options(args: &SolveArgs) -> Result<cplsync::Robust, Error> {
         "none" => cplsync::KnownInliers::None,
         _ => cplsync::KnownInliers::Edges(Vec::new()),
     };
-    let defaults = cplsync::TlsOptions::default();
-    let weight_floor = args.weight_floor.unwrap_or(defaults.weight_floor);
-    if !(weight_floor > 0.0 && weight_floor < 1.0) {
-        return bad(format!("--weight-floor must be strictly between 0 and 1 (got {weight_floor})"));
+    let weight_floor = weight_floor(args.weight_floor)?;
+    Ok(cplsync::Robust::Tls(cplsync::TlsOptions { threshold, known_inliers, calibrate: !args.no_calibrate, weight_floor, ..Default::default() }))
+}
+
+/// `--weight-floor` of `solve` and `study robust`: the given value, checked to be in (0, 1),
+/// or the library's default.
+fn weight_floor(given: Option<f64>) -> Result<f64, Error> {
+    match given {
+        None => Ok(cplsync::TlsOptions::default().weight_floor),
+        Some(w) if w > 0.0 && w < 1.0 => Ok(w),
+        Some(w) => Err(Error::InvalidOptions(format!("--weight-floor must be strictly between 0 and 1 (got {w})"))),
     }
-    Ok(cplsync::Robust::Tls(cplsync::TlsOptions { threshold, known_inliers, calibrate: !args.no_calibrate, weight_floor, ..defaults }))
 }
 
 /// `--known-inliers FILE`: the edge list, read once the graph (its edge count) is known.
@@ -929,7 +935,7 @@ fn run_robust_study(args: &RobustStudyArgs) -> Result<ExitCode, Error> {
         None => vec![OutlierKind::Random, OutlierKind::Local, OutlierKind::Grouped],
     };
     let rates = args.rates.clone().unwrap_or_else(|| if q { vec![0.2, 0.5] } else { (1..=9).map(|k| k as f64 / 10.0).collect() });
-    let weight_floor = args.weight_floor.unwrap_or(cplsync::TlsOptions::default().weight_floor);
+    let weight_floor = weight_floor(args.weight_floor)?;
     let config = study_robust::Config { sources, kinds, rates, seeds: args.seeds.unwrap_or(if q { 1 } else { 10 }), seed: args.seed, weight_floor };
     study_robust::check(&config)?;
     study::prepare_output(&args.output, "summary.md")?;

@@ -175,7 +175,6 @@ pub fn read_edge_list(path: &Path, m: usize) -> Result<Vec<usize>> {
     super::read::with_input(path, |reader, name| parse_edge_list(reader, name, m))
 }
 
-
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -13,7 +13,7 @@
 //! 3. The final problem: least squares on the accepted edges (weight at least 1/2), solved
 //!    warm; rejected edges whose residual at its optimum is below the threshold are
 //!    re-admitted and the problem solved again, at most [`MAX_READMISSIONS`] times.
-//! 4. The local search ([`Gnc::improve`]): a move re-admits one rejected loop closure (of the
+//! 4. The local search: a move re-admits one rejected loop closure (of the
 //!    [`LOCAL_SEARCH_CANDIDATES`] of smallest residual) and settles as in 3; a move that lowers
 //!    the TLS objective is kept. Re-admission by residual misses inliers that close long
 //!    loops: at the optimum without such an edge its residual can be far above the threshold
@@ -26,7 +26,7 @@
 //! With that much slack GNC at $\bar c^2$ can bend the map until an outlier fits, and on a
 //! graph with few, long loops (MIT) it stops in a local minimum with inliers rejected. So a
 //! second, strict start: the median residual of the loop closures the first start accepted
-//! gives a noise scale $s$ ([`Gnc::noise_scale`], biased low by leverage); when $s$ is below
+//! gives a noise scale $s$ (biased low by leverage: `Gnc::noise_scale`); when $s$ is below
 //! [`CALIBRATION_BELOW`], GNC runs again at $s\bar c^2$, which rejects nearly every doubtful
 //! edge, and steps 3 and 4 at $\bar c^2$ grow its answer back. Of the two answers the one of
 //! lower TLS objective at $\bar c^2$ is kept: the problem the caller stated. (Running the
@@ -107,7 +107,7 @@ pub fn solve_tls(graph: &PoseGraph, options: &Options, tls: &TlsOptions) -> Resu
         let improved = gnc.improve(start, c2)?;
         search_seconds += t.elapsed().as_secs_f64();
         searched.push(improved.inlier.clone());
-        if best.as_ref().map_or(true, |(b, _)| tls_at(&improved) < tls_at(b)) {
+        if best.as_ref().is_none_or(|(b, _)| tls_at(&improved) < tls_at(b)) {
             best = Some((improved, s));
         }
     }
@@ -175,7 +175,6 @@ pub const CHI2_3_MEDIAN: f64 = 2.365973884375338;
 pub const MAX_READMISSIONS: usize = 5;
 
 /// One GNC run's result.
-#[derive(Clone)]
 struct Pass {
     /// Final weights (binary when converged).
     weights: Vec<f64>,
@@ -195,10 +194,11 @@ struct Settled {
     readmitted: usize,
 }
 
-/// At most this many moves of the local search ([`Gnc::improve`]).
+/// At most this many moves of the local search (module documentation, step 4).
 pub const MAX_LOCAL_MOVES: usize = 100;
 
-/// A move of the local search tries this many rejected loop closures ([`Gnc::improve`]).
+/// A move of the local search tries this many rejected loop closures (module documentation,
+/// step 4).
 pub const LOCAL_SEARCH_CANDIDATES: usize = 10;
 
 /// A move is kept when it lowers the TLS objective by more than this (relative).
@@ -385,13 +385,6 @@ impl Gnc<'_> {
         Ok(Settled { inlier, solution, r2, readmitted })
     }
 
-    /// The noise scale $s$ of least squares on the edges `inlier` at its optimum (residuals
-    /// `r2`): $\sum_e r_e^2 / (3(m - n + 1))$, the residual sum over its degrees of freedom
-    /// (each independent loop adds three; 1 when the information matrices are right: an inlier's
-    /// $r_e^2$ is about $\chi^2_3$ at the truth, and the optimum absorbs $3(n - 1)$ of the
-    /// $3m$). `None` with fewer than [`MIN_CALIBRATION_LOOPS`] loops. Per-edge statistics
-    /// (the median loop closure) are biased by leverage: a long loop's optimum absorbs nearly
-    /// all of its loop closure's error (MIT's median put $s$ at 0.04 where the sum says 1.0).
     /// The noise scale $s$ of a settled start: the median whitened residual of the loop closures
     /// (edges not known to be inliers) it accepted, over [`CHI2_3_MEDIAN`] (1 when the
     /// information matrices are right and the loop closures' residuals at the optimum were
