@@ -85,14 +85,54 @@ pub(crate) fn check_poses(graph: &PoseGraph, poses: &[Pose]) -> Result<()> {
     Ok(())
 }
 
-/// Certifies `poses` (by internal index, i.e. in the order of `graph.ids()`).
+/// Certifies `poses` (by internal index, i.e. in the order of `graph.ids()`). With landmarks,
+/// their positions are the best ones for these poses (each the weighted mean of where its
+/// observations place it); [`certify_with_landmarks`] takes them given. With priors, `poses`
+/// are in the world frame.
 pub fn certify(graph: &PoseGraph, poses: &[Pose], options: &Options) -> Result<CertifyReport> {
+    certify_with_landmarks(graph, poses, None, options)
+}
+
+/// [`certify`] with the landmark positions given (by internal landmark index; `None`: the best
+/// ones for `poses`).
+///
+/// # Errors
+/// As [`certify`]; [`Error::InvalidGraph`] for a `landmarks` of the wrong length or not finite.
+pub fn certify_with_landmarks(
+    graph: &PoseGraph,
+    poses: &[Pose],
+    landmarks: Option<&[(f64, f64)]>,
+    options: &Options,
+) -> Result<CertifyReport> {
     options.check()?;
     check_poses(graph, poses)?;
+    if let Some(l) = landmarks {
+        if l.len() != graph.landmark_count() || l.iter().any(|(x, y)| !(x.is_finite() && y.is_finite())) {
+            return Err(Error::InvalidGraph {
+                source_name: graph.name().to_string(),
+                message: format!(
+                    "{} landmark positions (finite) given for a graph of {} landmarks",
+                    l.len(),
+                    graph.landmark_count()
+                ),
+            });
+        }
+    }
+    let user_n = graph.n();
+    let extended = graph.with_world();
+    let graph = &extended;
+    let mut poses = poses.to_vec();
+    if graph.world().is_some() {
+        poses.push(Pose::IDENTITY);
+    }
     let q = DataMatrix::new(graph)?;
     let n = q.n();
     let x: Vec<c64> = poses.iter().map(|p| p.rotation()).collect();
-    let rho: Vec<c64> = poses.iter().map(|p| p.translation()).collect();
+    let mut rho: Vec<c64> = poses.iter().map(|p| p.translation()).collect();
+    match landmarks {
+        Some(l) => rho.extend(l.iter().map(|&(a, b)| c64::new(a, b))),
+        None => rho.extend(best_landmarks(graph, &rho, &x)),
+    }
     let objective = rounding::objective(graph, &rho, &x);
 
     let y = CMat::from_column(x.clone());
@@ -136,7 +176,7 @@ pub fn certify(graph: &PoseGraph, poses: &[Pose], options: &Options) -> Result<C
             p.proven && crate::solver::meaningful((objective - p.dual_bound).max(0.0), objective, round_off, options)
         });
     Ok(CertifyReport {
-        n,
+        n: user_n,
         m: graph.m(),
         objective,
         objective_optimal_translations: f_rot,
@@ -153,4 +193,19 @@ pub fn certify(graph: &PoseGraph, poses: &[Pose], options: &Options) -> Result<C
         pinned,
         objective_model: crate::solver::OBJECTIVE_MODEL,
     })
+}
+
+/// The landmark positions that minimize the objective for poses $(\rho, x)$: for each landmark
+/// the $\nu$-weighted mean of $\rho_i + x_i\tilde l$ over its observations.
+fn best_landmarks(graph: &PoseGraph, rho: &[c64], x: &[c64]) -> Vec<c64> {
+    let k = graph.landmark_count();
+    let mut sum = vec![c64::new(0.0, 0.0); k];
+    let mut weight = vec![0.0; k];
+    for o in graph.observations() {
+        if let crate::model::graph::Target::Landmark(l) = o.target {
+            sum[l] += (rho[o.i] + x[o.i] * o.translation()) * o.nu;
+            weight[l] += o.nu;
+        }
+    }
+    sum.iter().zip(&weight).map(|(s, w)| if *w > 0.0 { s / w } else { *s }).collect()
 }

@@ -40,9 +40,9 @@ pub mod simulate;
 pub mod solver;
 pub mod summary;
 
-pub use certify::{certify, CertifyReport};
+pub use certify::{certify, certify_with_landmarks, CertifyReport};
 pub use error::{Error, Result};
-pub use model::graph::{Edge, Pose, PoseGraph, Weights};
+pub use model::graph::{Edge, LandmarkIds, Observation, Pose, PoseGraph, PosePrior, PositionPrior, Target, Weights};
 pub use model::ordering::OrderingChoice;
 pub use relaxation::Relaxation;
 pub use objective::{certify_chi2, solve};

@@ -10,7 +10,7 @@ use crate::error::{Error, Result};
 use crate::relaxation::factors::Factorizations;
 use crate::model::graph::{Pose, PoseGraph};
 use crate::robust::Robust;
-use crate::relaxation::chordal::{chordal_rotations, chordal_rotations_with};
+use crate::relaxation::chordal::{chordal_rotations, chordal_rotations_with, linear_rotations};
 use crate::linalg::CMat;
 use crate::relaxation::optimizer::{trust_region, TrustRegionOptions};
 use crate::model::ordering::OrderingChoice;
@@ -340,9 +340,19 @@ pub struct Report {
     pub relaxation: Relaxation,
     /// Poses $n$.
     pub n: usize,
-    /// Measurements $m$.
+    /// Measurements $m$ (pose-to-pose edges; landmark observations and priors are counted
+    /// in `observations` and `priors`).
     pub m: usize,
-    /// $f(\hat x, \hat\rho)$ of the returned poses.
+    /// Landmarks $K$.
+    pub landmarks: usize,
+    /// Landmark observations.
+    pub observations: usize,
+    /// Priors (pose and position priors).
+    pub priors: usize,
+    /// Whether the poses are in the world frame (the graph has priors, which fix the gauge);
+    /// else they are in the gauge of the fixed (or first) pose.
+    pub world_frame: bool,
+    /// $f(\hat x, \hat\rho)$ of the returned poses (and landmarks).
     pub objective: f64,
     /// $f$ of the rounded staircase solution (Algorithm 2) before any refinement: equal to
     /// `objective` (up to round-off) unless `polished`.
@@ -446,6 +456,10 @@ impl Report {
             relaxation: Relaxation::Complex,
             n: graph.n(),
             m: graph.m(),
+            landmarks: graph.landmark_count(),
+            observations: graph.observations().len(),
+            priors: 0,
+            world_frame: false,
             objective: 0.0,
             rounded_objective: 0.0,
             lower_bound: 0.0,
@@ -491,6 +505,10 @@ pub struct Solution {
     pub ids: Vec<u64>,
     /// Optimized poses, by internal index (the order of `ids`).
     pub poses: Vec<Pose>,
+    /// Landmark ids (as given), aligned with `landmarks`.
+    pub landmark_ids: Vec<u64>,
+    /// Optimized landmark positions $(x, y)$, by internal landmark index, in the poses' frame.
+    pub landmarks: Vec<(f64, f64)>,
     /// Certificate, bounds, timings.
     pub report: Report,
 }
@@ -499,6 +517,11 @@ impl Solution {
     /// The pose of a user id.
     pub fn pose(&self, id: u64) -> Option<Pose> {
         self.ids.iter().position(|&k| k == id).map(|k| self.poses[k])
+    }
+
+    /// The position of a landmark id.
+    pub fn landmark(&self, id: u64) -> Option<(f64, f64)> {
+        self.landmark_ids.iter().position(|&k| k == id).map(|k| self.landmarks[k])
     }
 }
 
@@ -556,6 +579,9 @@ fn solve_with(graph: &PoseGraph, options: &Options, x0: Option<&[c64]>) -> Resul
         ));
     }
     graph.validate()?;
+    if graph.has_priors() {
+        return solve_in_world(graph, options, x0);
+    }
     let threads = effective_threads(options.threads);
     let mut solution = if threads <= 1 {
         crate::linalg::with_parallelism(1, || solve_pruned(graph, options, start, x0))
@@ -567,7 +593,33 @@ fn solve_with(graph: &PoseGraph, options: &Options, x0: Option<&[c64]>) -> Resul
         pool.install(|| crate::linalg::with_parallelism(threads, || solve_pruned(graph, options, start, x0)))
     }?;
     solution.report.threads = threads;
-    solution.report.chi2 = crate::model::chi2::chi2(graph, &solution.poses);
+    solution.report.chi2 = crate::model::chi2::chi2_with_landmarks(graph, &solution.poses, &solution.landmarks);
+    Ok(solution)
+}
+
+/// [`solve_with`] for a graph with priors: the graph with its world pose
+/// ([`PoseGraph::with_world`]) solved, the poses moved so that the world pose is the identity
+/// (the gauge of [`rounding::gauge`]), and the world pose dropped. The certificate is that of
+/// the extended graph, whose optimum is the priors' objective's.
+fn solve_in_world(graph: &PoseGraph, options: &Options, x0: Option<&[c64]>) -> Result<Solution> {
+    let extended = graph.with_world();
+    let x0 = x0.map(|x| {
+        let mut x = x.to_vec();
+        x.push(c64::new(1.0, 0.0));
+        x
+    });
+    let mut solution = solve_with(&extended, options, x0.as_deref())?;
+    let w = extended.world().expect("a world pose");
+    debug_assert_eq!(w, graph.n());
+    solution.ids.truncate(w);
+    solution.poses.truncate(w);
+    let report = &mut solution.report;
+    report.n = graph.n();
+    report.m = graph.m();
+    report.observations = graph.observations().len();
+    report.priors = graph.pose_priors().len() + graph.position_priors().len();
+    report.world_frame = true;
+    report.chi2 = crate::model::chi2::chi2_with_landmarks(graph, &solution.poses, &solution.landmarks);
     Ok(solution)
 }
 
@@ -581,10 +633,18 @@ fn solve_with(graph: &PoseGraph, options: &Options, x0: Option<&[c64]>) -> Resul
 /// beyond double precision.
 pub fn chordal_initialization(graph: &PoseGraph) -> Result<Vec<Pose>> {
     graph.validate()?;
+    let graph = &graph.with_world();
     let q = DataMatrix::new(graph)?;
-    let x = chordal_rotations(graph, &q)?;
+    let x = if graph.observations().is_empty() {
+        chordal_rotations(graph, &q)?
+    } else {
+        let mut aug = Augmented::new(&q)?;
+        linear_rotations(&q, &mut aug, Options::default().preconditioner_shift * q.mean_scale())?
+    };
     let (rho, x) = rounding::poses(graph, &q, &x);
-    Ok(rounding::to_poses(&rho, &x))
+    let mut poses = rounding::to_poses(&rho, &x);
+    poses.truncate(graph.world().unwrap_or(graph.n()));
+    Ok(poses)
 }
 
 /// Solves the graph's 2-core ([`Core`]: its trees pruned, which changes neither $f^*$ nor the
@@ -595,7 +655,9 @@ fn solve_pruned(graph: &PoseGraph, options: &Options, start: Instant, x0: Option
     // A handful of pruned poses does not pay for the core's copy of the graph (200 MB at 10^6
     // poses); a tree always does, and a long dangling chain too (its soft modes slow tCG).
     let worth = |c: &Core| c.graph.n() == 1 || c.pruned() >= MIN_PRUNED;
-    let Some(core) = Core::of(graph).filter(|c| options.prune_trees && worth(c)) else {
+    // Landmark graphs are solved whole (the 2-core and the coarse graph are of pose graphs).
+    let prunable = options.prune_trees && graph.observations().is_empty();
+    let Some(core) = prunable.then(|| Core::of(graph)).flatten().filter(|c| worth(c)) else {
         return solve_started(graph, options, start, x0.map(|x| x.to_vec()));
     };
     let prune_seconds = t.elapsed().as_secs_f64();
@@ -638,7 +700,7 @@ fn solve_pruned(graph: &PoseGraph, options: &Options, start: Instant, x0: Option
     report.timings.build += prune_seconds;
     report.timings.round += place_seconds;
     report.timings.total = start.elapsed().as_secs_f64();
-    Ok(Solution { ids: graph.ids().to_vec(), poses, report })
+    Ok(Solution { ids: graph.ids().to_vec(), poses, landmark_ids: Vec::new(), landmarks: Vec::new(), report })
 }
 
 /// The smallest shift of the tangent preconditioner, relative to the mean diagonal: its factor
@@ -674,7 +736,7 @@ fn solve_started(graph: &PoseGraph, options: &Options, start: Instant, given: Op
 /// (the chordal start is used). Chain segments have at most $\max(16, \lceil\sqrt n\rceil)$
 /// measurements.
 fn coarse_start(core: &PoseGraph, options: &Options, start: Instant) -> Result<Option<Vec<c64>>> {
-    if !options.coarse_start || core.n() < COARSE_MIN_POSES {
+    if !options.coarse_start || core.n() < COARSE_MIN_POSES || !core.observations().is_empty() {
         return Ok(None);
     }
     let segment = ((core.n() as f64).sqrt().ceil() as usize).max(16);
@@ -737,6 +799,10 @@ fn solve_here(graph: &PoseGraph, options: &Options, start: Instant, x0: Option<(
             let t = Instant::now();
             let x0 = match x0 {
                 Some((x0, _)) => x0,
+                None if !graph.observations().is_empty() => {
+                    let mut aug = AugmentedPattern::of(&q).analyze()?;
+                    linear_rotations(&q, &mut aug, options.preconditioner_shift * q.mean_scale())?
+                }
                 None => chordal_rotations(graph, &q)?,
             };
             timings.init = t.elapsed().as_secs_f64();
@@ -781,11 +847,15 @@ impl ComplexStart {
                 Rank1Preconditioner::Complex => false,
             };
         let laplacian = q.laplacian_symbolic();
+        // With landmarks the start is the linear relaxation of the whole problem, which needs
+        // the augmented matrix's analysis: it runs after it (below).
+        let landmarks = !graph.observations().is_empty();
         let chordal = || {
             let t = Instant::now();
             let x0 = match given {
-                Some((x0, _)) => Ok(x0),
-                None => chordal_rotations_with(graph, laplacian),
+                Some((x0, _)) => Ok(Some(x0)),
+                None if landmarks => Ok(None),
+                None => chordal_rotations_with(graph, laplacian).map(Some),
             };
             (x0, t.elapsed().as_secs_f64())
         };
@@ -797,8 +867,16 @@ impl ComplexStart {
         };
         let ((x0, init_seconds), analysed) =
             if crate::linalg::threads() > 1 { rayon::join(chordal, analyses) } else { (chordal(), analyses()) };
-        let (x0, (aug, pattern)) = (x0?, analysed?);
+        let (x0, (mut aug, pattern)) = (x0?, analysed?);
         let delta = options.preconditioner_shift * q.mean_scale();
+        let (x0, init_seconds) = match x0 {
+            Some(x0) => (x0, init_seconds),
+            None => {
+                let t = Instant::now();
+                let x0 = linear_rotations(q, &mut aug, delta)?;
+                (x0, init_seconds + t.elapsed().as_secs_f64())
+            }
+        };
         // The tangent factor is single precision: a shift below its rounding is lost in it.
         let tangent_delta = delta.max(TANGENT_MIN_SHIFT * q.mean_scale());
         let tangent = pattern.and_then(|p| TangentPreconditioner::new(p, &aug, &x0, tangent_delta).ok());
@@ -879,6 +957,7 @@ fn solve_relaxation(
     let (rho, x_gauged) = rounding::poses(graph, q, &x);
     let objective = rounding::objective(graph, &rho, &x_gauged);
     let poses = rounding::to_poses(&rho, &x_gauged);
+    let landmarks = rounding::to_landmarks(graph, &rho);
     timings.round = t.elapsed().as_secs_f64();
     // tr(Lambda) = F(Y) = f_sdp, and tr X = sdp.trace() for every feasible X (module
     // relaxation::sdp); and f* >= 0, since f is a sum of squares.
@@ -913,6 +992,10 @@ fn solve_relaxation(
         relaxation: sdp.relaxation(),
         n,
         m: graph.m(),
+        landmarks: graph.landmark_count(),
+        observations: graph.observations().len(),
+        priors: 0,
+        world_frame: false,
         objective,
         rounded_objective: rounded_cost,
         lower_bound: f_sdp,
@@ -948,7 +1031,7 @@ fn solve_relaxation(
         timings,
         levels: result.levels,
     };
-    Ok(Solution { ids: graph.ids().to_vec(), poses, report })
+    Ok(Solution { ids: graph.ids().to_vec(), poses, landmark_ids: graph.landmark_ids().to_vec(), landmarks, report })
 }
 
 /// Whether a proven bound is tight enough to call the poses globally optimal (see

@@ -304,10 +304,12 @@ fn compress<T: Copy + Default + std::ops::AddAssign>(
     (out_ptr, idx, val)
 }
 
-/// A square complex sparse matrix in compressed-sparse-row form.
+/// A complex sparse matrix in compressed-sparse-row form ($n$ rows; square unless built by
+/// [`Csr::from_triplets_rect`]).
 #[derive(Clone, Debug)]
 pub struct Csr {
     n: usize,
+    ncols: usize,
     row_ptr: Vec<usize>,
     col: Vec<usize>,
     val: Vec<c64>,
@@ -316,13 +318,25 @@ pub struct Csr {
 impl Csr {
     /// Builds an $n\times n$ matrix from `(row, col, value)` triplets; duplicates are summed.
     pub fn from_triplets(n: usize, triplets: Vec<(usize, usize, c64)>) -> Self {
-        let (row_ptr, col, val) = compress(n, triplets.into_iter());
-        Csr { n, row_ptr, col, val }
+        Self::from_triplets_rect(n, n, triplets)
     }
 
-    /// Dimension $n$.
+    /// Builds an `nrows` x `ncols` matrix from `(row, col, value)` triplets; duplicates are
+    /// summed.
+    pub fn from_triplets_rect(nrows: usize, ncols: usize, triplets: Vec<(usize, usize, c64)>) -> Self {
+        debug_assert!(triplets.iter().all(|&(i, j, _)| i < nrows && j < ncols));
+        let (row_ptr, col, val) = compress(nrows, triplets.into_iter());
+        Csr { n: nrows, ncols, row_ptr, col, val }
+    }
+
+    /// Number of rows $n$ (the dimension of a square matrix).
     pub fn n(&self) -> usize {
         self.n
+    }
+
+    /// Number of columns.
+    pub fn ncols(&self) -> usize {
+        self.ncols
     }
 
     /// Number of stored entries.
@@ -346,7 +360,7 @@ impl Csr {
                 t.push((j, i, v.conj()));
             }
         }
-        Csr::from_triplets(self.n, t)
+        Csr::from_triplets_rect(self.ncols, self.n, t)
     }
 
     /// $Y \leftarrow A X$.
@@ -417,7 +431,7 @@ impl Csr {
 
     /// Dense copy (tests only: $O(n^2)$ memory).
     pub fn to_dense(&self) -> Vec<Vec<c64>> {
-        let mut d = vec![vec![c64::new(0.0, 0.0); self.n]; self.n];
+        let mut d = vec![vec![c64::new(0.0, 0.0); self.ncols]; self.n];
         for i in 0..self.n {
             let (cols, vals) = self.row(i);
             for (&j, &v) in cols.iter().zip(vals) {

@@ -104,7 +104,60 @@ pub fn edge_chi2(edge: &Edge, pi: &Pose, pj: &Pose) -> f64 {
 
 /// $\chi^2$ of `poses` (by internal index) on `graph`.
 pub fn chi2(graph: &PoseGraph, poses: &[Pose]) -> f64 {
-    graph.edges().iter().map(|e| edge_chi2(e, &poses[e.i], &poses[e.j])).sum()
+    graph.edges().iter().map(|e| edge_chi2(e, &poses[e.i], &poses[e.j])).sum::<f64>() + priors_chi2(graph, poses)
+}
+
+/// The chi-square of the priors at `poses` (world frame): g2o's `EdgeSE2Prior`,
+/// $e = \operatorname{t2v}(Z^{-1}X_i)$ (translation in the prior's frame, angle wrapped), and
+/// `EdgeSE2XYPrior`, $e = t_i - t_z$.
+fn priors_chi2(graph: &PoseGraph, poses: &[Pose]) -> f64 {
+    let pose_priors: f64 = graph
+        .pose_priors()
+        .iter()
+        .map(|p| {
+            let (s, c) = p.theta.sin_cos();
+            let pi = &poses[p.pose];
+            let (dx, dy) = (pi.x - p.x, pi.y - p.y);
+            let e = [c * dx + s * dy, -s * dx + c * dy, wrap_angle(pi.theta - p.theta)];
+            let [a, b, c3, d, e2, f] = p.information;
+            quadratic_form(&[[a, b, c3], [b, d, e2], [c3, e2, f]], &e)
+        })
+        .sum();
+    let position_priors: f64 = graph
+        .position_priors()
+        .iter()
+        .map(|p| {
+            let pi = &poses[p.pose];
+            quadratic_form_2(p.information, [pi.x - p.x, pi.y - p.y])
+        })
+        .sum();
+    pose_priors + position_priors
+}
+
+/// $e^\top I e$ for a $2\times2$ information matrix given as `[I11, I12, I22]`.
+fn quadratic_form_2([a, b, d]: [f64; 3], e: [f64; 2]) -> f64 {
+    a * e[0] * e[0] + 2.0 * b * e[0] * e[1] + d * e[1] * e[1]
+}
+
+/// [`chi2`] plus the landmark observations at `landmarks` (by internal landmark index): g2o's
+/// `EdgeSE2PointXY`, $e = R_i^\top(l_k - t_i) - \tilde l$, the landmark's position in the pose's
+/// frame minus the measurement.
+pub fn chi2_with_landmarks(graph: &PoseGraph, poses: &[Pose], landmarks: &[(f64, f64)]) -> f64 {
+    let observations: f64 = graph
+        .observations()
+        .iter()
+        .map(|o| {
+            let pi = &poses[o.i];
+            let (lx, ly) = match o.target {
+                crate::model::graph::Target::Landmark(k) => landmarks[k],
+                crate::model::graph::Target::Pose(j) => (poses[j].x, poses[j].y),
+            };
+            let (s, c) = pi.theta.sin_cos();
+            let (dx, dy) = (lx - pi.x, ly - pi.y);
+            quadratic_form_2(o.information, [c * dx + s * dy - o.dx, -s * dx + c * dy - o.dy])
+        })
+        .sum();
+    chi2(graph, poses) + observations
 }
 
 /// The gradient of $\chi^2$ with respect to every pose's $(x, y, \theta)$:

@@ -96,6 +96,100 @@ impl Edge {
     }
 }
 
+/// Where a translation-only measurement ends: a landmark, or the position of a pose.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Target {
+    /// A landmark (internal landmark index).
+    Landmark(usize),
+    /// The position of a pose (internal pose index): a position prior, once the priors are
+    /// turned into measurements from the world pose ([`PoseGraph::with_world`]).
+    Pose(usize),
+}
+
+/// A translation-only measurement (CPL-SLAM's landmark observation): the position of `target`
+/// in the frame of pose `i`, $\tilde l = dx + \mathrm i\,dy$, with a $2\times2$ information matrix.
+/// Its term of the objective is $\nu\,|l - \rho_i - x_i\tilde l|^2$ with
+/// $\nu = 2/\operatorname{tr}(I^{-1})$ (the $\tau$ convention of [`Edge`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Observation {
+    /// Internal index of the observing pose (the measurement's frame).
+    pub i: usize,
+    /// What is observed.
+    pub target: Target,
+    /// Measured position, x component, in the frame of `i`.
+    pub dx: f64,
+    /// Measured position, y component, in the frame of `i`.
+    pub dy: f64,
+    /// Information matrix, upper triangle `[I11, I12, I22]`.
+    pub information: [f64; 3],
+    /// Weight $\nu = 2/\operatorname{tr}(I^{-1})$.
+    pub nu: f64,
+}
+
+impl Observation {
+    /// Measured position $\tilde l = dx + \mathrm i\,dy$.
+    pub fn translation(&self) -> c64 {
+        c64::new(self.dx, self.dy)
+    }
+}
+
+/// A prior on one pose in the world frame (g2o's `EDGE_PRIOR_SE2`): the measurement of the
+/// pose from the world pose, which sits at the identity. Weights as for [`Edge`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PosePrior {
+    /// Internal index of the pose.
+    pub pose: usize,
+    /// Prior position, x.
+    pub x: f64,
+    /// Prior position, y.
+    pub y: f64,
+    /// Prior heading (radians).
+    pub theta: f64,
+    /// Information matrix, g2o upper-triangle order `[I11, I12, I13, I22, I23, I33]`.
+    pub information: [f64; 6],
+    /// $\kappa = 2I_{33}$.
+    pub kappa: f64,
+    /// $\tau = 2/\operatorname{tr}(I_{xy}^{-1})$.
+    pub tau: f64,
+}
+
+/// A prior on the position of one pose in the world frame (g2o's `EDGE_PRIOR_SE2_XY`, a GPS
+/// fix): term $\nu|\rho_i - p|^2$, $\nu = 2/\operatorname{tr}(I^{-1})$.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PositionPrior {
+    /// Internal index of the pose.
+    pub pose: usize,
+    /// Prior position, x.
+    pub x: f64,
+    /// Prior position, y.
+    pub y: f64,
+    /// Information matrix, upper triangle `[I11, I12, I22]`.
+    pub information: [f64; 3],
+    /// $\nu = 2/\operatorname{tr}(I^{-1})$.
+    pub nu: f64,
+}
+
+/// Checks a translation-only measurement (finite, $2\times2$ information positive definite,
+/// magnitudes as for edges) and returns $\nu = 2/\operatorname{tr}(I^{-1})$.
+pub(crate) fn observation_weight(dx: f64, dy: f64, information: [f64; 3]) -> std::result::Result<f64, String> {
+    if !(dx.is_finite() && dy.is_finite()) {
+        return Err(format!("measurement is not finite: dx={dx} dy={dy}"));
+    }
+    if let Some(v) = information.iter().find(|v| !v.is_finite()) {
+        return Err(format!("information matrix has a non-finite entry ({v})"));
+    }
+    let [a, b, d] = information;
+    let p2 = 1.0 - (b / a) * (b / d);
+    if !(a > 0.0 && d > 0.0 && p2 > 0.0) {
+        return Err(format!("information matrix is not positive definite: [{a:e} {b:e}; {b:e} {d:e}]"));
+    }
+    let (lo, hi) = (a.min(d), a.max(d));
+    let nu = 2.0 * p2 * (lo / (1.0 + lo / hi));
+    // The rotational weight plays no part: check the translational magnitudes only.
+    check_magnitude(dx, dy, MIN_WEIGHT, nu)?;
+    Ok(nu)
+}
+
 /// Checks a measurement and derives $(\kappa, \tau)$ and the information matrix from its weights.
 /// On success the measurement is finite, the information matrix positive definite (tested
 /// scale-free, see [`information_weights`]), $\kappa$ and $\tau$ are at least [`MIN_WEIGHT`], and
@@ -208,6 +302,32 @@ pub struct PoseGraph {
     /// The poses declared fixed, distinct, in order of declaration (only one is supported:
     /// [`PoseGraph::validate`] rejects more).
     fixed: Vec<usize>,
+    /// Landmark ids by internal landmark index (their own namespace; the reader of g2o files
+    /// keeps them apart from the pose ids).
+    landmark_ids: Vec<u64>,
+    landmark_index: HashMap<u64, usize>,
+    /// Initial landmark positions (`VERTEX_XY`), by internal landmark index.
+    landmark_initial: Vec<Option<(f64, f64)>>,
+    /// Translation-only measurements (landmark observations).
+    observations: Vec<Observation>,
+    pose_priors: Vec<PosePrior>,
+    position_priors: Vec<PositionPrior>,
+    /// Internal index of the world pose, in a graph made by [`PoseGraph::with_world`].
+    world: Option<usize>,
+    /// How the file named its landmarks ([`LandmarkIds`]); the writer keeps it.
+    landmark_style: LandmarkIds,
+}
+
+/// How a file names landmarks.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum LandmarkIds {
+    /// g2o's `VERTEX_XY` / `EDGE_SE2_XY`: landmark ids share the vertex namespace with poses
+    /// (an id is a pose or a landmark, not both). The default.
+    #[default]
+    Shared,
+    /// CPL-SLAM's `LANDMARK2`: landmark ids have their own namespace (landmark 3 and pose 3 are
+    /// different vertices).
+    Own,
 }
 
 /// A pose that makes a graph unsolvable on its own (see [`PoseGraph::pose_defect`]).
@@ -371,14 +491,9 @@ impl PoseGraph {
         if keep.len() != self.m() {
             return Err(Error::InvalidEdge { index: self.m(), message: format!("{} flags for {} edges", keep.len(), self.m()) });
         }
-        Ok(PoseGraph {
-            name: self.name.clone(),
-            ids: self.ids.clone(),
-            index: self.index.clone(),
-            initial: self.initial.clone(),
-            edges: self.edges.iter().zip(keep).filter(|(_, &k)| k).map(|(e, _)| *e).collect(),
-            fixed: self.fixed.clone(),
-        })
+        let mut out = self.clone();
+        out.edges = self.edges.iter().zip(keep).filter(|(_, &k)| k).map(|(e, _)| *e).collect();
+        Ok(out)
     }
 
     /// Appends a measurement that is already checked and weighted (an edge of another graph,
@@ -386,6 +501,190 @@ impl PoseGraph {
     pub(crate) fn push_edge(&mut self, edge: Edge) {
         debug_assert!(edge.i < self.n() && edge.j < self.n() && edge.i != edge.j);
         self.edges.push(edge);
+    }
+
+    /// How the landmarks' ids relate to the poses' ([`LandmarkIds`]).
+    pub fn landmark_style(&self) -> LandmarkIds {
+        self.landmark_style
+    }
+
+    /// Sets how the landmarks' ids relate to the poses' (the reader does, from the records).
+    pub fn set_landmark_style(&mut self, style: LandmarkIds) {
+        self.landmark_style = style;
+    }
+
+    /// Number of landmarks $K$.
+    pub fn landmark_count(&self) -> usize {
+        self.landmark_ids.len()
+    }
+
+    /// Landmark ids, by internal landmark index.
+    pub fn landmark_ids(&self) -> &[u64] {
+        &self.landmark_ids
+    }
+
+    /// Internal index of a landmark id.
+    pub fn landmark_index_of(&self, id: u64) -> Option<usize> {
+        self.landmark_index.get(&id).copied()
+    }
+
+    /// Initial landmark positions (`VERTEX_XY`), by internal landmark index.
+    pub fn landmark_initial(&self) -> &[Option<(f64, f64)>] {
+        &self.landmark_initial
+    }
+
+    /// The translation-only measurements (landmark observations; position priors too in a
+    /// graph made by [`PoseGraph::with_world`]).
+    pub fn observations(&self) -> &[Observation] {
+        &self.observations
+    }
+
+    /// The pose priors (`EDGE_PRIOR_SE2`).
+    pub fn pose_priors(&self) -> &[PosePrior] {
+        &self.pose_priors
+    }
+
+    /// The position priors (`EDGE_PRIOR_SE2_XY`).
+    pub fn position_priors(&self) -> &[PositionPrior] {
+        &self.position_priors
+    }
+
+    /// Whether the graph has priors: then its solution is expressed in the world frame.
+    pub fn has_priors(&self) -> bool {
+        !(self.pose_priors.is_empty() && self.position_priors.is_empty())
+    }
+
+    /// Internal index of the world pose of a graph made by [`PoseGraph::with_world`].
+    pub fn world(&self) -> Option<usize> {
+        self.world
+    }
+
+    /// Number of translation nodes, $n + K$: every pose's position and every landmark. The
+    /// translational Laplacian has this size; landmarks come after the poses.
+    pub fn translation_nodes(&self) -> usize {
+        self.n() + self.landmark_count()
+    }
+
+    /// The translation node of a target: poses are `0..n`, landmark `k` is `n + k`.
+    pub fn node(&self, target: Target) -> usize {
+        match target {
+            Target::Pose(j) => j,
+            Target::Landmark(k) => self.n() + k,
+        }
+    }
+
+    /// Adds a landmark id (no-op if it exists) and returns its internal landmark index.
+    pub fn add_landmark_id(&mut self, id: u64) -> usize {
+        if let Some(&k) = self.landmark_index.get(&id) {
+            return k;
+        }
+        let k = self.landmark_ids.len();
+        self.landmark_ids.push(id);
+        self.landmark_index.insert(id, k);
+        self.landmark_initial.push(None);
+        k
+    }
+
+    /// Adds a landmark with an initial position (`VERTEX_XY`). Errors if it already has one or
+    /// the position is not finite.
+    pub fn add_landmark_vertex(&mut self, id: u64, x: f64, y: f64) -> Result<usize> {
+        if !(x.is_finite() && y.is_finite()) {
+            return Err(self.graph_error(format!("landmark {id}: position is not finite")));
+        }
+        let k = self.add_landmark_id(id);
+        if self.landmark_initial[k].is_some() {
+            return Err(self.graph_error(format!("landmark {id} is defined twice")));
+        }
+        self.landmark_initial[k] = Some((x, y));
+        Ok(k)
+    }
+
+    /// Adds the observation of landmark `landmark` from pose `pose`: its position
+    /// $(dx, dy)$ in the pose's frame with information `[I11, I12, I22]`. Unknown ids are
+    /// added (the pose to the poses, the landmark to the landmarks). Returns the observation's
+    /// index.
+    ///
+    /// # Errors
+    /// [`Error::InvalidEdge`] (index: the observation's) for non-finite values, an information
+    /// matrix that is not positive definite, or magnitudes beyond double precision.
+    pub fn add_observation(&mut self, pose: u64, landmark: u64, dx: f64, dy: f64, information: [f64; 3]) -> Result<usize> {
+        let index = self.observations.len();
+        let nu = observation_weight(dx, dy, information).map_err(|message| Error::InvalidEdge { index, message })?;
+        let i = self.add_id(pose);
+        let k = self.add_landmark_id(landmark);
+        self.observations.push(Observation { i, target: Target::Landmark(k), dx, dy, information, nu });
+        Ok(index)
+    }
+
+    /// Adds a prior on pose `id` in the world frame (`EDGE_PRIOR_SE2`). The pose is added if
+    /// it is new.
+    ///
+    /// # Errors
+    /// [`Error::InvalidEdge`] (index: the prior's) as for [`PoseGraph::add_edge`].
+    pub fn add_pose_prior(&mut self, id: u64, x: f64, y: f64, theta: f64, weights: Weights) -> Result<usize> {
+        let index = self.pose_priors.len();
+        let (information, kappa, tau) =
+            edge_weights(x, y, theta, weights).map_err(|message| Error::InvalidEdge { index, message })?;
+        let pose = self.add_id(id);
+        self.pose_priors.push(PosePrior { pose, x, y, theta, information, kappa, tau });
+        Ok(index)
+    }
+
+    /// Adds a prior on the position of pose `id` in the world frame (`EDGE_PRIOR_SE2_XY`).
+    ///
+    /// # Errors
+    /// [`Error::InvalidEdge`] (index: the prior's) as for [`PoseGraph::add_observation`].
+    pub fn add_position_prior(&mut self, id: u64, x: f64, y: f64, information: [f64; 3]) -> Result<usize> {
+        let index = self.position_priors.len();
+        let nu = observation_weight(x, y, information).map_err(|message| Error::InvalidEdge { index, message })?;
+        let pose = self.add_id(id);
+        self.position_priors.push(PositionPrior { pose, x, y, information, nu });
+        Ok(index)
+    }
+
+    /// The graph the solver sees for a graph with priors: one more pose, the world pose, at
+    /// internal index $n$ (its id is one no pose uses), from which every pose prior is an
+    /// edge and every position prior an observation of the pose's position
+    /// ([`Target::Pose`]). Its optimum with the world pose moved to the identity is the
+    /// optimum of the priors' objective. A graph without priors is returned as it is.
+    pub fn with_world(&self) -> PoseGraph {
+        if !self.has_priors() || self.world.is_some() {
+            return self.clone();
+        }
+        let mut out = self.clone();
+        let id = (0..=u64::MAX).rev().find(|id| !self.index.contains_key(id)).expect("fewer than 2^64 poses");
+        let w = out.n();
+        out.ids.push(id);
+        out.index.insert(id, w);
+        out.initial.push(Some(Pose::IDENTITY));
+        out.world = Some(w);
+        // Landmark nodes come after the poses: their targets are by landmark index, so
+        // appending a pose changes nothing for them.
+        for p in &self.pose_priors {
+            out.edges.push(Edge {
+                i: w,
+                j: p.pose,
+                dx: p.x,
+                dy: p.y,
+                dtheta: p.theta,
+                information: p.information,
+                kappa: p.kappa,
+                tau: p.tau,
+            });
+        }
+        for p in &self.position_priors {
+            out.observations.push(Observation {
+                i: w,
+                target: Target::Pose(p.pose),
+                dx: p.x,
+                dy: p.y,
+                information: p.information,
+                nu: p.nu,
+            });
+        }
+        out.pose_priors.clear();
+        out.position_priors.clear();
+        out
     }
 
     /// Checks that the graph can be solved: at least one edge, at most one fixed pose, no
@@ -396,10 +695,17 @@ impl PoseGraph {
     /// [`Error::InvalidGraph`] naming the first problem found, in that order: for a
     /// disconnected graph, one pose from each of two components.
     pub fn validate(&self) -> Result<()> {
-        if self.edges.is_empty() {
+        if self.edges.is_empty() && self.observations.is_empty() && !self.has_priors() {
             return Err(self.graph_error(format!(
                 "the graph has no measurements ({} poses, 0 edges); nothing to optimize",
                 self.n()
+            )));
+        }
+        if self.has_priors() && !self.fixed.is_empty() {
+            return Err(self.graph_error(format!(
+                "FIX {} and priors: the priors place the poses in the world frame, so no pose can be \
+                 fixed as well (drop the FIX line or the priors)",
+                self.ids[self.fixed[0]]
             )));
         }
         if let [first, second, ..] = self.fixed[..] {
@@ -422,11 +728,23 @@ impl PoseGraph {
         }
         // Double precision cannot resolve weights spread over more than ~15 orders of magnitude
         // within one graph: eliminating a pose then cancels its small weights entirely.
-        let kappas = self.edges.iter().map(|e| e.kappa);
-        let taus = self.edges.iter().map(|e| e.tau);
+        if let Some(k) = self.unobserved_landmark() {
+            return Err(self.graph_error(format!(
+                "landmark {} is never observed: its position is unobservable",
+                self.landmark_ids[k]
+            )));
+        }
+        let kappas = self.edges.iter().map(|e| e.kappa).chain(self.pose_priors.iter().map(|p| p.kappa));
+        let taus = self
+            .edges
+            .iter()
+            .map(|e| e.tau)
+            .chain(self.observations.iter().map(|o| o.nu))
+            .chain(self.pose_priors.iter().map(|p| p.tau))
+            .chain(self.position_priors.iter().map(|p| p.nu));
         let spread = |w: &mut dyn Iterator<Item = f64>| w.fold((f64::INFINITY, 0.0f64), |(lo, hi), v| (lo.min(v), hi.max(v)));
         for (what, (lo, hi)) in [("kappa", spread(&mut kappas.clone())), ("tau", spread(&mut taus.clone()))] {
-            if hi / lo > MAX_WEIGHT_RATIO {
+            if lo.is_finite() && hi / lo > MAX_WEIGHT_RATIO {
                 return Err(self.graph_error(format!(
                     "the {what} weights span {lo:e} to {hi:e}, more than {MAX_WEIGHT_RATIO:e} apart: \
                      beyond what double precision can solve"
@@ -436,17 +754,47 @@ impl PoseGraph {
         let component = self.component_labels();
         if let Some(other) = component.iter().position(|&c| c != component[0]) {
             let components = count_components(&component);
+            let landmarks = if self.landmark_count() > 0 {
+                format!(", {} landmarks, {} observations", self.landmark_count(), self.observations.len())
+            } else {
+                String::new()
+            };
             return Err(self.graph_error(format!(
-                "the graph is disconnected: pose {} and pose {} are not connected by any chain of \
-                 measurements ({components} connected components, {} poses, {} edges); the relative \
-                 placement of the components is unobservable",
+                "the graph is disconnected: pose {} and {} are not connected by any chain of \
+                 measurements ({components} connected components, {} poses, {} edges{landmarks}); the \
+                 relative placement of the components is unobservable",
                 self.ids[0],
-                self.ids[other],
+                self.node_name(other),
                 self.n(),
                 self.m()
             )));
         }
         Ok(())
+    }
+
+    /// "pose 7", "landmark 3" or "the world pose" for a node of [`Self::component_labels`].
+    fn node_name(&self, node: usize) -> String {
+        let n = self.n();
+        if Some(node) == self.world {
+            "the world pose (the priors)".to_string()
+        } else if node < n {
+            format!("pose {}", self.ids[node])
+        } else if node < n + self.landmark_count() {
+            format!("landmark {}", self.landmark_ids[node - n])
+        } else {
+            "the world pose (the priors)".to_string()
+        }
+    }
+
+    /// The first landmark (internal index) that no observation sees.
+    fn unobserved_landmark(&self) -> Option<usize> {
+        let mut seen = vec![false; self.landmark_count()];
+        for o in &self.observations {
+            if let Target::Landmark(k) = o.target {
+                seen[k] = true;
+            }
+        }
+        seen.iter().position(|&s| !s)
     }
 
     /// The first pose, in internal index order (the order of first appearance), that makes the
@@ -457,6 +805,15 @@ impl PoseGraph {
         for e in &self.edges {
             measured[e.i] = true;
             measured[e.j] = true;
+        }
+        for o in &self.observations {
+            measured[o.i] = true;
+            if let Target::Pose(j) = o.target {
+                measured[j] = true;
+            }
+        }
+        for p in self.pose_priors.iter().map(|p| p.pose).chain(self.position_priors.iter().map(|p| p.pose)) {
+            measured[p] = true;
         }
         if let Some(k) = self.fixed().filter(|&k| !measured[k] && self.initial[k].is_none()) {
             return Some(PoseDefect::NoSuchFixedPose(k));
@@ -471,8 +828,22 @@ impl PoseGraph {
 
     /// For every pose, a representative of its connected component (poses `a`, `b` are
     /// connected iff their labels are equal; a representative is labelled by itself).
+    ///
+    /// The nodes are the poses, then the landmarks, then (for a graph with priors not yet
+    /// turned into a world pose) one node for the world that the priors connect to.
     fn component_labels(&self) -> Vec<usize> {
-        component_labels(self.n(), self.edges.iter().map(|e| (e.i, e.j)))
+        let nt = self.translation_nodes();
+        let world = nt; // only used when there are priors
+        let priors = self.pose_priors.iter().map(|p| p.pose).chain(self.position_priors.iter().map(|p| p.pose));
+        let nodes = nt + usize::from(self.has_priors());
+        component_labels(
+            nodes,
+            self.edges
+                .iter()
+                .map(|e| (e.i, e.j))
+                .chain(self.observations.iter().map(|o| (o.i, self.node(o.target))))
+                .chain(priors.map(|p| (world, p))),
+        )
     }
 
     fn graph_error(&self, message: String) -> Error {

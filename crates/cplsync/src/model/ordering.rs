@@ -49,29 +49,34 @@ pub fn orderings(graph: &PoseGraph, choice: OrderingChoice) -> Orderings {
     let Some(order) = nested_dissection(graph) else {
         return Orderings::default();
     };
-    let anchor = n - 1;
-    // L: the pose order without the anchor.
+    let nt = graph.translation_nodes();
+    let anchor = nt - 1;
+    // L: the node order without the anchor.
     let laplacian = Permutation::from_fwd(order.iter().copied().filter(|&p| p != anchor).collect());
-    Orderings { laplacian: Some(laplacian), augmented: Some(augmented_order(&order, n)) }
+    Orderings { laplacian: Some(laplacian), augmented: Some(augmented_order(&order, n, nt)) }
 }
 
-/// The order of the augmented matrix $K$ from an elimination order of the poses (`poses`, new
-/// to old, the anchor $n-1$ anywhere or absent: then it comes last): pose by pose, translation
-/// (unknown $p$, absent for the anchor) then rotation (unknown $n-1+p$). With AMD the poses'
+/// The order of the augmented matrix $K$ from an elimination order of the translation nodes
+/// (`nodes`, new to old: the $n$ poses and the landmarks, $n_t$ in all; the anchor $n_t-1$
+/// anywhere or absent: then it comes last): node by node, translation (unknown $p$, absent for
+/// the anchor) then, for a pose, its rotation (unknown $n_t-1+p$). With AMD the poses'
 /// order is the one faer's AMD chose for $L_\circ$ ([`crate::model::problem::DataMatrix`]): one
 /// minimum-degree ordering instead of a second one on $K$ (build of M3500 13.0 -> 10.3 ms,
 /// city10000 69 -> 60 ms; factor within 10% of AMD's on $K$).
-pub(crate) fn augmented_order(poses: &[usize], n: usize) -> Permutation {
-    let anchor = n - 1;
-    let mut fwd = Vec::with_capacity(2 * n - 1);
-    for &p in poses {
+pub(crate) fn augmented_order(nodes: &[usize], n: usize, nt: usize) -> Permutation {
+    let anchor = nt - 1;
+    let off = nt - 1;
+    let mut fwd = Vec::with_capacity(off + n);
+    for &p in nodes {
         if p != anchor {
             fwd.push(p);
         }
-        fwd.push(n - 1 + p);
+        if p < n {
+            fwd.push(off + p);
+        }
     }
-    if poses.len() < n {
-        fwd.push(n - 1 + anchor);
+    if nodes.len() < nt && anchor < n {
+        fwd.push(off + anchor);
     }
     Permutation::from_fwd(fwd)
 }
@@ -85,14 +90,15 @@ pub(crate) fn augmented_order(poses: &[usize], n: usize) -> Permutation {
 /// *core* (poses of degree at least 3) with the chains contracted to such edges. This is the
 /// ordering METIS would aim for on the whole graph, in about half its time.
 fn nested_dissection(graph: &PoseGraph) -> Option<Vec<usize>> {
-    let n = graph.n();
+    // The graph of the translation nodes (poses and landmarks), whose Laplacian is factored.
+    let n = graph.translation_nodes();
     if n > i32::MAX as usize / 4 {
         return None;
     }
     let mut adj: Vec<Vec<usize>> = vec![Vec::new(); n];
-    for e in graph.edges() {
-        adj[e.i].push(e.j);
-        adj[e.j].push(e.i);
+    for (i, j) in graph.edges().iter().map(|e| (e.i, e.j)).chain(graph.observations().iter().map(|o| (o.i, graph.node(o.target)))) {
+        adj[i].push(j);
+        adj[j].push(i);
     }
     for list in &mut adj {
         list.sort_unstable();
@@ -209,7 +215,7 @@ mod tests {
     fn augmented_order_interleaves_poses() {
         let n = 6;
         for poses in [vec![3, 0, 5, 1, 4, 2], vec![2, 4, 0, 1, 3]] {
-            let p = augmented_order(&poses, n);
+            let p = augmented_order(&poses, n, n);
             let mut seen = p.fwd.clone();
             seen.sort_unstable();
             assert_eq!(seen, (0..2 * n - 1).collect::<Vec<_>>());

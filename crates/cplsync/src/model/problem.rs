@@ -11,6 +11,17 @@
 //! pose's translation at 0): $\tilde V^H L^\dagger \tilde V = \tilde V_\circ^H L_\circ^{-1} \tilde V_\circ$.
 //! So $\tilde Q X$ costs two sparse products and one solve with the Cholesky factor of $L_\circ$,
 //! computed once. No dense $n\times n$ matrix is ever formed.
+//!
+//! # Landmarks (CPL-SLAM)
+//! A landmark $l_k$ observed from pose $i$ as $\tilde l_{ik}$ adds
+//! $\nu_{ik}|l_k - \rho_i - x_i\tilde l_{ik}|^2$: a translation term like an edge's, whose head
+//! is a node without rotation. So $\rho$ above stacks the $n$ pose positions *and* the $K$
+//! landmarks ($n_t = n + K$ translation nodes, landmarks last), $L(W^\rho)$ is the Laplacian of
+//! the $n_t$ nodes, $\tilde V$ is $n_t\times n$, and $\tilde\Sigma_i$ gains $\nu_{ik}|\tilde l_{ik}|^2$;
+//! the rotation block has no landmark rows. Eliminating $\rho$ still gives an $n\times n$
+//! $\tilde Q$ of the same form, so the staircase, rounding and certificate carry over unchanged.
+//! The anchored translation node is the last one ($n_t - 1$). Position-only measurements of a
+//! pose (position priors from the world pose) are the same term with a pose's position as head.
 
 use std::cell::RefCell;
 use std::sync::Arc;
@@ -27,21 +38,26 @@ const ZERO: c64 = c64 { re: 0.0, im: 0.0 };
 /// The data matrix $\tilde Q$ of (QP) for one pose graph.
 pub struct DataMatrix {
     n: usize,
+    /// Translation nodes $n_t = n + K$ (poses, then landmarks).
+    nt: usize,
     /// $M = L(\tilde G^x) + \tilde\Sigma$, the rotation block of (P).
     m_rot: Csr,
-    /// $\tilde V$ (n x n), the coupling block of (P).
+    /// $\tilde V$ ($n_t\times n$), the coupling block of (P).
     v: Csr,
     /// $\tilde V^H$.
     vh: Csr,
-    /// Cholesky factor of the reduced translational Laplacian $L_\circ$ ((n-1) x (n-1)).
+    /// Cholesky factor of the reduced translational Laplacian $L_\circ$ ($(n_t-1)\times(n_t-1)$).
     laplacian: RefCell<SparseLlt<f64>>,
-    /// Pattern (and values) of $L_\circ$; the rotational Laplacian has the same pattern.
+    /// Pattern (and values) of $L_\circ$; without landmarks the rotational Laplacian has the
+    /// same pattern.
     laplacian_csc: LowerCsc<f64>,
     laplacian_symbolic: Arc<SymbolicCholesky<usize>>,
     scratch: RefCell<Scratch>,
     max_diag: f64,
     mean_diag: f64,
     edges: Vec<EdgeTerm>,
+    /// The translation-only terms (landmark observations, position priors).
+    observations: Vec<ObservationTerm>,
     orderings: Orderings,
     /// The augmented matrix's pattern, assembled with the data when asked for (taken by
     /// [`Augmented::new`]).
@@ -61,9 +77,11 @@ pub(crate) struct Parts {
 impl Parts {
     fn assemble(graph: &PoseGraph) -> Parts {
         let n = graph.n();
-        let mut m_trip = Vec::with_capacity(n + 4 * graph.m());
-        let mut v_trip = Vec::with_capacity(2 * graph.m());
-        let mut l_trip = Vec::with_capacity(n + graph.m());
+        let nt = graph.translation_nodes();
+        let obs = graph.observations().len();
+        let mut m_trip = Vec::with_capacity(n + 4 * graph.m() + obs);
+        let mut v_trip = Vec::with_capacity(2 * (graph.m() + obs));
+        let mut l_trip = Vec::with_capacity(nt + graph.m() + 3 * obs);
         for e in graph.edges() {
             let (i, j) = (e.i, e.j);
             let (xe, te) = (e.rotation(), e.translation());
@@ -75,12 +93,21 @@ impl Parts {
             // V: +tau t_ij at (i, i), -tau t_ij at (j, i)  (V = A Omega T, Eq. 14-15, 19b).
             v_trip.push((i, i, te * e.tau));
             v_trip.push((j, i, -te * e.tau));
-            laplacian_push(&mut l_trip, n, i, j, e.tau);
+            laplacian_push(&mut l_trip, nt, i, j, e.tau);
+        }
+        for o in graph.observations() {
+            // A translation term without a rotation term: Sigma_i, V and L as for an edge whose
+            // head is the translation node h (Eq. 14-15 with kappa = 0).
+            let (i, h, t) = (o.i, graph.node(o.target), o.translation());
+            m_trip.push((i, i, c64::new(o.nu * t.norm_sqr(), 0.0)));
+            v_trip.push((i, i, t * o.nu));
+            v_trip.push((h, i, -t * o.nu));
+            laplacian_push(&mut l_trip, nt, i, h, o.nu);
         }
         let m_rot = Csr::from_triplets(n, m_trip);
-        let v = Csr::from_triplets(n, v_trip);
+        let v = Csr::from_triplets_rect(nt, n, v_trip);
         let vh = v.adjoint();
-        let laplacian = LowerCsc::from_triplets(n - 1, l_trip);
+        let laplacian = LowerCsc::from_triplets(nt - 1, l_trip);
         Parts { m_rot, v, vh, laplacian }
     }
 }
@@ -92,6 +119,9 @@ pub fn data_scale(graph: &PoseGraph) -> f64 {
     for e in graph.edges() {
         diagonal[e.i] += e.kappa + e.tau * e.translation().norm_sqr();
         diagonal[e.j] += e.kappa;
+    }
+    for o in graph.observations() {
+        diagonal[o.i] += o.nu * o.translation().norm_sqr();
     }
     diagonal.into_iter().fold(0.0, f64::max)
 }
@@ -105,6 +135,15 @@ struct EdgeTerm {
     t: c64,
     kappa: f64,
     tau: f64,
+}
+
+/// One translation-only measurement: pose `i` sees translation node `h` at `t`.
+#[derive(Clone, Copy, Debug)]
+struct ObservationTerm {
+    i: usize,
+    h: usize,
+    t: c64,
+    nu: f64,
 }
 
 struct Scratch {
@@ -133,8 +172,7 @@ impl DataMatrix {
         graph.validate()?;
         let assemble = || {
             let parts = Parts::assemble(graph);
-            let k = augmented
-                .then(|| Augmented::assemble_blocks(parts.m_rot.n(), &parts.laplacian, &parts.v, &parts.m_rot));
+            let k = augmented.then(|| Augmented::assemble_blocks(&parts.laplacian, &parts.v, &parts.m_rot));
             (parts, k)
         };
         let (orderings, (parts, k_pattern)) = if crate::linalg::threads() > 1 {
@@ -143,6 +181,7 @@ impl DataMatrix {
             (orderings(graph, choice), assemble())
         };
         let n = graph.n();
+        let nt = graph.translation_nodes();
         let Parts { m_rot, v, vh, laplacian: laplacian_csc } = parts;
         let laplacian_symbolic =
             SparseLlt::<f64>::analyze(&laplacian_csc, orderings.laplacian.as_ref()).map_err(Error::Numerical)?;
@@ -150,7 +189,7 @@ impl DataMatrix {
         let mut orderings = orderings;
         if orderings.augmented.is_none() {
             if let Some(perm) = laplacian_symbolic.perm() {
-                orderings.augmented = Some(crate::model::ordering::augmented_order(perm.arrays().0, n));
+                orderings.augmented = Some(crate::model::ordering::augmented_order(perm.arrays().0, n, nt));
             }
         }
         let mut laplacian = SparseLlt::<f64>::with_symbolic(laplacian_symbolic.clone());
@@ -171,13 +210,14 @@ impl DataMatrix {
         let mean_diag = diagonal.iter().sum::<f64>() / n as f64;
         Ok(DataMatrix {
             n,
+            nt,
             m_rot,
             v,
             vh,
             laplacian: RefCell::new(laplacian),
             laplacian_csc,
             laplacian_symbolic,
-            scratch: RefCell::new(Scratch { vx: CMat::zeros(n, 1), work: Vec::new() }),
+            scratch: RefCell::new(Scratch { vx: CMat::zeros(nt, 1), work: Vec::new() }),
             max_diag,
             mean_diag,
             orderings,
@@ -195,12 +235,22 @@ impl DataMatrix {
                     tau: e.tau,
                 })
                 .collect(),
+            observations: graph
+                .observations()
+                .iter()
+                .map(|o| ObservationTerm { i: o.i, h: graph.node(o.target), t: o.translation(), nu: o.nu })
+                .collect(),
         })
     }
 
     /// Number of poses $n$.
     pub fn n(&self) -> usize {
         self.n
+    }
+
+    /// Number of translation nodes $n_t = n + K$ (poses, then landmarks).
+    pub fn translation_nodes(&self) -> usize {
+        self.nt
     }
 
     /// Largest diagonal entry of $M = L(\tilde G^x) + \tilde\Sigma$: the scale of the data, used
@@ -230,28 +280,28 @@ impl DataMatrix {
         self.laplacian_symbolic.clone()
     }
 
-    /// Solves $L_\circ Z = B_\circ$ for the first $n-1$ rows of `b` in place; the last row is set
-    /// to zero (the anchored pose).
+    /// Solves $L_\circ Z = B_\circ$ for the first $n_t-1$ rows of `b` in place; the last row is
+    /// set to zero (the anchored translation node).
     fn solve_laplacian(&self, b: &mut CMat) {
-        let n = self.n;
+        let nt = self.nt;
         let mut scratch = self.scratch.borrow_mut();
         self.laplacian.borrow_mut().solve_rows(b, &mut scratch.work);
-        b.row_mut(n - 1).fill(ZERO);
+        b.row_mut(nt - 1).fill(ZERO);
     }
 
     /// $B \leftarrow L_\circ^{-1}\Re(B_\circ)$ in place (imaginary parts dropped, last row zero): the
     /// elimination of the real translations of the real relaxation.
     pub(crate) fn solve_laplacian_real(&self, b: &mut CMat) {
-        let n = self.n;
+        let nt = self.nt;
         let r = b.ncols();
-        let mut real = faer::Mat::<f64>::from_fn(n - 1, r, |i, k| b.get(i, k).re);
+        let mut real = faer::Mat::<f64>::from_fn(nt - 1, r, |i, k| b.get(i, k).re);
         self.laplacian.borrow_mut().solve_in_place(real.as_mut());
-        for i in 0..n - 1 {
+        for i in 0..nt - 1 {
             for (k, z) in b.row_mut(i).iter_mut().enumerate() {
                 *z = c64::new(real[(i, k)], 0.0);
             }
         }
-        b.row_mut(n - 1).fill(ZERO);
+        b.row_mut(nt - 1).fill(ZERO);
     }
 
     /// The coupling's adjoint $\tilde V^H$.
@@ -270,7 +320,7 @@ impl DataMatrix {
         let mut vx = {
             let mut s = self.scratch.borrow_mut();
             if s.vx.ncols() != r {
-                s.vx = CMat::zeros(self.n, r);
+                s.vx = CMat::zeros(self.nt, r);
             }
             std::mem::replace(&mut s.vx, CMat::zeros(0, 0))
         };
@@ -310,7 +360,7 @@ impl DataMatrix {
         let mut p = {
             let mut s = self.scratch.borrow_mut();
             if s.vx.ncols() != r {
-                s.vx = CMat::zeros(self.n, r);
+                s.vx = CMat::zeros(self.nt, r);
             }
             std::mem::replace(&mut s.vx, CMat::zeros(0, 0))
         };
@@ -357,6 +407,23 @@ impl DataMatrix {
             }
             cost += kappa * ca + e.tau * cb;
         }
+        for o in &self.observations {
+            let (yi, pi, ph) = (y.row(o.i), p.row(o.i), p.row(o.h));
+            let tc = o.t.conj() * o.nu;
+            let mut cb = 0.0;
+            for k in 0..r {
+                b[k] = pi[k] - ph[k] - o.t * yi[k];
+                if REAL {
+                    b[k].im = 0.0;
+                }
+            }
+            let gi = qy.row_mut(o.i);
+            for k in 0..r {
+                cb += b[k].norm_sqr();
+                gi[k] -= tc * b[k];
+            }
+            cost += o.nu * cb;
+        }
         self.scratch.borrow_mut().vx = p;
         cost
     }
@@ -371,7 +438,7 @@ impl DataMatrix {
     /// the solve's relative error nears 1, refinement could diverge, and a cost evaluated at a
     /// worse $P$ would overestimate $\operatorname{tr}(\tilde QYY^H)$.
     fn refine<const REAL: bool>(&self, y: &CMat, p: &mut CMat) {
-        let mut g = CMat::zeros(self.n, y.ncols());
+        let mut g = CMat::zeros(self.nt, y.ncols());
         let before = self.translation_cost::<REAL>(y, p, Some(&mut g));
         if REAL {
             self.solve_laplacian_real(&mut g);
@@ -409,14 +476,34 @@ impl DataMatrix {
                 }
             }
         }
+        for o in &self.observations {
+            let (yi, pi, ph) = (y.row(o.i), p.row(o.i), p.row(o.h));
+            for k in 0..r {
+                let mut b = pi[k] - ph[k] - o.t * yi[k];
+                if REAL {
+                    b.im = 0.0;
+                }
+                cost += o.nu * b.norm_sqr();
+                tb[k] = b * o.nu;
+            }
+            if let Some(g) = gradient.as_deref_mut() {
+                for (gk, t) in g.row_mut(o.h).iter_mut().zip(&tb) {
+                    *gk += *t;
+                }
+                for (gk, t) in g.row_mut(o.i).iter_mut().zip(&tb) {
+                    *gk -= *t;
+                }
+            }
+        }
         cost
     }
 
     /// Optimal translations for rotations `x` (Eq. 12): $\rho = -L(W^\rho)^\dagger \tilde V x$,
-    /// in the gauge where the last pose's translation is 0.
+    /// in the gauge where the last translation node's is 0: the $n$ pose positions, then the
+    /// $K$ landmarks.
     pub fn translations(&self, x: &[c64]) -> Vec<c64> {
         let xm = CMat::from_column(x.to_vec());
-        let mut vx = CMat::zeros(self.n, 1);
+        let mut vx = CMat::zeros(self.nt, 1);
         self.v.mul_into(&xm, &mut vx);
         self.solve_laplacian(&mut vx);
         vx.as_slice().iter().map(|z| -z).collect()
@@ -432,8 +519,9 @@ impl DataMatrix {
     /// graphs only ($O(n^3)$).
     pub fn dense_reference(graph: &PoseGraph) -> faer::Mat<c64> {
         let n = graph.n();
-        let mut lw = faer::Mat::<f64>::zeros(n, n);
-        let mut v = faer::Mat::<c64>::zeros(n, n);
+        let nt = graph.translation_nodes();
+        let mut lw = faer::Mat::<f64>::zeros(nt, nt);
+        let mut v = faer::Mat::<c64>::zeros(nt, n);
         let mut m = faer::Mat::<c64>::zeros(n, n);
         for e in graph.edges() {
             let (i, j) = (e.i, e.j);
@@ -449,8 +537,18 @@ impl DataMatrix {
             m[(i, j)] -= xe.conj() * e.kappa;
             m[(j, i)] -= xe * e.kappa;
         }
+        for o in graph.observations() {
+            let (i, h, t) = (o.i, graph.node(o.target), o.translation());
+            lw[(i, i)] += o.nu;
+            lw[(h, h)] += o.nu;
+            lw[(i, h)] -= o.nu;
+            lw[(h, i)] -= o.nu;
+            v[(i, i)] += t * o.nu;
+            v[(h, i)] -= t * o.nu;
+            m[(i, i)] += c64::new(o.nu * t.norm_sqr(), 0.0);
+        }
         let pinv = laplacian_pseudo_inverse(&lw);
-        let pinv_c = faer::Mat::<c64>::from_fn(n, n, |a, b| c64::new(pinv[(a, b)], 0.0));
+        let pinv_c = faer::Mat::<c64>::from_fn(nt, nt, |a, b| c64::new(pinv[(a, b)], 0.0));
         let vh = v.adjoint().to_owned();
         &m - &vh * &pinv_c * &v
     }
@@ -484,6 +582,8 @@ pub(crate) fn laplacian_push<T: Copy>(
 /// ([`Self::analyze`]), which needs nothing else (so it can run on another thread).
 pub struct AugmentedPattern {
     n: usize,
+    /// Translation rows $n_t - 1$ (the rotation block's offset).
+    off: usize,
     matrix: (LowerCsc<c64>, Vec<usize>),
     order: Option<crate::model::ordering::Permutation>,
 }
@@ -492,9 +592,9 @@ impl AugmentedPattern {
     /// The pattern assembled with `data` (`DataMatrix::build`), or assembled now.
     pub fn of(data: &DataMatrix) -> Self {
         let matrix = data.augmented_pattern.borrow_mut().take().unwrap_or_else(|| {
-            Augmented::assemble_blocks(data.n(), data.reduced_laplacian(), data.coupling(), data.rotation_block())
+            Augmented::assemble_blocks(data.reduced_laplacian(), data.coupling(), data.rotation_block())
         });
-        AugmentedPattern { n: data.n(), matrix, order: data.orderings.augmented.clone() }
+        AugmentedPattern { n: data.n(), off: data.translation_nodes() - 1, matrix, order: data.orderings.augmented.clone() }
     }
 
     /// The symbolic analysis (shared by every shift) and the factorization object.
@@ -503,14 +603,14 @@ impl AugmentedPattern {
     /// When faer's symbolic analysis fails.
     pub fn analyze(self) -> Result<Augmented> {
         let symbolic = SparseLlt::<c64>::analyze(&self.matrix.0, self.order.as_ref()).map_err(Error::Numerical)?;
-        Ok(Augmented::with_symbolic(self.matrix, symbolic, self.n))
+        Ok(Augmented::with_symbolic(self.matrix, symbolic, self.n, self.off))
     }
 }
 
 /// The sparse Hermitian matrix of (P) with the anchored pose's translation removed and a
 /// diagonal shift on the rotation block,
 /// $$K(d) = \begin{bmatrix} L_\circ & \tilde V_\circ \\ \tilde V_\circ^H & M + \operatorname{diag}(d)\end{bmatrix},$$
-/// of size $2n-1$. Because $L_\circ \succ 0$, its Schur complement is exactly
+/// of size $2n-1$ ($n_t - 1 + n$ with landmarks: module docs). Because $L_\circ \succ 0$, its Schur complement is exactly
 /// $\tilde Q + \operatorname{diag}(d)$, and (Haynsworth inertia) $K(d) \succ 0 \iff
 /// \tilde Q + \operatorname{diag}(d) \succ 0$. With $d = \sigma\mathbf 1 - \operatorname{diag}(\Lambda)$
 /// one Cholesky factorization therefore decides $S + \sigma I \succ 0$ for $S = \tilde Q - \Lambda$,
@@ -519,6 +619,8 @@ impl AugmentedPattern {
 /// does) only proves a weaker statement about $\tilde Q - \Lambda$.
 pub struct Augmented {
     n: usize,
+    /// Translation rows $n_t - 1$: the rotation block starts here.
+    off: usize,
     /// The rotation block's diagonal of $K(0)$ (the only entries a shift changes).
     base_diag: Vec<c64>,
     matrix: LowerCsc<c64>,
@@ -541,10 +643,17 @@ impl Augmented {
         self.n
     }
 
+    /// Translation rows $n_t - 1$ ($n - 1$ without landmarks): the offset of the rotation
+    /// block.
+    pub fn translation_rows(&self) -> usize {
+        self.off
+    }
+
     /// A second factorization object sharing this one's symbolic analysis.
     pub fn sibling(&self) -> Self {
         Augmented {
             n: self.n,
+            off: self.off,
             base_diag: self.base_diag.clone(),
             matrix: self.matrix.clone(),
             rot_diag: self.rot_diag.clone(),
@@ -562,9 +671,11 @@ impl Augmented {
         (matrix, rot_diag): (LowerCsc<c64>, Vec<usize>),
         symbolic: Arc<SymbolicCholesky<usize>>,
         n: usize,
+        off: usize,
     ) -> Self {
         Augmented {
             n,
+            off,
             base_diag: rot_diag.iter().map(|&p| matrix.val[p]).collect(),
             matrix,
             rot_diag,
@@ -576,17 +687,18 @@ impl Augmented {
 
     /// $K(0)$ (lower triangle) from $L_\circ$, $\tilde V$ and $M$, with the positions of the
     /// rotation block's diagonal.
-    fn assemble_blocks(n: usize, lap: &LowerCsc<f64>, v: &Csr, m: &Csr) -> (LowerCsc<c64>, Vec<usize>) {
-        let off = n - 1; // rotation block offset
+    fn assemble_blocks(lap: &LowerCsc<f64>, v: &Csr, m: &Csr) -> (LowerCsc<c64>, Vec<usize>) {
+        let n = m.n();
+        let off = lap.n(); // rotation block offset, n_t - 1
         let mut trip: Vec<(usize, usize, c64)> = Vec::with_capacity(lap.val.len() + v.nnz() + m.nnz() / 2 + 2 * n);
         let lf = lap.as_faer();
-        for j in 0..n - 1 {
+        for j in 0..off {
             for (i, v) in lf.row_idx_of_col(j).zip(lf.val_of_col(j)) {
                 trip.push((i, j, c64::new(*v, 0.0)));
             }
         }
-        // Coupling: entry (rot i, trans k) = conj(V[k, i]) for k < n - 1.
-        for k in 0..n - 1 {
+        // Coupling: entry (rot i, trans k) = conj(V[k, i]) for k < n_t - 1.
+        for k in 0..off {
             let (cols, vals) = v.row(k);
             for (&i, &val) in cols.iter().zip(vals) {
                 trip.push((off + i, k, val.conj()));
@@ -602,7 +714,7 @@ impl Augmented {
                 }
             }
         }
-        let matrix = LowerCsc::from_triplets(2 * n - 1, trip);
+        let matrix = LowerCsc::from_triplets(off + n, trip);
         let rot_diag = (0..n)
             .map(|i| matrix.position(off + i, off + i).expect("diagonal is stored"))
             .collect();
@@ -631,7 +743,7 @@ impl Augmented {
         for ((&p, &b), &d) in self.rot_diag.iter().zip(&self.base_diag).zip(shift) {
             self.matrix.val[p] = b + c64::new(d, 0.0);
         }
-        let k = self.n - 1 + pinned;
+        let k = self.off + pinned;
         // Entries of row k (in columns j < k) and of column k, with their values to restore.
         let mut saved: Vec<(usize, c64)> = Vec::new();
         for j in 0..=k {
@@ -659,15 +771,22 @@ impl Augmented {
     /// $B \leftarrow (\tilde Q + \operatorname{diag}(d))^{-1} B$ with the last factored $d$: the
     /// rotation rows of $K(d)^{-1}[0; B]$.
     pub fn solve(&mut self, b: &mut CMat) {
-        let (n, r) = (self.n, b.ncols());
-        if self.rhs.nrows() != 2 * n - 1 || self.rhs.ncols() != r {
-            self.rhs = CMat::zeros(2 * n - 1, r);
+        let (n, off, r) = (self.n, self.off, b.ncols());
+        if self.rhs.nrows() != off + n || self.rhs.ncols() != r {
+            self.rhs = CMat::zeros(off + n, r);
         }
         let rhs = self.rhs.as_mut_slice();
-        rhs[..(n - 1) * r].fill(ZERO);
-        rhs[(n - 1) * r..].copy_from_slice(b.as_slice());
+        rhs[..off * r].fill(ZERO);
+        rhs[off * r..].copy_from_slice(b.as_slice());
         self.llt.solve_rows(&mut self.rhs, &mut self.work);
-        b.as_mut_slice().copy_from_slice(&self.rhs.as_slice()[(n - 1) * r..]);
+        b.as_mut_slice().copy_from_slice(&self.rhs.as_slice()[off * r..]);
+    }
+
+    /// $z \leftarrow K^{-1} b$ for a full right-hand side of $K$'s size (translation rows, then
+    /// rotations), with the last factorization (plain or pinned).
+    pub(crate) fn solve_full(&mut self, b: &mut CMat) {
+        debug_assert_eq!(b.nrows(), self.off + self.n);
+        self.llt.solve_rows(b, &mut self.work);
     }
 
     /// Nonzeros of the Cholesky factor.

@@ -68,7 +68,14 @@ impl<'a> RealDataMatrix<'a> {
             trip.push((j, i, -xe * k));
             conj_coef[i] += te.conj() * te.conj() * (0.5 * e.tau);
         }
-        RealDataMatrix { q, m_half: Csr::from_triplets(n, trip), conj_coef, scratch: RefCell::new(CMat::zeros(n, 1)) }
+        for o in graph.observations() {
+            // A translation-only term: Sigma_i's share, no rotational term.
+            let t = o.translation();
+            trip.push((o.i, o.i, c64::new(0.5 * o.nu * t.norm_sqr(), 0.0)));
+            conj_coef[o.i] += t.conj() * t.conj() * (0.5 * o.nu);
+        }
+        let nt = graph.translation_nodes();
+        RealDataMatrix { q, m_half: Csr::from_triplets(n, trip), conj_coef, scratch: RefCell::new(CMat::zeros(nt, 1)) }
     }
 
     /// Number of poses $n$ ($Q$ is $2n\times 2n$).
@@ -93,7 +100,7 @@ impl<'a> RealDataMatrix<'a> {
         }
         let mut vx = self.scratch.borrow_mut();
         if vx.ncols() != r {
-            *vx = CMat::zeros(self.n(), r);
+            *vx = CMat::zeros(self.q.translation_nodes(), r);
         }
         self.q.coupling().mul_into(x, &mut vx);
         self.q.solve_laplacian_real(&mut vx);
@@ -113,8 +120,9 @@ impl<'a> RealDataMatrix<'a> {
     /// For tests on small graphs only ($O(n^3)$).
     pub fn dense_reference(graph: &PoseGraph) -> faer::Mat<f64> {
         let n = graph.n();
-        let mut lw = faer::Mat::<f64>::zeros(n, n);
-        let mut v = faer::Mat::<f64>::zeros(n, 2 * n);
+        let nt = graph.translation_nodes();
+        let mut lw = faer::Mat::<f64>::zeros(nt, nt);
+        let mut v = faer::Mat::<f64>::zeros(nt, 2 * n);
         let mut m = faer::Mat::<f64>::zeros(2 * n, 2 * n);
         for e in graph.edges() {
             let (i, j) = (e.i, e.j);
@@ -139,6 +147,20 @@ impl<'a> RealDataMatrix<'a> {
                 // V: row i, block i: tau t^T; row j, block i: -tau t^T.
                 v[(i, 2 * i + a)] += e.tau * t[a];
                 v[(j, 2 * i + a)] -= e.tau * t[a];
+            }
+        }
+        for o in graph.observations() {
+            let (i, h, t) = (o.i, graph.node(o.target), [o.dx, o.dy]);
+            lw[(i, i)] += o.nu;
+            lw[(h, h)] += o.nu;
+            lw[(i, h)] -= o.nu;
+            lw[(h, i)] -= o.nu;
+            for a in 0..2 {
+                for b in 0..2 {
+                    m[(2 * i + a, 2 * i + b)] += o.nu * t[a] * t[b];
+                }
+                v[(i, 2 * i + a)] += o.nu * t[a];
+                v[(h, 2 * i + a)] -= o.nu * t[a];
             }
         }
         let pinv = crate::model::problem::laplacian_pseudo_inverse(&lw);
@@ -166,6 +188,8 @@ pub fn unpack(y: &[c64]) -> Vec<f64> {
 /// exactly as [`crate::model::problem::Augmented`] does for the complex matrix.
 pub struct RealAugmented {
     n: usize,
+    /// Translation rows $n_t - 1$: the rotation unknowns start here.
+    off: usize,
     base: Vec<f64>,
     matrix: LowerCsc<f64>,
     /// Positions of $(11), (21), (22)$ of each rotation diagonal block.
@@ -182,10 +206,11 @@ impl RealAugmented {
     /// ordering with every rotation unknown doubled, or AMD).
     pub fn new(graph: &PoseGraph, q: &DataMatrix) -> Result<Self> {
         let n = graph.n();
-        let off = n - 1;
-        let mut trip: Vec<(usize, usize, f64)> = Vec::with_capacity(n * 3 + graph.m() * 12);
+        let off = graph.translation_nodes() - 1;
+        let anchor = off; // the anchored translation node, n_t - 1
+        let mut trip: Vec<(usize, usize, f64)> = Vec::with_capacity(n * 3 + graph.m() * 12 + graph.observations().len() * 5);
         let lf = q.reduced_laplacian().as_faer();
-        for j in 0..n - 1 {
+        for j in 0..off {
             for (i, v) in lf.row_idx_of_col(j).zip(lf.val_of_col(j)) {
                 trip.push((i, j, *v));
             }
@@ -217,15 +242,29 @@ impl RealAugmented {
             }
             // coupling: translation i with rotation i: tau t; translation j: -tau t
             for (a, &ta) in t.iter().enumerate() {
-                if i != n - 1 {
+                if i != anchor {
                     trip.push((ai + a, i, e.tau * ta));
                 }
-                if j != n - 1 {
+                if j != anchor {
                     trip.push((ai + a, j, -e.tau * ta));
                 }
             }
         }
-        let matrix = LowerCsc::from_triplets(3 * n - 1, trip);
+        for o in graph.observations() {
+            let (i, h, t) = (o.i, graph.node(o.target), [o.dx, o.dy]);
+            let ai = off + 2 * i;
+            trip.extend([(ai, ai, o.nu * t[0] * t[0]), (ai + 1, ai, o.nu * t[0] * t[1])]);
+            trip.push((ai + 1, ai + 1, o.nu * t[1] * t[1]));
+            for (a, &ta) in t.iter().enumerate() {
+                if i != anchor {
+                    trip.push((ai + a, i, o.nu * ta));
+                }
+                if h != anchor {
+                    trip.push((ai + a, h, -o.nu * ta));
+                }
+            }
+        }
+        let matrix = LowerCsc::from_triplets(off + 2 * n, trip);
         let blocks = (0..n)
             .map(|i| {
                 let a = off + 2 * i;
@@ -242,12 +281,19 @@ impl RealAugmented {
             Permutation::from_fwd(fwd)
         });
         let symbolic = SparseLlt::<f64>::analyze(&matrix, order.as_ref()).map_err(Error::Numerical)?;
-        Ok(Self::with_symbolic(matrix, blocks, symbolic, n))
+        Ok(Self::with_symbolic(matrix, blocks, symbolic, n, off))
     }
 
-    fn with_symbolic(matrix: LowerCsc<f64>, blocks: Vec<[usize; 3]>, symbolic: Arc<SymbolicCholesky<usize>>, n: usize) -> Self {
+    fn with_symbolic(
+        matrix: LowerCsc<f64>,
+        blocks: Vec<[usize; 3]>,
+        symbolic: Arc<SymbolicCholesky<usize>>,
+        n: usize,
+        off: usize,
+    ) -> Self {
         RealAugmented {
             n,
+            off,
             base: matrix.val.clone(),
             matrix,
             blocks,
@@ -261,7 +307,7 @@ impl RealAugmented {
     pub fn sibling(&self) -> Self {
         let mut matrix = self.matrix.clone();
         matrix.val.copy_from_slice(&self.base);
-        Self::with_symbolic(matrix, self.blocks.clone(), self.llt.symbolic_arc(), self.n)
+        Self::with_symbolic(matrix, self.blocks.clone(), self.llt.symbolic_arc(), self.n, self.off)
     }
 
     /// Factors $K(D)$ with $D_i = \sigma I - \Lambda_i$, $\Lambda_i$ = `lambda[3i..3i+3]` as
@@ -283,13 +329,13 @@ impl RealAugmented {
     /// entrywise by `fill(a, c)` (real part: vector $2c$, imaginary part: vector $2c+1$); the
     /// results are rows $n-1 \ldots 3n-2$ of the returned row-major matrix, packed alike.
     fn solve_packed(&mut self, cols: usize, fill: impl Fn(usize, usize) -> c64) -> &CMat {
-        let n = self.n;
-        if self.rhs.nrows() != 3 * n - 1 || self.rhs.ncols() != cols {
-            self.rhs = CMat::zeros(3 * n - 1, cols);
+        let (n, off) = (self.n, self.off);
+        if self.rhs.nrows() != off + 2 * n || self.rhs.ncols() != cols {
+            self.rhs = CMat::zeros(off + 2 * n, cols);
         }
-        self.rhs.as_mut_slice()[..(n - 1) * cols].fill(c64::new(0.0, 0.0));
+        self.rhs.as_mut_slice()[..off * cols].fill(c64::new(0.0, 0.0));
         for a in 0..2 * n {
-            for (c, z) in self.rhs.row_mut(n - 1 + a).iter_mut().enumerate() {
+            for (c, z) in self.rhs.row_mut(off + a).iter_mut().enumerate() {
                 *z = fill(a, c);
             }
         }
@@ -300,7 +346,7 @@ impl RealAugmented {
     /// $B \leftarrow (Q + \operatorname{blkdiag}(D))^{-1}B$ in the Stiefel storage: column $k$ of
     /// $B$ is the real vector $(\Re b_{ik}, -\Im b_{ik})_i$, two of them per packed column.
     pub fn solve(&mut self, b: &mut CMat) {
-        let n = self.n;
+        let (n, off) = (self.n, self.off);
         let r = b.ncols();
         let entry = |a: usize, k: usize| match (k < r, a % 2) {
             (false, _) => 0.0,
@@ -309,7 +355,7 @@ impl RealAugmented {
         };
         let out = self.solve_packed(r.div_ceil(2), |a, c| c64::new(entry(a, 2 * c), entry(a, 2 * c + 1)));
         let part = |a: usize, k: usize| {
-            let z = out.get(n - 1 + a, k / 2);
+            let z = out.get(off + a, k / 2);
             if k % 2 == 0 {
                 z.re
             } else {
@@ -326,9 +372,9 @@ impl RealAugmented {
     /// $(Q + \operatorname{blkdiag}(D))^{-1}$ applied to a vector of $\mathbb{C}^{2n}$ (real and
     /// imaginary parts separately: the complexification of the real operator).
     pub fn solve_complexified(&mut self, v: &[c64]) -> Vec<c64> {
-        let n = self.n;
+        let (n, off) = (self.n, self.off);
         let out = self.solve_packed(1, |a, _| v[a]);
-        (0..2 * n).map(|a| out.get(n - 1 + a, 0)).collect()
+        (0..2 * n).map(|a| out.get(off + a, 0)).collect()
     }
 
     /// Nonzeros of the Cholesky factor.

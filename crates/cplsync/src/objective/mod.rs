@@ -67,6 +67,14 @@ pub const MINORANT_MODEL: &str = "isotropic minorant of the file's chi-square: \
 /// # Errors
 /// As [`crate::solver::solve`].
 pub fn solve(graph: &PoseGraph, options: &Options) -> Result<Solution> {
+    let extended = graph.landmark_count() > 0 || !graph.observations().is_empty() || graph.has_priors();
+    if extended && (options.robust != crate::robust::Robust::None || options.objective != Objective::Isotropic) {
+        return Err(crate::error::Error::InvalidOptions(
+            "graphs with landmarks or priors are solved in the isotropic model by least squares only: \
+             the chi-square objective and the robust solve support pose-to-pose edges alone"
+                .into(),
+        ));
+    }
     if let crate::robust::Robust::Tls(tls) = &options.robust {
         return tls::solve_tls(graph, options, tls);
     }

@@ -11,8 +11,8 @@ use faer::sparse::linalg::cholesky::SymbolicCholesky;
 
 use crate::error::{Error, Result};
 use crate::model::graph::PoseGraph;
-use crate::linalg::{c64, LowerCsc, SparseLlt};
-use crate::model::problem::DataMatrix;
+use crate::linalg::{c64, CMat, LowerCsc, SparseLlt};
+use crate::model::problem::{Augmented, DataMatrix};
 
 /// Chordal estimate of the rotations, as unit complex numbers by internal index.
 pub fn chordal_rotations(graph: &PoseGraph, data: &DataMatrix) -> Result<Vec<c64>> {
@@ -60,6 +60,54 @@ pub fn chordal_rotations_with(graph: &PoseGraph, laplacian_symbolic: Arc<Symboli
     for z in &mut x {
         let a = z.norm();
         *z = if a > 0.0 && a.is_finite() { *z / a } else { c64::new(1.0, 0.0) };
+    }
+    Ok(x)
+}
+
+/// The linear relaxation of the whole problem, for graphs with landmarks (whose rotational
+/// graph alone may not be connected, and whose loops may close only through landmarks):
+/// relax $|x_i| = 1$ and minimize $x^H(\tilde Q + \delta I)x$ with $x_a = 1$ for the last pose
+/// $a$, i.e. solve $(\tilde Q + \delta I)_{-a,-a}\,x_{-a} = -\tilde Q_{-a,a}$, then normalize each
+/// entry. It is the chordal relaxation with the translation and landmark terms kept: the
+/// minimization over $(\rho, x_{-a})$ of the quadratic form (P) with $x_a = 1$, solved with one
+/// factorization of the augmented matrix with rotation $a$ pinned
+/// ([`Augmented::factor_pinned`]); the right-hand side is $-K_{\cdot,a}$. The shift $\delta > 0$
+/// keeps the system positive definite when a rotation is not determined by the data (a pose
+/// that sees a single landmark).
+///
+/// # Errors
+/// [`Error::Numerical`] when the factorization fails (data beyond double precision).
+pub fn linear_rotations(data: &DataMatrix, aug: &mut Augmented, delta: f64) -> Result<Vec<c64>> {
+    let n = data.n();
+    if n == 1 {
+        return Ok(vec![c64::new(1.0, 0.0)]);
+    }
+    let a = n - 1;
+    let off = aug.translation_rows();
+    let shift = vec![delta; n];
+    aug.factor_pinned(&shift, a)
+        .map_err(|_| Error::Numerical("the linear relaxation of the initialization is not positive definite".into()))?;
+    // Column a of K: V[k, a] in the translation rows (V^H's row a holds conj(V[k, a])), and
+    // M[i, a] = conj(M[a, i]) in the rotation rows (M is Hermitian).
+    let mut rhs = CMat::zeros(off + n, 1);
+    let (cols, vals) = data.coupling_adjoint().row(a);
+    for (&k, &v) in cols.iter().zip(vals) {
+        if k < off {
+            rhs.row_mut(k)[0] -= v.conj();
+        }
+    }
+    let (cols, vals) = data.rotation_block().row(a);
+    for (&i, &v) in cols.iter().zip(vals) {
+        if i != a {
+            rhs.row_mut(off + i)[0] -= v.conj();
+        }
+    }
+    aug.solve_full(&mut rhs);
+    let mut x: Vec<c64> = (0..n).map(|i| rhs.get(off + i, 0)).collect();
+    x[a] = c64::new(1.0, 0.0);
+    for z in &mut x {
+        let r = z.norm();
+        *z = if r > 0.0 && r.is_finite() { *z / r } else { c64::new(1.0, 0.0) };
     }
     Ok(x)
 }

@@ -76,9 +76,11 @@ pub fn round_stiefel(y: &CMat) -> Vec<c64> {
 }
 
 /// The MLE objective of REFERENCE.tsv evaluated edge by edge:
-/// $f = \sum_e \kappa_e|x_i\tilde x_{ij} - x_j|^2 + \tau_e|\rho_j - \rho_i - x_i\tilde\rho_{ij}|^2$.
+/// $f = \sum_e \kappa_e|x_i\tilde x_{ij} - x_j|^2 + \tau_e|\rho_j - \rho_i - x_i\tilde\rho_{ij}|^2$,
+/// plus $\nu|l - \rho_i - x_i\tilde l|^2$ per observation. `rho` holds every translation node
+/// (poses, then landmarks: [`PoseGraph::translation_nodes`]).
 pub fn objective(graph: &PoseGraph, rho: &[c64], x: &[c64]) -> f64 {
-    graph
+    let edges: f64 = graph
         .edges()
         .iter()
         .map(|e| {
@@ -87,7 +89,13 @@ pub fn objective(graph: &PoseGraph, rho: &[c64], x: &[c64]) -> f64 {
             let tr = (rho[j] - rho[i] - x[i] * e.translation()).norm_sqr();
             e.kappa * rot + e.tau * tr
         })
-        .sum()
+        .sum();
+    let observations: f64 = graph
+        .observations()
+        .iter()
+        .map(|o| o.nu * (rho[graph.node(o.target)] - rho[o.i] - x[o.i] * o.translation()).norm_sqr())
+        .sum();
+    edges + observations
 }
 
 /// Optimal translations (Eq. 12) for rotations `x`, then both moved into the graph's gauge
@@ -99,18 +107,26 @@ pub fn poses(graph: &PoseGraph, data: &DataMatrix, x: &[c64]) -> (Vec<c64>, Vec<
     (rho, x)
 }
 
-/// Moves poses by one rigid motion so that the gauge pose (the fixed pose, else the first
-/// pose) sits at its initial estimate (identity when it has none). The objective is invariant
-/// under this motion.
+/// Moves poses (and landmarks: `rho` may hold every translation node) by one rigid motion so
+/// that the gauge pose sits at its initial estimate (identity when it has none): the world
+/// pose of a graph with priors ([`PoseGraph::with_world`]), else the fixed pose, else the first
+/// pose. The objective is invariant under this motion.
 pub fn gauge(graph: &PoseGraph, rho: &mut [c64], x: &mut [c64]) {
-    let k = graph.fixed().unwrap_or(0);
+    let k = graph.world().or(graph.fixed()).unwrap_or(0);
     let target = graph.initial()[k].unwrap_or(Pose::IDENTITY);
     let xg = target.rotation() * x[k].conj();
     let rg = target.translation() - xg * rho[k];
-    for (r, z) in rho.iter_mut().zip(x.iter_mut()) {
+    for r in rho.iter_mut() {
         *r = xg * *r + rg;
+    }
+    for z in x.iter_mut() {
         *z *= xg;
     }
+}
+
+/// The landmark positions $(x, y)$ in `rho` (every translation node: the $n$ poses first).
+pub fn to_landmarks(graph: &PoseGraph, rho: &[c64]) -> Vec<(f64, f64)> {
+    rho[graph.n()..].iter().map(|r| (r.re, r.im)).collect()
 }
 
 /// Poses from complex translations and rotations.

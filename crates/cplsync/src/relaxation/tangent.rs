@@ -44,13 +44,16 @@ use crate::model::problem::Augmented;
 /// The pattern of $K_\theta$ and its symbolic analysis, which do not depend on the rotations
 /// (so they can be computed while the chordal initialization runs).
 ///
-/// Unknowns: $a_k$ at $k$, $b_k$ at $n-1+k$ ($k < n-1$), $\theta_i$ at $2(n-1)+i$. The
+/// Unknowns: $a_k$ at $k$, $b_k$ at $n-1+k$ ($k < n-1$), $\theta_i$ at $2(n-1)+i$ (with
+/// landmarks, $n_t - 1$ translation nodes in place of $n - 1$). The
 /// pattern is read off the complex augmented matrix $K$ (translation $k$ at $k$, rotation $i$ at
 /// $n-1+i$): its translation column $k$ gives columns $a_k$ and $b_k$ (rows: the $L_\circ$ rows
 /// twice, then the coupled rotations as $\theta$ rows), its rotation column $j$ gives column
 /// $\theta_j$. Its fill-reducing order is $K$'s, expanded pose by pose (no second ordering).
 pub struct TangentPattern {
     n: usize,
+    /// Translation rows of $K$ ($n-1$, or $n_t - 1$ with landmarks).
+    nt: usize,
     /// $K_\theta$ with zero values.
     matrix: LowerCsc<f32>,
     symbolic: Arc<SymbolicCholesky<usize>>,
@@ -63,7 +66,8 @@ impl TangentPattern {
     /// When the symbolic analysis fails.
     pub fn new(aug: &Augmented) -> Result<Self> {
         let n = aug.n();
-        let (nt, th) = (n - 1, 2 * (n - 1));
+        let nt = aug.translation_rows();
+        let th = 2 * nt;
         let (k, _, _) = aug.lower();
         let mut col_ptr = Vec::with_capacity(th + n + 1);
         let mut row_idx = Vec::new();
@@ -88,13 +92,14 @@ impl TangentPattern {
             Permutation::from_fwd(expanded)
         });
         let symbolic = SparseLlt::<f32>::analyze(&matrix, order.as_ref()).map_err(Error::Numerical)?;
-        Ok(TangentPattern { n, matrix, symbolic })
+        Ok(TangentPattern { n, nt, matrix, symbolic })
     }
 }
 
 /// $K_\theta$ of the module documentation, factored at the rotations it was built for.
 pub struct TangentPreconditioner {
-    n: usize,
+    /// Rows of the translation unknowns, $2(n_t - 1)$: the $\theta$ unknowns start here.
+    th: usize,
     llt: SparseLlt<f32>,
     delta: f64,
     rhs: Vec<f64>,
@@ -111,10 +116,10 @@ impl TangentPreconditioner {
     /// When no shift up to $10^4\delta$ makes $K_\theta$ positive definite, or `pattern` is not
     /// `aug`'s.
     pub fn new(pattern: TangentPattern, aug: &Augmented, x: &[c64], delta: f64) -> Result<Self> {
-        let TangentPattern { n, mut matrix, symbolic } = pattern;
-        let (nt, th) = (n - 1, 2 * (n - 1));
+        let TangentPattern { n, nt, mut matrix, symbolic } = pattern;
+        let th = 2 * nt;
         let (k, rot_diag, base_diag) = aug.lower();
-        if aug.n() != n || x.len() != n || matrix.n() != th + n {
+        if aug.n() != n || aug.translation_rows() != nt || x.len() != n || matrix.n() != th + n {
             return Err(Error::Numerical("tangent preconditioner: pattern and data disagree".into()));
         }
         let mut val = std::mem::take(&mut matrix.val);
@@ -161,7 +166,7 @@ impl TangentPreconditioner {
             llt.factor(&matrix)
         })
         .map_err(|_| Error::Numerical("the tangent preconditioner's matrix is not positive definite".into()))?;
-        Ok(TangentPreconditioner { n, llt, delta, rhs: vec![0.0; th + n], work: Vec::new() })
+        Ok(TangentPreconditioner { th, llt, delta, rhs: vec![0.0; th + n], work: Vec::new() })
     }
 
     /// `out` $\leftarrow iD\,P_\theta\gamma$ with $\gamma_i = \Im(\bar y_iv_i)$: the
@@ -169,8 +174,7 @@ impl TangentPreconditioner {
     /// $D = \operatorname{diag}(y)$ maps the coordinates, while $P_\theta$ stays the one factored).
     pub fn apply(&mut self, y: &CMat, v: &CMat, out: &mut CMat) {
         debug_assert!(y.ncols() == 1 && v.ncols() == 1 && out.ncols() == 1);
-        let n = self.n;
-        let th = 2 * (n - 1);
+        let th = self.th;
         self.rhs[..th].fill(0.0);
         for ((z, &yi), &vi) in self.rhs[th..].iter_mut().zip(y.as_slice()).zip(v.as_slice()) {
             *z = (yi.conj() * vi).im;

@@ -1,0 +1,442 @@
+//! Landmarks and priors (CPL-SLAM): the implicit data matrix against a dense one built from the
+//! definition, the elimination of positions and landmarks against a dense least-squares solve,
+//! exact recovery without noise, priors in the world frame, and a soundness harness (no
+//! certificate without a dense proof of $S \succeq -\eta I$ within the reference's resolution).
+//!
+//! The dense references here are built from the terms of the objective alone (every term is
+//! $w|a^Hz|^2$ in $z = (\rho, l, x)$), independently of `cplsync::model::problem`.
+
+use cplsync::linalg::{c64, CMat};
+use cplsync::model::problem::DataMatrix;
+use cplsync::{Options, Pose, PoseGraph, Target, Weights};
+use faer::Mat;
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+
+fn cz(re: f64) -> c64 {
+    c64::new(re, 0.0)
+}
+
+fn normal(rng: &mut StdRng) -> f64 {
+    // Box-Muller.
+    let (u, v): (f64, f64) = (rng.gen::<f64>().max(1e-300), rng.gen());
+    (-2.0 * u.ln()).sqrt() * (2.0 * std::f64::consts::PI * v).cos()
+}
+
+/// A random landmark problem: a chain of `n` poses (plus a few loop closures), `k` landmarks
+/// each seen from at least one pose, optional position priors, with noise `sigma` on every
+/// measurement. Returns the graph (user level), the true poses and landmarks.
+struct Case {
+    graph: PoseGraph,
+    truth: Vec<Pose>,
+    landmarks: Vec<(f64, f64)>,
+}
+
+fn rel(a: &Pose, b: &Pose) -> (f64, f64, f64) {
+    let (s, c) = a.theta.sin_cos();
+    let (dx, dy) = (b.x - a.x, b.y - a.y);
+    (c * dx + s * dy, -s * dx + c * dy, b.theta - a.theta)
+}
+
+fn in_frame(a: &Pose, p: (f64, f64)) -> (f64, f64) {
+    let (s, c) = a.theta.sin_cos();
+    let (dx, dy) = (p.0 - a.x, p.1 - a.y);
+    (c * dx + s * dy, -s * dx + c * dy)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn make_case(seed: u64, n: usize, k: usize, closures: usize, obs_per_landmark: usize, priors: usize, sigma: f64, chain: bool) -> Case {
+    let mut rng = StdRng::seed_from_u64(seed);
+    let truth: Vec<Pose> = (0..n)
+        .map(|_| Pose { x: rng.gen_range(-5.0..5.0), y: rng.gen_range(-5.0..5.0), theta: rng.gen_range(-3.0..3.0) })
+        .collect();
+    let landmarks: Vec<(f64, f64)> = (0..k).map(|_| (rng.gen_range(-6.0..6.0), rng.gen_range(-6.0..6.0))).collect();
+    let mut g = PoseGraph::new(format!("case{seed}"));
+    let info_pose = |rng: &mut StdRng| {
+        let a = rng.gen_range(0.5..4.0);
+        let b = rng.gen_range(0.5..4.0);
+        let c = rng.gen_range(-0.3..0.3) * (a * b as f64).sqrt();
+        Weights::Information([a, c, 0.0, b, 0.0, rng.gen_range(1.0..20.0)])
+    };
+    let mut edges: Vec<(usize, usize)> = Vec::new();
+    if chain {
+        edges.extend((0..n - 1).map(|i| (i, i + 1)));
+    }
+    for _ in 0..closures {
+        let i = rng.gen_range(0..n);
+        let j = rng.gen_range(0..n);
+        if i != j {
+            edges.push((i, j));
+        }
+    }
+    for (i, j) in edges {
+        let (dx, dy, dt) = rel(&truth[i], &truth[j]);
+        let w = info_pose(&mut rng);
+        g.add_edge(i as u64, j as u64, dx + sigma * normal(&mut rng), dy + sigma * normal(&mut rng), dt + sigma * normal(&mut rng), w)
+            .unwrap();
+    }
+    // Ids: poses 0..n, landmarks 1000.. (own namespace in the library anyway).
+    for (l, &p) in landmarks.iter().enumerate() {
+        for _ in 0..obs_per_landmark.max(1) {
+            let i = rng.gen_range(0..n);
+            let (dx, dy) = in_frame(&truth[i], p);
+            let a = rng.gen_range(0.5..4.0);
+            let d = rng.gen_range(0.5..4.0);
+            let b = rng.gen_range(-0.3..0.3) * (a * d as f64).sqrt();
+            g.add_observation(i as u64, 1000 + l as u64, dx + sigma * normal(&mut rng), dy + sigma * normal(&mut rng), [a, b, d])
+                .unwrap();
+        }
+    }
+    for _ in 0..priors {
+        let i = rng.gen_range(0..n);
+        let a = rng.gen_range(0.5..4.0);
+        g.add_position_prior(i as u64, truth[i].x + sigma * normal(&mut rng), truth[i].y + sigma * normal(&mut rng), [a, 0.0, a])
+            .unwrap();
+    }
+    // Internal indices follow first appearance: reorder the truth accordingly.
+    let truth = g.ids().iter().map(|&id| truth[id as usize]).collect();
+    let landmarks = g.landmark_ids().iter().map(|&id| landmarks[(id - 1000) as usize]).collect();
+    Case { graph: g, truth, landmarks }
+}
+
+/// The terms of the objective of a solver-level graph (priors already turned into a world
+/// pose) as $(w, [(\text{variable}, a)])$ with the term $w|\sum a\,z_{\text{var}}|^2$; variables:
+/// translation nodes $0..n_t$, then rotations $n_t..n_t+n$.
+fn terms(g: &PoseGraph) -> Vec<(f64, Vec<(usize, c64)>)> {
+    let nt = g.translation_nodes();
+    let mut out = Vec::new();
+    for e in g.edges() {
+        let xt = c64::new(e.dtheta.cos(), e.dtheta.sin());
+        let t = c64::new(e.dx, e.dy);
+        out.push((e.kappa, vec![(nt + e.i, xt), (nt + e.j, cz(-1.0))]));
+        out.push((e.tau, vec![(e.j, cz(1.0)), (e.i, cz(-1.0)), (nt + e.i, -t)]));
+    }
+    for o in g.observations() {
+        let h = g.node(o.target);
+        out.push((o.nu, vec![(h, cz(1.0)), (o.i, cz(-1.0)), (nt + o.i, -o.translation())]));
+    }
+    out
+}
+
+/// The dense quadratic form $W$ of (P) ($f = z^HWz$) from [`terms`].
+fn dense_w(g: &PoseGraph) -> Mat<c64> {
+    let dim = g.translation_nodes() + g.n();
+    let mut w = Mat::<c64>::zeros(dim, dim);
+    for (weight, a) in terms(g) {
+        for &(p, ap) in &a {
+            for &(q, aq) in &a {
+                w[(p, q)] += ap.conj() * aq * weight;
+            }
+        }
+    }
+    w
+}
+
+/// $\tilde Q$ as the Schur complement of the translation block of $W$ (pseudo-inverse through
+/// the anchored last node, whose position the objective does not need: a shift of all
+/// positions changes nothing).
+fn dense_q(g: &PoseGraph) -> Mat<c64> {
+    use faer::linalg::solvers::DenseSolveCore;
+    let (nt, n) = (g.translation_nodes(), g.n());
+    let w = dense_w(g);
+    let m = nt - 1;
+    let a = Mat::<c64>::from_fn(m, m, |i, j| w[(i, j)]);
+    let b = Mat::<c64>::from_fn(m, n, |i, j| w[(i, nt + j)]);
+    let c = Mat::<c64>::from_fn(n, n, |i, j| w[(nt + i, nt + j)]);
+    let inv = a.partial_piv_lu().inverse();
+    &c - b.adjoint() * &inv * &b
+}
+
+fn implicit_q(q: &DataMatrix) -> Mat<c64> {
+    let n = q.n();
+    let mut eye = CMat::zeros(n, n);
+    for i in 0..n {
+        eye.row_mut(i)[i] = cz(1.0);
+    }
+    let mut out = CMat::zeros(n, n);
+    q.apply(&eye, &mut out);
+    Mat::from_fn(n, n, |i, j| out.get(i, j))
+}
+
+fn fro(m: &Mat<c64>) -> f64 {
+    let mut s = 0.0;
+    for j in 0..m.ncols() {
+        for i in 0..m.nrows() {
+            s += m[(i, j)].norm_sqr();
+        }
+    }
+    s.sqrt()
+}
+
+/// The objective of the user-level graph at poses (world frame for priors) and landmarks,
+/// from its definition: edges, observations, priors against the identity world pose.
+fn objective(g: &PoseGraph, poses: &[Pose], landmarks: &[(f64, f64)]) -> f64 {
+    let mut f = 0.0;
+    for e in g.edges() {
+        let (pi, pj) = (&poses[e.i], &poses[e.j]);
+        let xt = c64::new(e.dtheta.cos(), e.dtheta.sin());
+        f += e.kappa * (pi.rotation() * xt - pj.rotation()).norm_sqr();
+        f += e.tau * (pj.translation() - pi.translation() - pi.rotation() * c64::new(e.dx, e.dy)).norm_sqr();
+    }
+    for o in g.observations() {
+        let pi = &poses[o.i];
+        let l = match o.target {
+            Target::Landmark(k) => c64::new(landmarks[k].0, landmarks[k].1),
+            Target::Pose(j) => poses[j].translation(),
+        };
+        f += o.nu * (l - pi.translation() - pi.rotation() * o.translation()).norm_sqr();
+    }
+    for p in g.pose_priors() {
+        let pi = &poses[p.pose];
+        f += p.kappa * (c64::new(p.theta.cos(), p.theta.sin()) - pi.rotation()).norm_sqr();
+        f += p.tau * (pi.translation() - c64::new(p.x, p.y)).norm_sqr();
+    }
+    for p in g.position_priors() {
+        f += p.nu * (poses[p.pose].translation() - c64::new(p.x, p.y)).norm_sqr();
+    }
+    f
+}
+
+#[test]
+fn the_implicit_q_with_landmarks_and_priors_equals_the_dense_one_from_the_definition() {
+    for seed in 0..12u64 {
+        let chain = seed % 3 != 0; // every third: poses connected only through landmarks
+        let c = make_case(seed, 3 + seed as usize % 7, 2 + seed as usize % 5, (seed % 3) as usize, 3, (seed % 2) as usize * 2, 0.1, chain);
+        let Ok(()) = c.graph.validate() else { continue };
+        let g = c.graph.with_world();
+        let q = DataMatrix::new(&g).unwrap();
+        let (qi, qd) = (implicit_q(&q), dense_q(&g));
+        let err = fro(&(&qi - &qd)) / fro(&qd);
+        assert!(err < 1e-10, "seed {seed}: implicit vs dense Q differ by {err:e} (relative)");
+        // And the library's own dense reference (Eq. 13 with the extended Laplacian).
+        let qr = DataMatrix::dense_reference(&g);
+        assert!(fro(&(&qr - &qd)) / fro(&qd) < 1e-10, "seed {seed}: dense_reference differs");
+    }
+}
+
+#[test]
+fn eliminated_positions_and_landmarks_solve_the_dense_least_squares_problem() {
+    for seed in 0..8u64 {
+        let c = make_case(100 + seed, 6, 4, 1, 3, 0, 0.2, true);
+        let g = &c.graph;
+        let q = DataMatrix::new(g).unwrap();
+        let mut rng = StdRng::seed_from_u64(seed);
+        let x: Vec<c64> = (0..g.n()).map(|_| {
+            let t: f64 = rng.gen_range(-3.0..3.0);
+            c64::new(t.cos(), t.sin())
+        }).collect();
+        let rho = q.translations(&x);
+        assert_eq!(rho.len(), g.n() + g.landmark_count());
+        // Dense: minimize over the translation nodes (last anchored at 0) with x fixed.
+        use faer::linalg::solvers::DenseSolveCore;
+        let nt = g.translation_nodes();
+        let w = dense_w(g);
+        let m = nt - 1;
+        let a = Mat::<c64>::from_fn(m, m, |i, j| w[(i, j)]);
+        let bx = Mat::<c64>::from_fn(m, 1, |i, _| (0..g.n()).map(|j| w[(i, nt + j)] * x[j]).sum::<c64>());
+        let sol = a.partial_piv_lu().inverse() * &bx;
+        for i in 0..m {
+            let want = -sol[(i, 0)];
+            assert!((rho[i] - want).norm() < 1e-9 * (1.0 + want.norm()), "seed {seed} node {i}: {} vs {want}", rho[i]);
+        }
+        assert_eq!(rho[nt - 1], cz(0.0));
+        // The objective at (rho, x) is x^H Q x.
+        let y = CMat::from_column(x.clone());
+        let mut qy = CMat::zeros(g.n(), 1);
+        let fq = q.evaluate(&y, &mut qy);
+        let poses: Vec<Pose> = (0..g.n()).map(|i| Pose::from_complex(rho[i], x[i])).collect();
+        let lm: Vec<(f64, f64)> = rho[g.n()..].iter().map(|r| (r.re, r.im)).collect();
+        let fd = objective(g, &poses, &lm);
+        assert!((fq - fd).abs() < 1e-9 * fd, "seed {seed}: x^H Q x = {fq} but f(rho*, x) = {fd}");
+    }
+}
+
+#[test]
+fn noise_free_landmark_slam_recovers_the_truth_and_certifies() {
+    for (seed, chain) in [(7u64, true), (8, true), (9, true)] {
+        let c = make_case(seed, 25, 12, 3, 6, 0, 0.0, chain);
+        c.graph.validate().unwrap();
+        let s = cplsync::solve(&c.graph, &Options::default()).unwrap();
+        assert!(s.report.certified, "seed {seed}: not certified: {:?}", s.report.objective);
+        assert!(s.report.objective < 1e-12, "seed {seed}: objective {} on exact data", s.report.objective);
+        assert_eq!((s.report.landmarks, s.report.observations), (12, 72));
+        // The solution is in the gauge of the first pose (identity): move the truth there.
+        let t0 = c.truth[0];
+        let to_frame = |p: (f64, f64)| in_frame(&t0, p);
+        for (est, tru) in s.poses.iter().zip(&c.truth) {
+            let (dx, dy, dt) = rel(&t0, tru);
+            assert!((est.x - dx).abs() < 1e-7 && (est.y - dy).abs() < 1e-7, "seed {seed}: pose {est:?} vs ({dx}, {dy})");
+            assert!((cplsync::model::chi2::wrap_angle(est.theta - dt)).abs() < 1e-7);
+        }
+        for (est, tru) in s.landmarks.iter().zip(&c.landmarks) {
+            let want = to_frame(*tru);
+            assert!((est.0 - want.0).abs() < 1e-7 && (est.1 - want.1).abs() < 1e-7, "seed {seed}: landmark {est:?} vs {want:?}");
+        }
+    }
+}
+
+#[test]
+fn position_priors_put_the_optimum_in_the_world_frame() {
+    // GPS-like priors on 1% of the poses of a 300-pose chain with landmarks.
+    let c = make_case(42, 300, 30, 5, 4, 3, 0.02, true);
+    let g = &c.graph;
+    let s = cplsync::solve(g, &Options::default()).unwrap();
+    let r = &s.report;
+    assert!(r.certified && r.world_frame && r.priors == 3, "{r:?}");
+    assert_eq!(s.poses.len(), 300);
+    // The reported objective is the objective with the world at the identity: the poses are in
+    // the world frame (any other rigid motion changes the priors' terms).
+    let f = objective(g, &s.poses, &s.landmarks);
+    assert!((f - r.objective).abs() < 1e-9 * f, "objective {} vs {f} of the returned poses", r.objective);
+    // Close to the truth, which is in the world frame too (no alignment).
+    let err = s.poses.iter().zip(&c.truth).map(|(a, b)| (a.x - b.x).hypot(a.y - b.y)).fold(0.0, f64::max);
+    assert!(err < 0.5, "largest position error {err}");
+    // Moving the answer by a small rigid motion increases the objective (a strict minimum in the
+    // world frame, not up to a gauge).
+    let moved: Vec<Pose> = s.poses.iter().map(|p| Pose { x: p.x + 1e-3, ..*p }).collect();
+    let ml: Vec<(f64, f64)> = s.landmarks.iter().map(|l| (l.0 + 1e-3, l.1)).collect();
+    assert!(objective(g, &moved, &ml) > f);
+    // certify agrees, with the landmarks given or found.
+    let cr = cplsync::certify(g, &s.poses, &Options::default()).unwrap();
+    assert!(cr.certified && (cr.objective - f).abs() < 1e-9 * f);
+    let cr = cplsync::certify_with_landmarks(g, &s.poses, Some(&s.landmarks), &Options::default()).unwrap();
+    assert!(cr.certified && (cr.objective - f).abs() < 1e-12 * f);
+}
+
+#[test]
+fn a_pose_prior_fixes_the_frame_exactly_on_exact_data() {
+    let mut c = make_case(5, 40, 10, 2, 4, 0, 0.0, true);
+    let p = c.truth[3];
+    c.graph.add_pose_prior(c.graph.ids()[3], p.x, p.y, p.theta, Weights::KappaTau { kappa: 10.0, tau: 10.0 }).unwrap();
+    let s = cplsync::solve(&c.graph, &Options::default()).unwrap();
+    assert!(s.report.certified && s.report.world_frame);
+    for (a, b) in s.poses.iter().zip(&c.truth) {
+        assert!((a.x - b.x).abs() < 1e-7 && (a.y - b.y).abs() < 1e-7, "{a:?} vs {b:?}");
+    }
+    for (a, b) in s.landmarks.iter().zip(&c.landmarks) {
+        assert!((a.0 - b.0).abs() < 1e-7 && (a.1 - b.1).abs() < 1e-7);
+    }
+}
+
+#[test]
+fn a_landmark_seen_once_and_poses_joined_only_by_landmarks_work() {
+    // Two poses, no edge between them, three landmarks seen from both, plus one seen once.
+    let truth = [Pose { x: 0.0, y: 0.0, theta: 0.3 }, Pose { x: 2.0, y: 1.0, theta: -0.7 }];
+    let lms = [(1.0, 3.0), (-2.0, 1.0), (3.0, -1.0), (5.0, 5.0)];
+    let mut g = PoseGraph::new("two");
+    for (k, l) in lms.iter().enumerate() {
+        for (i, p) in truth.iter().enumerate() {
+            if k == 3 && i == 1 {
+                continue;
+            }
+            let (dx, dy) = in_frame(p, *l);
+            g.add_observation(i as u64, k as u64, dx, dy, [1.0, 0.0, 1.0]).unwrap();
+        }
+    }
+    assert_eq!(g.m(), 0);
+    let s = cplsync::solve(&g, &Options::default()).unwrap();
+    assert!(s.report.certified);
+    assert!(s.report.objective < 1e-20);
+    let (dx, dy, dt) = rel(&truth[0], &truth[1]);
+    assert!((s.poses[1].x - dx).abs() < 1e-9 && (s.poses[1].y - dy).abs() < 1e-9);
+    assert!((s.poses[1].theta - dt).abs() < 1e-9);
+    let want = in_frame(&truth[0], lms[3]);
+    assert!((s.landmarks[3].0 - want.0).abs() < 1e-9 && (s.landmarks[3].1 - want.1).abs() < 1e-9);
+}
+
+#[test]
+fn graphs_that_cannot_be_solved_are_rejected_with_a_reason() {
+    let mut g = PoseGraph::new("lm");
+    g.add_edge(0, 1, 1.0, 0.0, 0.0, Weights::KappaTau { kappa: 1.0, tau: 1.0 }).unwrap();
+    g.add_landmark_vertex(7, 1.0, 1.0).unwrap();
+    let e = g.validate().unwrap_err().to_string();
+    assert!(e.contains("landmark 7 is never observed"), "{e}");
+    // A landmark component apart from the poses.
+    let mut g = PoseGraph::new("lm");
+    g.add_edge(0, 1, 1.0, 0.0, 0.0, Weights::KappaTau { kappa: 1.0, tau: 1.0 }).unwrap();
+    g.add_observation(2, 5, 1.0, 0.0, [1.0, 0.0, 1.0]).unwrap();
+    let e = g.validate().unwrap_err().to_string();
+    assert!(e.contains("disconnected"), "{e}");
+    // Non-positive-definite or non-finite observations.
+    let mut g = PoseGraph::new("lm");
+    assert!(g.add_observation(0, 1, 1.0, 0.0, [1.0, 2.0, 1.0]).unwrap_err().to_string().contains("not positive definite"));
+    assert!(g.add_observation(0, 1, f64::NAN, 0.0, [1.0, 0.0, 1.0]).is_err());
+    assert!(g.add_position_prior(0, 0.0, 0.0, [0.0, 0.0, 1.0]).is_err());
+    // FIX with priors.
+    let mut g = PoseGraph::new("lm");
+    g.add_edge(0, 1, 1.0, 0.0, 0.0, Weights::KappaTau { kappa: 1.0, tau: 1.0 }).unwrap();
+    g.add_position_prior(0, 0.0, 0.0, [1.0, 0.0, 1.0]).unwrap();
+    g.fix(1);
+    assert!(g.validate().unwrap_err().to_string().contains("priors"));
+    // The chi-square objective and robust mode refuse landmarks.
+    let c = make_case(3, 5, 2, 0, 2, 0, 0.1, true);
+    let o = Options { objective: cplsync::Objective::Chi2, ..Options::default() };
+    assert!(cplsync::solve(&c.graph, &o).unwrap_err().to_string().contains("landmarks"));
+}
+
+/// Soundness: on many small random landmark problems (some with priors, some with poses joined
+/// only through landmarks, noise from none to large so that some relaxations are not tight),
+/// a certificate is never claimed unless the dense $S = \tilde Q - \Lambda$ at the returned
+/// rotations has $\lambda_{\min} \ge -\eta$ within the dense reference's resolution, and the
+/// reported bound holds against the dense dual value.
+#[test]
+fn no_false_certificate_with_landmarks_and_priors() {
+    let (mut certified, mut total, mut not_certified) = (0, 0, 0);
+    for seed in 0..150u64 {
+        let mut rng = StdRng::seed_from_u64(9000 + seed);
+        let n = rng.gen_range(3..16);
+        let k = rng.gen_range(1..8);
+        let sigma = [0.0, 0.01, 0.1, 0.5, 1.5][seed as usize % 5];
+        let chain = seed % 4 != 0;
+        let c = make_case(9000 + seed, n, k, rng.gen_range(0..4), rng.gen_range(1..4), (seed % 3) as usize, sigma, chain);
+        if c.graph.validate().is_err() {
+            continue;
+        }
+        total += 1;
+        let s = cplsync::solve(&c.graph, &Options::default()).unwrap();
+        let r = &s.report;
+        // The objective of the returned poses, from the definition.
+        let f = objective(&c.graph, &s.poses, &s.landmarks);
+        assert!((f - r.objective).abs() <= 1e-9 * f.abs() + 1e-12, "seed {seed}: objective {} vs {f}", r.objective);
+        let g = c.graph.with_world();
+        let qd = dense_q(&g);
+        let qi = implicit_q(&DataMatrix::new(&g).unwrap());
+        let band = 2.0 * fro(&(&qd - &qi)) + 1e-14 * fro(&qd);
+        let mut x: Vec<c64> = s.poses.iter().map(|p| p.rotation()).collect();
+        if g.world().is_some() {
+            x.push(cz(1.0));
+        }
+        let xm = Mat::<c64>::from_fn(x.len(), 1, |i, _| x[i]);
+        let qx = &qd * &xm;
+        let mut smat = qd.clone();
+        let mut trace = 0.0;
+        for i in 0..x.len() {
+            let l = (x[i].conj() * qx[(i, 0)]).re;
+            trace += l;
+            smat[(i, i)] -= cz(l);
+        }
+        let lmin = smat.self_adjoint_eigenvalues(faer::Side::Lower).unwrap()[0];
+        // Lower bound on f*: tr(Lambda) + n min(lambda_min, 0), any rotations (Lemma 3's dual).
+        let nn = x.len() as f64;
+        let dense_bound = (trace + nn * lmin.min(0.0)).max(0.0);
+        if r.certified {
+            certified += 1;
+            let slack = 1e-6 * f.abs() + nn * (band + 10.0 * r.eta) + 1e-12;
+            assert!(lmin >= -10.0 * r.eta - band, "seed {seed}: certified but dense lambda_min(S) = {lmin:e} (eta {:e})", r.eta);
+            assert!(
+                f - dense_bound <= r.suboptimality_bound + slack,
+                "seed {seed}: certified bound {:e} but the dense dual leaves {:e}",
+                r.suboptimality_bound,
+                f - dense_bound
+            );
+        } else {
+            not_certified += 1;
+        }
+        // The proven dual bound never exceeds a feasible objective (the truth's: the objective
+        // is gauge invariant without priors, and the truth is in the world frame with them).
+        let ft = objective(&c.graph, &c.truth, &c.landmarks);
+        assert!(r.dual_bound <= ft.min(f) + 1e-9 * ft + nn * band + 1e-12, "seed {seed}: dual bound {:e} above {:e}", r.dual_bound, ft.min(f));
+    }
+    assert!(total >= 100, "only {total} valid cases");
+    assert!(certified >= total / 2, "{certified} of {total} certified ({not_certified} not)");
+}
