@@ -28,9 +28,18 @@ use crate::relaxation::verify::{verify, VerifyOptions};
 pub struct CertifyReport {
     /// Poses $n$.
     pub n: usize,
-    /// Measurements $m$.
+    /// Measurements $m$ (pose-to-pose edges).
     pub m: usize,
-    /// $f$ at the given poses (translations as given).
+    /// Landmarks $K$.
+    pub landmarks: usize,
+    /// Landmark observations.
+    pub observations: usize,
+    /// Priors (pose and position priors).
+    pub priors: usize,
+    /// Whether the poses were taken in the world frame (the graph has priors).
+    pub world_frame: bool,
+    /// $f$ at the given poses (translations as given; landmarks as given, else the best ones
+    /// for the poses).
     pub objective: f64,
     /// $f$ at the given rotations with optimal translations (Eq. 12): $x^H\tilde Qx$.
     pub objective_optimal_translations: f64,
@@ -118,7 +127,8 @@ pub fn certify_with_landmarks(
             });
         }
     }
-    let user_n = graph.n();
+    let (user_n, user_m, user_observations) = (graph.n(), graph.m(), graph.observations().len());
+    let user_priors = graph.pose_priors().len() + graph.position_priors().len();
     let extended = graph.with_world();
     let graph = &extended;
     let mut poses = poses.to_vec();
@@ -177,7 +187,11 @@ pub fn certify_with_landmarks(
         });
     Ok(CertifyReport {
         n: user_n,
-        m: graph.m(),
+        m: user_m,
+        landmarks: graph.landmark_count(),
+        observations: user_observations,
+        priors: user_priors,
+        world_frame: graph.world().is_some(),
         objective,
         objective_optimal_translations: f_rot,
         stationarity,

@@ -173,7 +173,8 @@ pub struct Options {
 pub const OBJECTIVE_MODEL: &str = "isotropic model of the CPL-Sync/SE-Sync papers: \
     f = sum_e kappa_e |x_i x_ij - x_j|^2 + tau_e |rho_j - rho_i - x_i rho_ij|^2 with \
     kappa_e = 2 I33, tau_e = 2 / tr(I_xy^-1) (cross terms and anisotropy dropped; \
-    not the file's chi-square)";
+    not the file's chi-square), plus nu |l_k - rho_i - x_i l_ik|^2 per landmark observation \
+    and per prior (measured from the world pose at the identity), nu = 2 / tr(I^-1)";
 
 impl Default for Options {
     fn default() -> Self {

@@ -132,7 +132,14 @@ impl Report {
                 let _ = writeln!(s, "{}", level_line(level));
             }
         }
-        let _ = writeln!(s, "{name}: n = {}, m = {}", self.n, self.m);
+        let mut counts = format!("{name}: n = {}, m = {}", self.n, self.m);
+        if self.landmarks > 0 || self.observations > 0 {
+            let _ = write!(counts, ", {} landmarks ({} observations)", self.landmarks, self.observations);
+        }
+        if self.world_frame {
+            let _ = write!(counts, ", {} priors (poses in the world frame)", self.priors);
+        }
+        let _ = writeln!(s, "{counts}");
         let _ = writeln!(
             s,
             "  objective {:.10}   lower bound {:.10}   dual bound {:.10}",
@@ -227,7 +234,14 @@ impl CertifyReport {
     /// A short summary of the verdict; `name` names the graph and poses.
     pub fn summary(&self, name: &str) -> String {
         let mut s = String::new();
-        let _ = writeln!(s, "{name}: n = {}, m = {}", self.n, self.m);
+        let mut counts = format!("{name}: n = {}, m = {}", self.n, self.m);
+        if self.landmarks > 0 || self.observations > 0 {
+            let _ = write!(counts, ", {} landmarks ({} observations)", self.landmarks, self.observations);
+        }
+        if self.world_frame {
+            let _ = write!(counts, ", {} priors (poses in the world frame)", self.priors);
+        }
+        let _ = writeln!(s, "{counts}");
         let _ = writeln!(
             s,
             "  objective {:.10} ({:.10} with optimal translations)   dual bound {:.10}",

@@ -10,6 +10,16 @@
 //! $$f = \sum_e \kappa_e |x_i \tilde x_{ij} - x_j|^2 + \tau_e |\rho_j - \rho_i - x_i \tilde\rho_{ij}|^2,$$
 //! with $x = e^{\mathrm i\theta}$ and $\rho = p_x + \mathrm i\, p_y$ for the position $(p_x, p_y)$, which equals
 //! $\sum_e I_{33}\|R_j - R_i R_{ij}\|_F^2 + \tau_e\|t_j - t_i - R_i t_{ij}\|^2$ in matrix form.
+//!
+//! # Landmarks and priors (CPL-SLAM)
+//! A landmark $l_k$ (a position, no heading) observed from pose $i$ at $\tilde l_{ik}$ (its
+//! position in $i$'s frame, $2\times2$ information $I$) adds $\nu_{ik}|l_k - \rho_i - x_i\tilde l_{ik}|^2$
+//! with $\nu = 2/\operatorname{tr}(I^{-1})$, the $\tau$ convention ([`Observation`]). Landmark ids
+//! are their own namespace here (the g2o reader keeps g2o's shared namespace apart, see
+//! [`LandmarkIds`]). A prior on a pose ([`PosePrior`], g2o's `EDGE_PRIOR_SE2`) or on its
+//! position ([`PositionPrior`], `EDGE_PRIOR_SE2_XY`) is a measurement from a *world pose* fixed
+//! at the identity: [`PoseGraph::with_world`] adds that pose, and the solution is in the world
+//! frame. Connectivity counts landmark observations and priors.
 
 use std::collections::HashMap;
 
