@@ -1,9 +1,10 @@
 #!/usr/bin/env python3
-"""Side-by-side CPU-time benchmark: cplsync against the C++ CPL-Sync and SE-Sync.
+"""Side-by-side CPU-time benchmark: cplsync against the C++ CPL-Sync, SE-Sync and CPL-SLAM.
 
 For every graph, the solvers run as separate processes, interleaved round-robin
-(run 1: cplsync, CPL-Sync, SE-Sync; run 2: cplsync, CPL-Sync, SE-Sync; ...), K runs
-each. The time of a run is the child's CPU seconds, user + sys, from the rusage that
+(run 1: cplsync, CPL-Sync, SE-Sync, CPL-SLAM; run 2: ...), K runs each. CPL-SLAM
+(fantaosha/CPL-SLAM) also reads landmark graphs (LANDMARK2 lines); the other peers
+do not. The time of a run is the child's CPU seconds, user + sys, from the rusage that
 os.wait4 returns (microsecond resolution); peak RSS comes from the same rusage.
 Every child gets OMP_NUM_THREADS=1, OMP_THREAD_LIMIT=1 and OPENBLAS_NUM_THREADS=1.
 The solvers' stdout/stderr go to a log file, never to the terminal.
@@ -43,11 +44,19 @@ THREAD_ENV = {
 OURS = "cplsync"
 CPL = "CPL-Sync C++"
 SE = "SE-Sync C++"
-PEERS = (CPL, SE)
+SLAM = "CPL-SLAM C++"
+PEERS = (CPL, SE, SLAM)
+# Peers whose readers know LANDMARK2 lines. The others print "unrecognized type" per line and
+# then solve a different problem (SE-Sync C++: F = 2e-06 on victoriaPark) or never finish
+# (CPL-Sync C++), so on graphs with landmarks they are not run (cell "n/a").
+LANDMARK_PEERS = (SLAM,)
 
 # peers' final objective line, e.g. "Value of rounded pose estimates F(x): 52.3482"
 PEER_OBJ_RE = re.compile(r"Value of rounded pose estimates F\(x\):\s*([-+0-9.eEinfa]+)")
 PEER_CERT = "Found global optimum!"
+# peers' own total time (wall clock inside the solver, excludes reading the file), last match:
+# "Total elapsed computation time: 6.002e-01 seconds"
+PEER_TIME_RE = re.compile(r"Total elapsed computation time:\s*([-+0-9.eE]+)\s*seconds")
 
 
 # ---------------------------------------------------------------- helpers
@@ -122,8 +131,10 @@ def sha256(path):
 
 
 def graph_size(path):
-    """(n, m): distinct pose ids and edge lines (g2o EDGE_SE2 or TORO EDGE2)."""
-    ids, m = set(), 0
+    """(n, m, landmarks): distinct pose ids plus distinct landmark ids (LANDMARK2 ids are
+    their own namespace, as in CPL-SLAM's reader), measurement lines (g2o EDGE_SE2, TORO
+    EDGE2, LANDMARK2) -- the convention of REFERENCE.tsv -- and the landmark count."""
+    ids, lms, m = set(), set(), 0
     try:
         with open(path) as f:
             for line in f:
@@ -137,9 +148,13 @@ def graph_size(path):
                     ids.add(p[1])
                     ids.add(p[2])
                     m += 1
+                elif tag == "LANDMARK2" and len(p) > 2:
+                    ids.add(p[1])
+                    lms.add(p[2].split(None, 1)[0])
+                    m += 1
     except OSError:
-        return None, None
-    return len(ids), m
+        return None, None, None
+    return len(ids) + len(lms), m, len(lms)
 
 
 def load_reference(paths):
@@ -172,7 +187,10 @@ def _become_subreaper():
     high-water mark survives exec), so a solver forked straight from this Python
     process would never report less than Python's own ~20 MB. Instead each solver is
     forked by a small /bin/sh that exits at once; the orphaned solver is re-parented
-    to us (the subreaper), and we wait4 on it directly.
+    to us (the subreaper), and we wait4 on it directly. The forked subshell waits on a
+    pipe before it execs the solver, and we release it only after the launcher has exited:
+    a solver that exits within microseconds (e.g. a parse error) would otherwise be reaped
+    by the launcher itself, and wait4 here would fail with ECHILD.
     """
     global _SUBREAPER
     if _SUBREAPER is None:
@@ -186,24 +204,35 @@ def _become_subreaper():
     return _SUBREAPER
 
 
-_LAUNCH = 'o=$1; shift; "$@" </dev/null >"$o" 2>&1 & echo $!'
+# $1: output file, $2: read end of the go-pipe; the subshell execs the solver once the
+# launcher is gone (see _become_subreaper).
+_LAUNCH = ('o=$1; f=$2; shift 2; '
+           '(read _ <&"$f"; eval "exec $f<&-"; exec "$@") </dev/null >"$o" 2>&1 & echo $!')
 
 
 def run_once(argv, cwd, env, timeout, out_path):
     """Run argv with stdout+stderr to out_path; cpu, wall, peak RSS and status."""
     t0 = time.monotonic()
     if _become_subreaper():
+        go_r, go_w = os.pipe()
         try:
-            sh = subprocess.Popen(["/bin/sh", "-c", _LAUNCH, "sh", out_path] + argv, cwd=cwd, env=env,
-                                  stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                                  start_new_session=True)
+            sh = subprocess.Popen(["/bin/sh", "-c", _LAUNCH, "sh", out_path, str(go_r)] + argv,
+                                  cwd=cwd, env=env, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                                  start_new_session=True, pass_fds=(go_r,))
+            os.close(go_r)
+            go_r = None
             line = sh.stdout.read()
             sh.stdout.close()
             sh.wait()
             pid = int(line.split()[0])
+            os.write(go_w, b"go\n")  # the launcher has exited: now the subshell may exec
         except (OSError, ValueError, IndexError) as e:
             return {"status": "fail", "detail": "cannot start: %s" % e, "cpu": None,
                     "wall": None, "rss_mb": None, "rc": None}
+        finally:
+            for fd in (go_r, go_w):
+                if fd is not None:
+                    os.close(fd)
         pgid = sh.pid  # the solver stays in the launcher's process group
         p = None
     else:
@@ -260,7 +289,11 @@ def _wait(pid, pgid, p, t0, timeout):
             os.killpg(pgid, signal.SIGKILL)
         except ProcessLookupError:
             pass
-    _, status, ru = os.wait4(pid, 0)
+    try:
+        _, status, ru = os.wait4(pid, 0)
+    except ChildProcessError:  # reaped by someone else: no rusage to report
+        return {"status": "fail", "detail": "lost the child (reaped elsewhere; no rusage)", "cpu": None,
+                "wall": time.monotonic() - t0, "rss_mb": None, "rc": None}
     wall = time.monotonic() - t0
     rc = os.waitstatus_to_exitcode(status)
     if p is not None:
@@ -311,6 +344,16 @@ class Solver:
                   "out": os.path.join(tmp, "out.g2o"), "report": os.path.join(tmp, "report.json")}
         return [a.format(**fields) for a in shlex.split(self.template)]
 
+    def self_time(self, log_text):
+        """The solver's own reported total time in seconds (peers only), or None."""
+        if self.name == OURS:
+            return None
+        ms = PEER_TIME_RE.findall(log_text)
+        try:
+            return float(ms[-1]) if ms else None
+        except ValueError:
+            return None
+
     def parse(self, log_text, tmp):
         """(objective, certified) from this run; objective None if not found."""
         if self.name == OURS:
@@ -353,7 +396,7 @@ def main():
     ap.add_argument("--keep-going", action="store_true",
                     help="keep running a solver on a graph after it timed out there (default: its remaining runs on that graph are skipped)")
     ap.add_argument("--peers-prefix", default=peers_prefix,
-                    help="build_peers.sh prefix; default executables PREFIX/bin/CPL-Sync and PREFIX/bin/SE-Sync (env PEERS_PREFIX; default %(default)s)")
+                    help="peers' prefix; default executables PREFIX/bin/CPL-Sync, PREFIX/bin/SE-Sync, PREFIX/bin/CPL-SLAM (env PEERS_PREFIX; default %(default)s)")
     ap.add_argument("--cplsync", default=None,
                     help="our binary (env CPLSYNC_BIN; default REPO/target/release/cplsync)")
     ap.add_argument("--cplsync-cmd", default=os.environ.get(
@@ -365,7 +408,10 @@ def main():
     ap.add_argument("--se-sync", default=None, help="C++ SE-Sync executable (env SE_SYNC_BIN)")
     ap.add_argument("--se-sync-cmd", default=os.environ.get("SE_SYNC_CMD", "{exe} {graph}"),
                     help="command template for C++ SE-Sync (env SE_SYNC_CMD; default %(default)r)")
-    ap.add_argument("--skip", action="append", default=[], choices=["cpl-sync", "se-sync"],
+    ap.add_argument("--cpl-slam", default=None, help="C++ CPL-SLAM executable (env CPL_SLAM_BIN)")
+    ap.add_argument("--cpl-slam-cmd", default=os.environ.get("CPL_SLAM_CMD", "{exe} {graph}"),
+                    help="command template for C++ CPL-SLAM (env CPL_SLAM_CMD; default %(default)r)")
+    ap.add_argument("--skip", action="append", default=[], choices=["cpl-sync", "se-sync", "cpl-slam"],
                     help="leave a peer out of the run and the table")
     ap.add_argument("--env", action="append", default=[], metavar="KEY=VALUE",
                     help="extra environment variable for every child")
@@ -384,12 +430,15 @@ def main():
     ours_exe = args.cplsync or default_exe("CPLSYNC_BIN", os.path.join(REPO, "target", "release", "cplsync"))
     cpl_exe = args.cpl_sync or default_exe("CPL_SYNC_BIN", os.path.join(args.peers_prefix, "bin", "CPL-Sync"))
     se_exe = args.se_sync or default_exe("SE_SYNC_BIN", os.path.join(args.peers_prefix, "bin", "SE-Sync"))
+    slam_exe = args.cpl_slam or default_exe("CPL_SLAM_BIN", os.path.join(args.peers_prefix, "bin", "CPL-SLAM"))
 
     solvers = [Solver(OURS, ours_exe, args.cplsync_cmd)]
     if "cpl-sync" not in args.skip:
         solvers.append(Solver(CPL, cpl_exe, args.cpl_sync_cmd))
     if "se-sync" not in args.skip:
         solvers.append(Solver(SE, se_exe, args.se_sync_cmd))
+    if "cpl-slam" not in args.skip:
+        solvers.append(Solver(SLAM, slam_exe, args.cpl_slam_cmd))
     for s in solvers:
         if not (s.exe and os.access(s.exe, os.X_OK)):
             print("warning: %s executable %r not found or not executable; its runs will fail"
@@ -432,11 +481,17 @@ def main():
         log.write("# side_by_side.py %s\n# %s\n\n" % (machine["date_utc"], json.dumps(meta)))
         for gi, g in enumerate(graphs):
             name = os.path.splitext(os.path.basename(g))[0]
-            n, m = graph_size(g)
-            entry = {"graph": name, "path": g, "n": n, "m": m, "f_ref": reference.get(name), "solvers": {}}
+            n, m, n_lm = graph_size(g)
+            entry = {"graph": name, "path": g, "n": n, "m": m, "landmarks": n_lm,
+                     "f_ref": reference.get(name), "solvers": {}}
             per = {s.name: {"runs": [], "stopped": None, "objective": None, "certified": None}
                    for s in solvers}
-            print("[%d/%d] %s (n=%s, m=%s)" % (gi + 1, len(graphs), name, n, m), file=sys.stderr, flush=True)
+            for s in solvers:
+                if n_lm and s.name in PEERS and s.name not in LANDMARK_PEERS:
+                    per[s.name]["stopped"] = "no LANDMARK2 support"
+            print("[%d/%d] %s (n=%s, m=%s%s)" % (gi + 1, len(graphs), name, n, m,
+                                                 ", landmarks=%d" % n_lm if n_lm else ""),
+                  file=sys.stderr, flush=True)
             total = args.warmup + args.runs
             for r in range(total):
                 timed = r >= args.warmup
@@ -454,7 +509,12 @@ def main():
                         obj, cert = s.parse(text, tmp)
                         if res["status"] == "ok" and obj is None:
                             res["status"], res["detail"] = "fail", "no objective found in its output"
+                        if res["status"] == "fail" and res["rc"] is not None:
+                            why = last_line(text)
+                            if why:  # e.g. "exit code 1: error: unknown record LANDMARK2"
+                                res["detail"] += ": " + why
                         res["objective"], res["certified"] = obj, cert
+                        res["self_time"] = s.self_time(text)
                         log.write("===== %s | %s | %s %d | %s\n$ %s\n" % (
                             name, s.name, "run" if timed else "warmup",
                             (r - args.warmup + 1) if timed else r + 1,
@@ -463,10 +523,10 @@ def main():
                         log.write(text)
                         if not text.endswith("\n"):
                             log.write("\n")
-                        log.write("----- status %s %s | cpu %.6f s (user %s, sys %s) | wall %.3f s | peak RSS %s MB | objective %s | certified %s\n\n" % (
+                        log.write("----- status %s %s | cpu %.6f s (user %s, sys %s) | wall %.3f s | peak RSS %s MB | objective %s | certified %s | self-reported %s s\n\n" % (
                             res["status"], res["detail"], res["cpu"] or 0.0, res.get("user"), res.get("sys"),
                             res["wall"] or 0.0, "%.1f" % res["rss_mb"] if res["rss_mb"] is not None else "-",
-                            obj, cert))
+                            obj, cert, res["self_time"]))
                         log.flush()
                     finally:
                         shutil.rmtree(tmp, ignore_errors=True)
@@ -492,11 +552,16 @@ def main():
                     "min_cpu": min(x["cpu"] for x in ok) if ok else None,
                     "max_cpu": max(x["cpu"] for x in ok) if ok else None,
                     "median_wall": statistics.median([x["wall"] for x in ok]) if ok else None,
+                    "median_self_time": (statistics.median([x["self_time"] for x in ok])
+                                         if ok and all(x.get("self_time") is not None for x in ok) else None),
                     "max_rss_mb": max(x["rss_mb"] for x in ok) if ok else None,
                     "objective": st["objective"], "certified": st["certified"],
                     "failures": sorted({x["detail"] or x["status"] for x in bad}),
                 }
-                if not ok:
+                if st["stopped"] == "no LANDMARK2 support":
+                    summ["status"], summ["skipped_after_timeout"] = "n/a", 0
+                    summ["failures"] = [st["stopped"]]
+                elif not ok:
                     summ["status"] = "timeout" if any(x["status"] == "timeout" for x in bad) else "fail"
                 elif bad:
                     summ["status"] = "partial"
@@ -531,6 +596,16 @@ def main():
     return 0
 
 
+def last_line(text, width=100):
+    """The last non-empty line of a solver's output, shortened, safe in a table cell."""
+    for line in reversed(text.splitlines()):
+        line = " ".join(line.split())
+        if line:
+            line = line.replace("|", "/")
+            return line if len(line) <= width else line[:width - 3] + "..."
+    return ""
+
+
 def cell(summ, timeout, runs):
     if summ is None:
         return "not run"
@@ -540,6 +615,8 @@ def cell(summ, timeout, runs):
     if st == "partial":
         return "%s (%d/%d ok; %s)" % (fmt_s(summ["median_cpu"]), summ["ok"], summ["attempted"],
                                        "; ".join(summ["failures"]))
+    if st == "n/a":
+        return "n/a (%s)" % "; ".join(summ["failures"])
     if st == "timeout":
         return "TIMEOUT (>%g s; %d run(s) tried)" % (timeout, summ["attempted"])
     return "FAIL: %s (%d/%d runs)" % ("; ".join(summ["failures"]), summ["attempted"] - summ["ok"],
@@ -607,7 +684,8 @@ def render(results, solvers, meta, args):
             row.append({True: "yes", False: "no", None: "-"}[s["certified"]])
         out.append("| " + " | ".join(row) + " |")
     out.append("")
-    out.append("Peers print their objective rounded (CPL-Sync C++: 4 significant digits, SE-Sync C++: 6); "
+    out.append("Peers print their objective rounded (CPL-Sync C++: 4 significant digits, SE-Sync C++: 6, "
+               "CPL-SLAM C++: 4, or 12 with /work/peers/bin/CPL-SLAM-full); "
                "(±x) is the relative difference to f_ref. 'cert' is the solver's own claim "
                "(cplsync: report 'certified'; peers: 'Found global optimum!' printed).")
     out.append("Log of every run: %s" % meta["log"])
@@ -617,7 +695,8 @@ def render(results, solvers, meta, args):
 def write_tsv(path, results, solvers):
     cols = ["graph", "n", "m", "solver", "status", "ok_runs", "attempted_runs", "median_cpu_s", "min_cpu_s",
             "max_cpu_s", "median_wall_s", "max_rss_mb", "objective", "certified", "f_ref",
-            "best_peer", "ratio_best_peer_over_cplsync", "cpu_s_all_runs", "failures"]
+            "best_peer", "ratio_best_peer_over_cplsync", "cpu_s_all_runs", "failures",
+            "median_self_reported_s"]
     with open(path, "w") as f:
         f.write("\t".join(cols) + "\n")
         for e in results:
@@ -627,7 +706,7 @@ def write_tsv(path, results, solvers):
                         r["median_cpu"], r["min_cpu"], r["max_cpu"], r["median_wall"], r["max_rss_mb"],
                         r["objective"], r["certified"], e["f_ref"], e["best_peer"], e["ratio"],
                         ",".join("%.6f" % x["cpu"] if x["cpu"] is not None else "-" for x in r["runs"]),
-                        "; ".join(r["failures"])]
+                        "; ".join(r["failures"]), r["median_self_time"]]
                 f.write("\t".join("" if v is None else str(v) for v in vals) + "\n")
 
 

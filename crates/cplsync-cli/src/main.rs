@@ -311,6 +311,16 @@ struct CityArgs {
     /// --anisotropy).
     #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
     correlation: f64,
+    /// Landmarks ("trees", as CPL-SLAM's cityTrees datasets): K positions uniform on the grid,
+    /// each observed (LANDMARK2 records, landmark ids 0..K of their own) from every pose within
+    /// --landmark-range, with per-axis noise variance 1/tau (information diag(tau, tau)). A
+    /// position no pose sees is re-drawn, so there are exactly K. 0: none (the graph is bitwise
+    /// that without the option).
+    #[arg(long, default_value_t = 0)]
+    landmarks: usize,
+    /// Observation range of the landmarks in grid cells (metres) [default: 2].
+    #[arg(long, value_name = "R")]
+    landmark_range: Option<f64>,
     #[command(flatten)]
     out: SimulationOutput,
 }
@@ -677,9 +687,37 @@ fn run_city(args: &CityArgs) -> Result<ExitCode, Error> {
         kappa,
         seed: args.out.seed,
     };
+    if args.landmark_range.is_some() && args.landmarks == 0 {
+        return Err(Error::InvalidOptions("--landmark-range needs --landmarks K with K > 0".into()));
+    }
+    let landmarks = cplsync::simulate::CityLandmarks {
+        landmarks: args.landmarks,
+        landmark_range: args.landmark_range.unwrap_or(cplsync::simulate::CityLandmarks::default().landmark_range),
+    };
     let noise = cplsync::simulate::CityNoise::from_anisotropy(args.anisotropy, args.correlation);
-    let sim = cplsync::simulate::simulate_city_with_noise(&opts, noise)?;
-    args.out.write(&sim)?;
+    let sim = cplsync::simulate::simulate_city_with_landmarks(&opts, noise, &landmarks)?;
+    if sim.truth_landmarks.is_empty() {
+        args.out.write(&sim)?;
+    } else {
+        // The output's landmarks at their dead-reckoned vertices, the truth's at their true
+        // positions.
+        let initial: Vec<cplsync::Pose> =
+            sim.graph.initial().iter().map(|p| p.unwrap_or(cplsync::Pose::IDENTITY)).collect();
+        io::write_atomic(&args.out.output, |w| io::write_g2o(&sim.graph, &initial, w))?;
+        if let Some(path) = &args.out.truth {
+            io::write_atomic(path, |w| io::write_g2o_with_landmarks(&sim.graph, &sim.truth, &sim.truth_landmarks, w))?;
+        }
+    }
+    let trees = if sim.truth_landmarks.is_empty() {
+        String::new()
+    } else {
+        format!(
+            ", {} landmarks ({} observations, range {})",
+            sim.graph.landmark_count(),
+            sim.graph.observations().len(),
+            landmarks.landmark_range
+        )
+    };
     let noise = match noise {
         cplsync::simulate::CityNoise::Paper => String::new(),
         cplsync::simulate::CityNoise::Gaussian { anisotropy, correlation } => {
@@ -687,7 +725,7 @@ fn run_city(args: &CityArgs) -> Result<ExitCode, Error> {
         }
     };
     eprintln!(
-        "city: n = {}, m = {} ({} loop closures), grid {}x{}, tau {}, kappa {:.6} ({:.4} rad RMSE){noise}, seed {}",
+        "city: n = {}, m = {} ({} loop closures){trees}, grid {}x{}, tau {}, kappa {:.6} ({:.4} rad RMSE){noise}, seed {}",
         sim.graph.n(),
         sim.graph.m(),
         sim.graph.m() + 1 - sim.graph.n(),

@@ -25,6 +25,27 @@
 //! Note the convention differs from the paper model's $I_{33} = \kappa/2$: here
 //! $I_{33} = 1/(\sigma_\theta^2(1 - R^2)) \approx \kappa/(1 - R^2)$, the angle's true inverse variance.
 //!
+//! # Landmarks ("trees", [`simulate_city_with_landmarks`])
+//! As CPL-SLAM's cityTrees datasets (Fan et al., T-RO 2020; cityTrees10000 is a $10^4$-pose City
+//! with 100 landmarks), $K$ landmarks can be placed on the grid ([`CityLandmarks`]): each
+//! uniformly at random in the grid's extent $[0, g-1]^2$ (metres, 1 m = one grid cell), and
+//! every pose whose true position is within [`CityLandmarks::landmark_range`] of it (Euclidean,
+//! at most the range) observes it. A position that no pose sees is re-drawn (up to
+//! [`MAX_LANDMARK_DRAWS`] times per landmark, else an error), so the graph has exactly $K$
+//! landmarks. An observation is the true position of the landmark in the observing pose's frame,
+//! $\bar x_i^*(l - \rho_i)$, plus isotropic Gaussian noise of variance $1/\tau$ per axis, the
+//! same $\tau$ and the same draw as the odometry's translations under [`CityNoise::Paper`]
+//! (`t + c64::new(normal(rng) * sd, normal(rng) * sd)` with `sd = (1.0 / opts.tau).sqrt()`), with
+//! information $\operatorname{diag}(\tau, \tau)$ (upper triangle `[tau, 0, tau]`), so its weight
+//! is $\nu = 2/\operatorname{tr}(I^{-1}) = \tau$ as for the edges. Observations are isotropic
+//! whatever the [`CityNoise`] of the edges. Landmark ids are `0..K`, a namespace of their own
+//! ([`LandmarkIds::Own`], CPL-SLAM's `LANDMARK2`); the landmarks' vertices are, like the poses',
+//! dead-reckoned estimates: the first observing pose's estimate composed with its observation
+//! (the truth is [`Simulation::truth_landmarks`]). Observations are in time order: by pose, then
+//! landmark id. Placement and noise come from a second random stream of the seed (ChaCha8
+//! stream 1), drawn after the poses: the poses and edges are those without landmarks bitwise,
+//! and $K = 0$ is exactly [`simulate_city_with_noise`].
+//!
 //! # Outliers
 //! [`outliers`] adds wrong loop closures (random, local or grouped) to a clean graph, each
 //! inconsistent with the clean optimum, for robust-estimation experiments.
@@ -35,7 +56,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::error::{Error, Result};
-use crate::model::graph::{Pose, PoseGraph, Weights};
+use crate::model::graph::{LandmarkIds, Pose, PoseGraph, Weights};
 use crate::linalg::c64;
 
 pub mod outliers;
@@ -70,6 +91,36 @@ impl Default for CityOptions {
         }
     }
 }
+
+/// Landmarks of a City ([`simulate_city_with_landmarks`]; module documentation, "Landmarks").
+#[derive(Clone, Debug, PartialEq)]
+pub struct CityLandmarks {
+    /// Number of landmarks $K$ (exact: a position no pose sees is re-drawn). Default 0: no
+    /// landmarks, the graph of [`simulate_city_with_noise`] bitwise.
+    pub landmarks: usize,
+    /// Observation range in grid cells (metres; the grid's nodes are 1 m apart): every pose
+    /// whose true position is at most this far from a landmark observes it. Default 2.0: a disk
+    /// of about 13 grid nodes, so a landmark on the default 25 x 25 grid is seen from about 2%
+    /// of the poses. Must be finite and positive when `landmarks > 0`.
+    pub landmark_range: f64,
+}
+
+impl Default for CityLandmarks {
+    fn default() -> Self {
+        CityLandmarks { landmarks: 0, landmark_range: 2.0 }
+    }
+}
+
+/// The most landmarks [`simulate_city_with_landmarks`] accepts.
+pub const MAX_LANDMARKS: usize = 10_000_000;
+
+/// The most observations [`simulate_city_with_landmarks`] makes (a range covering the grid makes
+/// every pose observe every landmark: $nK$); beyond it, an error.
+pub const MAX_OBSERVATIONS: usize = 100_000_000;
+
+/// Draws per landmark before [`simulate_city_with_landmarks`] gives up finding a position that a
+/// pose sees (the path covers too little of the grid for the range).
+pub const MAX_LANDMARK_DRAWS: usize = 1000;
 
 /// The measurement noise of [`simulate_city_with_noise`].
 #[derive(Clone, Copy, Debug, PartialEq, Default)]
@@ -156,6 +207,9 @@ pub struct Simulation {
     pub graph: PoseGraph,
     /// The true poses, by internal index (ids are `0..n`).
     pub truth: Vec<Pose>,
+    /// The true landmark positions $(x, y)$, by internal landmark index (ids are `0..K`, the
+    /// same order); empty without landmarks.
+    pub truth_landmarks: Vec<(f64, f64)>,
 }
 
 /// Root-mean-square angle $\sqrt{E[\phi^2]}$ of the von Mises distribution with concentration
@@ -258,7 +312,27 @@ pub fn simulate_city(opts: &CityOptions) -> Result<Simulation> {
 /// [`gaussian_noise_covariance`], or an information matrix $\Sigma^{-1}$ that a pose graph does
 /// not accept (e.g. overflowing for $|R|$ within round-off of 1).
 pub fn simulate_city_with_noise(opts: &CityOptions, noise: CityNoise) -> Result<Simulation> {
+    simulate_city_with_landmarks(opts, noise, &CityLandmarks::default())
+}
+
+/// Simulates a city graph with the given measurement noise and landmarks (module
+/// documentation, "Landmarks"): the poses and edges of [`simulate_city_with_noise`] bitwise
+/// (same options, noise and seed), and `landmarks.landmarks` landmarks observed from every pose
+/// within `landmarks.landmark_range`. With no landmarks, exactly [`simulate_city_with_noise`].
+///
+/// # Errors
+/// As [`simulate_city_with_noise`]; with landmarks, [`Error::InvalidOptions`] before any work for
+/// more than [`MAX_LANDMARKS`] landmarks or a range that is not finite and positive, and after
+/// the poses are simulated if a landmark finds no position within range of a pose in
+/// [`MAX_LANDMARK_DRAWS`] draws or the observations would exceed [`MAX_OBSERVATIONS`].
+pub fn simulate_city_with_landmarks(opts: &CityOptions, noise: CityNoise, landmarks: &CityLandmarks) -> Result<Simulation> {
     let bad = |m: String| Err(Error::InvalidOptions(m));
+    if landmarks.landmarks > MAX_LANDMARKS {
+        return bad(format!("landmarks must be at most {MAX_LANDMARKS} (got {})", landmarks.landmarks));
+    }
+    if landmarks.landmarks > 0 && !(landmarks.landmark_range.is_finite() && landmarks.landmark_range > 0.0) {
+        return bad(format!("landmark range must be finite and positive (got {})", landmarks.landmark_range));
+    }
     if !(2..=MAX_GRID).contains(&opts.grid) {
         return bad(format!("grid must be between 2 and {MAX_GRID} (got {})", opts.grid));
     }
@@ -360,7 +434,114 @@ pub fn simulate_city_with_noise(opts: &CityOptions, noise: CityNoise) -> Result<
         }
         earlier.push(i);
     }
-    Ok(Simulation { graph, truth })
+    let truth_landmarks = if landmarks.landmarks == 0 {
+        Vec::new()
+    } else {
+        add_landmarks(&mut graph, opts, landmarks, &truth, &visits)?
+    };
+    Ok(Simulation { graph, truth, truth_landmarks })
+}
+
+/// Places the landmarks of a City and adds their observations and vertices to `graph` (module
+/// documentation, "Landmarks"); `visits` lists the poses at every visited grid node. Returns the
+/// true positions.
+fn add_landmarks(
+    graph: &mut PoseGraph,
+    opts: &CityOptions,
+    landmarks: &CityLandmarks,
+    truth: &[Pose],
+    visits: &HashMap<(i64, i64), Vec<usize>>,
+) -> Result<Vec<(f64, f64)>> {
+    let (count, range) = (landmarks.landmarks, landmarks.landmark_range);
+    // A stream of its own: the poses' stream (stream 0 of the seed) is untouched.
+    let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
+    rng.set_stream(1);
+    let extent = (opts.grid - 1) as f64;
+    let nodes: Vec<(i64, i64)> = visits.keys().copied().collect();
+    // The poses within `range` of (x, y), in increasing order.
+    let observers = |x: f64, y: f64| -> Vec<usize> {
+        let near = |(nx, ny): (i64, i64)| (nx as f64 - x).powi(2) + (ny as f64 - y).powi(2) <= range * range;
+        let mut found = Vec::new();
+        let (x0, x1) = ((x - range).ceil().max(0.0), (x + range).floor().min(extent));
+        let (y0, y1) = ((y - range).ceil().max(0.0), (y + range).floor().min(extent));
+        if (x1 - x0 + 1.0) * (y1 - y0 + 1.0) <= nodes.len() as f64 {
+            for nx in x0 as i64..=x1 as i64 {
+                for ny in y0 as i64..=y1 as i64 {
+                    if near((nx, ny)) {
+                        if let Some(poses) = visits.get(&(nx, ny)) {
+                            found.extend_from_slice(poses);
+                        }
+                    }
+                }
+            }
+        } else {
+            // A range wider than the visited nodes: test those instead of the cells in range.
+            for &node in nodes.iter().filter(|&&node| near(node)) {
+                found.extend_from_slice(&visits[&node]);
+            }
+        }
+        found.sort_unstable();
+        found
+    };
+    let mut positions = Vec::with_capacity(count);
+    let mut pairs: Vec<(usize, usize)> = Vec::new();
+    for k in 0..count {
+        let mut placed = false;
+        for _ in 0..MAX_LANDMARK_DRAWS {
+            let (x, y) = (rng.gen::<f64>() * extent, rng.gen::<f64>() * extent);
+            let seen = observers(x, y);
+            if !seen.is_empty() {
+                if pairs.len() + seen.len() > MAX_OBSERVATIONS {
+                    return Err(Error::InvalidOptions(format!(
+                        "more than {MAX_OBSERVATIONS} landmark observations ({count} landmarks, range {range}): \
+                         use fewer landmarks or a smaller range"
+                    )));
+                }
+                pairs.extend(seen.into_iter().map(|i| (i, k)));
+                positions.push((x, y));
+                placed = true;
+                break;
+            }
+        }
+        if !placed {
+            return Err(Error::InvalidOptions(format!(
+                "landmark {k}: no pose within range {range} of {MAX_LANDMARK_DRAWS} random positions on the \
+                 {g}x{g} grid (the path covers too little of it: use a smaller grid, more poses or a larger \
+                 landmark range)",
+                g = opts.grid
+            )));
+        }
+    }
+    // Time order: by pose, then landmark.
+    pairs.sort_unstable();
+    let sd = (1.0 / opts.tau).sqrt();
+    let information = [opts.tau, 0.0, opts.tau];
+    let measured: Vec<c64> = pairs
+        .iter()
+        .map(|&(i, k)| {
+            let (a, (x, y)) = (truth[i], positions[k]);
+            let t = a.rotation().conj() * (c64::new(x, y) - a.translation());
+            t + c64::new(normal(&mut rng) * sd, normal(&mut rng) * sd)
+        })
+        .collect();
+    // Vertices first (internal landmark index = id), at the first observer's estimate composed
+    // with its observation.
+    let mut initial: Vec<Option<c64>> = vec![None; count];
+    for (&(i, k), z) in pairs.iter().zip(&measured) {
+        if initial[k].is_none() {
+            let at = graph.initial()[i].expect("every City pose has a vertex");
+            initial[k] = Some(at.translation() + at.rotation() * z);
+        }
+    }
+    graph.set_landmark_style(LandmarkIds::Own);
+    for (k, l) in initial.iter().enumerate() {
+        let l = l.expect("every landmark is observed");
+        graph.add_landmark_vertex(k as u64, l.re, l.im)?;
+    }
+    for (&(i, k), z) in pairs.iter().zip(&measured) {
+        graph.add_observation(i as u64, k as u64, z.re, z.im, information)?;
+    }
+    Ok(positions)
 }
 
 /// Graph kinds beyond the City, on which a solver's starting point and preconditioners are
@@ -507,7 +688,7 @@ pub fn simulate_shape(opts: &ShapeOptions) -> Result<Simulation> {
     for e in graph.edges() {
         with_vertices.add_edge(e.i as u64, e.j as u64, e.dx, e.dy, e.dtheta, Weights::Information(e.information))?;
     }
-    Ok(Simulation { graph: with_vertices, truth })
+    Ok(Simulation { graph: with_vertices, truth, truth_landmarks: Vec::new() })
 }
 
 /// The measurement of `b` in the frame of `a` with the noise of Eq. 10 (each translation axis

@@ -10,7 +10,7 @@ use crate::error::{Error, Result};
 use crate::relaxation::factors::Factorizations;
 use crate::model::graph::{Pose, PoseGraph};
 use crate::robust::Robust;
-use crate::relaxation::chordal::{chordal_rotations, chordal_rotations_with, linear_rotations};
+use crate::relaxation::chordal::{chordal_rotations, chordal_rotations_of_edges, chordal_rotations_with, linear_rotations};
 use crate::linalg::CMat;
 use crate::relaxation::optimizer::{trust_region, TrustRegionOptions};
 use crate::model::ordering::OrderingChoice;
@@ -801,8 +801,13 @@ fn solve_here(graph: &PoseGraph, options: &Options, start: Instant, x0: Option<(
             let x0 = match x0 {
                 Some((x0, _)) => x0,
                 None if !graph.observations().is_empty() => {
-                    let mut aug = AugmentedPattern::of(&q).analyze()?;
-                    linear_rotations(&q, &mut aug, options.preconditioner_shift * q.mean_scale())?
+                    match looped_pose_graph(graph).then(|| chordal_rotations_of_edges(graph)).transpose()?.flatten() {
+                        Some(x0) => x0,
+                        None => {
+                            let mut aug = AugmentedPattern::of(&q).analyze()?;
+                            linear_rotations(&q, &mut aug, options.preconditioner_shift * q.mean_scale())?
+                        }
+                    }
                 }
                 None => chordal_rotations(graph, &q)?,
             };
@@ -818,6 +823,18 @@ fn solve_here(graph: &PoseGraph, options: &Options, start: Instant, x0: Option<(
             solve_relaxation(graph, &mut sdp, &x0, options, &opts, timings, clock)
         }
     }
+}
+
+/// Whether the pose-to-pose edges of a landmark graph close at least `n / 10` independent loops
+/// ($m - n + 1$): then the chordal rotations of those edges alone are a good start (they cost
+/// one real factorization of size $n$). Otherwise (a trajectory whose loops close through the
+/// landmarks, as Victoria Park's and cityTrees10000's odometry chains) the start is the linear
+/// relaxation of the whole problem ([`linear_rotations`]: one factorization of the augmented
+/// matrix), which sees the landmarks. Measured (CPU s, one thread): victoriaPark 0.73 chordal
+/// vs 0.11 linear (tCG 316 vs 21), cityTrees10000 0.16 vs 0.14, a simulated $10^4$-pose City
+/// with 8413 loop closures and 100 landmarks (19643 observations) 1.5-1.9 vs 2.1-2.8.
+fn looped_pose_graph(graph: &PoseGraph) -> bool {
+    (graph.m() + 1).saturating_sub(graph.n()) >= graph.n() / 10
 }
 
 /// The start of the complex relaxation as [`solve`] sets it up: the chordal rotations $x_0$,
@@ -855,7 +872,8 @@ impl ComplexStart {
             let t = Instant::now();
             let x0 = match given {
                 Some((x0, _)) => Ok(Some(x0)),
-                None if landmarks => Ok(None),
+                None if landmarks && !looped_pose_graph(graph) => Ok(None),
+                None if landmarks => chordal_rotations_of_edges(graph),
                 None => chordal_rotations_with(graph, laplacian).map(Some),
             };
             (x0, t.elapsed().as_secs_f64())

@@ -1,4 +1,5 @@
-//! The bundled benchmark graphs (copies of `shared/datasets`, in `data/`): every one certified,
+//! The bundled benchmark graphs (copies of `shared/datasets`, in `data/`; victoriaPark and
+//! cityTrees10000 with landmarks): every one certified,
 //! with `objective` and `lower_bound` within 1e-6 relative of the certified optima of
 //! `data/REFERENCE.tsv`, and a sound suboptimality bound.
 
@@ -22,11 +23,13 @@ fn reference() -> Vec<(String, usize, usize, f64)> {
 #[test]
 fn every_bundled_dataset_is_certified_at_the_reference_optimum() {
     let refs = reference();
-    assert_eq!(refs.len(), 7, "REFERENCE.tsv lists the seven bundled graphs");
+    assert_eq!(refs.len(), 9, "REFERENCE.tsv lists the nine bundled graphs (two with landmarks)");
     for (name, n, m, f_star) in refs {
         let path = data_dir().join(format!("{name}.g2o"));
         let (graph, _) = cplsync::io::read_graph(&path).unwrap_or_else(|e| panic!("{name}: {e}"));
-        assert_eq!((graph.n(), graph.m()), (n, m), "{name}: n, m");
+        // Landmark graphs: n counts poses and landmarks, m every measurement.
+        let counts = (graph.n() + graph.landmark_count(), graph.m() + graph.observations().len());
+        assert_eq!(counts, (n, m), "{name}: n, m");
         let sol = cplsync::solve(&graph, &cplsync::Options::default()).unwrap();
         let r = &sol.report;
         let rel = |v: f64| (v - f_star).abs() / f_star;
@@ -44,9 +47,11 @@ fn every_bundled_dataset_is_certified_at_the_reference_optimum() {
         // eta = max(1e-7 f/n, 1e-13 max diag): on KITTI (kappa ~ 3e6) the floor dominates, 1.2e-5.
         assert!(r.relative_suboptimality_bound < 1e-4, "{name}: weak certificate {}", r.relative_suboptimality_bound);
         assert!(r.lambda_min >= r.lambda_min_lower_bound);
-        assert_eq!(sol.poses.len(), n);
-        // The returned poses evaluate to the reported objective.
-        let rho: Vec<_> = sol.poses.iter().map(|p| p.translation()).collect();
+        assert_eq!(sol.poses.len(), graph.n());
+        assert_eq!(sol.landmarks.len(), graph.landmark_count());
+        // The returned poses (and landmarks) evaluate to the reported objective.
+        let mut rho: Vec<_> = sol.poses.iter().map(|p| p.translation()).collect();
+        rho.extend(sol.landmarks.iter().map(|&(x, y)| cplsync::linalg::c64::new(x, y)));
         let x: Vec<_> = sol.poses.iter().map(|p| p.rotation()).collect();
         let f = cplsync::relaxation::rounding::objective(&graph, &rho, &x);
         assert!((f - r.objective).abs() <= 1e-9 * r.objective, "{name}: {f} vs {}", r.objective);

@@ -214,7 +214,8 @@ fn fuzz<S: Strategy>(name: &str, seed: u8, cases: u32, strategy: S, to_bytes: im
 
 const KEYWORDS: &[&str] = &[
     "VERTEX_SE2", "EDGE_SE2", "FIX", "VERTEX2", "EDGE2", "#", "#EDGE_SE2", "vertex_se2", "EDGE_SE3:QUAT",
-    "VERTEX_XY", "EDGE_SE2_XY", "\u{feff}EDGE_SE2", "EDGE_SE2\u{0}", "ÉDGE",
+    "VERTEX_XY", "EDGE_SE2_XY", "LANDMARK2", "EDGE_PRIOR_SE2", "EDGE_PRIOR_SE2_XY", "\u{feff}EDGE_SE2",
+    "EDGE_SE2\u{0}", "ÉDGE",
 ];
 
 const SPECIAL_NUMBERS: &[&str] = &[

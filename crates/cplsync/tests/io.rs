@@ -87,18 +87,25 @@ fn benchmark_datasets_read_with_reference_sizes() {
         ("M3500", 3500, 5453, true),
         ("kitti_05", 2761, 2826, false),
         ("city10000", 10000, 20687, true),
+        // Landmark graphs (CPL-SLAM's LANDMARK2): n = poses + landmarks, m = all measurements.
+        ("victoriaPark", 7120, 10608, false),
+        ("cityTrees10000", 10100, 14442, false),
     ];
     for (name, n, m, has_vertices) in table {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../../data/{name}.g2o"));
         let (g, format) = read_graph(&path).unwrap_or_else(|e| panic!("{name}: {e}"));
         assert_eq!(format, Format::G2o, "{name}");
-        assert_eq!((g.n(), g.m()), (n, m), "{name}: (n, m)");
+        let counts = (g.n() + g.landmark_count(), g.m() + g.observations().len());
+        assert_eq!(counts, (n, m), "{name}: (n, m)");
         assert_eq!(g.name(), path.display().to_string());
         let with_initial = g.initial().iter().filter(|p| p.is_some()).count();
         assert_eq!(with_initial, if has_vertices { n } else { 0 }, "{name}: initial estimates");
         assert_eq!(g.connected_components(), 1, "{name}");
-        // Ids are 0..n-1 in these files, first seen in increasing order.
-        assert!(g.ids().iter().enumerate().all(|(k, &id)| id == k as u64), "{name}: ids");
+        // Ids are 0..n-1 in the pose graphs, first seen in increasing order (victoriaPark's
+        // poses and landmarks share one counter).
+        if g.landmark_count() == 0 {
+            assert!(g.ids().iter().enumerate().all(|(k, &id)| id == k as u64), "{name}: ids");
+        }
     }
     // The table above agrees with the reference file shipped with the datasets.
     let reference = fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/REFERENCE.tsv")).unwrap();

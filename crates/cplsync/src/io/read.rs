@@ -1,4 +1,5 @@
-//! Streaming readers for g2o and TORO 2D pose-graph files (see the [module docs](super)).
+//! Streaming readers for g2o and TORO 2D pose-graph files, with landmarks and priors (see the
+//! [module docs](super)).
 
 use std::collections::HashMap;
 use std::fs::File;
@@ -8,7 +9,7 @@ use std::str::SplitWhitespace;
 
 use super::Format;
 use crate::error::{Error, Result};
-use crate::model::graph::{Pose, PoseDefect, PoseGraph, Weights};
+use crate::model::graph::{LandmarkIds, Pose, PoseDefect, PoseGraph, Target, Weights};
 
 /// The longest line accepted, in bytes, not counting the line ending (1 MiB).
 pub const MAX_LINE_BYTES: usize = 1 << 20;
@@ -16,7 +17,8 @@ pub const MAX_LINE_BYTES: usize = 1 << 20;
 /// Size of the read buffer used for files.
 const READ_BUFFER_BYTES: usize = 1 << 16;
 
-/// Longest record (`EDGE_SE2` / `EDGE2`), in fields after the record type.
+/// Longest record (`EDGE_SE2` / `EDGE2`; `EDGE_PRIOR_SE2` has 10), in fields after the record
+/// type.
 const MAX_FIELDS: usize = 11;
 
 /// Tokens longer than this are shortened in error messages.
@@ -28,6 +30,16 @@ const EDGE_SE2_FIELDS: [&str; 11] =
 const EDGE2_FIELDS: [&str; 11] =
     ["i", "j", "dx", "dy", "dtheta", "I11", "I12", "I22", "I33", "I13", "I23"];
 const FIX_FIELDS: [&str; 1] = ["id"];
+const VERTEX_XY_FIELDS: [&str; 3] = ["id", "x", "y"];
+const OBSERVATION_FIELDS: [&str; 7] = ["pose", "landmark", "dx", "dy", "I11", "I12", "I22"];
+const PRIOR_SE2_FIELDS: [&str; 10] =
+    ["id", "x", "y", "theta", "I11", "I12", "I13", "I22", "I23", "I33"];
+const PRIOR_SE2_XY_FIELDS: [&str; 6] = ["id", "x", "y", "I11", "I12", "I22"];
+
+/// The record types, as listed in error messages.
+const G2O_RECORDS: &str = "VERTEX_SE2, EDGE_SE2, FIX, VERTEX_XY, EDGE_SE2_XY, LANDMARK2, \
+                           EDGE_PRIOR_SE2, EDGE_PRIOR_SE2_XY";
+const TORO_RECORDS: &str = "VERTEX2, EDGE2";
 
 /// The record types understood by the readers.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -35,6 +47,18 @@ enum Record {
     VertexSe2,
     EdgeSe2,
     Fix,
+    /// g2o landmark vertex `VERTEX_XY id x y`.
+    VertexXy,
+    /// g2o landmark observation `EDGE_SE2_XY pose landmark dx dy I11 I12 I22` (landmark ids
+    /// shared with the poses).
+    EdgeSe2Xy,
+    /// CPL-SLAM landmark observation `LANDMARK2 pose landmark dx dy I11 I12 I22` (landmark ids of
+    /// their own).
+    Landmark2,
+    /// g2o pose prior `EDGE_PRIOR_SE2 id x y theta I11 I12 I13 I22 I23 I33`.
+    PriorSe2,
+    /// g2o position prior `EDGE_PRIOR_SE2_XY id x y I11 I12 I22`.
+    PriorSe2Xy,
     Vertex2,
     Edge2,
 }
@@ -45,6 +69,11 @@ impl Record {
             "VERTEX_SE2" => Record::VertexSe2,
             "EDGE_SE2" => Record::EdgeSe2,
             "FIX" => Record::Fix,
+            "VERTEX_XY" => Record::VertexXy,
+            "EDGE_SE2_XY" => Record::EdgeSe2Xy,
+            "LANDMARK2" => Record::Landmark2,
+            "EDGE_PRIOR_SE2" => Record::PriorSe2,
+            "EDGE_PRIOR_SE2_XY" => Record::PriorSe2Xy,
             "VERTEX2" => Record::Vertex2,
             "EDGE2" => Record::Edge2,
             _ => return None,
@@ -56,6 +85,11 @@ impl Record {
             Record::VertexSe2 => "VERTEX_SE2",
             Record::EdgeSe2 => "EDGE_SE2",
             Record::Fix => "FIX",
+            Record::VertexXy => "VERTEX_XY",
+            Record::EdgeSe2Xy => "EDGE_SE2_XY",
+            Record::Landmark2 => "LANDMARK2",
+            Record::PriorSe2 => "EDGE_PRIOR_SE2",
+            Record::PriorSe2Xy => "EDGE_PRIOR_SE2_XY",
             Record::Vertex2 => "VERTEX2",
             Record::Edge2 => "EDGE2",
         }
@@ -63,7 +97,14 @@ impl Record {
 
     fn format(self) -> Format {
         match self {
-            Record::VertexSe2 | Record::EdgeSe2 | Record::Fix => Format::G2o,
+            Record::VertexSe2
+            | Record::EdgeSe2
+            | Record::Fix
+            | Record::VertexXy
+            | Record::EdgeSe2Xy
+            | Record::Landmark2
+            | Record::PriorSe2
+            | Record::PriorSe2Xy => Format::G2o,
             Record::Vertex2 | Record::Edge2 => Format::Toro,
         }
     }
@@ -75,12 +116,32 @@ impl Record {
             Record::EdgeSe2 => &EDGE_SE2_FIELDS,
             Record::Edge2 => &EDGE2_FIELDS,
             Record::Fix => &FIX_FIELDS,
+            Record::VertexXy => &VERTEX_XY_FIELDS,
+            Record::EdgeSe2Xy | Record::Landmark2 => &OBSERVATION_FIELDS,
+            Record::PriorSe2 => &PRIOR_SE2_FIELDS,
+            Record::PriorSe2Xy => &PRIOR_SE2_XY_FIELDS,
         }
     }
 }
 
 fn parse_error(source_name: &str, line: usize, message: String) -> Error {
     Error::Parse { source_name: source_name.to_string(), line, message }
+}
+
+/// An error found while handling a record: on the record's own line, or on an earlier line (a
+/// problem that only became certain later, see [`IdStyle`]).
+#[derive(Debug)]
+enum RecordError {
+    /// On the line being handled.
+    Here(String),
+    /// On the given (earlier) line.
+    At(usize, String),
+}
+
+impl From<String> for RecordError {
+    fn from(message: String) -> Self {
+        RecordError::Here(message)
+    }
 }
 
 /// A token as shown in error messages: escaped, and shortened if very long.
@@ -197,11 +258,12 @@ fn take_fields<'a, 'b>(
 
 /// Runs `handle(record, fields, line)` for every record of the input, after checking the record
 /// type, the format consistency and the number of fields. Returns the detected format, or `None`
-/// if the input holds no records. Errors of `handle` are reported on the record's line.
+/// if the input holds no records. Errors of `handle` are reported on the record's line
+/// ([`RecordError::Here`]) or on the line they name ([`RecordError::At`]).
 fn for_each_record<R: BufRead>(
     reader: R,
     source_name: &str,
-    mut handle: impl FnMut(Record, &[&str], usize) -> std::result::Result<(), String>,
+    mut handle: impl FnMut(Record, &[&str], usize) -> std::result::Result<(), RecordError>,
 ) -> Result<Option<Format>> {
     let mut lines = Lines::new(reader, source_name);
     // The detected format and the line it was detected from.
@@ -217,8 +279,8 @@ fn for_each_record<R: BufRead>(
                 source_name,
                 line,
                 format!(
-                    "unknown record type {} (expected VERTEX_SE2, EDGE_SE2, FIX for g2o \
-                     or VERTEX2, EDGE2 for TORO)",
+                    "unknown record type {} (expected {G2O_RECORDS} for g2o \
+                     or {TORO_RECORDS} for TORO)",
                     show(token)
                 ),
             )
@@ -242,7 +304,10 @@ fn for_each_record<R: BufRead>(
         let mut storage = [""; MAX_FIELDS];
         let fields = take_fields(record, &mut tokens, &mut storage)
             .map_err(|message| parse_error(source_name, line, message))?;
-        handle(record, fields, line).map_err(|message| parse_error(source_name, line, message))?;
+        handle(record, fields, line).map_err(|error| match error {
+            RecordError::Here(message) => parse_error(source_name, line, message),
+            RecordError::At(at, message) => parse_error(source_name, at, message),
+        })?;
     }
     Ok(detected.map(|(format, _)| format))
 }
@@ -346,16 +411,125 @@ fn graph_message(error: Error) -> String {
     }
 }
 
+/// How the landmark ids of a file relate to its pose ids, as far as the records read so far
+/// tell ([`LandmarkIds`]). `EDGE_SE2_XY` shares the ids with the poses (g2o), `LANDMARK2` gives
+/// the landmarks a namespace of their own (CPL-SLAM); one file cannot use both. `VERTEX_XY`
+/// follows the file's observations: its ids are shared unless the file has `LANDMARK2` records.
+///
+/// In the shared style no id may name both a pose and a landmark. That a file is shared is
+/// certain only at its first `EDGE_SE2_XY`, or at its end without `LANDMARK2`: a clash found
+/// before (a `VERTEX_XY` id that is also a pose) waits in `pending` until then, and is reported
+/// on its own line; a `LANDMARK2` record drops it.
+#[derive(Default)]
+struct IdStyle {
+    /// The style, the record that decided it and its line.
+    decided: Option<(LandmarkIds, Record, usize)>,
+    /// The first clash of a landmark id with a pose id while the style is undecided: its line
+    /// and message.
+    pending: Option<(usize, String)>,
+}
+
+impl IdStyle {
+    /// Notes an observation record (`EDGE_SE2_XY` or `LANDMARK2`) on `line`. Errors if the file
+    /// already used the other kind, or (for `EDGE_SE2_XY`) if a clash is pending: that one is
+    /// reported on its own, earlier line.
+    fn observe(&mut self, record: Record, line: usize) -> std::result::Result<(), RecordError> {
+        let style =
+            if record == Record::Landmark2 { LandmarkIds::Own } else { LandmarkIds::Shared };
+        match self.decided {
+            Some((first, first_record, first_line)) if first != style => {
+                Err(RecordError::Here(format!(
+                    "{} cannot be mixed with {} (line {first_line}) in one file: EDGE_SE2_XY \
+                     (g2o) landmarks share their ids with the poses, LANDMARK2 (CPL-SLAM) \
+                     landmarks have ids of their own, so the landmark ids would be ambiguous",
+                    record.token(),
+                    first_record.token(),
+                )))
+            }
+            Some(_) => Ok(()),
+            None => {
+                self.decided = Some((style, record, line));
+                match (style, self.pending.take()) {
+                    (LandmarkIds::Shared, Some((at, message))) => Err(RecordError::At(at, message)),
+                    _ => Ok(()),
+                }
+            }
+        }
+    }
+
+    /// The style of the whole file, once it is read (shared unless it has `LANDMARK2`).
+    fn style(&self) -> LandmarkIds {
+        match self.decided {
+            Some((style, _, _)) => style,
+            None => LandmarkIds::Shared,
+        }
+    }
+}
+
+/// The message for an id that names a pose (first on `pose_line`) and a landmark (first on
+/// `landmark_line`) in a file whose landmarks share the vertex ids with the poses.
+fn clash_message(id: u64, pose_line: usize, landmark_line: usize) -> String {
+    let uses = if pose_line == landmark_line {
+        format!("id {id} is both a pose and a landmark on this line")
+    } else if landmark_line < pose_line {
+        format!("id {id} is a landmark (line {landmark_line}) and a pose (line {pose_line})")
+    } else {
+        format!("id {id} is a pose (line {pose_line}) and a landmark (line {landmark_line})")
+    };
+    format!(
+        "{uses}: g2o landmarks (VERTEX_XY, EDGE_SE2_XY) share the vertex ids with the poses, \
+         so an id cannot be both (CPL-SLAM's LANDMARK2 gives landmarks ids of their own)"
+    )
+}
+
 /// What [`parse_graph`] remembers of the lines read so far, for messages that name lines.
 #[derive(Default)]
 struct GraphLines {
     /// Lines of the vertex definitions (duplicates are errors).
     vertices: VertexLines,
+    /// Lines of the landmark vertex definitions (`VERTEX_XY`; duplicates are errors).
+    landmark_vertices: HashMap<u64, usize>,
     /// The first `FIX` record: the id and its line.
     fix: Option<(u64, usize)>,
     /// The line where each pose first appeared, by internal index (the order of first
     /// appearance).
     first_line: Vec<usize>,
+    /// The line where each landmark first appeared, by internal landmark index.
+    landmark_first_line: Vec<usize>,
+    /// How the landmark ids relate to the pose ids.
+    ids: IdStyle,
+}
+
+impl GraphLines {
+    /// After a record on `line` added the poses from `poses_before` and the landmarks from
+    /// `landmarks_before` on: unless the file gives landmarks ids of their own, checks that none
+    /// of them has the id of a landmark (a pose) as well. A clash is an error on this line once
+    /// the file is known to share the ids, and pending ([`IdStyle`]) before.
+    fn check_new_ids(
+        &mut self,
+        graph: &PoseGraph,
+        poses_before: usize,
+        landmarks_before: usize,
+        line: usize,
+    ) -> std::result::Result<(), RecordError> {
+        if matches!(self.ids.decided, Some((LandmarkIds::Own, _, _))) {
+            return Ok(());
+        }
+        let new_poses = (poses_before..graph.n())
+            .filter_map(|p| graph.landmark_index_of(graph.ids()[p]).map(|k| (p, k)));
+        let new_landmarks = (landmarks_before..graph.landmark_count())
+            .filter_map(|k| graph.index_of(graph.landmark_ids()[k]).map(|p| (p, k)));
+        let Some((p, k)) = new_poses.chain(new_landmarks).next() else { return Ok(()) };
+        let (pose_line, landmark_line) = (self.first_line[p], self.landmark_first_line[k]);
+        let message = clash_message(graph.ids()[p], pose_line, landmark_line);
+        match self.ids.decided {
+            Some(_) => Err(RecordError::Here(message)),
+            None => {
+                self.ids.pending.get_or_insert((line, message));
+                Ok(())
+            }
+        }
+    }
 }
 
 /// Adds the record on one line to `graph`. A second `FIX` line naming a different pose is an
@@ -366,7 +540,8 @@ fn add_record(
     record: Record,
     fields: &[&str],
     line: usize,
-) -> std::result::Result<(), String> {
+) -> std::result::Result<(), RecordError> {
+    let (poses_before, landmarks_before) = (graph.n(), graph.landmark_count());
     match record {
         Record::VertexSe2 | Record::Vertex2 => {
             let (id, pose) = parse_vertex(record, fields)?;
@@ -385,35 +560,88 @@ fn add_record(
                     return Err(format!(
                         "only one fixed pose (the gauge anchor) is supported: line {first_line} fixes \
                          pose {first}, line {line} fixes pose {id}"
-                    ));
+                    )
+                    .into());
                 }
                 Some(_) => {}
                 None => lines.fix = Some((id, line)),
             }
             graph.fix(id);
         }
+        Record::VertexXy => {
+            let id = parse_id(fields[0], "id")?;
+            let [x, y] = parse_numbers(record, fields, 1)?;
+            if let Some(&first) = lines.landmark_vertices.get(&id) {
+                return Err(format!(
+                    "duplicate vertex: landmark {id} is already defined on line {first}"
+                )
+                .into());
+            }
+            lines.landmark_vertices.insert(id, line);
+            graph.add_landmark_vertex(id, x, y).map_err(graph_message)?;
+        }
+        Record::EdgeSe2Xy | Record::Landmark2 => {
+            lines.ids.observe(record, line)?;
+            let pose = parse_id(fields[0], "pose")?;
+            let landmark = parse_id(fields[1], "landmark")?;
+            let [dx, dy, i11, i12, i22] = parse_numbers(record, fields, 2)?;
+            graph.add_observation(pose, landmark, dx, dy, [i11, i12, i22]).map_err(graph_message)?;
+        }
+        Record::PriorSe2 => {
+            let id = parse_id(fields[0], "id")?;
+            let [x, y, theta] = parse_numbers(record, fields, 1)?;
+            let information: [f64; 6] = parse_numbers(record, fields, 4)?;
+            graph
+                .add_pose_prior(id, x, y, theta, Weights::Information(information))
+                .map_err(graph_message)?;
+        }
+        Record::PriorSe2Xy => {
+            let id = parse_id(fields[0], "id")?;
+            let [x, y, i11, i12, i22] = parse_numbers(record, fields, 1)?;
+            graph.add_position_prior(id, x, y, [i11, i12, i22]).map_err(graph_message)?;
+        }
     }
     lines.first_line.resize(graph.n(), line);
-    Ok(())
+    lines.landmark_first_line.resize(graph.landmark_count(), line);
+    lines.check_new_ids(graph, poses_before, landmarks_before, line)
+}
+
+/// The first landmark (internal index) that no observation sees.
+fn unobserved_landmark(graph: &PoseGraph) -> Option<usize> {
+    let mut seen = vec![false; graph.landmark_count()];
+    for o in graph.observations() {
+        if let Target::Landmark(k) = o.target {
+            seen[k] = true;
+        }
+    }
+    seen.iter().position(|&s| !s)
 }
 
 /// Parses a pose graph (g2o or TORO 2D, detected from the first record) from `reader`,
 /// streaming it line by line. `source_name` is used in error messages (a file name, `<stdin>`).
 ///
-/// Every edge line becomes one measurement (parallel edges are kept); blank lines and full-line
-/// `#` comments are skipped. `FIX id` declares the gauge pose: several `FIX` lines may name the
-/// same pose, not different ones. After reading, the graph is checked as by
-/// [`PoseGraph::validate`], with the lines named where a pose is at fault.
+/// Every edge, observation and prior line becomes one measurement (parallel ones are kept);
+/// blank lines and full-line `#` comments are skipped (a blank line never repeats the previous
+/// measurement). `FIX id` declares the gauge pose: several `FIX` lines may name the same pose,
+/// not different ones. Landmarks (`VERTEX_XY`, `EDGE_SE2_XY`, `LANDMARK2`) go to the graph's
+/// landmarks, priors (`EDGE_PRIOR_SE2`, `EDGE_PRIOR_SE2_XY`) to its priors; the graph's
+/// [`PoseGraph::landmark_style`] is [`LandmarkIds::Own`] for a file with `LANDMARK2` records and
+/// [`LandmarkIds::Shared`] otherwise (see the [module docs](super) for the id rules). After
+/// reading, the graph is checked as by [`PoseGraph::validate`], with the lines named where a pose
+/// or a landmark is at fault.
 ///
 /// # Errors
 /// [`Error::Parse`] with the 1-based line for any bad line (unknown record type, wrong number of
 /// fields, bad id or number, NaN/infinity, information not positive definite, self-loop,
-/// duplicate vertex, a second `FIX` naming another pose, mixed formats, line over
-/// [`MAX_LINE_BYTES`], invalid UTF-8), and on the `FIX` line for a fixed pose that has neither a
-/// vertex nor an edge ("FIX 42: no such pose"); [`Error::InvalidGraph`] if the input has no
-/// records or no edges, a pose has no edge (naming it and the line where it first appears), or
-/// the graph is disconnected (naming one pose from each of two components); [`Error::Io`] if
-/// reading fails.
+/// duplicate vertex, a second `FIX` naming another pose, mixed formats, `EDGE_SE2_XY` and
+/// `LANDMARK2` in one file, in a file without `LANDMARK2` an id that names a pose and a landmark
+/// (on the later of the two lines), line over [`MAX_LINE_BYTES`], invalid UTF-8), and on the
+/// `FIX` line for a fixed pose that has neither a vertex nor an edge ("FIX 42: no such pose");
+/// [`Error::InvalidGraph`] if the input has no records or no measurements, a pose has no
+/// measurement (naming it and the line where it first appears), a landmark is never observed
+/// (naming its `VERTEX_XY` line), the graph is disconnected (naming a pose or landmark from
+/// each of two components), or it fails another check of [`PoseGraph::validate`] (`FIX` together
+/// with priors); [`Error::Io`] if reading fails.
 pub fn parse_graph<R: BufRead>(reader: R, source_name: &str) -> Result<(PoseGraph, Format)> {
     let mut graph = PoseGraph::new(source_name);
     let mut lines = GraphLines::default();
@@ -423,14 +651,22 @@ pub fn parse_graph<R: BufRead>(reader: R, source_name: &str) -> Result<(PoseGrap
     let Some(format) = format else {
         return Err(Error::InvalidGraph {
             source_name: source_name.to_string(),
-            message: "the file contains no pose-graph records \
-                      (VERTEX_SE2/EDGE_SE2/FIX lines for g2o or VERTEX2/EDGE2 lines for TORO)"
-                .to_string(),
+            message: format!(
+                "the file contains no pose-graph records ({} lines for g2o or {} lines for TORO)",
+                G2O_RECORDS.replace(", ", "/"),
+                TORO_RECORDS.replace(", ", "/"),
+            ),
         });
     };
-    // The checks of `validate` that can name a line; `validate` makes the others (a graph
-    // without edges first: its poses are all isolated).
-    if graph.m() > 0 {
+    if let Some((line, message)) = lines.ids.pending.take() {
+        // A file without LANDMARK2 records in which a VERTEX_XY id is a pose id as well.
+        return Err(parse_error(source_name, line, message));
+    }
+    graph.set_landmark_style(lines.ids.style());
+    // The checks of `validate` that can name a line, in its order; `validate` makes the others
+    // (a graph without measurements first: its poses are all isolated; FIX with priors).
+    let measured = graph.m() > 0 || !graph.observations().is_empty() || graph.has_priors();
+    if measured && !(graph.has_priors() && graph.fixed().is_some()) {
         let defect = graph.pose_defect();
         if let (Some(PoseDefect::NoSuchFixedPose(_)), Some((id, line))) = (defect, lines.fix) {
             return Err(parse_error(source_name, line, format!("FIX {id}: no such pose")));
@@ -446,6 +682,17 @@ pub fn parse_graph<R: BufRead>(reader: R, source_name: &str) -> Result<(PoseGrap
                     ),
                 });
             }
+        }
+        if let Some(k) = unobserved_landmark(&graph) {
+            let id = graph.landmark_ids()[k];
+            let line = lines.landmark_first_line[k];
+            return Err(Error::InvalidGraph {
+                source_name: source_name.to_string(),
+                message: format!(
+                    "landmark {id} (VERTEX_XY on line {line}) is never observed: its position is \
+                     unobservable (no EDGE_SE2_XY or LANDMARK2 line names it)"
+                ),
+            });
         }
     }
     graph.validate()?;
@@ -530,9 +777,10 @@ pub fn read_graph(path: &Path) -> Result<(PoseGraph, Format)> {
 }
 
 /// Parses poses from `VERTEX_SE2` / `VERTEX2` lines, e.g. to certify a solution computed
-/// elsewhere. Returns `(id, pose)` in file order. Edge and `FIX` lines are allowed and ignored
-/// (they must still have the right record type and number of fields, and the file must not mix
-/// g2o and TORO records); the lexical rules are those of [`parse_graph`].
+/// elsewhere. Returns `(id, pose)` in file order. Edge, `FIX`, landmark (`VERTEX_XY`,
+/// `EDGE_SE2_XY`, `LANDMARK2`) and prior lines are allowed and ignored (they must still have the
+/// right record type and number of fields, and the file must not mix g2o and TORO records); the
+/// lexical rules are those of [`parse_graph`].
 ///
 /// # Errors
 /// [`Error::Parse`] for a bad line (including a vertex defined twice), [`Error::InvalidGraph`] if

@@ -20,10 +20,10 @@ use std::ptr;
 use std::sync::atomic::{AtomicPtr, AtomicU64, AtomicUsize, Ordering};
 
 use crate::error::{Error, Result};
-use crate::model::graph::{Pose, PoseGraph};
+use crate::model::graph::{LandmarkIds, Pose, PoseGraph, Target};
 
-/// Path named in [`Error::Io`] by [`write_g2o`], which does not know where its output goes.
-/// [`write_atomic`] replaces it by the real path.
+/// Path named in [`Error::Io`] by [`write_g2o`] and [`write_g2o_with_landmarks`], which do not
+/// know where their output goes. [`write_atomic`] replaces it by the real path.
 const OUTPUT_NAME: &str = "<output>";
 
 /// Distinguishes temporary files created by concurrent calls in one process.
@@ -45,24 +45,106 @@ impl fmt::Display for Exact {
     }
 }
 
-/// Writes `graph` as g2o with the given poses (by internal index, e.g. a solution):
-/// one `VERTEX_SE2 id x y theta` line per pose in internal index order, then `FIX id` if the graph
-/// has a fixed pose, then every edge as `EDGE_SE2 i j dx dy dtheta I11 I12 I13 I22 I23 I33` with
-/// the original ids and the stored information matrix. All numbers are written so that reading
-/// the file back gives bitwise identical values.
+/// Writes `graph` as g2o with the given poses (by internal index, e.g. a solution), and its
+/// landmarks at their initial positions ([`PoseGraph::landmark_initial`]; a landmark without one
+/// gets no `VERTEX_XY` line): as [`write_g2o_with_landmarks`] with those positions. For a graph
+/// without landmarks and priors the output is `VERTEX_SE2` lines, `FIX` and `EDGE_SE2` lines only.
+///
+/// When only some landmarks have an initial position, the `VERTEX_XY` line of a landmark that
+/// follows (in internal landmark order) one without a position is written just before the
+/// landmark's first observation instead of with the other vertices, so that reading the file
+/// back gives the landmarks in the same internal order (the order of first appearance in the
+/// file). That is always possible for a graph read from a file; for one built in code whose
+/// landmarks are numbered against the order of their first observations
+/// ([`PoseGraph::add_landmark_id`]), the landmarks come back renumbered (same ids, positions and
+/// observations). A landmark with neither a position nor an observation is not written.
 ///
 /// # Errors
-/// [`Error::InvalidGraph`] if `poses.len() != graph.n()` or a pose is not finite (checked before
-/// anything is written); [`Error::Io`] (path `<output>`) if writing fails.
+/// As [`write_g2o_with_landmarks`].
 pub fn write_g2o<W: Write>(graph: &PoseGraph, poses: &[Pose], out: W) -> Result<()> {
-    let invalid =
-        |message: String| Error::InvalidGraph { source_name: graph.name().to_string(), message };
+    let landmarks: Vec<Option<(f64, f64)>> = graph.landmark_initial().to_vec();
+    write_graph(graph, poses, &landmarks, out)
+}
+
+/// Writes `graph` as g2o with the given poses (by internal index, e.g. a solution) and landmark
+/// positions (by internal landmark index), in this order:
+///
+/// 1. `VERTEX_SE2 id x y theta` for every pose, in internal index order;
+/// 2. `VERTEX_XY id x y` for every landmark, in internal landmark index order;
+/// 3. `FIX id` if the graph has a fixed pose;
+/// 4. `EDGE_SE2 i j dx dy dtheta I11 I12 I13 I22 I23 I33` for every edge;
+/// 5. every observation as `EDGE_SE2_XY pose landmark dx dy I11 I12 I22` if the graph's
+///    [`PoseGraph::landmark_style`] is [`LandmarkIds::Shared`], as CPL-SLAM's
+///    `LANDMARK2 pose landmark dx dy I11 I12 I22` if it is [`LandmarkIds::Own`];
+/// 6. `EDGE_PRIOR_SE2 id x y theta I11 I12 I13 I22 I23 I33` for every pose prior, then
+///    `EDGE_PRIOR_SE2_XY id x y I11 I12 I22` for every position prior.
+///
+/// Ids are the graph's, information matrices as stored. Every number is written so that reading
+/// the file back ([`crate::io::parse_graph`]) gives bitwise identical values: the same poses,
+/// landmarks and their internal order, measurements, information matrices, priors, initial
+/// estimates (the given poses and positions), fixed pose and landmark style (provided the graph
+/// has observations: a file without any reads back as [`LandmarkIds::Shared`]).
+///
+/// The world pose of a graph made by [`PoseGraph::with_world`] is not part of the user's graph:
+/// such a graph is refused (write the graph the priors were given on).
+///
+/// # Errors
+/// [`Error::InvalidGraph`], checked before anything is written, if `poses.len() != graph.n()`
+/// or `landmarks.len() != graph.landmark_count()`, a pose or landmark position is not finite,
+/// the graph has a world pose ([`PoseGraph::world`]), or its style is
+/// [`LandmarkIds::Shared`] and a landmark has the id of a pose (the file could not tell them
+/// apart: set [`LandmarkIds::Own`] to write `LANDMARK2`); [`Error::Io`] (path `<output>`) if
+/// writing fails.
+pub fn write_g2o_with_landmarks<W: Write>(
+    graph: &PoseGraph,
+    poses: &[Pose],
+    landmarks: &[(f64, f64)],
+    out: W,
+) -> Result<()> {
+    if landmarks.len() != graph.landmark_count() {
+        return Err(invalid(
+            graph,
+            format!(
+                "cannot write g2o: {} landmark positions given for a graph with {} landmarks",
+                landmarks.len(),
+                graph.landmark_count()
+            ),
+        ));
+    }
+    let landmarks: Vec<Option<(f64, f64)>> = landmarks.iter().copied().map(Some).collect();
+    write_graph(graph, poses, &landmarks, out)
+}
+
+fn invalid(graph: &PoseGraph, message: String) -> Error {
+    Error::InvalidGraph { source_name: graph.name().to_string(), message }
+}
+
+/// [`write_g2o_with_landmarks`] with a position per landmark where one is to be written.
+fn write_graph<W: Write>(
+    graph: &PoseGraph,
+    poses: &[Pose],
+    landmarks: &[Option<(f64, f64)>],
+    out: W,
+) -> Result<()> {
     if poses.len() != graph.n() {
-        return Err(invalid(format!(
-            "cannot write g2o: {} poses given for a graph with {} poses",
-            poses.len(),
-            graph.n()
-        )));
+        return Err(invalid(
+            graph,
+            format!(
+                "cannot write g2o: {} poses given for a graph with {} poses",
+                poses.len(),
+                graph.n()
+            ),
+        ));
+    }
+    if let Some(w) = graph.world() {
+        return Err(invalid(
+            graph,
+            format!(
+                "cannot write g2o: the graph has a world pose (pose {}, made by \
+                 PoseGraph::with_world from the priors); write the graph the priors were given on",
+                graph.ids()[w]
+            ),
+        ));
     }
     let ids = graph.ids();
     if let Some((id, p)) = ids
@@ -70,10 +152,33 @@ pub fn write_g2o<W: Write>(graph: &PoseGraph, poses: &[Pose], out: W) -> Result<
         .zip(poses)
         .find(|(_, p)| !(p.x.is_finite() && p.y.is_finite() && p.theta.is_finite()))
     {
-        return Err(invalid(format!(
-            "cannot write g2o: pose {id} is not finite ({} {} {})",
-            p.x, p.y, p.theta
-        )));
+        return Err(invalid(
+            graph,
+            format!("cannot write g2o: pose {id} is not finite ({} {} {})", p.x, p.y, p.theta),
+        ));
+    }
+    let landmark_ids = graph.landmark_ids();
+    if let Some((id, (x, y))) = landmark_ids
+        .iter()
+        .zip(landmarks)
+        .filter_map(|(id, l)| l.map(|l| (id, l)))
+        .find(|(_, (x, y))| !(x.is_finite() && y.is_finite()))
+    {
+        let message = format!("cannot write g2o: landmark {id} is not finite ({x} {y})");
+        return Err(invalid(graph, message));
+    }
+    let shared = graph.landmark_style() == LandmarkIds::Shared;
+    if shared {
+        if let Some(id) = landmark_ids.iter().find(|&&id| graph.index_of(id).is_some()) {
+            return Err(invalid(
+                graph,
+                format!(
+                    "cannot write g2o: landmark {id} has the id of a pose, which EDGE_SE2_XY \
+                     (landmark ids shared with the poses) cannot express; set the landmark style \
+                     to LandmarkIds::Own to write LANDMARK2 records"
+                ),
+            ));
+        }
     }
     let io_error = |source| Error::Io { path: PathBuf::from(OUTPUT_NAME), source };
     let mut out = BufWriter::new(out);
@@ -81,6 +186,13 @@ pub fn write_g2o<W: Write>(graph: &PoseGraph, poses: &[Pose], out: W) -> Result<
         writeln!(out, "VERTEX_SE2 {id} {} {} {}", Exact(p.x), Exact(p.y), Exact(p.theta))
             .map_err(io_error)?;
     }
+    let mut vertices = LandmarkVertices {
+        ids: landmark_ids,
+        positions: landmarks,
+        seen: vec![false; landmarks.len()],
+        next: 0,
+    };
+    vertices.advance(landmarks.len(), &mut out).map_err(io_error)?;
     if let Some(k) = graph.fixed() {
         writeln!(out, "FIX {}", ids[k]).map_err(io_error)?;
     }
@@ -97,7 +209,87 @@ pub fn write_g2o<W: Write>(graph: &PoseGraph, poses: &[Pose], out: W) -> Result<
         )
         .map_err(io_error)?;
     }
+    let observation = if shared { "EDGE_SE2_XY" } else { "LANDMARK2" };
+    for o in graph.observations() {
+        // Pose targets are the position priors of a graph with a world pose, refused above.
+        let Target::Landmark(k) = o.target else { continue };
+        vertices.introduce(k, &mut out).map_err(io_error)?;
+        let [i11, i12, i22] = o.information.map(Exact);
+        writeln!(
+            out,
+            "{observation} {} {} {} {} {i11} {i12} {i22}",
+            ids[o.i],
+            landmark_ids[k],
+            Exact(o.dx),
+            Exact(o.dy),
+        )
+        .map_err(io_error)?;
+    }
+    // Landmarks with a position that no observation names (the graph is invalid, but reads back).
+    for k in 0..landmarks.len() {
+        vertices.introduce(k, &mut out).map_err(io_error)?;
+    }
+    for p in graph.pose_priors() {
+        let [i11, i12, i13, i22, i23, i33] = p.information.map(Exact);
+        writeln!(
+            out,
+            "EDGE_PRIOR_SE2 {} {} {} {} {i11} {i12} {i13} {i22} {i23} {i33}",
+            ids[p.pose],
+            Exact(p.x),
+            Exact(p.y),
+            Exact(p.theta),
+        )
+        .map_err(io_error)?;
+    }
+    for p in graph.position_priors() {
+        let [i11, i12, i22] = p.information.map(Exact);
+        let (id, x, y) = (ids[p.pose], Exact(p.x), Exact(p.y));
+        writeln!(out, "EDGE_PRIOR_SE2_XY {id} {x} {y} {i11} {i12} {i22}").map_err(io_error)?;
+    }
     out.flush().map_err(io_error)
+}
+
+/// The `VERTEX_XY` lines of [`write_graph`], written so that the landmarks appear in the file in
+/// their internal order: the landmarks are introduced (by their `VERTEX_XY` line, or by their
+/// first observation if they have no position) in index order where possible.
+struct LandmarkVertices<'g> {
+    ids: &'g [u64],
+    positions: &'g [Option<(f64, f64)>],
+    /// Whether each landmark has appeared in the output (by vertex or observation).
+    seen: Vec<bool>,
+    /// Landmarks below this one have all appeared.
+    next: usize,
+}
+
+impl LandmarkVertices<'_> {
+    /// Writes the `VERTEX_XY` lines of the landmarks from `next` on, below `upto`, in order,
+    /// up to the first one that has not appeared and has no position (only its observation can
+    /// introduce it).
+    fn advance(&mut self, upto: usize, out: &mut impl Write) -> io::Result<()> {
+        while self.next < upto {
+            if !self.seen[self.next] {
+                let Some((x, y)) = self.positions[self.next] else { break };
+                writeln!(out, "VERTEX_XY {} {} {}", self.ids[self.next], Exact(x), Exact(y))?;
+                self.seen[self.next] = true;
+            }
+            self.next += 1;
+        }
+        Ok(())
+    }
+
+    /// Before the first line that names landmark `k`: the landmarks before it that have a
+    /// position, then its own `VERTEX_XY` line if it has one.
+    fn introduce(&mut self, k: usize, out: &mut impl Write) -> io::Result<()> {
+        if self.seen[k] {
+            return Ok(());
+        }
+        self.advance(k, out)?;
+        if let Some((x, y)) = self.positions[k] {
+            writeln!(out, "VERTEX_XY {} {} {}", self.ids[k], Exact(x), Exact(y))?;
+        }
+        self.seen[k] = true;
+        Ok(())
+    }
 }
 
 /// Where writing to a path leads ([`destination`]).

@@ -111,3 +111,28 @@ pub fn linear_rotations(data: &DataMatrix, aug: &mut Augmented, delta: f64) -> R
     }
     Ok(x)
 }
+
+/// [`chordal_rotations`] for a graph whose translational Laplacian has a different pattern from
+/// the rotational one (landmarks): the reduced rotational Laplacian of the pose-to-pose edges is
+/// analysed on its own (AMD). `None` when those edges do not connect the poses (poses joined only
+/// through landmarks or priors): then only [`linear_rotations`] sees every pose.
+///
+/// # Errors
+/// As [`chordal_rotations`].
+pub fn chordal_rotations_of_edges(graph: &PoseGraph) -> Result<Option<Vec<c64>>> {
+    let n = graph.n();
+    let labels = crate::model::graph::component_labels(n, graph.edges().iter().map(|e| (e.i, e.j)));
+    if labels.iter().any(|&c| c != labels[0]) {
+        return Ok(None);
+    }
+    if n == 1 {
+        return Ok(Some(vec![c64::new(1.0, 0.0)]));
+    }
+    let mut trip: Vec<(usize, usize, f64)> = Vec::with_capacity(n + 3 * graph.m());
+    for e in graph.edges() {
+        crate::model::problem::laplacian_push(&mut trip, n, e.i, e.j, 1.0);
+    }
+    let pattern = LowerCsc::from_triplets(n - 1, trip);
+    let symbolic = SparseLlt::<c64>::analyze(&pattern, None).map_err(Error::Numerical)?;
+    chordal_rotations_with(graph, symbolic).map(Some)
+}
