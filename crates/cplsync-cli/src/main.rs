@@ -814,6 +814,43 @@ fn poses_from_file(graph: &cplsync::PoseGraph, graph_path: &Path, file: &Path) -
         .collect()
 }
 
+/// The landmark positions of `file` (`VERTEX_XY` lines) for every landmark of `graph`, by
+/// internal landmark index; `None` when the file has none (then the best positions for the
+/// poses are used). A file that gives some landmarks but not all, or one the graph lacks, is an
+/// error naming it.
+fn landmarks_from_file(graph: &cplsync::PoseGraph, graph_path: &Path, file: &Path) -> Result<Option<Vec<(f64, f64)>>, Error> {
+    let given = io::read_landmark_positions(file)?;
+    if given.is_empty() || graph.landmark_count() == 0 {
+        return Ok(None);
+    }
+    let name = file.display().to_string();
+    let mut out: Vec<Option<(f64, f64)>> = vec![None; graph.landmark_count()];
+    for (id, p) in given {
+        match graph.landmark_index_of(id) {
+            Some(k) => out[k] = Some(p),
+            None => {
+                return Err(Error::InvalidGraph {
+                    source_name: name,
+                    message: format!("landmark {id} is not a landmark of {}", graph_path.display()),
+                })
+            }
+        }
+    }
+    out.iter()
+        .zip(graph.landmark_ids())
+        .map(|(p, id)| {
+            p.ok_or_else(|| Error::InvalidGraph {
+                source_name: name.clone(),
+                message: format!(
+                    "no position for landmark {id} of {} (give every landmark a VERTEX_XY line, or none)",
+                    graph_path.display()
+                ),
+            })
+        })
+        .collect::<Result<Vec<_>, Error>>()
+        .map(Some)
+}
+
 /// The graph's own vertex estimates, which must cover every id.
 fn graph_estimates(graph: &cplsync::PoseGraph, graph_path: &Path) -> Result<Vec<cplsync::Pose>, Error> {
     graph
@@ -1013,7 +1050,8 @@ fn run_certify(args: &CertifyArgs) -> Result<ExitCode, Error> {
         }
         return Ok(ExitCode::SUCCESS);
     }
-    let r = cplsync::certify(&graph, &poses, &Options::default())?;
+    let landmarks = landmarks_from_file(&graph, &args.graph, &args.solution)?;
+    let r = cplsync::certify_with_landmarks(&graph, &poses, landmarks.as_deref(), &Options::default())?;
     if let Some(path) = &args.report {
         let value = serde_json::to_value(&r).map_err(|e| Error::Numerical(e.to_string()))?;
         write_json(path, &value)?;
@@ -1062,7 +1100,7 @@ fn run_solve(args: &SolveArgs) -> Result<ExitCode, Error> {
     if let Some(path) = &args.output {
         match robust.filter(|_| args.drop_outliers) {
             Some(r) => io::write_atomic(path, |w| io::write_g2o(&graph.with_edges(&r.inlier)?, &solution.poses, w))?,
-            None => io::write_atomic(path, |w| io::write_g2o(&graph, &solution.poses, w))?,
+            None => io::write_atomic(path, |w| io::write_g2o_with_landmarks(&graph, &solution.poses, &solution.landmarks, w))?,
         }
     }
     if let (Some(path), Some(r)) = (&args.labels, robust) {

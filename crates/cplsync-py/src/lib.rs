@@ -20,14 +20,14 @@ use std::time::{Duration, Instant};
 use cplsync::io::Format;
 use cplsync::model::chi2::MinorantRule;
 use cplsync::{
-    CertifyReport, Error, Objective, Options, OrderingChoice, Pose, Rank1Preconditioner,
-    Relaxation, Weights,
+    CertifyReport, Error, LandmarkIds, Objective, Options, OrderingChoice, Pose,
+    Rank1Preconditioner, Relaxation, Target, Weights,
 };
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyArrayMethods, PyReadonlyArrayDyn};
 use pyo3::exceptions::{
-    PyFileExistsError, PyFileNotFoundError, PyIsADirectoryError, PyKeyboardInterrupt, PyOSError,
-    PyPermissionError, PyRuntimeError, PyRuntimeWarning, PyValueError,
+    PyFileExistsError, PyFileNotFoundError, PyIsADirectoryError, PyKeyError, PyKeyboardInterrupt,
+    PyOSError, PyPermissionError, PyRuntimeError, PyRuntimeWarning, PyValueError,
 };
 use pyo3::intern;
 use pyo3::prelude::*;
@@ -375,6 +375,12 @@ fn float_array(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Array<f64>> {
 
 /// A one-dimensional array of pose ids: any integer dtype, all values non-negative.
 fn id_array(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Vec<u64>> {
+    id_array_of(obj, name, "pose ids")
+}
+
+/// A one-dimensional array of ids (`what`: "pose ids", "landmark ids"): any integer dtype, all
+/// values non-negative.
+fn id_array_of(obj: &Bound<'_, PyAny>, name: &str, what: &str) -> PyResult<Vec<u64>> {
     let (arr, kind, size) = asarray(obj, name)?;
     let ndim: usize = arr.getattr("ndim")?.extract()?;
     if ndim != 1 {
@@ -392,14 +398,14 @@ fn id_array(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Vec<u64>> {
             let min: i64 = arr.call_method0("min")?.extract()?;
             if min < 0 {
                 return Err(value_error(format!(
-                    "{name}: pose ids must be non-negative integers (found {min})"
+                    "{name}: {what} must be non-negative integers (found {min})"
                 )));
             }
         }
         _ => {
             let dtype = arr.getattr("dtype")?.str()?.to_string();
             return Err(value_error(format!(
-                "{name}: pose ids must be an integer array (uint64 or any non-negative integers), \
+                "{name}: {what} must be an integer array (uint64 or any non-negative integers), \
                  got dtype {dtype}"
             )));
         }
@@ -477,6 +483,395 @@ fn information_array(obj: &Bound<'_, PyAny>, m: usize) -> PyResult<Vec<[f64; 6]>
 }
 
 // ---------------------------------------------------------------------------------------------
+// Landmark observations and priors as input
+// ---------------------------------------------------------------------------------------------
+
+/// The columns of a `landmark_obs=` / `position_priors=` / `pose_priors=` argument `arg`: a
+/// tuple (or list) of arrays in the order of `keys`, or a mapping with those keys. The first
+/// `required` keys must be there; the others may be left out (None). Keys in `ignored` are
+/// accepted in a mapping and not used (the derived weights of the graph's own views, so that
+/// ``from_arrays(..., landmark_obs=g.observations)`` works).
+fn columns<'py>(
+    obj: &Bound<'py, PyAny>,
+    arg: &str,
+    keys: &[&str],
+    required: usize,
+    ignored: &[&str],
+) -> PyResult<Vec<Option<Bound<'py, PyAny>>>> {
+    let expected = || {
+        let optional = if required < keys.len() {
+            format!(" ({} optional)", keys[required..].join(", "))
+        } else {
+            String::new()
+        };
+        format!(
+            "a tuple ({}){optional} or a dict with these keys",
+            keys.join(", ")
+        )
+    };
+    if let Ok(mapping) = obj.cast::<PyMapping>() {
+        let mut out: Vec<Option<Bound<'py, PyAny>>> = vec![None; keys.len()];
+        for item in mapping.items()?.iter() {
+            let (key, value): (Bound<'py, PyAny>, Bound<'py, PyAny>) = item.extract()?;
+            let name: String = key.extract().map_err(|_| {
+                value_error(format!(
+                    "{arg}: dict keys must be strings ({}), got {}",
+                    keys.join(", "),
+                    key.repr().map(|r| r.to_string()).unwrap_or_default()
+                ))
+            })?;
+            match keys.iter().position(|k| *k == name) {
+                Some(c) => out[c] = (!value.is_none()).then_some(value),
+                None if ignored.contains(&name.as_str()) => {}
+                None => {
+                    return Err(value_error(format!(
+                        "{arg}: unknown key {name:?} (expected {})",
+                        expected()
+                    )))
+                }
+            }
+        }
+        if let Some(c) = (0..required).find(|&c| out[c].is_none()) {
+            return Err(value_error(format!(
+                "{arg}: no {:?} (expected {})",
+                keys[c],
+                expected()
+            )));
+        }
+        return Ok(out);
+    }
+    let is_sequence = obj.cast::<PyTuple>().is_ok() || obj.cast::<PyList>().is_ok();
+    if !is_sequence {
+        return Err(value_error(format!(
+            "{arg}: expected {}, got {}",
+            expected(),
+            obj.get_type().name()?
+        )));
+    }
+    let items: Vec<Bound<'py, PyAny>> = obj.extract()?;
+    if items.len() < required || items.len() > keys.len() {
+        return Err(value_error(format!(
+            "{arg}: expected {}, got a sequence of {} items",
+            expected(),
+            items.len()
+        )));
+    }
+    let mut out: Vec<Option<Bound<'py, PyAny>>> = items
+        .into_iter()
+        .map(|v| (!v.is_none()).then_some(v))
+        .collect();
+    if let Some(c) = (0..required).find(|&c| out[c].is_none()) {
+        return Err(value_error(format!("{arg}: {} is None", keys[c])));
+    }
+    out.resize(keys.len(), None);
+    Ok(out)
+}
+
+/// A column of `k` floats of argument `arg` (named `arg: key` in messages).
+fn float_column(obj: &Bound<'_, PyAny>, arg: &str, key: &str, k: usize) -> PyResult<Vec<f64>> {
+    let name = format!("{arg}: {key}");
+    let a = float_array(obj, &name)?;
+    if a.shape != [k] {
+        return Err(value_error(format!(
+            "{name}: expected a one-dimensional array of length {k} (the length of {arg}'s pose \
+             ids), got shape {:?}",
+            a.shape
+        )));
+    }
+    Ok(a.data)
+}
+
+/// Symmetric information matrices of size `d` (2 or 3) for `k` measurements: their upper
+/// triangles (`[I11, I12, I22]`, or g2o's `[I11, I12, I13, I22, I23, I33]`), given as a (k, t)
+/// array of upper triangles (t = 3 or 6) or a (k, d, d) array of matrices; a single (t,) or
+/// (d, d) one applies to all. None: the identity.
+fn triangles(
+    obj: Option<&Bound<'_, PyAny>>,
+    arg: &str,
+    d: usize,
+    k: usize,
+) -> PyResult<Vec<Vec<f64>>> {
+    let t = d * (d + 1) / 2;
+    let upper: Vec<(usize, usize)> = (0..d).flat_map(|r| (r..d).map(move |c| (r, c))).collect();
+    let Some(obj) = obj else {
+        let identity: Vec<f64> = upper
+            .iter()
+            .map(|&(r, c)| if r == c { 1.0 } else { 0.0 })
+            .collect();
+        return Ok(vec![identity; k]);
+    };
+    let name = format!("{arg}: information");
+    let a = float_array(obj, &name)?;
+    let order = if d == 2 {
+        "I11, I12, I22"
+    } else {
+        "I11, I12, I13, I22, I23, I33, g2o order"
+    };
+    let bad = || {
+        value_error(format!(
+            "{name}: expected an array of shape ({k}, {t}) (upper triangles {order}) or ({k}, \
+             {d}, {d}) (matrices), or one ({t},) or ({d}, {d}) for all, got shape {:?}",
+            a.shape
+        ))
+    };
+    let shape = a.shape.as_slice();
+    if shape == [t] || shape == [k, t] {
+        let rows: Vec<Vec<f64>> = a.data.chunks_exact(t).map(<[f64]>::to_vec).collect();
+        return Ok(if shape == [t] {
+            vec![rows[0].clone(); k]
+        } else {
+            rows
+        });
+    }
+    let matrices: Vec<&[f64]> = if shape == [d, d] {
+        vec![a.data.as_slice(); k]
+    } else if shape == [k, d, d] {
+        a.data.chunks_exact(d * d).collect()
+    } else {
+        return Err(bad());
+    };
+    matrices
+        .iter()
+        .enumerate()
+        .map(|(e, s)| {
+            let scale = s.iter().fold(0.0f64, |acc, v| acc.max(v.abs()));
+            for &(r, c) in upper.iter().filter(|(r, c)| r != c) {
+                // NaN compares false, so it passes here and is reported by the library.
+                if (s[r * d + c] - s[c * d + r]).abs() > 1e-9 * scale {
+                    return Err(value_error(format!(
+                        "{name}[{e}] is not symmetric: {:?}",
+                        s.chunks_exact(d).collect::<Vec<_>>()
+                    )));
+                }
+            }
+            Ok(upper.iter().map(|&(r, c)| s[r * d + c]).collect())
+        })
+        .collect()
+}
+
+/// The keys of ``landmark_obs`` (and of :attr:`PoseGraph.observations`).
+const OBSERVATION_KEYS: [&str; 5] = ["pose", "landmark", "dx", "dy", "information"];
+/// The keys of ``position_priors`` (and of :attr:`PoseGraph.position_priors`).
+const POSITION_PRIOR_KEYS: [&str; 4] = ["pose", "x", "y", "information"];
+/// The keys of ``pose_priors`` (and of :attr:`PoseGraph.pose_priors`).
+const POSE_PRIOR_KEYS: [&str; 5] = ["pose", "x", "y", "theta", "information"];
+
+/// One landmark observation: pose id, landmark id, (dx, dy) in the pose's frame, `[I11, I12,
+/// I22]`.
+struct ObservationRow {
+    pose: u64,
+    landmark: u64,
+    dx: f64,
+    dy: f64,
+    information: [f64; 3],
+}
+
+/// One position prior: pose id, world position, `[I11, I12, I22]`.
+struct PositionPriorRow {
+    pose: u64,
+    x: f64,
+    y: f64,
+    information: [f64; 3],
+}
+
+/// One pose prior: pose id, world pose, weights.
+struct PosePriorRow {
+    pose: u64,
+    pose_value: Pose,
+    weights: Weights,
+}
+
+/// The ``landmark_obs=`` argument.
+fn observation_rows(obj: &Bound<'_, PyAny>) -> PyResult<Vec<ObservationRow>> {
+    let arg = "landmark_obs";
+    let c = columns(obj, arg, &OBSERVATION_KEYS, 4, &["nu"])?;
+    let col = |k: usize| c[k].as_ref().expect("a required column");
+    let poses = id_array(col(0), &format!("{arg}: pose"))?;
+    let k = poses.len();
+    let landmarks = id_array_of(col(1), &format!("{arg}: landmark"), "landmark ids")?;
+    if landmarks.len() != k {
+        return Err(value_error(format!(
+            "{arg}: pose and landmark differ in length ({k} and {})",
+            landmarks.len()
+        )));
+    }
+    let dx = float_column(col(2), arg, "dx", k)?;
+    let dy = float_column(col(3), arg, "dy", k)?;
+    let info = triangles(c[4].as_ref(), arg, 2, k)?;
+    Ok((0..k)
+        .map(|e| ObservationRow {
+            pose: poses[e],
+            landmark: landmarks[e],
+            dx: dx[e],
+            dy: dy[e],
+            information: info[e].as_slice().try_into().expect("3 values"),
+        })
+        .collect())
+}
+
+/// The ``position_priors=`` argument.
+fn position_prior_rows(obj: &Bound<'_, PyAny>) -> PyResult<Vec<PositionPriorRow>> {
+    let arg = "position_priors";
+    let c = columns(obj, arg, &POSITION_PRIOR_KEYS, 3, &["nu"])?;
+    let col = |k: usize| c[k].as_ref().expect("a required column");
+    let poses = id_array(col(0), &format!("{arg}: pose"))?;
+    let k = poses.len();
+    let x = float_column(col(1), arg, "x", k)?;
+    let y = float_column(col(2), arg, "y", k)?;
+    let info = triangles(c[3].as_ref(), arg, 2, k)?;
+    Ok((0..k)
+        .map(|e| PositionPriorRow {
+            pose: poses[e],
+            x: x[e],
+            y: y[e],
+            information: info[e].as_slice().try_into().expect("3 values"),
+        })
+        .collect())
+}
+
+/// The ``pose_priors=`` argument; with `exact_weights` (unpickling) also the `kappa` and `tau`
+/// columns, to rebuild each prior bit for bit (as edges are).
+fn pose_prior_rows(obj: &Bound<'_, PyAny>, exact_weights: bool) -> PyResult<Vec<PosePriorRow>> {
+    let arg = "pose_priors";
+    let keys: Vec<&str> = if exact_weights {
+        POSE_PRIOR_KEYS
+            .iter()
+            .copied()
+            .chain(["kappa", "tau"])
+            .collect()
+    } else {
+        POSE_PRIOR_KEYS.to_vec()
+    };
+    let ignored: &[&str] = if exact_weights {
+        &[]
+    } else {
+        &["kappa", "tau"]
+    };
+    let c = columns(obj, arg, &keys, 4, ignored)?;
+    let col = |k: usize| c[k].as_ref().expect("a required column");
+    let poses = id_array(col(0), &format!("{arg}: pose"))?;
+    let k = poses.len();
+    let x = float_column(col(1), arg, "x", k)?;
+    let y = float_column(col(2), arg, "y", k)?;
+    let theta = float_column(col(3), arg, "theta", k)?;
+    let info = triangles(c[4].as_ref(), arg, 3, k)?;
+    let exact = match (
+        c.get(5).and_then(Option::as_ref),
+        c.get(6).and_then(Option::as_ref),
+    ) {
+        (Some(kappa), Some(tau)) => Some((
+            float_column(kappa, arg, "kappa", k)?,
+            float_column(tau, arg, "tau", k)?,
+        )),
+        _ => None,
+    };
+    Ok((0..k)
+        .map(|e| {
+            let info: [f64; 6] = info[e].as_slice().try_into().expect("6 values");
+            let weights = match &exact {
+                Some((kappa, tau)) => exact_weights_of(info, kappa[e], tau[e]),
+                None => Weights::Information(info),
+            };
+            PosePriorRow {
+                pose: poses[e],
+                pose_value: Pose {
+                    x: x[e],
+                    y: y[e],
+                    theta: theta[e],
+                },
+                weights,
+            }
+        })
+        .collect())
+}
+
+/// Weights that rebuild a measurement bit for bit: kappa and tau when the information matrix is
+/// the one they imply (recomputing them from it could round differently), else the matrix (from
+/// which the library derives kappa and tau exactly as it did the first time).
+fn exact_weights_of(info: [f64; 6], kappa: f64, tau: f64) -> Weights {
+    if info == [tau, 0.0, 0.0, tau, 0.0, 0.5 * kappa] {
+        Weights::KappaTau { kappa, tau }
+    } else {
+        Weights::Information(info)
+    }
+}
+
+/// Landmark positions given for a graph, by internal landmark index: a (K, 2) array in the
+/// order of :attr:`PoseGraph.landmark_ids`, or a mapping landmark id -> (x, y). `name` names
+/// the argument in messages.
+fn given_landmarks(
+    graph: &cplsync::PoseGraph,
+    obj: &Bound<'_, PyAny>,
+    name: &str,
+) -> PyResult<Vec<(f64, f64)>> {
+    let k = graph.landmark_count();
+    let ids = graph.landmark_ids();
+    let mut out: Vec<Option<(f64, f64)>> = vec![None; k];
+    if let Ok(mapping) = obj.cast::<PyMapping>() {
+        for item in mapping.items()?.iter() {
+            let (key, value): (Bound<'_, PyAny>, Bound<'_, PyAny>) = item.extract()?;
+            let id: u64 = key.extract().map_err(|_| {
+                value_error(format!(
+                    "{name}: dict keys must be landmark ids (non-negative integers), got {}",
+                    key.repr().map(|r| r.to_string()).unwrap_or_default()
+                ))
+            })?;
+            let l = graph.landmark_index_of(id).ok_or_else(|| {
+                value_error(format!("{name}: landmark id {id} is not in the graph"))
+            })?;
+            let what = format!("{name}[{id}]");
+            let p = float_array(&value, &what)?;
+            if p.shape != [2] {
+                return Err(value_error(format!(
+                    "{what}: expected (x, y), got shape {:?}",
+                    p.shape
+                )));
+            }
+            if out[l].is_some() {
+                return Err(value_error(format!(
+                    "{name}: landmark id {id} appears more than once"
+                )));
+            }
+            out[l] = Some((p.data[0], p.data[1]));
+        }
+        if let Some(l) = out.iter().position(Option::is_none) {
+            let missing = out.iter().filter(|p| p.is_none()).count();
+            return Err(value_error(format!(
+                "{name}: no position for landmark id {} ({missing} of the graph's {k} landmarks \
+                 missing; give every landmark, or None)",
+                ids[l]
+            )));
+        }
+    } else {
+        let a = float_array(obj, name)?;
+        if a.shape != [k, 2] {
+            return Err(value_error(format!(
+                "{name}: expected an array of shape ({k}, 2) (x, y per landmark, in the order of \
+                 graph.landmark_ids) or a dict landmark id -> (x, y), got shape {:?}",
+                a.shape
+            )));
+        }
+        for (l, row) in a.data.chunks_exact(2).enumerate() {
+            out[l] = Some((row[0], row[1]));
+        }
+    }
+    let out: Vec<(f64, f64)> = out
+        .into_iter()
+        .map(|p| p.expect("every landmark"))
+        .collect();
+    if let Some(l) = out
+        .iter()
+        .position(|(x, y)| !(x.is_finite() && y.is_finite()))
+    {
+        return Err(value_error(format!(
+            "{name}: the position of landmark id {} is not finite: {:?}",
+            ids[l], out[l]
+        )));
+    }
+    Ok(out)
+}
+
+// ---------------------------------------------------------------------------------------------
 // PoseGraph
 // ---------------------------------------------------------------------------------------------
 
@@ -485,8 +880,11 @@ fn information_array(obj: &Bound<'_, PyAny>, m: usize) -> PyResult<Vec<[f64; 6]>
 /// Build one with :func:`cplsync.read` (g2o or TORO file) or :meth:`PoseGraph.from_arrays`.
 /// Poses are kept in an internal order, the order of :attr:`ids` (first appearance); every array
 /// of poses going in or out (``initial``, ``Result.poses``, the ``poses`` of
-/// :func:`cplsync.certify` and :meth:`write`) uses that order. Graphs are immutable and always
-/// valid (connected, at least one edge).
+/// :func:`cplsync.certify` and :meth:`write`) uses that order. A graph may also have landmarks
+/// (CPL-SLAM: positions observed from poses, :attr:`observations`), kept in the order of
+/// :attr:`landmark_ids`, and priors in the world frame (:attr:`position_priors`,
+/// :attr:`pose_priors`). Graphs are immutable and always valid (connected, at least one
+/// measurement, every landmark observed).
 #[pyclass(module = "cplsync", frozen, skip_from_py_object)]
 struct PoseGraph {
     graph: Arc<cplsync::PoseGraph>,
@@ -523,7 +921,39 @@ impl PoseGraph {
     ///         pose (as :attr:`initial` reports it), so ``initial=g.initial`` round-trips.
     ///     fixed: optional id of the pose that anchors the gauge: the returned poses put it at
     ///         its initial estimate (the identity without one). It does not change the optimum.
-    ///         One pose only (the library supports a single fixed pose; several are rejected).
+    ///         One pose only (the library supports a single fixed pose; several are rejected),
+    ///         and none in a graph with priors (the priors fix the gauge).
+    ///     landmark_obs: optional landmark observations (CPL-SLAM; g2o's ``EDGE_SE2_XY``):
+    ///         observation k measures the position ``(dx[k], dy[k])`` of landmark
+    ///         ``landmark[k]`` in the frame of pose ``pose[k]``. A tuple ``(pose, landmark, dx,
+    ///         dy)`` or ``(pose, landmark, dx, dy, information)`` of arrays of length k, or a dict
+    ///         with those keys (``information`` optional; a ``"nu"`` key is ignored, so
+    ///         ``landmark_obs=g.observations`` round-trips). ``pose``, ``landmark``: integer ids;
+    ///         landmark ids are their own namespace (landmark 3 and pose 3 are different).
+    ///         ``information``: (k, 3) upper triangles ``[I11, I12, I22]`` of the 2x2 information
+    ///         matrices, or (k, 2, 2) matrices, or one (3,) or (2, 2) for all; positive definite;
+    ///         default the identity. The weight of the term ``nu |l - rho_i - x_i l~|^2`` is
+    ///         ``nu = 2/trace(inv(I))``. Poses that only appear here are added (after those of
+    ///         the edges).
+    ///     landmark_ids: optional list of all landmark ids; fixes the order of the landmarks
+    ///         (:attr:`landmark_ids`, the rows of :attr:`landmark_initial` and
+    ///         :attr:`Result.landmarks`). Every landmark of ``landmark_obs`` must be in it, each
+    ///         id once, and every one of them must be observed. Default: order of first
+    ///         appearance in ``landmark_obs``.
+    ///     landmark_initial: optional (K, 2) initial landmark positions (x, y), rows in the
+    ///         order of the graph's :attr:`landmark_ids`; a row of NaN means none (as
+    ///         :attr:`landmark_initial` reports it). Used by :meth:`write`; the solve does not
+    ///         need them.
+    ///     position_priors: optional priors on the positions of poses in the world frame
+    ///         (g2o's ``EDGE_PRIOR_SE2_XY``, a GPS fix): a tuple ``(pose, x, y)`` or ``(pose,
+    ///         x, y, information)``, or a dict with those keys; ``information`` as for
+    ///         ``landmark_obs`` (2x2, default the identity).
+    ///     pose_priors: optional priors on whole poses in the world frame (g2o's
+    ///         ``EDGE_PRIOR_SE2``): a tuple ``(pose, x, y, theta)`` or ``(pose, x, y, theta,
+    ///         information)``, or a dict with those keys; ``information``: (k, 6) upper
+    ///         triangles in g2o order ``[I11, I12, I13, I22, I23, I33]``, or (k, 3, 3) matrices,
+    ///         or one (6,) or (3, 3) for all; default the identity. With any prior the solution
+    ///         is in the world frame (:attr:`Result.world_frame`), not in the gauge of a pose.
     ///
     /// Returns:
     ///     PoseGraph.
@@ -531,11 +961,14 @@ impl PoseGraph {
     /// Raises:
     ///     ValueError: mismatched lengths, wrong shapes or dtypes, negative ids, non-finite
     ///         values, self-loops, weights that are not positive (definite), ids missing from
-    ///         ``ids``, an id repeated in ``ids``, no edges, a disconnected graph, ``initial`` of
-    ///         the wrong shape or with a row partly NaN or infinite, a ``fixed`` id not in the
-    ///         graph, or several fixed ids.
+    ///         ``ids`` (or ``landmark_ids``), an id repeated in ``ids`` (or ``landmark_ids``), no
+    ///         measurements, a disconnected graph, a landmark never observed, ``initial`` or
+    ///         ``landmark_initial`` of the wrong shape or with a row partly NaN or infinite, a
+    ///         ``fixed`` id not in the graph, several fixed ids, or a fixed pose with priors.
+    ///         The message names the argument (``landmark_obs[3]: ...`` for the fourth
+    ///         observation).
     #[staticmethod]
-    #[pyo3(signature = (i, j, dx, dy, dtheta, information=None, kappa=None, tau=None, ids=None, initial=None, fixed=None))]
+    #[pyo3(signature = (i, j, dx, dy, dtheta, information=None, kappa=None, tau=None, ids=None, initial=None, fixed=None, *, landmark_obs=None, landmark_ids=None, landmark_initial=None, position_priors=None, pose_priors=None))]
     #[allow(clippy::too_many_arguments)]
     fn from_arrays(
         py: Python<'_>,
@@ -550,6 +983,11 @@ impl PoseGraph {
         ids: Option<&Bound<'_, PyAny>>,
         initial: Option<&Bound<'_, PyAny>>,
         fixed: Option<&Bound<'_, PyAny>>,
+        landmark_obs: Option<&Bound<'_, PyAny>>,
+        landmark_ids: Option<&Bound<'_, PyAny>>,
+        landmark_initial: Option<&Bound<'_, PyAny>>,
+        position_priors: Option<&Bound<'_, PyAny>>,
+        pose_priors: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<PoseGraph> {
         let from = id_array(i, "i")?;
         let to = id_array(j, "j")?;
@@ -605,7 +1043,36 @@ impl PoseGraph {
             dtheta: measurements.remove(0),
             weights,
         };
-        let graph = build_graph(py, "<arrays>", order.as_deref(), edges, initial, fixed)?;
+        let extras = Extras {
+            observations: landmark_obs
+                .map(observation_rows)
+                .transpose()?
+                .unwrap_or_default(),
+            position_priors: position_priors
+                .map(position_prior_rows)
+                .transpose()?
+                .unwrap_or_default(),
+            pose_priors: pose_priors
+                .map(|p| pose_prior_rows(p, false))
+                .transpose()?
+                .unwrap_or_default(),
+            landmark_order: landmark_ids
+                .map(|ids| id_array_of(ids, "landmark_ids", "landmark ids"))
+                .transpose()?,
+            landmark_initial: landmark_initial
+                .map(|a| float_array(a, "landmark_initial"))
+                .transpose()?,
+            landmark_style: None,
+        };
+        let graph = build_graph(
+            py,
+            "<arrays>",
+            order.as_deref(),
+            edges,
+            extras,
+            initial,
+            fixed,
+        )?;
         Ok(PoseGraph {
             graph: Arc::new(graph),
             format: None,
@@ -660,25 +1127,95 @@ impl PoseGraph {
         self.format.map(|f| f.to_string())
     }
 
+    /// Number of landmarks K (0 for a pose graph).
+    #[getter]
+    fn num_landmarks(&self) -> usize {
+        self.graph.landmark_count()
+    }
+
+    /// The landmark ids as a uint64 numpy array of length K, in the internal order used by every
+    /// landmark array (:attr:`landmark_initial`, :attr:`Result.landmarks`, the ``landmarks`` of
+    /// :func:`cplsync.certify`); a new read-only array on each access. Landmark ids are their
+    /// own namespace (a file's ``LANDMARK2`` landmark 3 and pose 3 are different; g2o's
+    /// ``VERTEX_XY`` ids share the vertex ids, so they differ from every pose id).
+    #[getter]
+    fn landmark_ids<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<u64>> {
+        read_only(PyArray1::from_slice(py, self.graph.landmark_ids()))
+    }
+
+    /// The initial landmark positions (``VERTEX_XY`` lines, ``landmark_initial=`` of
+    /// :meth:`from_arrays`) as a (K, 2) float64 array of (x, y) in the order of
+    /// :attr:`landmark_ids`; NaN rows for landmarks without one. A new read-only array on each
+    /// access.
+    #[getter]
+    fn landmark_initial<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        read_only(landmark_initial_to_numpy(py, &self.graph))
+    }
+
+    /// The landmark observations as a dict of read-only arrays of length L, one entry per
+    /// observation in insertion (file) order: ``pose`` and ``landmark`` (uint64 ids), ``dx``,
+    /// ``dy`` (the landmark's position in the pose's frame), ``information`` ((L, 3) upper
+    /// triangles ``[I11, I12, I22]``) and ``nu`` (the weight ``2/trace(inv(I))``). The keys of
+    /// ``landmark_obs=`` of :meth:`from_arrays`, which accepts this dict (``nu`` ignored). A new
+    /// dict on each access; empty arrays for a pose graph.
+    #[getter]
+    fn observations<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        observations_dict(py, &self.graph)
+    }
+
+    /// The position priors (``EDGE_PRIOR_SE2_XY``) as a dict of read-only arrays, one entry per
+    /// prior: ``pose`` (uint64 ids), ``x``, ``y`` (world position), ``information`` ((k, 3)
+    /// upper triangles ``[I11, I12, I22]``) and ``nu``; the keys of ``position_priors=`` of
+    /// :meth:`from_arrays` (``nu`` ignored there).
+    #[getter]
+    fn position_priors<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        position_priors_dict(py, &self.graph)
+    }
+
+    /// The pose priors (``EDGE_PRIOR_SE2``) as a dict of read-only arrays, one entry per prior:
+    /// ``pose`` (uint64 ids), ``x``, ``y``, ``theta`` (world pose), ``information`` ((k, 6)
+    /// upper triangles in g2o order), ``kappa`` and ``tau`` (the model's weights); the keys of
+    /// ``pose_priors=`` of :meth:`from_arrays` (``kappa``, ``tau`` ignored there).
+    #[getter]
+    fn pose_priors<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        pose_priors_dict(py, &self.graph)
+    }
+
+    /// Whether the graph has priors (pose or position): its solutions are then in the world
+    /// frame (:attr:`Result.world_frame`), not in the gauge of its fixed or first pose.
+    #[getter]
+    fn has_priors(&self) -> bool {
+        self.graph.has_priors()
+    }
+
     /// Writes the graph as g2o: one ``VERTEX_SE2`` line per pose (original ids, full double
-    /// precision, so values read back bit for bit), ``FIX`` if the graph has a fixed pose, then
-    /// every edge as ``EDGE_SE2`` with its information matrix. The file is replaced atomically.
+    /// precision, so values read back bit for bit), one ``VERTEX_XY`` line per landmark with a
+    /// position, ``FIX`` if the graph has a fixed pose, then every edge as ``EDGE_SE2`` with its
+    /// information matrix, every landmark observation (``EDGE_SE2_XY``, or CPL-SLAM's
+    /// ``LANDMARK2`` when the landmark ids are their own namespace: a graph read from
+    /// ``LANDMARK2`` records, or from arrays where a landmark has the id of a pose), and the
+    /// priors (``EDGE_PRIOR_SE2``, ``EDGE_PRIOR_SE2_XY``). The file is replaced atomically.
     ///
     /// Args:
     ///     path: output file (str or os.PathLike).
     ///     poses: (n, 3) array of (x, y, theta) in the order of :attr:`ids`. Default: the initial
     ///         estimates, with the identity for poses that have none.
+    ///     landmarks: landmark positions: a (K, 2) array of (x, y) in the order of
+    ///         :attr:`landmark_ids`, or a dict landmark id -> (x, y) with every landmark.
+    ///         Default: :attr:`landmark_initial` (landmarks without a position get no
+    ///         ``VERTEX_XY`` line).
     ///
     /// Raises:
-    ///     ValueError: ``poses`` of the wrong shape or not finite.
+    ///     ValueError: ``poses`` or ``landmarks`` of the wrong shape or not finite.
     ///     OSError: the file cannot be written (e.g. FileNotFoundError if its directory does not
     ///         exist).
-    #[pyo3(signature = (path, poses=None))]
+    #[pyo3(signature = (path, poses=None, landmarks=None))]
     fn write(
         &self,
         py: Python<'_>,
         path: PathBuf,
         poses: Option<&Bound<'_, PyAny>>,
+        landmarks: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<()> {
         let poses = match poses {
             Some(p) => pose_array(p, "poses", self.graph.n())?,
@@ -689,7 +1226,10 @@ impl PoseGraph {
                 .map(|p| p.unwrap_or(Pose::IDENTITY))
                 .collect(),
         };
-        write_graph(py, &self.graph, &poses, path)
+        let landmarks = landmarks
+            .map(|l| given_landmarks(&self.graph, l, "landmarks"))
+            .transpose()?;
+        write_graph(py, &self.graph, &poses, landmarks.as_deref(), path)
     }
 
     /// Pickling (multiprocessing, Dask): ``_pose_graph_from_state(state)`` with the name, the
@@ -726,16 +1266,37 @@ impl PoseGraph {
         state.set_item("information", information)?;
         state.set_item("initial", initial_to_numpy(py, g))?;
         state.set_item("fixed", self.fixed())?;
+        state.set_item("landmark_ids", PyArray1::from_slice(py, g.landmark_ids()))?;
+        state.set_item("landmark_initial", landmark_initial_to_numpy(py, g))?;
+        state.set_item("landmark_style", style_name(g.landmark_style()))?;
+        state.set_item("observations", observations_dict(py, g)?)?;
+        state.set_item("position_priors", position_priors_dict(py, g)?)?;
+        state.set_item("pose_priors", pose_priors_dict(py, g)?)?;
         Ok((reconstructor(py, "_pose_graph_from_state")?, (state,)))
     }
 
     fn __repr__(&self) -> String {
         let format = self.format.map_or("None".to_string(), |f| format!("'{f}'"));
+        let g = &self.graph;
+        let mut extra = String::new();
+        if g.landmark_count() > 0 || !g.observations().is_empty() {
+            extra += &format!(
+                ", landmarks={}, observations={}",
+                g.landmark_count(),
+                g.observations().len()
+            );
+        }
+        if g.has_priors() {
+            extra += &format!(
+                ", priors={}",
+                g.pose_priors().len() + g.position_priors().len()
+            );
+        }
         format!(
-            "PoseGraph(name='{}', format={format}, n={}, m={})",
-            self.graph.name(),
-            self.graph.n(),
-            self.graph.m()
+            "PoseGraph(name='{}', format={format}, n={}, m={}{extra})",
+            g.name(),
+            g.n(),
+            g.m()
         )
     }
 }
@@ -758,6 +1319,116 @@ fn initial_to_numpy<'py>(py: Python<'py>, graph: &cplsync::PoseGraph) -> Bound<'
     poses_to_numpy(py, &poses)
 }
 
+/// The initial landmark positions as a (K, 2) array, NaN rows where missing.
+fn landmark_initial_to_numpy<'py>(
+    py: Python<'py>,
+    graph: &cplsync::PoseGraph,
+) -> Bound<'py, PyArray2<f64>> {
+    let positions: Vec<(f64, f64)> = graph
+        .landmark_initial()
+        .iter()
+        .map(|p| p.unwrap_or((f64::NAN, f64::NAN)))
+        .collect();
+    landmarks_to_numpy(py, &positions)
+}
+
+fn landmarks_to_numpy<'py>(py: Python<'py>, landmarks: &[(f64, f64)]) -> Bound<'py, PyArray2<f64>> {
+    let data: Vec<f64> = landmarks.iter().flat_map(|&(x, y)| [x, y]).collect();
+    Array2::from_shape_vec((landmarks.len(), 2), data)
+        .expect("2 values per landmark")
+        .into_pyarray(py)
+}
+
+/// A (rows, width) read-only float64 array from row-major data.
+fn matrix<'py>(py: Python<'py>, width: usize, data: Vec<f64>) -> Bound<'py, PyArray2<f64>> {
+    let rows = data.len() / width;
+    read_only(
+        Array2::from_shape_vec((rows, width), data)
+            .expect("whole rows")
+            .into_pyarray(py),
+    )
+}
+
+/// Sets `key` of `d` to a read-only one-dimensional array.
+fn set_column<'py, T: numpy::Element>(
+    d: &Bound<'py, PyDict>,
+    key: &str,
+    data: Vec<T>,
+) -> PyResult<()> {
+    d.set_item(key, read_only(data.into_pyarray(d.py())))
+}
+
+/// :attr:`PoseGraph.observations`: the landmark observations as a dict of arrays.
+fn observations_dict<'py>(py: Python<'py>, g: &cplsync::PoseGraph) -> PyResult<Bound<'py, PyDict>> {
+    // A graph of the binding never has a world pose, so every observation sees a landmark.
+    let obs: Vec<(&cplsync::Observation, usize)> = g
+        .observations()
+        .iter()
+        .filter_map(|o| match o.target {
+            Target::Landmark(k) => Some((o, k)),
+            Target::Pose(_) => None,
+        })
+        .collect();
+    let d = PyDict::new(py);
+    set_column(&d, "pose", obs.iter().map(|(o, _)| g.ids()[o.i]).collect())?;
+    set_column(
+        &d,
+        "landmark",
+        obs.iter().map(|&(_, k)| g.landmark_ids()[k]).collect(),
+    )?;
+    set_column(&d, "dx", obs.iter().map(|(o, _)| o.dx).collect())?;
+    set_column(&d, "dy", obs.iter().map(|(o, _)| o.dy).collect())?;
+    d.set_item(
+        "information",
+        matrix(py, 3, obs.iter().flat_map(|(o, _)| o.information).collect()),
+    )?;
+    set_column(&d, "nu", obs.iter().map(|(o, _)| o.nu).collect())?;
+    Ok(d)
+}
+
+/// :attr:`PoseGraph.position_priors`.
+fn position_priors_dict<'py>(
+    py: Python<'py>,
+    g: &cplsync::PoseGraph,
+) -> PyResult<Bound<'py, PyDict>> {
+    let p = g.position_priors();
+    let d = PyDict::new(py);
+    set_column(&d, "pose", p.iter().map(|p| g.ids()[p.pose]).collect())?;
+    set_column(&d, "x", p.iter().map(|p| p.x).collect())?;
+    set_column(&d, "y", p.iter().map(|p| p.y).collect())?;
+    d.set_item(
+        "information",
+        matrix(py, 3, p.iter().flat_map(|p| p.information).collect()),
+    )?;
+    set_column(&d, "nu", p.iter().map(|p| p.nu).collect())?;
+    Ok(d)
+}
+
+/// :attr:`PoseGraph.pose_priors`.
+fn pose_priors_dict<'py>(py: Python<'py>, g: &cplsync::PoseGraph) -> PyResult<Bound<'py, PyDict>> {
+    let p = g.pose_priors();
+    let d = PyDict::new(py);
+    set_column(&d, "pose", p.iter().map(|p| g.ids()[p.pose]).collect())?;
+    set_column(&d, "x", p.iter().map(|p| p.x).collect())?;
+    set_column(&d, "y", p.iter().map(|p| p.y).collect())?;
+    set_column(&d, "theta", p.iter().map(|p| p.theta).collect())?;
+    d.set_item(
+        "information",
+        matrix(py, 6, p.iter().flat_map(|p| p.information).collect()),
+    )?;
+    set_column(&d, "kappa", p.iter().map(|p| p.kappa).collect())?;
+    set_column(&d, "tau", p.iter().map(|p| p.tau).collect())?;
+    Ok(d)
+}
+
+/// The name of a landmark style in pickles.
+fn style_name(style: LandmarkIds) -> &'static str {
+    match style {
+        LandmarkIds::Shared => "shared",
+        LandmarkIds::Own => "own",
+    }
+}
+
 /// `array` with numpy's writeable flag cleared: the arrays handed out are copies, and writing
 /// into one would silently change nothing, so it raises instead.
 fn read_only<'py, T: numpy::Element, D: numpy::ndarray::Dimension>(
@@ -778,36 +1449,116 @@ struct EdgeArrays {
     weights: Vec<Weights>,
 }
 
+/// What a graph has besides its edges: landmark observations, priors, the landmarks' order and
+/// initial positions, and how its landmarks are named in g2o.
+#[derive(Default)]
+struct Extras {
+    observations: Vec<ObservationRow>,
+    position_priors: Vec<PositionPriorRow>,
+    pose_priors: Vec<PosePriorRow>,
+    /// The order of the landmarks (else first appearance in the observations).
+    landmark_order: Option<Vec<u64>>,
+    /// (K, 2) initial positions, rows in the order of the graph's landmark ids, NaN rows for
+    /// none.
+    landmark_initial: Option<Array<f64>>,
+    /// None: [`LandmarkIds::Shared`] (g2o's `VERTEX_XY` / `EDGE_SE2_XY` when written), unless a
+    /// landmark has the id of a pose, then [`LandmarkIds::Own`] (CPL-SLAM's `LANDMARK2`), so
+    /// that every graph can be written.
+    landmark_style: Option<LandmarkIds>,
+}
+
+/// Checks that every id of `used` (named `what` in messages) is in `order` (named `list`),
+/// which must not repeat one.
+fn check_order<'a>(
+    order: &[u64],
+    list: &str,
+    noun: &str,
+    used: impl Iterator<Item = (String, &'a u64)>,
+) -> PyResult<()> {
+    let mut seen = HashSet::with_capacity(order.len());
+    if let Some(dup) = order.iter().find(|id| !seen.insert(**id)) {
+        return Err(value_error(format!(
+            "{list}: {noun} id {dup} appears more than once"
+        )));
+    }
+    for (what, id) in used {
+        if !seen.contains(id) {
+            return Err(value_error(format!(
+                "{what}: {noun} id {id} is not in {list}"
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// The message of a measurement error of the library for the `index`-th item of argument `arg`
+/// (the library numbers observations and priors as it numbers edges, and its message would say
+/// "edge"); other errors as they are.
+fn item_error(arg: &str, e: Error) -> Result<String, Error> {
+    match e {
+        Error::InvalidEdge { index, message } => Ok(format!("{arg}[{index}]: {message}")),
+        other => Err(other),
+    }
+}
+
 /// Builds and validates a graph: the poses in the order `order` (else first appearance in the
-/// edges), the edges, the initial estimates (rows in the order of the graph's ids, NaN rows for
-/// none) and the fixed pose.
+/// edges, then in the observations and priors), the edges, the observations and priors, the
+/// landmarks in the order of `extras.landmark_order` (else first appearance), the initial
+/// estimates (rows in the order of the graph's ids, NaN rows for none), the landmarks' initial
+/// positions and the fixed pose.
 fn build_graph(
     py: Python<'_>,
     name: &str,
     order: Option<&[u64]>,
     edges: EdgeArrays,
+    extras: Extras,
     initial: Option<Array<f64>>,
     fixed: Option<u64>,
 ) -> PyResult<cplsync::PoseGraph> {
     if let Some(order) = order {
-        let mut seen = HashSet::with_capacity(order.len());
-        if let Some(dup) = order.iter().find(|id| !seen.insert(**id)) {
-            return Err(value_error(format!(
-                "ids: pose id {dup} appears more than once"
-            )));
-        }
-        for (e, (a, b)) in edges.from.iter().zip(&edges.to).enumerate() {
-            for id in [a, b] {
-                if !seen.contains(id) {
-                    return Err(value_error(format!("edge {e}: pose id {id} is not in ids")));
-                }
-            }
-        }
+        let edge_ids = edges
+            .from
+            .iter()
+            .zip(&edges.to)
+            .enumerate()
+            .flat_map(|(e, (a, b))| [(format!("edge {e}"), a), (format!("edge {e}"), b)]);
+        let observed = extras
+            .observations
+            .iter()
+            .enumerate()
+            .map(|(k, o)| (format!("landmark_obs[{k}]"), &o.pose));
+        let position = extras
+            .position_priors
+            .iter()
+            .enumerate()
+            .map(|(k, p)| (format!("position_priors[{k}]"), &p.pose));
+        let pose = extras
+            .pose_priors
+            .iter()
+            .enumerate()
+            .map(|(k, p)| (format!("pose_priors[{k}]"), &p.pose));
+        check_order(
+            order,
+            "ids",
+            "pose",
+            edge_ids.chain(observed).chain(position).chain(pose),
+        )?;
+    }
+    if let Some(order) = &extras.landmark_order {
+        let used = extras
+            .observations
+            .iter()
+            .enumerate()
+            .map(|(k, o)| (format!("landmark_obs[{k}]"), &o.landmark));
+        check_order(order, "landmark_ids", "landmark", used)?;
     }
     let mut graph = call(py, || {
         let mut graph = cplsync::PoseGraph::new(name);
         for &id in order.iter().copied().flatten() {
             graph.add_id(id);
+        }
+        for &id in extras.landmark_order.iter().flatten() {
+            graph.add_landmark_id(id);
         }
         let e = &edges;
         for k in 0..e.from.len() {
@@ -820,9 +1571,26 @@ fn build_graph(
                 e.weights[k],
             )?;
         }
+        for o in &extras.observations {
+            if let Err(e) = graph.add_observation(o.pose, o.landmark, o.dx, o.dy, o.information) {
+                return Ok(Err(item_error("landmark_obs", e)?));
+            }
+        }
+        for p in &extras.pose_priors {
+            let v = p.pose_value;
+            if let Err(e) = graph.add_pose_prior(p.pose, v.x, v.y, v.theta, p.weights) {
+                return Ok(Err(item_error("pose_priors", e)?));
+            }
+        }
+        for p in &extras.position_priors {
+            if let Err(e) = graph.add_position_prior(p.pose, p.x, p.y, p.information) {
+                return Ok(Err(item_error("position_priors", e)?));
+            }
+        }
         graph.validate()?;
-        Ok(graph)
-    })?;
+        Ok(Ok(graph))
+    })?
+    .map_err(value_error)?;
     let n = graph.n();
     if let Some(initial) = initial {
         if initial.shape != [n, 3] {
@@ -851,6 +1619,44 @@ fn build_graph(
             graph.add_vertex(id, pose).map_err(to_py_err)?;
         }
     }
+    let count = graph.landmark_count();
+    if let Some(positions) = extras.landmark_initial {
+        if positions.shape != [count, 2] {
+            return Err(value_error(format!(
+                "landmark_initial: expected an array of shape ({count}, 2) (x, y per landmark, in \
+                 the order of the graph's landmark_ids; NaN rows for landmarks without a \
+                 position), got shape {:?}",
+                positions.shape
+            )));
+        }
+        for (k, row) in positions.data.chunks_exact(2).enumerate() {
+            let id = graph.landmark_ids()[k];
+            if row.iter().all(|v| v.is_nan()) {
+                continue;
+            }
+            if !row.iter().all(|v| v.is_finite()) {
+                return Err(value_error(format!(
+                    "landmark_initial[{k}] (landmark id {id}) is not finite: {row:?} (a row of NaN \
+                     means no position)"
+                )));
+            }
+            graph
+                .add_landmark_vertex(id, row[0], row[1])
+                .map_err(to_py_err)?;
+        }
+    }
+    let style = extras.landmark_style.unwrap_or_else(|| {
+        if graph
+            .landmark_ids()
+            .iter()
+            .any(|&id| graph.index_of(id).is_some())
+        {
+            LandmarkIds::Own
+        } else {
+            LandmarkIds::Shared
+        }
+    });
+    graph.set_landmark_style(style);
     if let Some(id) = fixed {
         if graph.index_of(id).is_none() {
             return Err(value_error(format!(
@@ -858,6 +1664,10 @@ fn build_graph(
             )));
         }
         graph.fix(id);
+        if graph.has_priors() {
+            // The library's message: the priors fix the gauge.
+            graph.validate().map_err(to_py_err)?;
+        }
     }
     Ok(graph)
 }
@@ -918,20 +1728,14 @@ fn _pose_graph_from_state(py: Python<'_>, state: &Bound<'_, PyDict>) -> PyResult
     if to.len() != m || information.shape != [m, 6] {
         return Err(bad("the edge arrays differ in length".into()));
     }
-    // Weights that rebuild each edge bit for bit: kappa and tau when the information matrix is
-    // the one they imply (recomputing them from it could round differently), else the matrix
-    // (from which the library derives kappa and tau exactly as it did the first time).
+    // Weights that rebuild each edge bit for bit (`exact_weights_of`).
     let weights = information
         .data
         .chunks_exact(6)
         .zip(kappa.iter().zip(&tau))
         .map(|(info, (&kappa, &tau))| {
             let info: [f64; 6] = info.try_into().expect("6 values per edge");
-            if info == [tau, 0.0, 0.0, tau, 0.0, 0.5 * kappa] {
-                Weights::KappaTau { kappa, tau }
-            } else {
-                Weights::Information(info)
-            }
+            exact_weights_of(info, kappa, tau)
         })
         .collect();
     let initial = float_array(&item("initial")?, "initial")?;
@@ -944,7 +1748,24 @@ fn _pose_graph_from_state(py: Python<'_>, state: &Bound<'_, PyDict>) -> PyResult
         dtheta,
         weights,
     };
-    let graph = build_graph(py, &name, Some(&ids), edges, Some(initial), fixed)?;
+    let landmark_style = match item("landmark_style")?.extract::<String>()?.as_str() {
+        "shared" => LandmarkIds::Shared,
+        "own" => LandmarkIds::Own,
+        other => return Err(bad(format!("unknown landmark style {other:?}"))),
+    };
+    let extras = Extras {
+        observations: observation_rows(&item("observations")?)?,
+        position_priors: position_prior_rows(&item("position_priors")?)?,
+        pose_priors: pose_prior_rows(&item("pose_priors")?, true)?,
+        landmark_order: Some(id_array_of(
+            &item("landmark_ids")?,
+            "landmark_ids",
+            "landmark ids",
+        )?),
+        landmark_initial: Some(float_array(&item("landmark_initial")?, "landmark_initial")?),
+        landmark_style: Some(landmark_style),
+    };
+    let graph = build_graph(py, &name, Some(&ids), edges, extras, Some(initial), fixed)?;
     Ok(PoseGraph {
         graph: Arc::new(graph),
         format,
@@ -952,14 +1773,19 @@ fn _pose_graph_from_state(py: Python<'_>, state: &Bound<'_, PyDict>) -> PyResult
     })
 }
 
+/// Writes `graph` as g2o with `poses` and `landmarks` (None: the landmarks' initial positions).
 fn write_graph(
     py: Python<'_>,
     graph: &cplsync::PoseGraph,
     poses: &[Pose],
+    landmarks: Option<&[(f64, f64)]>,
     path: PathBuf,
 ) -> PyResult<()> {
     call(py, || {
-        cplsync::io::write_atomic(&path, |w| cplsync::io::write_g2o(graph, poses, w))
+        cplsync::io::write_atomic(&path, |w| match landmarks {
+            Some(l) => cplsync::io::write_g2o_with_landmarks(graph, poses, l, w),
+            None => cplsync::io::write_g2o(graph, poses, w),
+        })
     })
 }
 
@@ -989,15 +1815,18 @@ fn to_json<T: serde::Serialize>(value: &T) -> PyResult<serde_json::Value> {
 // read, solve, certify
 // ---------------------------------------------------------------------------------------------
 
-/// Reads a pose graph from a g2o (``VERTEX_SE2``/``EDGE_SE2``/``FIX``) or TORO
-/// (``VERTEX2``/``EDGE2``) file; the format is detected from the content. ``"-"`` reads standard
-/// input. The graph is validated (at least one edge, connected).
+/// Reads a pose graph from a g2o (``VERTEX_SE2``/``EDGE_SE2``/``FIX``; landmarks
+/// ``VERTEX_XY``/``EDGE_SE2_XY`` or CPL-SLAM's ``LANDMARK2``; priors
+/// ``EDGE_PRIOR_SE2``/``EDGE_PRIOR_SE2_XY``) or TORO (``VERTEX2``/``EDGE2``) file; the format is
+/// detected from the content. ``"-"`` reads standard input. The graph is validated (at least one
+/// measurement, connected, every landmark observed).
 ///
 /// Args:
 ///     path: the file (str or os.PathLike).
 ///
 /// Returns:
-///     PoseGraph, with the file's vertices as :attr:`PoseGraph.initial`.
+///     PoseGraph, with the file's vertices as :attr:`PoseGraph.initial` (and
+///     :attr:`PoseGraph.landmark_initial`).
 ///
 /// Raises:
 ///     ValueError: bad content; the message names the file and line (``FILE:LINE: what``), or
@@ -1043,15 +1872,23 @@ const NUMBERS: [&str; 9] = [
 /// :attr:`chi2_gap` bounds how far from its minimum they can be; ``objective``, the bounds and
 /// the certificate are then the minorant's, at its own optimum.
 ///
-/// Results can be pickled (multiprocessing, Dask): the pickle holds the poses, the report and
-/// the graph solved (:attr:`graph`, which :meth:`write` needs), so a result unpickled elsewhere
-/// has every attribute and method of the original.
+/// For a graph with landmarks (CPL-SLAM), :attr:`landmarks` holds their optimal positions,
+/// certified together with the poses; with priors, poses and landmarks are in the world frame
+/// (:attr:`world_frame`).
+///
+/// Results can be pickled (multiprocessing, Dask): the pickle holds the poses, the landmark
+/// positions, the report and the graph solved (:attr:`graph`, which :meth:`write` needs), so a
+/// result unpickled elsewhere has every attribute and method of the original.
 #[pyclass(name = "Result", module = "cplsync", frozen, skip_from_py_object)]
 struct SolveResult {
     /// The graph solved.
     graph: Py<PoseGraph>,
     /// The returned poses, in the order of the graph's ids.
     poses: Vec<Pose>,
+    /// The returned landmark positions, in the order of the graph's landmark ids.
+    landmarks: Vec<(f64, f64)>,
+    /// The report's `world_frame`: the graph has priors.
+    world_frame: bool,
     /// The values named by [`NUMBERS`].
     numbers: [f64; NUMBERS.len()],
     certified: bool,
@@ -1087,9 +1924,12 @@ impl SolveResult {
             serde_json::Value::String(s) => Some(s),
             _ => None,
         };
+        debug_assert_eq!(solution.landmark_ids, g.graph.landmark_ids());
         Ok(SolveResult {
             graph: graph.clone().unbind(),
             poses: solution.poses,
+            landmarks: solution.landmarks,
+            world_frame: r.world_frame,
             numbers: [
                 r.objective,
                 r.lower_bound,
@@ -1115,12 +1955,13 @@ impl SolveResult {
         })
     }
 
-    /// An unpickled result, reading the report's certificate, rank, iterations, halt and
-    /// chi-square gap.
+    /// An unpickled result, reading the report's certificate, rank, iterations, halt,
+    /// chi-square gap and world frame.
     fn from_text(
         py: Python<'_>,
         graph: Py<PoseGraph>,
         poses: Vec<Pose>,
+        landmarks: Vec<(f64, f64)>,
         numbers: [f64; NUMBERS.len()],
         text: String,
     ) -> PyResult<Self> {
@@ -1153,6 +1994,8 @@ impl SolveResult {
         };
         Ok(SolveResult {
             robust,
+            world_frame: item("world_frame")?.extract()?,
+            landmarks,
             certified: item("certified")?.extract()?,
             rank: item("rank")?.extract()?,
             iterations: item("iterations")?.extract()?,
@@ -1208,6 +2051,43 @@ impl SolveResult {
     #[getter]
     fn ids<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<u64>> {
         read_only(PyArray1::from_slice(py, self.graph.get().graph.ids()))
+    }
+
+    /// The returned landmark positions, a (K, 2) float64 array of (x, y) in the order of
+    /// :attr:`landmark_ids` (= ``graph.landmark_ids``), in the frame of :attr:`poses` (the
+    /// world frame when :attr:`world_frame`); (0, 2) for a pose graph. A new read-only array on
+    /// each access.
+    #[getter]
+    fn landmarks<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        read_only(landmarks_to_numpy(py, &self.landmarks))
+    }
+
+    /// The landmark ids (read-only uint64 array), aligned with the rows of :attr:`landmarks`.
+    #[getter]
+    fn landmark_ids<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<u64>> {
+        read_only(PyArray1::from_slice(
+            py,
+            self.graph.get().graph.landmark_ids(),
+        ))
+    }
+
+    /// The returned position ``(x, y)`` of the landmark with id ``id``.
+    ///
+    /// Raises:
+    ///     KeyError: no landmark has this id.
+    fn landmark(&self, id: u64) -> PyResult<(f64, f64)> {
+        match self.graph.get().graph.landmark_index_of(id) {
+            Some(k) => Ok(self.landmarks[k]),
+            None => Err(PyKeyError::new_err(id)),
+        }
+    }
+
+    /// Whether :attr:`poses` and :attr:`landmarks` are in the world frame: the graph has priors
+    /// (``graph.has_priors``), which fix the gauge. Otherwise they are in the gauge of the
+    /// graph's fixed (else first) pose. The same as ``report["world_frame"]``.
+    #[getter]
+    fn world_frame(&self) -> bool {
+        self.world_frame
     }
 
     /// For ``solve(..., robust="tls")``: per edge (in the graph's edge order), whether it was
@@ -1345,21 +2225,30 @@ impl SolveResult {
     /// certificate, ``halted``, ``threads`` (the thread count used), ``timings``, ``levels``
     /// (one per staircase rank, with per-iteration traces), ``objective_model`` (the objective
     /// certified), ``chi2`` and ``chi2_gap`` (None, or the fields of :class:`Chi2Gap` with
-    /// ``lower_bounds`` as ``[rule, bound]`` lists), plus ``input`` (the graph's name) and
-    /// ``format`` (``"g2o"``/``"TORO"``, or None). Non-finite numbers are None.
+    /// ``lower_bounds`` as ``[rule, bound]`` lists), the counts ``n``, ``m``, ``landmarks``,
+    /// ``observations`` and ``priors``, ``world_frame`` (:attr:`world_frame`), plus ``input``
+    /// (the graph's name) and ``format`` (``"g2o"``/``"TORO"``, or None). Non-finite numbers
+    /// are None.
     #[getter]
     fn report<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
         json_loads(py, &self.report_text()?)
     }
 
     /// Writes the optimized poses as g2o, exactly like the CLI's ``-o``: ``VERTEX_SE2`` lines with
-    /// the original ids at full double precision, ``FIX`` if any, then the graph's edges. The file
-    /// is replaced atomically.
+    /// the original ids at full double precision, ``VERTEX_XY`` lines with the optimized
+    /// landmark positions, ``FIX`` if any, then the graph's edges, landmark observations and
+    /// priors (as :meth:`PoseGraph.write`). The file is replaced atomically.
     ///
     /// Raises:
     ///     OSError: the file cannot be written.
     fn write(&self, py: Python<'_>, path: PathBuf) -> PyResult<()> {
-        write_graph(py, &self.graph.get().graph, &self.poses, path)
+        write_graph(
+            py,
+            &self.graph.get().graph,
+            &self.poses,
+            Some(&self.landmarks),
+            path,
+        )
     }
 
     /// Pickling: ``_result_from_state(state)`` with the graph, the poses, the report as JSON and
@@ -1372,6 +2261,7 @@ impl SolveResult {
         state.set_item("version", STATE_VERSION)?;
         state.set_item("graph", self.graph.clone_ref(py))?;
         state.set_item("poses", poses_to_numpy(py, &self.poses))?;
+        state.set_item("landmarks", landmarks_to_numpy(py, &self.landmarks))?;
         let numbers = PyDict::new(py);
         for (name, value) in NUMBERS.iter().zip(self.numbers) {
             numbers.set_item(name, value)?;
@@ -1387,9 +2277,16 @@ impl SolveResult {
             Some(gap) => format!(", chi2_gap={:.3e}", gap.gap),
             None => String::new(),
         };
+        let mut landmarks = String::new();
+        if !self.landmarks.is_empty() {
+            landmarks += &format!(", landmarks={}", self.landmarks.len());
+        }
+        if self.world_frame {
+            landmarks += ", world_frame=True";
+        }
         format!(
-            "Result(n={}, m={}, objective={:.10}, lower_bound={:.10}, suboptimality_bound={:.3e}, \
-             certified={}, rank={}, chi2={:.10}{chi2_gap})",
+            "Result(n={}, m={}{landmarks}, objective={:.10}, lower_bound={:.10}, \
+             suboptimality_bound={:.3e}, certified={}, rank={}, chi2={:.10}{chi2_gap})",
             g.n(),
             g.m(),
             self.number("objective"),
@@ -1404,8 +2301,9 @@ impl SolveResult {
 
 /// Version of the pickle states of [`PoseGraph`], [`SolveResult`] and [`Chi2Gap`]: bump it when
 /// their content changes, so that an old pickle is rejected with a message instead of misread
-/// (2: the numbers of a Result gained `chi2`, its report `chi2` and `chi2_gap`).
-const STATE_VERSION: u32 = 2;
+/// (2: the numbers of a Result gained `chi2`, its report `chi2` and `chi2_gap`; 3: landmarks,
+/// observations and priors in a PoseGraph, landmark positions in a Result).
+const STATE_VERSION: u32 = 3;
 
 /// The module function that pickles call to rebuild an object (by reference: pickle stores
 /// its module and name, so it must be the very object of the module).
@@ -1446,6 +2344,19 @@ fn _result_from_state(state: &Bound<'_, PyDict>) -> PyResult<SolveResult> {
         .map_err(|_| value_error("cannot unpickle this Result: its graph is not a PoseGraph"))?;
     let n = graph.get().graph.n();
     let poses = pose_array(&state_item(state, "poses", what)?, "poses", n)?;
+    let k = graph.get().graph.landmark_count();
+    let landmarks = float_array(&state_item(state, "landmarks", what)?, "landmarks")?;
+    if landmarks.shape != [k, 2] {
+        return Err(value_error(format!(
+            "cannot unpickle this Result: its landmarks have shape {:?}, not ({k}, 2)",
+            landmarks.shape
+        )));
+    }
+    let landmarks: Vec<(f64, f64)> = landmarks
+        .data
+        .chunks_exact(2)
+        .map(|r| (r[0], r[1]))
+        .collect();
     let numbers_item = state_item(state, "numbers", what)?;
     let numbers_dict = numbers_item
         .cast::<PyDict>()
@@ -1459,7 +2370,7 @@ fn _result_from_state(state: &Bound<'_, PyDict>) -> PyResult<SolveResult> {
     }
     let text: String = state_item(state, "report", what)?.extract()?;
     let py = state.py();
-    SolveResult::from_text(py, graph.unbind(), poses, numbers, text).map_err(|e| {
+    SolveResult::from_text(py, graph.unbind(), poses, landmarks, numbers, text).map_err(|e| {
         value_error(format!(
             "cannot unpickle this Result: its report: {}",
             e.value(py)
@@ -1493,7 +2404,9 @@ fn positive(value: i64, name: &str) -> PyResult<usize> {
 /// latency on large graphs), raising KeyboardInterrupt (the handler's exception).
 ///
 /// Args:
-///     graph: the PoseGraph.
+///     graph: the PoseGraph. With landmarks (CPL-SLAM), the poses and the landmark positions
+///         are solved for together (:attr:`Result.landmarks`); with priors, in the world frame
+///         (:attr:`Result.world_frame`).
 ///     objective: what is minimized. ``"isotropic"`` (the default): the papers' isotropic
 ///         model (the objective of ``data/REFERENCE.tsv``), solved to a certified global
 ///         optimum. ``"chi2"``: the file's own chi-square with the full information matrices
@@ -1503,7 +2416,8 @@ fn positive(value: i64, name: &str) -> PyResult<usize> {
 ///         a certified lower bound on the chi-square's minimum and the gap of the returned
 ///         poses. When some information matrix couples the angle with the translation, a
 ///         second minorant adapted to the refined poses is solved and the larger bound kept.
-///         The other options apply to the minorants' solves.
+///         The other options apply to the minorants' solves. Graphs with landmarks or priors
+///         support ``"isotropic"`` only (ValueError).
 ///     rank: first rank of the staircase (>= 1).
 ///     max_rank: highest rank tried before giving up on a certificate (>= rank).
 ///     tolerance: relative certificate tolerance (eta = max(tolerance * f / n, floor)); the
@@ -1529,7 +2443,8 @@ fn positive(value: i64, name: &str) -> PyResult<usize> {
 ///     robust: None (the default) or ``"none"``: least squares; ``"tls"``: truncated least
 ///         squares against wrong loop closures, by graduated non-convexity with every weighted
 ///         step a certified solve (the certificate is of least squares on the accepted edges;
-///         :attr:`Result.inliers`, :attr:`Result.weights`, ``report["robust"]``).
+///         :attr:`Result.inliers`, :attr:`Result.weights`, ``report["robust"]``). Not for
+///         graphs with landmarks or priors (ValueError).
 ///     inlier_threshold: with ``robust="tls"``, the threshold on each edge's whitened residual
 ///         r^2 (chi-square units, 3 dof); default the chi-square(3) quantile of 0.99 (11.345).
 ///     inlier_probability: with ``robust="tls"``, the threshold as a probability instead.
@@ -1552,7 +2467,7 @@ fn positive(value: i64, name: &str) -> PyResult<usize> {
 ///
 /// Raises:
 ///     ValueError: invalid options (an ``objective`` other than ``"isotropic"`` or ``"chi2"``,
-///         ...).
+///         ``objective="chi2"`` or ``robust="tls"`` for a graph with landmarks or priors, ...).
 ///     RuntimeError: a numerical failure.
 ///     KeyboardInterrupt: Ctrl-C while solving (or whatever a signal handler raised).
 #[pyfunction]
@@ -1839,6 +2754,11 @@ impl Certificate {
 /// Decides whether given poses (e.g. from GTSAM, g2o, Ceres) are globally optimal for ``graph``,
 /// and if not, bounds how far from optimal they are. The GIL is released while it runs.
 ///
+/// For a graph with landmarks the certificate is of the poses and the landmark positions
+/// together: given ones (``landmarks``), or by default the best ones for the poses (each the
+/// weighted mean of where its observations place it). For a graph with priors the poses are in
+/// the world frame.
+///
 /// Args:
 ///     graph: the PoseGraph.
 ///     poses: the poses, one of
@@ -1848,27 +2768,34 @@ impl Certificate {
 ///         - a dict (any mapping) pose id -> (x, y, theta) (``ids`` None).
 ///         Every pose of the graph is needed, each once.
 ///     ids: the pose id of each row of ``poses``, or None.
+///     landmarks: the landmark positions, a (K, 2) array of (x, y) in the order of
+///         ``graph.landmark_ids`` or a dict landmark id -> (x, y) with every landmark; None (the
+///         default): the best positions for the poses.
 ///     tolerance: relative certificate tolerance, as in :func:`cplsync.solve`.
 ///
 /// Returns:
 ///     Certificate.
 ///
 /// Raises:
-///     ValueError: ``poses`` of the wrong shape or not finite, an id that is not in the graph
-///         or that appears twice (the message names it), a pose of the graph missing, ``ids``
-///         with a dict, or an invalid tolerance.
+///     ValueError: ``poses`` (or ``landmarks``) of the wrong shape or not finite, an id that is
+///         not in the graph or that appears twice (the message names it), a pose (or landmark)
+///         of the graph missing, ``ids`` with a dict, or an invalid tolerance.
 ///     RuntimeError: a numerical failure.
 #[pyfunction]
-#[pyo3(signature = (graph, poses, ids=None, *, tolerance=1e-7))]
+#[pyo3(signature = (graph, poses, ids=None, *, landmarks=None, tolerance=1e-7))]
 fn certify(
     py: Python<'_>,
     graph: &Bound<'_, PoseGraph>,
     poses: &Bound<'_, PyAny>,
     ids: Option<&Bound<'_, PyAny>>,
+    landmarks: Option<&Bound<'_, PyAny>>,
     tolerance: f64,
 ) -> PyResult<Certificate> {
     let g = graph.get();
     let poses = given_poses(&g.graph, poses, ids)?;
+    let landmarks = landmarks
+        .map(|l| given_landmarks(&g.graph, l, "landmarks"))
+        .transpose()?;
     if !(tolerance.is_finite() && tolerance > 0.0) {
         return Err(value_error(format!(
             "tolerance must be finite and positive (got {tolerance})"
@@ -1879,7 +2806,9 @@ fn certify(
         ..Options::default()
     };
     let shared = Arc::clone(&g.graph);
-    let report = call(py, || cplsync::certify(&shared, &poses, &options))?;
+    let report = call(py, || {
+        cplsync::certify_with_landmarks(&shared, &poses, landmarks.as_deref(), &options)
+    })?;
     Ok(Certificate { report })
 }
 
@@ -2274,6 +3203,14 @@ fn certify_chi2(
     threads: Option<i64>,
 ) -> PyResult<Chi2Gap> {
     let g = graph.get();
+    if g.graph.landmark_count() > 0 || g.graph.has_priors() {
+        // As `solve(objective="chi2")` for such graphs (the library's message).
+        return Err(value_error(
+            "certify_chi2: graphs with landmarks or priors are solved in the isotropic model by \
+             least squares only: the chi-square objective and the robust solve support \
+             pose-to-pose edges alone",
+        ));
+    }
     let poses = given_poses(&g.graph, poses, ids)?;
     if !(tolerance.is_finite() && tolerance > 0.0) {
         return Err(value_error(format!(

@@ -303,14 +303,16 @@ def test_reference_lists_every_dataset():
 def test_dataset_certified_at_reference(name, solved):
     n, m, f_star = REFERENCE[name]
     graph, result = solved(name)
-    assert (graph.n, graph.m) == (n, m)
+    # Landmark datasets: n counts poses and landmarks, m every measurement (REFERENCE.tsv).
+    assert (graph.n + graph.num_landmarks, graph.m + len(graph.observations["pose"])) == (n, m)
     assert result.certified, result
     assert result.objective == pytest.approx(f_star, rel=1e-6)
     assert result.lower_bound == pytest.approx(f_star, rel=1e-6)
     assert result.dual_bound <= result.lower_bound * (1 + 1e-12)
     # The certificate's guarantee: f - f* <= gap tolerance * f + n * eta.
     assert 0 <= result.suboptimality_bound <= 1e-6 * result.objective + n * result.eta
-    assert result.poses.shape == (n, 3) and result.poses.dtype == np.float64
+    assert result.poses.shape == (graph.n, 3) and result.poses.dtype == np.float64
+    assert result.landmarks.shape == (graph.num_landmarks, 2)
     np.testing.assert_array_equal(result.ids, graph.ids)
 
 

@@ -14,8 +14,14 @@ Functions: :func:`read`, :func:`solve`, :func:`certify`, :func:`certify_chi2`. C
 :class:`PoseGraph`, :class:`Result`, :class:`Certificate`, :class:`Chi2Gap`. ``solve(graph,
 objective="chi2")`` minimizes the file's own chi-square (g2o's, with the full information
 matrices) instead of the papers' isotropic model and bounds its gap (``Result.chi2_gap``);
-``Result.chi2`` is the chi-square of the returned poses for every solve. Pose arrays are (n, 3) float64 arrays of (x, y, theta)
-rows in the order of ``graph.ids``; the arrays the package returns are new read-only arrays
+``Result.chi2`` is the chi-square of the returned poses for every solve. Graphs may have
+landmarks (CPL-SLAM: ``PoseGraph.from_arrays(..., landmark_obs=...)`` or g2o's
+``VERTEX_XY``/``EDGE_SE2_XY``/``LANDMARK2``), solved and certified with the poses
+(``Result.landmarks``), and priors (``position_priors=``, ``pose_priors=``, g2o's
+``EDGE_PRIOR_SE2_XY``/``EDGE_PRIOR_SE2``), which put the solution in the world frame
+(``Result.world_frame``). Pose arrays are (n, 3) float64 arrays of (x, y, theta)
+rows in the order of ``graph.ids``, landmark arrays (K, 2) arrays of (x, y) in the order of
+``graph.landmark_ids``; the arrays the package returns are new read-only arrays
 (``.copy()`` one to modify it). PoseGraph and Result can be pickled. Errors: ``ValueError`` for
 bad input (file messages name ``FILE:LINE``), ``OSError`` for I/O, ``RuntimeError`` for
 numerical failures, ``KeyboardInterrupt`` for Ctrl-C during :func:`solve`.

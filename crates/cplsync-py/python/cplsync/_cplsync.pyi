@@ -23,13 +23,18 @@ _Path = Union[str, "os.PathLike[str]"]
 _Ints = npt.ArrayLike
 _Floats = npt.ArrayLike
 _Rule = Literal["scaled", "adapted"]
+# landmark_obs=: (pose, landmark, dx, dy[, information]) or a dict with those keys.
+_Columns = Union[Sequence[Any], Mapping[str, Any]]
+_Landmarks = Union[_Floats, Mapping[int, Sequence[float]]]
 
 @final
 class PoseGraph:
-    """A planar pose graph: poses with the user's ids and relative measurements between them.
+    """A planar pose graph: poses with the user's ids and relative measurements between them;
+    optionally landmarks observed from the poses (CPL-SLAM) and priors in the world frame.
 
-    Poses are in the order of :attr:`ids`; every (n, 3) pose array uses that order. Immutable;
-    picklable (multiprocessing, Dask), bit for bit.
+    Poses are in the order of :attr:`ids`; every (n, 3) pose array uses that order. Landmarks
+    are in the order of :attr:`landmark_ids`; every (K, 2) landmark array uses that order.
+    Immutable; picklable (multiprocessing, Dask), bit for bit.
     """
 
     @staticmethod
@@ -45,15 +50,32 @@ class PoseGraph:
         ids: Optional[_Ints] = None,
         initial: Optional[_Floats] = None,
         fixed: Optional[int] = None,
+        *,
+        landmark_obs: Optional[_Columns] = None,
+        landmark_ids: Optional[_Ints] = None,
+        landmark_initial: Optional[_Floats] = None,
+        position_priors: Optional[_Columns] = None,
+        pose_priors: Optional[_Columns] = None,
     ) -> "PoseGraph":
         """Builds a graph from per-edge arrays: edge e measures pose j[e] in the frame of i[e].
 
         ``information``: (m, 3, 3) (or (3, 3)) symmetric positive definite, order (x, y, theta);
         or ``kappa`` and ``tau`` (scalars or length m); neither: identity information.
-        ``ids``: the order of the poses (must contain every edge id). ``initial``: (n, 3) initial
-        estimates in the order of :attr:`ids`, NaN rows for none. ``fixed``: the id of the one
-        pose that anchors the gauge (several are rejected). Raises ValueError on bad input or a
-        disconnected graph.
+        ``ids``: the order of the poses (must contain every pose id used). ``initial``: (n, 3)
+        initial estimates in the order of :attr:`ids`, NaN rows for none. ``fixed``: the id of
+        the one pose that anchors the gauge (several are rejected; none with priors).
+
+        ``landmark_obs``: landmark observations, a tuple ``(pose, landmark, dx, dy[,
+        information])`` of length-k arrays or a dict with those keys: the position (dx, dy) of
+        landmark ``landmark[k]`` in the frame of pose ``pose[k]``; ``information`` (k, 3)
+        ``[I11, I12, I22]`` or (k, 2, 2) (or one for all), default identity. Landmark ids are
+        their own namespace. ``landmark_ids``: the order of the landmarks. ``landmark_initial``:
+        (K, 2) positions in the order of :attr:`landmark_ids`, NaN rows for none.
+        ``position_priors``: ``(pose, x, y[, information 2x2])`` world positions (GPS);
+        ``pose_priors``: ``(pose, x, y, theta[, information (k, 6) g2o order or (k, 3, 3)])``
+        world poses; tuples or dicts, as ``landmark_obs``. With priors the solution is in the
+        world frame. Raises ValueError on bad input (naming the argument) or a disconnected
+        graph.
         """
     @property
     def n(self) -> int:
@@ -76,8 +98,36 @@ class PoseGraph:
     @property
     def format(self) -> Optional[str]:
         """``"g2o"`` or ``"TORO"`` for graphs read from a file, else None."""
-    def write(self, path: _Path, poses: Optional[_Floats] = None) -> None:
-        """Writes g2o with ``poses`` (default: initial estimates, identity where missing)."""
+    @property
+    def num_landmarks(self) -> int:
+        """Number of landmarks K (0 for a pose graph)."""
+    @property
+    def landmark_ids(self) -> npt.NDArray[np.uint64]:
+        """Landmark ids (uint64, length K) in the internal order; a new read-only array."""
+    @property
+    def landmark_initial(self) -> npt.NDArray[np.float64]:
+        """(K, 2) initial landmark positions (``VERTEX_XY``); NaN rows where missing; read-only."""
+    @property
+    def observations(self) -> Dict[str, np.ndarray]:
+        """Landmark observations, a dict of read-only arrays: ``pose``, ``landmark`` (uint64
+        ids), ``dx``, ``dy``, ``information`` ((L, 3) ``[I11, I12, I22]``), ``nu`` (the weight
+        ``2/trace(inv(I))``); accepted as ``landmark_obs=`` of :meth:`from_arrays`."""
+    @property
+    def position_priors(self) -> Dict[str, np.ndarray]:
+        """Position priors: ``pose``, ``x``, ``y``, ``information`` ((k, 3)), ``nu``."""
+    @property
+    def pose_priors(self) -> Dict[str, np.ndarray]:
+        """Pose priors: ``pose``, ``x``, ``y``, ``theta``, ``information`` ((k, 6) g2o order),
+        ``kappa``, ``tau``."""
+    @property
+    def has_priors(self) -> bool:
+        """Whether the graph has priors (its solutions are then in the world frame)."""
+    def write(
+        self, path: _Path, poses: Optional[_Floats] = None, landmarks: Optional[_Landmarks] = None
+    ) -> None:
+        """Writes g2o with ``poses`` (default: initial estimates, identity where missing) and
+        ``landmarks`` ((K, 2) or dict id -> (x, y); default :attr:`landmark_initial`), with the
+        observations and priors."""
     def __repr__(self) -> str: ...
 
 @final
@@ -85,7 +135,8 @@ class Result:
     """The solution of :func:`solve`. Picklable: the pickle carries the poses, the report and
     the graph solved (which :meth:`write` needs). With ``objective="chi2"`` the poses minimize
     the chi-square, :attr:`chi2_gap` bounds their gap, and ``objective``, the bounds and the
-    certificate are those of the isotropic minorant at its own optimum."""
+    certificate are those of the isotropic minorant at its own optimum. With landmarks,
+    :attr:`landmarks` are certified with the poses; with priors, both are in the world frame."""
 
     @property
     def poses(self) -> npt.NDArray[np.float64]:
@@ -93,6 +144,19 @@ class Result:
     @property
     def ids(self) -> npt.NDArray[np.uint64]:
         """Pose ids aligned with :attr:`poses` (= ``graph.ids``); read-only."""
+    @property
+    def landmarks(self) -> npt.NDArray[np.float64]:
+        """(K, 2) landmark positions (x, y) in the order of :attr:`landmark_ids`, in the frame
+        of :attr:`poses`; (0, 2) for a pose graph; a new read-only array."""
+    @property
+    def landmark_ids(self) -> npt.NDArray[np.uint64]:
+        """Landmark ids aligned with :attr:`landmarks` (= ``graph.landmark_ids``); read-only."""
+    def landmark(self, id: int) -> Tuple[float, float]:
+        """The position (x, y) of landmark ``id``; KeyError if there is none."""
+    @property
+    def world_frame(self) -> bool:
+        """True when the graph has priors: poses and landmarks are in the world frame (else in
+        the gauge of the fixed or first pose); = ``report["world_frame"]``."""
     @property
     def graph(self) -> PoseGraph:
         """The graph that was solved."""
@@ -142,9 +206,10 @@ class Result:
     @property
     def report(self) -> Dict[str, Any]:
         """The full report (the CLI's ``--report`` JSON) as a dict; ``threads``: the thread
-        count used."""
+        count used; ``landmarks``, ``observations``, ``priors``: counts; ``world_frame``."""
     def write(self, path: _Path) -> None:
-        """Writes the optimized poses and the graph's edges as g2o (like the CLI's ``-o``)."""
+        """Writes the optimized poses (and landmark positions) and the graph's measurements as
+        g2o (like the CLI's ``-o``)."""
     def __repr__(self) -> str: ...
 
 @final
@@ -258,7 +323,9 @@ def solve(
     time_limit: Optional[float] = None,
 ) -> Result:
     """Solves to certified global optimality, with the GIL released; Ctrl-C (in the main thread)
-    raises KeyboardInterrupt. ``objective``: "isotropic" (default: the papers' model, certified
+    raises KeyboardInterrupt. With landmarks, poses and landmark positions are solved together
+    (``Result.landmarks``); with priors, in the world frame; such graphs take
+    ``objective="isotropic"`` and ``robust=None`` only (ValueError otherwise). ``objective``: "isotropic" (default: the papers' model, certified
     optimum) or "chi2" (the file's chi-square: a certified isotropic minorant's optimum refined
     by Levenberg-Marquardt, with a certified gap in ``Result.chi2_gap``); anything else raises
     ValueError. ``robust="tls"``: truncated least squares against wrong loop closures (GNC,
@@ -281,11 +348,14 @@ def certify(
     poses: Union[_Floats, Mapping[int, Sequence[float]]],
     ids: Optional[_Ints] = None,
     *,
+    landmarks: Optional[_Landmarks] = None,
     tolerance: float = 1e-7,
 ) -> Certificate:
     """Certifies poses, or bounds their suboptimality: an (n, 3) array in the order of
     ``graph.ids``, an (n, 3) array with ``ids`` (any order), or a dict id -> (x, y, theta).
-    Every pose of the graph is needed; an unknown or repeated id raises ValueError naming it."""
+    Every pose of the graph is needed; an unknown or repeated id raises ValueError naming it.
+    ``landmarks``: the landmark positions ((K, 2) in the order of ``graph.landmark_ids``, or a
+    dict id -> (x, y) with every landmark); None: the best ones for the poses."""
 
 def certify_chi2(
     graph: PoseGraph,
@@ -297,4 +367,5 @@ def certify_chi2(
 ) -> Chi2Gap:
     """The certified chi-square gap of poses computed elsewhere (given as for :func:`certify`):
     their chi-square, a certified lower bound on its minimum (isotropic minorants solved like
-    :func:`solve`, so about a solve's cost; Ctrl-C interrupts), and the gap."""
+    :func:`solve`, so about a solve's cost; Ctrl-C interrupts), and the gap. Pose graphs only
+    (ValueError for a graph with landmarks or priors)."""

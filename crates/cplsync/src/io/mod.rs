@@ -75,7 +75,9 @@ pub mod labels;
 mod read;
 mod write;
 
-pub use read::{parse_graph, parse_poses, parse_str, read_graph, read_poses, MAX_LINE_BYTES};
+pub use read::{
+    parse_graph, parse_landmark_positions, parse_poses, parse_str, read_graph, read_landmark_positions, read_poses, MAX_LINE_BYTES,
+};
 pub use write::{
     check_writable, remove_temp_files, same_destination, write_atomic, write_g2o,
     write_g2o_with_landmarks,

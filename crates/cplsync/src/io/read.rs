@@ -810,3 +810,32 @@ pub fn parse_poses<R: BufRead>(reader: R, source_name: &str) -> Result<Vec<(u64,
 pub fn read_poses(path: &Path) -> Result<Vec<(u64, Pose)>> {
     with_input(path, |reader, name| parse_poses(reader, name))
 }
+
+/// Parses landmark positions from `VERTEX_XY` lines (e.g. of a solution written by `cplsync
+/// solve -o`), as [`parse_poses`] parses poses: `(id, (x, y))` in file order, every other record
+/// allowed and ignored. An input without `VERTEX_XY` lines gives an empty list (not an error).
+///
+/// # Errors
+/// [`Error::Parse`] for a bad line (including a landmark defined twice), [`Error::Io`] if
+/// reading fails.
+pub fn parse_landmark_positions<R: BufRead>(reader: R, source_name: &str) -> Result<Vec<(u64, (f64, f64))>> {
+    let mut out = Vec::new();
+    let mut seen: HashMap<u64, usize> = HashMap::new();
+    for_each_record(reader, source_name, |record, fields, line| {
+        if record == Record::VertexXy {
+            let id = parse_id(fields[0], "id")?;
+            let [x, y] = parse_numbers(record, fields, 1)?;
+            if let Some(first) = seen.insert(id, line) {
+                return Err(format!("duplicate vertex: landmark {id} is already defined on line {first}").into());
+            }
+            out.push((id, (x, y)));
+        }
+        Ok(())
+    })?;
+    Ok(out)
+}
+
+/// Reads landmark positions from a file; see [`parse_landmark_positions`].
+pub fn read_landmark_positions(path: &Path) -> Result<Vec<(u64, (f64, f64))>> {
+    with_input(path, |reader, name| parse_landmark_positions(reader, name))
+}
