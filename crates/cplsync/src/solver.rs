@@ -801,7 +801,8 @@ fn solve_here(graph: &PoseGraph, options: &Options, start: Instant, x0: Option<(
             let x0 = match x0 {
                 Some((x0, _)) => x0,
                 None if !graph.observations().is_empty() => {
-                    match looped_pose_graph(graph).then(|| chordal_rotations_of_edges(graph)).transpose()?.flatten() {
+                    let nodes = q.orderings().laplacian.as_ref().map(|p| p.fwd.clone());
+                    match looped_pose_graph(graph).then(|| chordal_rotations_of_edges(graph, nodes.as_deref())).transpose()?.flatten() {
                         Some(x0) => x0,
                         None => {
                             let mut aug = AugmentedPattern::of(&q).analyze()?;
@@ -868,12 +869,13 @@ impl ComplexStart {
         // With landmarks the start is the linear relaxation of the whole problem, which needs
         // the augmented matrix's analysis: it runs after it (below).
         let landmarks = !graph.observations().is_empty();
+        let node_order: Option<Vec<usize>> = q.orderings().laplacian.as_ref().map(|p| p.fwd.clone());
         let chordal = || {
             let t = Instant::now();
             let x0 = match given {
                 Some((x0, _)) => Ok(Some(x0)),
                 None if landmarks && !looped_pose_graph(graph) => Ok(None),
-                None if landmarks => chordal_rotations_of_edges(graph),
+                None if landmarks => chordal_rotations_of_edges(graph, node_order.as_deref()),
                 None => chordal_rotations_with(graph, laplacian).map(Some),
             };
             (x0, t.elapsed().as_secs_f64())

@@ -67,13 +67,8 @@ pub const MINORANT_MODEL: &str = "isotropic minorant of the file's chi-square: \
 /// # Errors
 /// As [`crate::solver::solve`].
 pub fn solve(graph: &PoseGraph, options: &Options) -> Result<Solution> {
-    let extended = graph.landmark_count() > 0 || !graph.observations().is_empty() || graph.has_priors();
-    if extended && (options.robust != crate::robust::Robust::None || options.objective != Objective::Isotropic) {
-        return Err(crate::error::Error::InvalidOptions(
-            "graphs with landmarks or priors are solved in the isotropic model by least squares only: \
-             the chi-square objective and the robust solve support pose-to-pose edges alone"
-                .into(),
-        ));
+    if extended(graph) && (options.robust != crate::robust::Robust::None || options.objective != Objective::Isotropic) {
+        return Err(pose_edges_only());
     }
     if let crate::robust::Robust::Tls(tls) = &options.robust {
         return tls::solve_tls(graph, options, tls);
@@ -82,6 +77,21 @@ pub fn solve(graph: &PoseGraph, options: &Options) -> Result<Solution> {
         Objective::Isotropic => crate::solver::solve(graph, options),
         Objective::Chi2 => solve_chi2(graph, options),
     }
+}
+
+/// Whether the graph has landmarks, observations or priors (beyond pose-to-pose edges).
+fn extended(graph: &PoseGraph) -> bool {
+    graph.landmark_count() > 0 || !graph.observations().is_empty() || graph.has_priors()
+}
+
+/// The error for the chi-square objective or the robust solve on a graph with landmarks or
+/// priors (not supported: their models are of pose-to-pose edges).
+fn pose_edges_only() -> crate::error::Error {
+    crate::error::Error::InvalidOptions(
+        "graphs with landmarks or priors are solved in the isotropic model by least squares only: \
+         the chi-square objective and the robust solve support pose-to-pose edges alone"
+            .into(),
+    )
 }
 
 /// The isotropic options of the minorants' solves, with what is left of the time limit
@@ -215,6 +225,9 @@ fn gap_of(graph: &PoseGraph, poses: &[Pose], minorant: &Minorant, lower_bounds: 
 /// graph or are not finite.
 pub fn certify_chi2(graph: &PoseGraph, poses: &[Pose], options: &Options) -> Result<Chi2Gap> {
     options.check()?;
+    if extended(graph) {
+        return Err(pose_edges_only());
+    }
     graph.validate()?;
     crate::certify::check_poses(graph, poses)?;
     let t = Instant::now();

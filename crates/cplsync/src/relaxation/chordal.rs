@@ -115,11 +115,13 @@ pub fn linear_rotations(data: &DataMatrix, aug: &mut Augmented, delta: f64) -> R
 /// [`chordal_rotations`] for a graph whose translational Laplacian has a different pattern from
 /// the rotational one (landmarks): the reduced rotational Laplacian of the pose-to-pose edges is
 /// analysed on its own (AMD). `None` when those edges do not connect the poses (poses joined only
-/// through landmarks or priors): then only [`linear_rotations`] sees every pose.
+/// through landmarks or priors): then only [`linear_rotations`] sees every pose. `nodes`: a
+/// fill-reducing order of the translation nodes (the translational Laplacian's, new to old) whose
+/// poses, in that order, order the rotational Laplacian; `None`: AMD.
 ///
 /// # Errors
 /// As [`chordal_rotations`].
-pub fn chordal_rotations_of_edges(graph: &PoseGraph) -> Result<Option<Vec<c64>>> {
+pub fn chordal_rotations_of_edges(graph: &PoseGraph, nodes: Option<&[usize]>) -> Result<Option<Vec<c64>>> {
     let n = graph.n();
     let labels = crate::model::graph::component_labels(n, graph.edges().iter().map(|e| (e.i, e.j)));
     if labels.iter().any(|&c| c != labels[0]) {
@@ -133,6 +135,8 @@ pub fn chordal_rotations_of_edges(graph: &PoseGraph) -> Result<Option<Vec<c64>>>
         crate::model::problem::laplacian_push(&mut trip, n, e.i, e.j, 1.0);
     }
     let pattern = LowerCsc::from_triplets(n - 1, trip);
-    let symbolic = SparseLlt::<c64>::analyze(&pattern, None).map_err(Error::Numerical)?;
+    let order = nodes.map(|fwd| crate::base::Permutation::from_fwd(fwd.iter().copied().filter(|&p| p < n - 1).collect()));
+    let order = order.filter(|p| p.fwd.len() == n - 1);
+    let symbolic = SparseLlt::<c64>::analyze(&pattern, order.as_ref()).map_err(Error::Numerical)?;
     chordal_rotations_with(graph, symbolic).map(Some)
 }
