@@ -40,14 +40,15 @@ enum Command {
     /// their optimal translations) as a g2o file, e.g. to start a local solver from it.
     Init(InitArgs),
     /// Benchmark: the paper's Table I for the given graphs (default: the bundled datasets),
-    /// each run a separate process; medians of --runs.
+    /// each run a separate process; medians of --runs; each row checked against the reference
+    /// optimum of REFERENCE.tsv.
     Bench(BenchArgs),
     /// Generate synthetic pose graphs.
     #[command(subcommand)]
     Simulate(SimulateCommand),
-    /// Draw a trajectory (odometry chain and loop closures) as SVG or PNG, like the paper's
-    /// Fig. 2; the title gives n, m, the objective of the drawn poses and whether they are
-    /// certified globally optimal.
+    /// Draw a trajectory (odometry chain and loop closures, landmarks as dots, priors as crosses)
+    /// as SVG or PNG, like the paper's Fig. 2; the title gives n, m, the objective of the drawn
+    /// poses and whether they are certified globally optimal.
     Plot(PlotArgs),
     /// Studies over simulated graphs.
     #[command(subcommand)]
@@ -71,7 +72,9 @@ struct PlotArgs {
     /// The pose graph (g2o or TORO).
     graph: PathBuf,
     /// Poses to draw: a g2o/TORO file with a vertex line for every id of GRAPH (e.g. the output
-    /// of `cplsync solve -o`). Default: GRAPH's own vertex estimates.
+    /// of `cplsync solve -o`); its VERTEX_XY lines place GRAPH's landmarks (every one, or none:
+    /// then each at its best position for the poses, as `certify` takes them). Default: GRAPH's
+    /// own vertex estimates (VERTEX_SE2, VERTEX_XY).
     solution: Option<PathBuf>,
     /// The picture; the format follows the extension (.svg or .png). Written atomically.
     #[arg(short = 'o', long = "output", value_name = "FILE.svg|FILE.png")]
@@ -82,6 +85,10 @@ struct PlotArgs {
     /// Do not run the certificate on the drawn poses (for huge graphs).
     #[arg(long)]
     no_certify: bool,
+    /// Also draw every landmark observation as a thin segment from the observing pose to the
+    /// landmark (landmarks are always drawn, as dots, and priors as crosses).
+    #[arg(long)]
+    observations: bool,
     /// Width in pixels (the height follows the trajectory's aspect ratio).
     #[arg(long, default_value_t = 1200, value_parser = clap::value_parser!(u32).range(300..=8000))]
     width: u32,
@@ -230,6 +237,11 @@ struct BenchArgs {
     /// Extra arguments passed to each `cplsync solve` run (e.g. `--solve-arg=--max-rank=4`).
     #[arg(long = "solve-arg", allow_hyphen_values = true)]
     solve_args: Vec<String>,
+    /// Reference optima (tab-separated dataset, n, m, f_star; n = poses + landmarks, m = every
+    /// measurement) to compare each row with, by file name [default: the REFERENCE.tsv beside
+    /// each graph, where there is one].
+    #[arg(long, value_name = "REFERENCE.tsv")]
+    reference: Option<PathBuf>,
 }
 
 #[derive(Subcommand)]
@@ -662,7 +674,7 @@ fn run_bench(args: &BenchArgs) -> Result<ExitCode, Error> {
     } else {
         args.files.clone()
     };
-    let rows = bench::bench(&files, args.runs, &args.solve_args)?;
+    let rows = bench::bench(&files, args.runs, &args.solve_args, args.reference.as_deref())?;
     print!("{}", bench::format(&rows, &args.format));
     Ok(ExitCode::SUCCESS)
 }
@@ -873,13 +885,14 @@ fn file_name(path: &Path) -> String {
 
 /// A trajectory picture's title: "GRAPH: n = .., m = .., f = .., <verdict>", the verdict from
 /// `(certified, relative suboptimality bound)` or "certificate not checked".
-fn plot_title(graph: &Path, n: usize, m: usize, f: f64, certified: Option<(bool, f64)>) -> String {
+/// A plot's title: the file, the counts ([`plot::counts`]), the objective and the verdict.
+fn plot_title(path: &Path, graph: &cplsync::PoseGraph, f: f64, certified: Option<(bool, f64)>) -> String {
     let verdict = match certified {
         Some((true, bound)) => format!("certified optimal (rel. bound {})", plot::significant(bound, 2)),
         Some((false, bound)) => format!("NOT certified (rel. bound {})", plot::significant(bound, 2)),
         None => "certificate not checked".into(),
     };
-    format!("{}: n = {n}, m = {m}, f = {}, {verdict}", file_name(graph), plot::significant(f, 6))
+    format!("{}: {}, f = {}, {verdict}", file_name(path), plot::counts(graph), plot::significant(f, 6))
 }
 
 fn run_plot(args: &PlotArgs) -> Result<ExitCode, Error> {
@@ -893,32 +906,47 @@ fn run_plot(args: &PlotArgs) -> Result<ExitCode, Error> {
             file_name(file)
         }
     };
-    let (poses, what) = match &args.solution {
-        Some(file) => (poses_from_file(&graph, &args.graph, file)?, label(file)),
-        None => (graph_estimates(&graph, &args.graph)?, label(&args.graph)),
+    // Poses and landmarks of a poses file: its VERTEX_XY lines, else the best positions.
+    type Drawn = (Vec<cplsync::Pose>, Vec<(f64, f64)>);
+    let from_file = |file: &Path| -> Result<Drawn, Error> {
+        let poses = poses_from_file(&graph, &args.graph, file)?;
+        let landmarks = match landmarks_from_file(&graph, &args.graph, file)? {
+            Some(given) => given,
+            None => plot::best_landmarks(&graph, &poses),
+        };
+        Ok((poses, landmarks))
+    };
+    let ((poses, landmarks), what) = match &args.solution {
+        Some(file) => (from_file(file)?, label(file)),
+        None => {
+            let poses = graph_estimates(&graph, &args.graph)?;
+            let landmarks = plot::estimated_landmarks(&graph, &poses);
+            ((poses, landmarks), label(&args.graph))
+        }
     };
     let compare = match &args.compare {
-        Some(file) => Some((poses_from_file(&graph, &args.graph, file)?, label(file))),
+        Some(file) => Some((from_file(file)?, label(file))),
         None => None,
     };
-    let f = plot::objective(&graph, &poses);
+    let f = plot::objective(&graph, &poses, Some(&landmarks));
     let certified = if args.no_certify {
         None
     } else {
-        let r = cplsync::certify(&graph, &poses, &Options::default())?;
+        let r = cplsync::certify_with_landmarks(&graph, &poses, Some(&landmarks), &Options::default())?;
         Some((r.certified, r.relative_suboptimality_bound))
     };
-    let title = plot_title(&args.graph, graph.n(), graph.m(), f, certified);
-    let picture = plot::TrajectoryPlot {
+    let title = plot_title(&args.graph, &graph, f, certified);
+    let trajectory = plot::TrajectoryPlot {
         graph: &graph,
         title: title.clone(),
         main: plot::Trajectory { label: format!("{what} (f = {})", plot::significant(f, 6)), poses: &poses },
-        compare: compare.as_ref().map(|(p, name)| plot::Trajectory {
-            label: format!("{name} (f = {})", plot::significant(plot::objective(&graph, p), 6)),
+        compare: compare.as_ref().map(|((p, l), name)| plot::Trajectory {
+            label: format!("{name} (f = {})", plot::significant(plot::objective(&graph, p, Some(l)), 6)),
             poses: p,
         }),
         width: args.width,
     };
+    let picture = plot::LandmarkPlot { plot: &trajectory, landmarks: &landmarks, observations: args.observations, priors: true };
     plot::save(&picture, &args.output)?;
     eprintln!("{title}\nwrote {}", args.output.display());
     Ok(ExitCode::SUCCESS)
@@ -1119,7 +1147,7 @@ fn run_solve(args: &SolveArgs) -> Result<ExitCode, Error> {
     }
     if let Some(path) = &args.plot {
         let verdict = Some((report.certified, report.relative_suboptimality_bound));
-        let title = plot_title(&args.input, report.n, report.m, report.objective, verdict);
+        let title = plot_title(&args.input, &graph, report.objective, verdict);
         let picture = plot::TrajectoryPlot {
             graph: &graph,
             title,

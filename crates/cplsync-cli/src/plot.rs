@@ -9,7 +9,9 @@
 use std::path::Path;
 use std::sync::Once;
 
-use cplsync::{io, Error, Pose, PoseGraph};
+use std::borrow::Cow;
+
+use cplsync::{io, Error, Pose, PoseGraph, Target};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::FontStyle;
@@ -118,11 +120,85 @@ pub fn check_output(path: &Path) -> Result<(), Error> {
 }
 
 /// The objective $f$ of `poses` (by internal index) in the REFERENCE.tsv convention, with the
-/// translations as given.
-pub fn objective(graph: &PoseGraph, poses: &[Pose]) -> f64 {
-    let x: Vec<_> = poses.iter().map(|p| p.rotation()).collect();
-    let rho: Vec<_> = poses.iter().map(|p| p.translation()).collect();
+/// translations as given: every edge, landmark observation and prior. `landmarks` are the
+/// landmark positions by internal landmark index; `None`: the best ones for the poses
+/// ([`best_landmarks`]), as `certify` takes them.
+pub fn objective(graph: &PoseGraph, poses: &[Pose], landmarks: Option<&[(f64, f64)]>) -> f64 {
+    let best;
+    let landmarks = match landmarks {
+        Some(l) => l,
+        None => {
+            best = best_landmarks(graph, poses);
+            &best[..]
+        }
+    };
+    let mut x: Vec<_> = poses.iter().map(|p| p.rotation()).collect();
+    let mut rho: Vec<_> = poses.iter().map(|p| p.translation()).collect();
+    let node = |(a, b): (f64, f64)| cplsync::linalg::c64::new(a, b);
+    if graph.has_priors() {
+        // The priors are measurements from the world pose at the identity (after the poses,
+        // before the landmarks: `PoseGraph::node`).
+        let world = graph.with_world();
+        x.push(Pose::IDENTITY.rotation());
+        rho.push(Pose::IDENTITY.translation());
+        rho.extend(landmarks.iter().copied().map(node));
+        return cplsync::relaxation::rounding::objective(&world, &rho, &x);
+    }
+    rho.extend(landmarks.iter().copied().map(node));
     cplsync::relaxation::rounding::objective(graph, &rho, &x)
+}
+
+/// The best landmark positions for `poses` (by internal landmark index): each the weighted mean
+/// ($\nu$) of where its observations place it, the minimizer of the objective over the
+/// landmarks with the poses held.
+pub fn best_landmarks(graph: &PoseGraph, poses: &[Pose]) -> Vec<(f64, f64)> {
+    let k = graph.landmark_count();
+    let mut sum = vec![(0.0, 0.0); k];
+    let mut weight = vec![0.0; k];
+    for o in graph.observations() {
+        if let Target::Landmark(l) = o.target {
+            let p = poses[o.i];
+            let (c, s) = (p.theta.cos(), p.theta.sin());
+            sum[l].0 += o.nu * (p.x + c * o.dx - s * o.dy);
+            sum[l].1 += o.nu * (p.y + s * o.dx + c * o.dy);
+            weight[l] += o.nu;
+        }
+    }
+    sum.iter().zip(&weight).map(|(&(a, b), &w)| if w > 0.0 { (a / w, b / w) } else { (a, b) }).collect()
+}
+
+/// The landmark positions of the graph's own `VERTEX_XY` estimates, a landmark without one at
+/// its best position for `poses` ([`best_landmarks`]).
+pub fn estimated_landmarks(graph: &PoseGraph, poses: &[Pose]) -> Vec<(f64, f64)> {
+    let initial = graph.landmark_initial();
+    if initial.iter().all(Option::is_some) {
+        return initial.iter().flatten().copied().collect();
+    }
+    let best = best_landmarks(graph, poses);
+    initial.iter().zip(best).map(|(given, best)| given.unwrap_or(best)).collect()
+}
+
+/// "n = N, m = M" of a plot's title; for a graph with landmarks or priors
+/// "n = N + K landmarks, m = M + O observations + P priors" (n: poses and landmarks, m: every
+/// measurement, the counts of REFERENCE.tsv).
+pub fn counts(graph: &PoseGraph) -> String {
+    let mut n = format!("n = {}", graph.n());
+    let mut m = format!("m = {}", graph.m());
+    if graph.landmark_count() > 0 {
+        n += &format!(" + {} landmarks", graph.landmark_count());
+        m += &format!(" + {} observations", graph.observations().len());
+    }
+    let priors = graph.pose_priors().len() + graph.position_priors().len();
+    if priors > 0 {
+        m += &format!(" + {priors} prior{}", if priors == 1 { "" } else { "s" });
+    }
+    format!("{n}, {m}")
+}
+
+/// The prior positions to mark: every pose prior and position prior (x, y in the world frame).
+fn prior_positions(graph: &PoseGraph) -> Vec<(f64, f64)> {
+    let poses = graph.pose_priors().iter().map(|p| (p.x, p.y));
+    poses.chain(graph.position_priors().iter().map(|p| (p.x, p.y))).collect()
 }
 
 /// A number with `digits` significant digits, plain when moderate, else in scientific notation.
@@ -143,6 +219,9 @@ pub fn significant(v: f64, digits: usize) -> String {
 const ODOMETRY: RGBColor = RGBColor(31, 119, 180);
 const LOOP_CLOSURE: RGBColor = RGBColor(44, 160, 44);
 const COMPARED: RGBColor = RGBColor(214, 39, 40);
+const LANDMARK: RGBColor = RGBColor(255, 127, 14);
+const OBSERVATION: RGBColor = RGBColor(148, 103, 189);
+const PRIOR: RGBColor = RGBColor(0, 0, 0);
 
 /// One set of poses to draw along the odometry chain.
 pub struct Trajectory<'a> {
@@ -155,6 +234,10 @@ pub struct Trajectory<'a> {
 /// A trajectory picture: the odometry chain (edges between consecutive ids) of `main` as a line,
 /// the loop closures (all other edges) as thin lines, and optionally a second trajectory's
 /// odometry overlaid. Axes in metres, equal scale on both.
+///
+/// A graph's landmarks are drawn as dots at their best positions for `main`'s poses and its
+/// priors' positions as crosses; [`LandmarkPlot`] takes the landmark positions given and can
+/// draw the observations.
 pub struct TrajectoryPlot<'a> {
     pub graph: &'a PoseGraph,
     pub title: String,
@@ -164,27 +247,119 @@ pub struct TrajectoryPlot<'a> {
     pub width: u32,
 }
 
+/// A [`TrajectoryPlot`] with the landmarks at given positions (by internal landmark index, one
+/// per landmark of the graph), optionally every observation as a thin segment from the
+/// observing pose to its landmark, and optionally the priors marked.
+pub struct LandmarkPlot<'a> {
+    pub plot: &'a TrajectoryPlot<'a>,
+    pub landmarks: &'a [(f64, f64)],
+    /// Draw the observations (pose of `plot.main` to landmark).
+    pub observations: bool,
+    /// Mark the priors' positions (pose and position priors) with crosses.
+    pub priors: bool,
+}
+
+/// What a trajectory plot draws beyond the poses and edges.
+struct Extras<'a> {
+    landmarks: Cow<'a, [(f64, f64)]>,
+    observations: bool,
+    priors: Vec<(f64, f64)>,
+}
+
+/// How a legend entry's sample is drawn.
+#[derive(Clone, Copy)]
+enum Sample {
+    /// A line of this width.
+    Line(u32),
+    /// A filled dot.
+    Dot,
+    /// A cross.
+    Cross,
+}
+
 /// Pixel layout of a trajectory plot (shared by the height computation and the drawing).
 const MARGIN: u32 = 20;
 const X_LABEL_AREA: u32 = 45;
 const Y_LABEL_AREA: u32 = 75;
+/// Width of a legend entry's sample, the gap to its text, and the gap to the next entry.
+const LEGEND_SAMPLE: u32 = 32;
+const LEGEND_TEXT_GAP: u32 = 8;
+const LEGEND_GAP: u32 = 30;
 
 impl TrajectoryPlot<'_> {
-    fn header_height(&self) -> u32 {
-        let line = self.font_size() + 12;
-        2 * line + 8
+    /// The default extras: landmarks at their best positions for the main poses, no
+    /// observations, the priors marked.
+    fn extras(&self) -> Extras<'static> {
+        let landmarks = if self.graph.landmark_count() > 0 { best_landmarks(self.graph, self.main.poses) } else { Vec::new() };
+        Extras { landmarks: Cow::Owned(landmarks), observations: false, priors: prior_positions(self.graph) }
     }
 
     fn font_size(&self) -> u32 {
         (self.width / 55).clamp(12, 30)
     }
 
-    /// Bounding box (x0, x1, y0, y1) of every drawn pose.
-    fn extent(&self) -> (f64, f64, f64, f64) {
+    fn line_height(&self) -> u32 {
+        self.font_size() + 12
+    }
+
+    /// The legend's entries: text, colour and sample.
+    fn legend(&self, extras: &Extras) -> Vec<(String, RGBColor, Sample)> {
+        let closures = self.split_edges().1.len();
+        let mut entries = vec![(self.main.label.clone(), ODOMETRY, Sample::Line(3))];
+        entries.push((format!("loop closures ({closures})"), LOOP_CLOSURE, Sample::Line(1)));
+        if let Some(c) = &self.compare {
+            entries.push((c.label.clone(), COMPARED, Sample::Line(2)));
+        }
+        if !extras.landmarks.is_empty() {
+            entries.push((format!("landmarks ({})", extras.landmarks.len()), LANDMARK, Sample::Dot));
+        }
+        if extras.observations {
+            let count = self.graph.observations().iter().filter(|o| matches!(o.target, Target::Landmark(_))).count();
+            entries.push((format!("observations ({count})"), OBSERVATION, Sample::Line(1)));
+        }
+        if !extras.priors.is_empty() {
+            entries.push((format!("priors ({})", extras.priors.len()), PRIOR, Sample::Cross));
+        }
+        entries
+    }
+
+    /// The legend entries (by index) in rows that fit the width, each entry with its width in
+    /// pixels (sample, gap, text).
+    fn legend_rows(&self, entries: &[(String, RGBColor, Sample)]) -> Vec<Vec<(usize, u32)>> {
+        register_font();
+        let font = ("sans-serif", self.font_size()).into_font();
+        let avail = self.width.saturating_sub(2 * MARGIN).max(1);
+        let mut rows: Vec<Vec<(usize, u32)>> = vec![Vec::new()];
+        let mut used = 0u32;
+        for (k, (text, _, _)) in entries.iter().enumerate() {
+            // The bundled font always measures; a rough estimate if it ever does not.
+            let tw = font.box_size(text).map_or(text.len() as u32 * self.font_size() * 6 / 10, |s| s.0);
+            let w = LEGEND_SAMPLE + LEGEND_TEXT_GAP + tw;
+            let row = rows.last_mut().expect("one row at least");
+            if !row.is_empty() && used + LEGEND_GAP + w > avail {
+                rows.push(vec![(k, w)]);
+                used = w;
+            } else {
+                used += if row.is_empty() { w } else { LEGEND_GAP + w };
+                row.push((k, w));
+            }
+        }
+        rows
+    }
+
+    fn header_height(&self, extras: &Extras) -> u32 {
+        let rows = self.legend_rows(&self.legend(extras)).len() as u32;
+        (1 + rows) * self.line_height() + 8
+    }
+
+    /// Bounding box (x0, x1, y0, y1) of every drawn pose, landmark and prior.
+    fn extent(&self, extras: &Extras) -> (f64, f64, f64, f64) {
         let mut b = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
         let sets = std::iter::once(&self.main).chain(self.compare.as_ref());
-        for p in sets.flat_map(|t| t.poses.iter()) {
-            b = (b.0.min(p.x), b.1.max(p.x), b.2.min(p.y), b.3.max(p.y));
+        let points = sets.flat_map(|t| t.poses.iter().map(|p| (p.x, p.y)));
+        let points = points.chain(extras.landmarks.iter().copied()).chain(extras.priors.iter().copied());
+        for (x, y) in points.filter(|(x, y)| x.is_finite() && y.is_finite()) {
+            b = (b.0.min(x), b.1.max(x), b.2.min(y), b.3.max(y));
         }
         if !b.0.is_finite() {
             return (-1.0, 1.0, -1.0, 1.0);
@@ -192,31 +367,37 @@ impl TrajectoryPlot<'_> {
         b
     }
 
-    /// The odometry chain as polylines (runs of consecutive ids joined by an edge), and the
-    /// loop closures as index pairs.
+    /// The odometry chain as polylines (runs of consecutive poses joined by an edge), and the
+    /// loop closures (every other edge) as index pairs. Consecutive means adjacent in the sorted
+    /// pose ids, so ids with gaps (victoriaPark numbers its poses around the landmarks' ids)
+    /// still form a chain.
     fn split_edges(&self) -> (Vec<Vec<usize>>, Vec<(usize, usize)>) {
         let ids = self.graph.ids();
+        let mut order: Vec<usize> = (0..ids.len()).collect();
+        order.sort_by_key(|&k| ids[k]);
+        let mut rank = vec![0usize; ids.len()];
+        for (r, &k) in order.iter().enumerate() {
+            rank[k] = r;
+        }
+        // Chain links by the rank of their first pose.
         let mut chain_links = std::collections::HashSet::new();
         let mut closures = Vec::new();
         for e in self.graph.edges() {
-            let (a, b) = (ids[e.i], ids[e.j]);
+            let (a, b) = (rank[e.i], rank[e.j]);
             if a.abs_diff(b) == 1 {
                 chain_links.insert(a.min(b));
             } else {
                 closures.push((e.i, e.j));
             }
         }
-        let mut order: Vec<usize> = (0..ids.len()).collect();
-        order.sort_by_key(|&k| ids[k]);
         let mut runs: Vec<Vec<usize>> = Vec::new();
         let mut current: Vec<usize> = Vec::new();
-        for w in order.windows(2) {
-            let (k, l) = (w[0], w[1]);
-            if ids[l] == ids[k] + 1 && chain_links.contains(&ids[k]) {
+        for (r, w) in order.windows(2).enumerate() {
+            if chain_links.contains(&r) {
                 if current.is_empty() {
-                    current.push(k);
+                    current.push(w[0]);
                 }
-                current.push(l);
+                current.push(w[1]);
             } else if !current.is_empty() {
                 runs.push(std::mem::take(&mut current));
             }
@@ -228,61 +409,64 @@ impl TrajectoryPlot<'_> {
     }
 
     /// Axis ranges with the same metres per pixel on both axes for a plotting area of
-    /// `pw x ph` pixels, centred on the poses with a small border.
-    fn ranges(&self, pw: u32, ph: u32) -> (std::ops::Range<f64>, std::ops::Range<f64>) {
-        let (x0, x1, y0, y1) = self.extent();
+    /// `pw x ph` pixels, centred on the drawing with a small border.
+    fn ranges(&self, extras: &Extras, pw: u32, ph: u32) -> (std::ops::Range<f64>, std::ops::Range<f64>) {
+        let (x0, x1, y0, y1) = self.extent(extras);
         let (dx, dy) = ((x1 - x0).max(1e-9), (y1 - y0).max(1e-9));
         let metres_per_pixel = 1.04 * (dx / pw.max(1) as f64).max(dy / ph.max(1) as f64);
         let (cx, cy) = (0.5 * (x0 + x1), 0.5 * (y0 + y1));
         let (hw, hh) = (0.5 * pw as f64 * metres_per_pixel, 0.5 * ph as f64 * metres_per_pixel);
         (cx - hw..cx + hw, cy - hh..cy + hh)
     }
-}
 
-impl Picture for TrajectoryPlot<'_> {
-    fn size(&self) -> (u32, u32) {
-        let (x0, x1, y0, y1) = self.extent();
+    fn size_with(&self, extras: &Extras) -> (u32, u32) {
+        let (x0, x1, y0, y1) = self.extent(extras);
         let aspect = ((y1 - y0).max(1e-9) / (x1 - x0).max(1e-9)).clamp(0.4, 1.5);
         let pw = self.width.saturating_sub(2 * MARGIN + Y_LABEL_AREA).max(50);
         let ph = (pw as f64 * aspect).round() as u32;
-        (self.width, self.header_height() + 2 * MARGIN + X_LABEL_AREA + ph)
+        (self.width, self.header_height(extras) + 2 * MARGIN + X_LABEL_AREA + ph)
     }
 
-    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult {
+    fn draw_with<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>, extras: &Extras) -> DrawResult {
         let fs = self.font_size();
-        let (header, body) = root.split_vertically(self.header_height());
-        let title_style = ("sans-serif", fs + 2).into_font().color(&BLACK);
+        let (header, body) = root.split_vertically(self.header_height(extras));
         let (w, _) = header.dim_in_pixel();
+        // The title in one line: a smaller font when it is wider than the picture.
+        let mut title_size = fs + 2;
+        while title_size > 9
+            && ("sans-serif", title_size).into_font().box_size(&self.title).is_ok_and(|s| s.0 + 2 * MARGIN > w)
+        {
+            title_size -= 1;
+        }
+        let title_style = ("sans-serif", title_size).into_font().color(&BLACK);
         header
             .draw_text(&self.title, &title_style.pos(text_anchor_center_top()), (w as i32 / 2, 8))
             .map_err(draw_err)?;
-        // Legend: a line sample and its text per entry, in one row under the title.
-        let (runs, closures) = self.split_edges();
-        let mut entries = vec![(self.main.label.clone(), ODOMETRY, 3u32)];
-        entries.push((format!("loop closures ({})", closures.len()), LOOP_CLOSURE, 1));
-        if let Some(c) = &self.compare {
-            entries.push((c.label.clone(), COMPARED, 2));
-        }
+        // Legend: a sample and its text per entry, in rows (centred) under the title.
+        let entries = self.legend(extras);
         let legend_style = ("sans-serif", fs).into_font().color(&BLACK);
-        let widths: Vec<u32> = entries
-            .iter()
-            .map(|(t, _, _)| header.estimate_text_size(t, &legend_style).map(|s| s.0).map_err(draw_err))
-            .collect::<DrawResult<_>>()?;
-        let total: u32 = widths.iter().map(|w| w + 40 + 30).sum();
-        let mut x = (w as i32 - total as i32).max(0) / 2;
-        let y = (fs + 12 + 8 + fs / 2 + 6) as i32;
-        for ((text, colour, stroke), tw) in entries.iter().zip(&widths) {
-            header
-                .draw(&PathElement::new(vec![(x, y), (x + 32, y)], colour.stroke_width(*stroke + 1)))
-                .map_err(draw_err)?;
-            header
-                .draw_text(text, &legend_style.pos(text_anchor_left_center()), (x + 40, y))
-                .map_err(draw_err)?;
-            x += (*tw + 40 + 30) as i32;
+        for (r, row) in self.legend_rows(&entries).iter().enumerate() {
+            let total: u32 = row.iter().map(|(_, w)| w).sum::<u32>() + LEGEND_GAP * (row.len() as u32).saturating_sub(1);
+            let mut x = (w as i32 - total as i32).max(0) / 2;
+            let y = ((1 + r as u32) * self.line_height() + 8 + fs / 2 + 6) as i32;
+            for &(k, ew) in row {
+                let (text, colour, sample) = &entries[k];
+                let half = LEGEND_SAMPLE as i32 / 2;
+                match *sample {
+                    Sample::Line(stroke) => header
+                        .draw(&PathElement::new(vec![(x, y), (x + LEGEND_SAMPLE as i32, y)], colour.stroke_width(stroke + 1)))
+                        .map_err(draw_err)?,
+                    Sample::Dot => header.draw(&Circle::new((x + half, y), 5, colour.filled())).map_err(draw_err)?,
+                    Sample::Cross => header.draw(&Cross::new((x + half, y), 6, colour.stroke_width(2))).map_err(draw_err)?,
+                }
+                let tx = x + (LEGEND_SAMPLE + LEGEND_TEXT_GAP) as i32;
+                header.draw_text(text, &legend_style.pos(text_anchor_left_center()), (tx, y)).map_err(draw_err)?;
+                x += (ew + LEGEND_GAP) as i32;
+            }
         }
 
         let (pw, ph) = plotting_pixels(&body)?;
-        let (xr, yr) = self.ranges(pw, ph);
+        let (xr, yr) = self.ranges(extras, pw, ph);
         let metres_per_pixel = (xr.end - xr.start) / pw.max(1) as f64;
         let mut chart = chart_on(&body, xr, yr)?;
         chart
@@ -297,11 +481,21 @@ impl Picture for TrajectoryPlot<'_> {
             .map_err(draw_err)?;
 
         let xy = |poses: &[Pose], k: usize| (poses[k].x, poses[k].y);
+        let main = self.main.poses;
+        // The observations first, under everything else: thin and translucent.
+        if extras.observations {
+            let style = OBSERVATION.mix(0.25).stroke_width(1);
+            let segments = self.graph.observations().iter().filter_map(|o| match o.target {
+                Target::Landmark(l) => extras.landmarks.get(l).map(|&p| PathElement::new(vec![xy(main, o.i), p], style)),
+                Target::Pose(_) => None,
+            });
+            chart.draw_series(segments).map_err(draw_err)?;
+        }
         // Polylines thinned to steps of at least half a pixel (sub-pixel steps only add size),
         // drawn as separate segments: plotters joins the segments of a wide polyline with
         // miter joins, which become long spikes where the robot turns back on itself.
         let line = |poses: &[Pose], run: &[usize]| thin(run.iter().map(|&k| xy(poses, k)), 0.5 * metres_per_pixel);
-        let main = self.main.poses;
+        let (runs, closures) = self.split_edges();
         let closure_style = LOOP_CLOSURE.mix(0.45).stroke_width(1);
         chart
             .draw_series(closures.iter().map(|&(i, j)| PathElement::new(vec![xy(main, i), xy(main, j)], closure_style)))
@@ -316,7 +510,46 @@ impl Picture for TrajectoryPlot<'_> {
         for run in &runs {
             chart.draw_series(segments(line(main, run), style)).map_err(draw_err)?;
         }
+        // Landmarks and priors on top.
+        let radius = (self.width / 400).clamp(2, 5);
+        chart
+            .draw_series(extras.landmarks.iter().map(|&p| Circle::new(p, radius, LANDMARK.filled())))
+            .map_err(draw_err)?;
+        let arm = (self.width / 250).clamp(3, 8);
+        chart
+            .draw_series(extras.priors.iter().map(|&p| Cross::new(p, arm, PRIOR.stroke_width(2))))
+            .map_err(draw_err)?;
         Ok(())
+    }
+}
+
+impl Picture for TrajectoryPlot<'_> {
+    fn size(&self) -> (u32, u32) {
+        self.size_with(&self.extras())
+    }
+
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult {
+        self.draw_with(root, &self.extras())
+    }
+}
+
+impl LandmarkPlot<'_> {
+    fn extras(&self) -> Extras<'_> {
+        Extras {
+            landmarks: Cow::Borrowed(self.landmarks),
+            observations: self.observations && !self.landmarks.is_empty(),
+            priors: if self.priors { prior_positions(self.plot.graph) } else { Vec::new() },
+        }
+    }
+}
+
+impl Picture for LandmarkPlot<'_> {
+    fn size(&self) -> (u32, u32) {
+        self.plot.size_with(&self.extras())
+    }
+
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult {
+        self.plot.draw_with(root, &self.extras())
     }
 }
 
@@ -383,10 +616,11 @@ fn drawn_scales(plot: &TrajectoryPlot) -> (f64, f64) {
     let (w, h) = plot.size();
     let mut rgb = vec![0u8; 3 * w as usize * h as usize];
     register_font();
+    let extras = plot.extras();
     let root = BitMapBackend::with_buffer(&mut rgb, (w, h)).into_drawing_area();
-    let (_, body) = root.split_vertically(plot.header_height());
+    let (_, body) = root.split_vertically(plot.header_height(&extras));
     let (pw, ph) = plotting_pixels(&body).unwrap();
-    let (xr, yr) = plot.ranges(pw, ph);
+    let (xr, yr) = plot.ranges(&extras, pw, ph);
     let chart = chart_on(&body, xr, yr).unwrap();
     // Pixel positions of the range ends, as plotters maps them.
     let (x0, y0) = chart.backend_coord(&(chart.x_range().start, chart.y_range().start));
@@ -428,7 +662,7 @@ mod tests {
             // Equal up to the rounding of the range ends to whole pixels.
             assert!((sx / sy - 1.0).abs() < 3e-3, "{sx} vs {sy} for height {height}");
             // The poses fit inside.
-            let (xr, yr) = plot.ranges(800, 600);
+            let (xr, yr) = plot.ranges(&plot.extras(), 800, 600);
             assert!(xr.start < 0.0 && xr.end > 10.0 && yr.start < 0.0 && yr.end > height);
         }
     }
@@ -466,6 +700,93 @@ mod tests {
         // Text reaches the bitmap (from the bundled font): another title, other pixels.
         let other = TrajectoryPlot { title: "a different title".into(), ..plot };
         assert_ne!(encode(&other, ImageFormat::Png).unwrap(), png);
+    }
+
+    /// The square with a landmark at (5, 20) seen from every corner, and ids with gaps
+    /// (0, 2, 4, 6: the chain skips ids, as victoriaPark's does around its landmarks).
+    fn square_with_landmark() -> (PoseGraph, Vec<Pose>) {
+        let mut g = PoseGraph::new("<test>");
+        let w = Weights::KappaTau { kappa: 10.0, tau: 10.0 };
+        let corners = [(0.0, 0.0), (10.0, 0.0), (10.0, 5.0), (0.0, 5.0)];
+        for k in 0..4usize {
+            let (a, b) = (corners[k], corners[(k + 1) % 4]);
+            g.add_edge(2 * k as u64, 2 * ((k as u64 + 1) % 4), b.0 - a.0, b.1 - a.1, 0.0, w).unwrap();
+        }
+        for (k, c) in corners.iter().enumerate() {
+            g.add_observation(2 * k as u64, 1, 5.0 - c.0, 20.0 - c.1, [4.0, 0.0, 4.0]).unwrap();
+        }
+        let poses = corners.iter().map(|&(x, y)| Pose { x, y, theta: 0.0 }).collect();
+        (g, poses)
+    }
+
+    #[test]
+    fn landmarks_are_placed_drawn_and_counted() {
+        let (g, poses) = square_with_landmark();
+        let best = best_landmarks(&g, &poses);
+        assert_eq!(best.len(), 1);
+        assert!((best[0].0 - 5.0).abs() < 1e-12 && (best[0].1 - 20.0).abs() < 1e-12, "{best:?}");
+        // Consistent measurements: zero objective at the best position, nu |d|^2 away from it
+        // (nu = 2 / tr(I^-1) = 4 per observation).
+        assert!(objective(&g, &poses, None).abs() < 1e-20);
+        let f = objective(&g, &poses, Some(&[(5.0, 21.0)]));
+        assert!((f - 4.0 * 4.0).abs() < 1e-9, "{f}");
+        assert_eq!(counts(&g), "n = 4 + 1 landmarks, m = 4 + 4 observations");
+        let plot = TrajectoryPlot {
+            graph: &g,
+            title: "t".into(),
+            main: Trajectory { label: "a".into(), poses: &poses },
+            compare: None,
+            width: 600,
+        };
+        // Ids 0, 2, 4, 6 are a chain (0-2-4-6) and 6-0 closes it.
+        let (runs, closures) = plot.split_edges();
+        assert_eq!(runs, vec![vec![0, 1, 2, 3]]);
+        assert_eq!(closures.len(), 1);
+        // The landmark is inside the drawing.
+        let (_, _, _, y1) = plot.extent(&plot.extras());
+        assert_eq!(y1, 20.0);
+        let svg = String::from_utf8(encode(&plot, ImageFormat::Svg).unwrap()).unwrap();
+        assert!(svg.contains("landmarks (1)") && !svg.contains("observations ("));
+        let with = LandmarkPlot { plot: &plot, landmarks: &best, observations: true, priors: true };
+        let svg = String::from_utf8(encode(&with, ImageFormat::Svg).unwrap()).unwrap();
+        assert!(svg.contains("landmarks (1)") && svg.contains("observations (4)"));
+    }
+
+    #[test]
+    fn priors_enter_the_objective_and_the_legend() {
+        let (mut g, poses) = square_graph(5.0);
+        g.add_position_prior(0, 1.0, 0.0, [2.0, 0.0, 2.0]).unwrap();
+        // nu = 2 / tr(I^-1) = 2: the pose at (0, 0) is 1 m from its prior.
+        assert!((objective(&g, &poses, None) - objective(&square_graph(5.0).0, &poses, None) - 2.0).abs() < 1e-9);
+        assert_eq!(counts(&g), "n = 4, m = 5 + 1 prior");
+        let plot = TrajectoryPlot {
+            graph: &g,
+            title: "t".into(),
+            main: Trajectory { label: "a".into(), poses: &poses },
+            compare: None,
+            width: 600,
+        };
+        let svg = String::from_utf8(encode(&plot, ImageFormat::Svg).unwrap()).unwrap();
+        assert!(svg.contains("priors (1)") && !svg.contains("landmarks ("));
+    }
+
+    #[test]
+    fn a_long_legend_wraps_and_a_long_title_shrinks() {
+        let (g, poses) = square_graph(5.0);
+        let long = "a very long legend entry that takes most of the width".to_string();
+        let plot = TrajectoryPlot {
+            graph: &g,
+            title: "a title far too long for a narrow picture, ".repeat(4),
+            main: Trajectory { label: long.clone(), poses: &poses },
+            compare: Some(Trajectory { label: long, poses: &poses }),
+            width: 400,
+        };
+        let extras = plot.extras();
+        let rows = plot.legend_rows(&plot.legend(&extras));
+        assert!(rows.len() >= 2, "{rows:?}");
+        assert!(plot.header_height(&extras) > 2 * plot.line_height() + 8);
+        let png = encode(&plot, ImageFormat::Png).unwrap();
+        assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
     }
 
     #[test]

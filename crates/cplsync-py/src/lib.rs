@@ -1152,6 +1152,15 @@ impl PoseGraph {
         read_only(landmark_initial_to_numpy(py, &self.graph))
     }
 
+    /// The graph's landmarks as a (K, 2) float64 array of (x, y), in the order of
+    /// :attr:`landmark_ids`: their initial positions, the same array as
+    /// :attr:`landmark_initial` (NaN rows where the file gives none). The optimized positions
+    /// are ``Result.landmarks``.
+    #[getter]
+    fn landmarks<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        read_only(landmark_initial_to_numpy(py, &self.graph))
+    }
+
     /// The landmark observations as a dict of read-only arrays of length L, one entry per
     /// observation in insertion (file) order: ``pose`` and ``landmark`` (uint64 ids), ``dx``,
     /// ``dy`` (the landmark's position in the pose's frame), ``information`` ((L, 3) upper

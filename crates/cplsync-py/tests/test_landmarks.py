@@ -156,6 +156,7 @@ def test_landmark_order_and_initial_positions(tmp_path):
     g = w.graph(landmark_ids=order, landmark_initial=initial)
     np.testing.assert_array_equal(g.landmark_ids, order)
     np.testing.assert_array_equal(g.landmark_initial, initial)
+    np.testing.assert_array_equal(g.landmarks, initial)  # the alias
     r = cplsync.solve(g)
     np.testing.assert_array_equal(r.landmark_ids, order)
     default = cplsync.solve(w.graph())

@@ -108,6 +108,9 @@ class PoseGraph:
     def landmark_initial(self) -> npt.NDArray[np.float64]:
         """(K, 2) initial landmark positions (``VERTEX_XY``); NaN rows where missing; read-only."""
     @property
+    def landmarks(self) -> npt.NDArray[np.float64]:
+        """(K, 2) the graph's landmarks: their initial positions, as :attr:`landmark_initial`."""
+    @property
     def observations(self) -> Dict[str, np.ndarray]:
         """Landmark observations, a dict of read-only arrays: ``pose``, ``landmark`` (uint64
         ids), ``dx``, ``dy``, ``information`` ((L, 3) ``[I11, I12, I22]``), ``nu`` (the weight
