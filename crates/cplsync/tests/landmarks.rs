@@ -440,3 +440,19 @@ fn no_false_certificate_with_landmarks_and_priors() {
     assert!(total >= 100, "only {total} valid cases");
     assert!(certified >= total / 2, "{certified} of {total} certified ({not_certified} not)");
 }
+
+#[test]
+fn the_matrix_relaxation_certifies_the_same_landmark_optimum() {
+    for seed in [21u64, 22, 23] {
+        let c = make_case(seed, 60, 15, 4, 4, (seed % 2) as usize * 2, 0.05, true);
+        let complex = cplsync::solve(&c.graph, &Options::default()).unwrap();
+        let o = Options { relaxation: cplsync::Relaxation::Matrix, ..Options::default() };
+        let matrix = cplsync::solve(&c.graph, &o).unwrap();
+        assert!(complex.report.certified && matrix.report.certified, "seed {seed}");
+        let (a, b) = (complex.report.objective, matrix.report.objective);
+        assert!((a - b).abs() <= 1e-7 * a, "seed {seed}: complex {a} vs matrix {b}");
+        assert_eq!(matrix.landmarks.len(), 15);
+        let f = objective(&c.graph, &matrix.poses, &matrix.landmarks);
+        assert!((f - b).abs() <= 1e-9 * f);
+    }
+}
