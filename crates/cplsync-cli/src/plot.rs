@@ -119,52 +119,15 @@ pub fn check_output(path: &Path) -> Result<(), Error> {
     io::check_writable(path)
 }
 
-/// The objective $f$ of `poses` (by internal index) in the REFERENCE.tsv convention, with the
-/// translations as given: every edge, landmark observation and prior. `landmarks` are the
-/// landmark positions by internal landmark index; `None`: the best ones for the poses
-/// ([`best_landmarks`]), as `certify` takes them.
+/// The objective $f$ of `poses` (by internal index) and `landmarks` (`None`: the best ones for
+/// the poses) in the REFERENCE.tsv convention, priors included ([`cplsync::objective_of`]).
 pub fn objective(graph: &PoseGraph, poses: &[Pose], landmarks: Option<&[(f64, f64)]>) -> f64 {
-    let best;
-    let landmarks = match landmarks {
-        Some(l) => l,
-        None => {
-            best = best_landmarks(graph, poses);
-            &best[..]
-        }
-    };
-    let mut x: Vec<_> = poses.iter().map(|p| p.rotation()).collect();
-    let mut rho: Vec<_> = poses.iter().map(|p| p.translation()).collect();
-    let node = |(a, b): (f64, f64)| cplsync::linalg::c64::new(a, b);
-    if graph.has_priors() {
-        // The priors are measurements from the world pose at the identity (after the poses,
-        // before the landmarks: `PoseGraph::node`).
-        let world = graph.with_world();
-        x.push(Pose::IDENTITY.rotation());
-        rho.push(Pose::IDENTITY.translation());
-        rho.extend(landmarks.iter().copied().map(node));
-        return cplsync::relaxation::rounding::objective(&world, &rho, &x);
-    }
-    rho.extend(landmarks.iter().copied().map(node));
-    cplsync::relaxation::rounding::objective(graph, &rho, &x)
+    cplsync::objective_of(graph, poses, landmarks)
 }
 
-/// The best landmark positions for `poses` (by internal landmark index): each the weighted mean
-/// ($\nu$) of where its observations place it, the minimizer of the objective over the
-/// landmarks with the poses held.
+/// The best landmark positions for `poses` ([`cplsync::best_landmarks`]).
 pub fn best_landmarks(graph: &PoseGraph, poses: &[Pose]) -> Vec<(f64, f64)> {
-    let k = graph.landmark_count();
-    let mut sum = vec![(0.0, 0.0); k];
-    let mut weight = vec![0.0; k];
-    for o in graph.observations() {
-        if let Target::Landmark(l) = o.target {
-            let p = poses[o.i];
-            let (c, s) = (p.theta.cos(), p.theta.sin());
-            sum[l].0 += o.nu * (p.x + c * o.dx - s * o.dy);
-            sum[l].1 += o.nu * (p.y + s * o.dx + c * o.dy);
-            weight[l] += o.nu;
-        }
-    }
-    sum.iter().zip(&weight).map(|(&(a, b), &w)| if w > 0.0 { (a / w, b / w) } else { (a, b) }).collect()
+    cplsync::best_landmarks(graph, poses)
 }
 
 /// The landmark positions of the graph's own `VERTEX_XY` estimates, a landmark without one at

@@ -139,10 +139,15 @@ pub fn certify_with_landmarks(
     let n = q.n();
     let x: Vec<c64> = poses.iter().map(|p| p.rotation()).collect();
     let mut rho: Vec<c64> = poses.iter().map(|p| p.translation()).collect();
-    match landmarks {
-        Some(l) => rho.extend(l.iter().map(|&(a, b)| c64::new(a, b))),
-        None => rho.extend(best_landmarks(graph, &rho, &x)),
-    }
+    let best;
+    let landmarks = match landmarks {
+        Some(l) => l,
+        None => {
+            best = best_landmarks(graph, &poses);
+            &best[..]
+        }
+    };
+    rho.extend(landmarks.iter().map(|&(a, b)| c64::new(a, b)));
     let objective = rounding::objective(graph, &rho, &x);
 
     let y = CMat::from_column(x.clone());
@@ -209,17 +214,43 @@ pub fn certify_with_landmarks(
     })
 }
 
-/// The landmark positions that minimize the objective for poses $(\rho, x)$: for each landmark
-/// the $\nu$-weighted mean of $\rho_i + x_i\tilde l$ over its observations.
-fn best_landmarks(graph: &PoseGraph, rho: &[c64], x: &[c64]) -> Vec<c64> {
+/// The landmark positions that minimize the objective for `poses` (by internal landmark index):
+/// for each landmark the $\nu$-weighted mean of $\rho_i + x_i\tilde l$ over its observations, the
+/// closed-form minimizer of its terms. With priors, `poses` are in the world frame (the
+/// observations do not involve the world pose).
+pub fn best_landmarks(graph: &PoseGraph, poses: &[Pose]) -> Vec<(f64, f64)> {
     let k = graph.landmark_count();
     let mut sum = vec![c64::new(0.0, 0.0); k];
     let mut weight = vec![0.0; k];
     for o in graph.observations() {
         if let crate::model::graph::Target::Landmark(l) = o.target {
-            sum[l] += (rho[o.i] + x[o.i] * o.translation()) * o.nu;
+            let p = &poses[o.i];
+            sum[l] += (p.translation() + p.rotation() * o.translation()) * o.nu;
             weight[l] += o.nu;
         }
     }
-    sum.iter().zip(&weight).map(|(s, w)| if *w > 0.0 { s / w } else { *s }).collect()
+    sum.iter().zip(&weight).map(|(s, w)| if *w > 0.0 { s / w } else { *s }).map(|z| (z.re, z.im)).collect()
+}
+
+/// The objective of `poses` and `landmarks` (by internal landmark index; `None`: the
+/// [`best_landmarks`]) on the graph as given: with priors, the poses are in the world frame and
+/// the priors are measured from the world pose at the identity.
+pub fn objective_of(graph: &PoseGraph, poses: &[Pose], landmarks: Option<&[(f64, f64)]>) -> f64 {
+    let best;
+    let landmarks = match landmarks {
+        Some(l) => l,
+        None => {
+            best = best_landmarks(graph, poses);
+            &best[..]
+        }
+    };
+    let extended = graph.with_world();
+    let mut x: Vec<c64> = poses.iter().map(|p| p.rotation()).collect();
+    let mut rho: Vec<c64> = poses.iter().map(|p| p.translation()).collect();
+    if extended.world().is_some() {
+        x.push(Pose::IDENTITY.rotation());
+        rho.push(Pose::IDENTITY.translation());
+    }
+    rho.extend(landmarks.iter().map(|&(a, b)| c64::new(a, b)));
+    rounding::objective(&extended, &rho, &x)
 }

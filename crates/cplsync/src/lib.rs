@@ -40,7 +40,7 @@ pub mod simulate;
 pub mod solver;
 pub mod summary;
 
-pub use certify::{certify, certify_with_landmarks, CertifyReport};
+pub use certify::{best_landmarks, certify, certify_with_landmarks, objective_of, CertifyReport};
 pub use error::{Error, Result};
 pub use model::graph::{Edge, LandmarkIds, Observation, Pose, PoseGraph, PosePrior, PositionPrior, Target, Weights};
 pub use model::ordering::OrderingChoice;

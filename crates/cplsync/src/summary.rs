@@ -117,6 +117,19 @@ pub fn iteration_line(iteration: usize, it: &IterationRecord) -> String {
     )
 }
 
+/// The first line of a summary: `name`, `[n, m, landmarks, observations, priors]`, and whether
+/// the poses are in the world frame (priors).
+fn counts_line(name: &str, [n, m, landmarks, observations, priors]: [usize; 5], world_frame: bool) -> String {
+    let mut line = format!("{name}: n = {n}, m = {m}");
+    if landmarks > 0 || observations > 0 {
+        let _ = write!(line, ", {landmarks} landmarks ({observations} observations)");
+    }
+    if world_frame {
+        let _ = write!(line, ", {priors} priors (poses in the world frame)");
+    }
+    line
+}
+
 impl Report {
     /// A short summary: bounds, certificate, timings; with `verbose`, first the lines of every
     /// staircase level in the order they happened (as the CLI's `-v` streams them): each
@@ -132,14 +145,7 @@ impl Report {
                 let _ = writeln!(s, "{}", level_line(level));
             }
         }
-        let mut counts = format!("{name}: n = {}, m = {}", self.n, self.m);
-        if self.landmarks > 0 || self.observations > 0 {
-            let _ = write!(counts, ", {} landmarks ({} observations)", self.landmarks, self.observations);
-        }
-        if self.world_frame {
-            let _ = write!(counts, ", {} priors (poses in the world frame)", self.priors);
-        }
-        let _ = writeln!(s, "{counts}");
+        let _ = writeln!(s, "{}", counts_line(name, [self.n, self.m, self.landmarks, self.observations, self.priors], self.world_frame));
         let _ = writeln!(
             s,
             "  objective {:.10}   lower bound {:.10}   dual bound {:.10}",
@@ -234,14 +240,7 @@ impl CertifyReport {
     /// A short summary of the verdict; `name` names the graph and poses.
     pub fn summary(&self, name: &str) -> String {
         let mut s = String::new();
-        let mut counts = format!("{name}: n = {}, m = {}", self.n, self.m);
-        if self.landmarks > 0 || self.observations > 0 {
-            let _ = write!(counts, ", {} landmarks ({} observations)", self.landmarks, self.observations);
-        }
-        if self.world_frame {
-            let _ = write!(counts, ", {} priors (poses in the world frame)", self.priors);
-        }
-        let _ = writeln!(s, "{counts}");
+        let _ = writeln!(s, "{}", counts_line(name, [self.n, self.m, self.landmarks, self.observations, self.priors], self.world_frame));
         let _ = writeln!(
             s,
             "  objective {:.10} ({:.10} with optimal translations)   dual bound {:.10}",

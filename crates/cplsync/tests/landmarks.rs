@@ -6,16 +6,15 @@
 //! The dense references here are built from the terms of the objective alone (every term is
 //! $w|a^Hz|^2$ in $z = (\rho, l, x)$), independently of `cplsync::model::problem`.
 
+mod common;
+
+use common::cz;
 use cplsync::linalg::{c64, CMat};
 use cplsync::model::problem::DataMatrix;
 use cplsync::{Options, Pose, PoseGraph, Target, Weights};
 use faer::Mat;
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
-
-fn cz(re: f64) -> c64 {
-    c64::new(re, 0.0)
-}
 
 fn normal(rng: &mut StdRng) -> f64 {
     // Box-Muller.
@@ -148,14 +147,7 @@ fn dense_q(g: &PoseGraph) -> Mat<c64> {
 }
 
 fn implicit_q(q: &DataMatrix) -> Mat<c64> {
-    let n = q.n();
-    let mut eye = CMat::zeros(n, n);
-    for i in 0..n {
-        eye.row_mut(i)[i] = cz(1.0);
-    }
-    let mut out = CMat::zeros(n, n);
-    q.apply(&eye, &mut out);
-    Mat::from_fn(n, n, |i, j| out.get(i, j))
+    common::implicit_q_dense(q)
 }
 
 fn fro(m: &Mat<c64>) -> f64 {
