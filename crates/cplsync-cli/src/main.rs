@@ -56,6 +56,9 @@ enum Command {
     /// Compare estimated poses with reference poses (ATE after alignment, RPE), and with labels
     /// the precision and recall of an outlier detection.
     Eval(eval::EvalArgs),
+    /// Write the poses of a solution (e.g. `solve -o` output) as a trajectory for evaluation
+    /// tools: TUM, KITTI or CSV, in increasing id order.
+    Export(ExportArgs),
 }
 
 #[derive(Args)]
@@ -358,6 +361,24 @@ struct CertifyArgs {
 }
 
 #[derive(Args)]
+struct ExportArgs {
+    /// The poses: a g2o or TORO file whose VERTEX_SE2 / VERTEX2 lines give them (e.g. written
+    /// by `solve -o`; other lines are ignored); `-` reads standard input.
+    solution: PathBuf,
+    /// The trajectory file (`-`: standard output; a regular file is replaced atomically).
+    #[arg(short = 'o', long = "output", value_name = "FILE")]
+    output: PathBuf,
+    /// tum: `t x y z qx qy qz qw` (z = 0, quaternion from the yaw); kitti: the 3x4 row-major
+    /// [R | t]; csv: `id,timestamp,x,y,theta` with a header.
+    #[arg(long, value_parser = cplsync::io::trajectory::TrajectoryFormat::NAMES)]
+    format: String,
+    /// Times of the poses: `id time` per line (`#` comments allowed); every exported id needs
+    /// one. Without it the TUM time is the id and the CSV timestamp is empty. Not with kitti.
+    #[arg(long, value_name = "T.tsv")]
+    timestamps: Option<PathBuf>,
+}
+
+#[derive(Args)]
 struct SolveArgs {
     /// Input pose graph; `-` reads standard input.
     input: PathBuf,
@@ -445,6 +466,15 @@ struct SolveArgs {
     /// With --robust tls and -o: write only the accepted edges.
     #[arg(long)]
     drop_outliers: bool,
+    /// Also write the optimized poses as a trajectory (in the --format given; as `export`).
+    #[arg(long, value_name = "FILE", requires = "format")]
+    trajectory: Option<PathBuf>,
+    /// With --trajectory: tum, kitti or csv.
+    #[arg(long, requires = "trajectory", value_parser = cplsync::io::trajectory::TrajectoryFormat::NAMES)]
+    format: Option<String>,
+    /// With --trajectory: the poses' times (`id time` per line), as for `export --timestamps`.
+    #[arg(long, value_name = "T.tsv", requires = "trajectory")]
+    timestamps: Option<PathBuf>,
 }
 
 fn main() -> ExitCode {
@@ -466,6 +496,7 @@ fn main() -> ExitCode {
         Command::Study(StudyCommand::Chi2(args)) => run_chi2_study(&args),
         Command::Study(StudyCommand::Robust(args)) => run_robust_study(&args),
         Command::Eval(args) => eval::run(&args),
+        Command::Export(args) => run_export(&args),
     }
     .unwrap_or_else(|e| {
         eprintln!("cplsync: error: {e}");
@@ -1100,10 +1131,12 @@ fn run_solve(args: &SolveArgs) -> Result<ExitCode, Error> {
         ("--report", args.report.as_ref()),
         ("--plot", args.plot.as_ref()),
         ("--labels", args.labels.as_ref()),
+        ("--trajectory", args.trajectory.as_ref()),
     ])?;
-    for path in [&args.output, &args.report, &args.labels].into_iter().flatten() {
+    for path in [&args.output, &args.report, &args.labels, &args.trajectory].into_iter().flatten() {
         io::check_writable(path)?;
     }
+    let trajectory_format = args.format.as_deref().map(|name| trajectory_format(name, args.timestamps.is_some())).transpose()?;
     if let Some(path) = &args.plot {
         plot::check_output(path)?;
     }
@@ -1116,6 +1149,15 @@ fn run_solve(args: &SolveArgs) -> Result<ExitCode, Error> {
     let t = Instant::now();
     let (graph, format) = io::read_graph(&args.input)?;
     known_inliers_file(args, &mut options, graph.m())?;
+    let timestamps = match &args.timestamps {
+        Some(path) => {
+            let times = io::trajectory::read_timestamps(path)?;
+            let ids: Vec<(u64, cplsync::Pose)> = graph.ids().iter().map(|&id| (id, cplsync::Pose::IDENTITY)).collect();
+            io::trajectory::check_timestamps(&ids, &times, &path.display().to_string())?;
+            Some(times)
+        }
+        None => None,
+    };
     let read = t.elapsed().as_secs_f64();
     let mut solution = cplsync::solve(&graph, &options).map_err(|e| match e {
         Error::Numerical(m) => Error::Numerical(format!("{}: {m}", args.input.display())),
@@ -1130,6 +1172,10 @@ fn run_solve(args: &SolveArgs) -> Result<ExitCode, Error> {
             Some(r) => io::write_atomic(path, |w| io::write_g2o(&graph.with_edges(&r.inlier)?, &solution.poses, w))?,
             None => io::write_atomic(path, |w| io::write_g2o_with_landmarks(&graph, &solution.poses, &solution.landmarks, w))?,
         }
+    }
+    if let (Some(path), Some(format)) = (&args.trajectory, trajectory_format) {
+        let poses: Vec<(u64, cplsync::Pose)> = graph.ids().iter().copied().zip(solution.poses.iter().copied()).collect();
+        io::write_atomic(path, |w| io::trajectory::write_trajectory(&poses, timestamps.as_ref(), format, w))?;
     }
     if let (Some(path), Some(r)) = (&args.labels, robust) {
         let labels = io::labels::labels_of(&graph, &r.inlier, &r.weights);
@@ -1167,5 +1213,43 @@ fn run_solve(args: &SolveArgs) -> Result<ExitCode, Error> {
         eprintln!("cplsync: the solution is NOT certified (--require-certificate): exit 3");
         return Ok(ExitCode::from(3));
     }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The trajectory format named by `--format` (clap-checked); KITTI has no time column, so it
+/// is an error together with `--timestamps` (checked before anything is read).
+fn trajectory_format(name: &str, timestamps: bool) -> Result<io::trajectory::TrajectoryFormat, Error> {
+    let format = io::trajectory::TrajectoryFormat::parse(name)?;
+    if format == io::trajectory::TrajectoryFormat::Kitti && timestamps {
+        return Err(Error::InvalidOptions(
+            "--timestamps with --format kitti: the KITTI format has no time column (use --format tum or csv to keep the times)"
+                .to_string(),
+        ));
+    }
+    Ok(format)
+}
+
+fn run_export(args: &ExportArgs) -> Result<ExitCode, Error> {
+    let format = trajectory_format(&args.format, args.timestamps.is_some())?;
+    for (flag, input) in [("SOLUTION", Some(&args.solution)), ("--timestamps", args.timestamps.as_ref())] {
+        if let Some(input) = input.filter(|p| p.as_os_str() != "-" && io::same_destination(p, &args.output)) {
+            return Err(Error::InvalidOptions(format!(
+                "-o {} would replace the {flag} file {}: give the output its own file",
+                args.output.display(),
+                input.display()
+            )));
+        }
+    }
+    io::check_writable(&args.output)?;
+    let poses = io::read_poses(&args.solution)?;
+    let timestamps = match &args.timestamps {
+        Some(path) => {
+            let times = io::trajectory::read_timestamps(path)?;
+            io::trajectory::check_timestamps(&poses, &times, &path.display().to_string())?;
+            Some(times)
+        }
+        None => None,
+    };
+    io::write_atomic(&args.output, |w| io::trajectory::write_trajectory(&poses, timestamps.as_ref(), format, w))?;
     Ok(ExitCode::SUCCESS)
 }

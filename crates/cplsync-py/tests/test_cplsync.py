@@ -580,6 +580,9 @@ def city(poses, grid, seed=0, sigma_t=0.05, sigma_r=0.01):
 # inside those phases, which then take 2-10 s: see crates/cplsync-py/README.md.
 CTRL_C_CHILD = r"""
 import signal, sys, time
+# A process started from a background job (`cmd &` in a script, nohup) inherits SIGINT ignored,
+# and Python then installs no KeyboardInterrupt handler: restore the interactive default.
+signal.signal(signal.SIGINT, signal.default_int_handler)
 sys.path.insert(0, sys.argv[1])
 import numpy as np
 import cplsync

@@ -70,8 +70,15 @@
 //! (regular files are replaced atomically, devices and FIFOs written in place, `-` is standard
 //! output); [`remove_temp_files`] lets a signal handler clean up the temporary files of writes in
 //! progress.
+//!
+//! # Other files
+//!
+//! | module | content |
+//! |--------|---------|
+//! | [`trajectory`] | trajectory export: the poses as TUM, KITTI or CSV, timestamps files, and a reader for round trips |
 
 pub mod labels;
+pub mod trajectory;
 mod read;
 mod write;
 

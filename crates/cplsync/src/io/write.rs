@@ -32,7 +32,7 @@ static TEMP_COUNTER: AtomicU64 = AtomicU64::new(0);
 /// Formats an `f64` so that parsing the text gives back the same bits: the shortest
 /// round-trip representation, in plain notation for moderate magnitudes and in exponent notation
 /// otherwise (Rust's `{}` never uses an exponent, which would make `1e300` 301 characters long).
-struct Exact(f64);
+pub(crate) struct Exact(pub(crate) f64);
 
 impl fmt::Display for Exact {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
