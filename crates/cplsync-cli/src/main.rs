@@ -943,7 +943,7 @@ fn run_plot(args: &PlotArgs) -> Result<ExitCode, Error> {
         let poses = poses_from_file(&graph, &args.graph, file)?;
         let landmarks = match landmarks_from_file(&graph, &args.graph, file)? {
             Some(given) => given,
-            None => plot::best_landmarks(&graph, &poses),
+            None => cplsync::best_landmarks(&graph, &poses),
         };
         Ok((poses, landmarks))
     };
@@ -959,7 +959,7 @@ fn run_plot(args: &PlotArgs) -> Result<ExitCode, Error> {
         Some(file) => Some((from_file(file)?, label(file))),
         None => None,
     };
-    let f = plot::objective(&graph, &poses, Some(&landmarks));
+    let f = cplsync::objective_of(&graph, &poses, Some(&landmarks));
     let certified = if args.no_certify {
         None
     } else {
@@ -972,7 +972,7 @@ fn run_plot(args: &PlotArgs) -> Result<ExitCode, Error> {
         title: title.clone(),
         main: plot::Trajectory { label: format!("{what} (f = {})", plot::significant(f, 6)), poses: &poses },
         compare: compare.as_ref().map(|((p, l), name)| plot::Trajectory {
-            label: format!("{name} (f = {})", plot::significant(plot::objective(&graph, p, Some(l)), 6)),
+            label: format!("{name} (f = {})", plot::significant(cplsync::objective_of(&graph, p, Some(l)), 6)),
             poses: p,
         }),
         width: args.width,

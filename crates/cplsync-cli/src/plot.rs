@@ -119,25 +119,14 @@ pub fn check_output(path: &Path) -> Result<(), Error> {
     io::check_writable(path)
 }
 
-/// The objective $f$ of `poses` (by internal index) and `landmarks` (`None`: the best ones for
-/// the poses) in the REFERENCE.tsv convention, priors included ([`cplsync::objective_of`]).
-pub fn objective(graph: &PoseGraph, poses: &[Pose], landmarks: Option<&[(f64, f64)]>) -> f64 {
-    cplsync::objective_of(graph, poses, landmarks)
-}
-
-/// The best landmark positions for `poses` ([`cplsync::best_landmarks`]).
-pub fn best_landmarks(graph: &PoseGraph, poses: &[Pose]) -> Vec<(f64, f64)> {
-    cplsync::best_landmarks(graph, poses)
-}
-
 /// The landmark positions of the graph's own `VERTEX_XY` estimates, a landmark without one at
-/// its best position for `poses` ([`best_landmarks`]).
+/// its best position for `poses` ([`cplsync::best_landmarks`]).
 pub fn estimated_landmarks(graph: &PoseGraph, poses: &[Pose]) -> Vec<(f64, f64)> {
     let initial = graph.landmark_initial();
     if initial.iter().all(Option::is_some) {
         return initial.iter().flatten().copied().collect();
     }
-    let best = best_landmarks(graph, poses);
+    let best = cplsync::best_landmarks(graph, poses);
     initial.iter().zip(best).map(|(given, best)| given.unwrap_or(best)).collect()
 }
 
@@ -253,7 +242,7 @@ impl TrajectoryPlot<'_> {
     /// The default extras: landmarks at their best positions for the main poses, no
     /// observations, the priors marked.
     fn extras(&self) -> Extras<'static> {
-        let landmarks = if self.graph.landmark_count() > 0 { best_landmarks(self.graph, self.main.poses) } else { Vec::new() };
+        let landmarks = if self.graph.landmark_count() > 0 { cplsync::best_landmarks(self.graph, self.main.poses) } else { Vec::new() };
         Extras { landmarks: Cow::Owned(landmarks), observations: false, priors: prior_positions(self.graph) }
     }
 
@@ -685,13 +674,13 @@ mod tests {
     #[test]
     fn landmarks_are_placed_drawn_and_counted() {
         let (g, poses) = square_with_landmark();
-        let best = best_landmarks(&g, &poses);
+        let best = cplsync::best_landmarks(&g, &poses);
         assert_eq!(best.len(), 1);
         assert!((best[0].0 - 5.0).abs() < 1e-12 && (best[0].1 - 20.0).abs() < 1e-12, "{best:?}");
         // Consistent measurements: zero objective at the best position, nu |d|^2 away from it
         // (nu = 2 / tr(I^-1) = 4 per observation).
-        assert!(objective(&g, &poses, None).abs() < 1e-20);
-        let f = objective(&g, &poses, Some(&[(5.0, 21.0)]));
+        assert!(cplsync::objective_of(&g, &poses, None).abs() < 1e-20);
+        let f = cplsync::objective_of(&g, &poses, Some(&[(5.0, 21.0)]));
         assert!((f - 4.0 * 4.0).abs() < 1e-9, "{f}");
         assert_eq!(counts(&g), "n = 4 + 1 landmarks, m = 4 + 4 observations");
         let plot = TrajectoryPlot {
@@ -720,7 +709,7 @@ mod tests {
         let (mut g, poses) = square_graph(5.0);
         g.add_position_prior(0, 1.0, 0.0, [2.0, 0.0, 2.0]).unwrap();
         // nu = 2 / tr(I^-1) = 2: the pose at (0, 0) is 1 m from its prior.
-        assert!((objective(&g, &poses, None) - objective(&square_graph(5.0).0, &poses, None) - 2.0).abs() < 1e-9);
+        assert!((cplsync::objective_of(&g, &poses, None) - cplsync::objective_of(&square_graph(5.0).0, &poses, None) - 2.0).abs() < 1e-9);
         assert_eq!(counts(&g), "n = 4, m = 5 + 1 prior");
         let plot = TrajectoryPlot {
             graph: &g,

@@ -25,7 +25,8 @@ DATA = REPO / "data"
 
 
 def reference():
-    """dataset -> f_star from data/REFERENCE.tsv."""
+    """dataset -> (n, m, f_star) from data/REFERENCE.tsv (for landmark datasets n counts poses
+    and landmarks, m every measurement)."""
     table = {}
     for line in (DATA / "REFERENCE.tsv").read_text().splitlines():
         if not line.strip() or line.startswith("#") or line.startswith("dataset\t"):

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import cplsync
+from test_cplsync import REFERENCE  # data/REFERENCE.tsv: n = poses + landmarks, m = all measurements
 
 REPO = Path(__file__).resolve().parents[3]
 DATA = REPO / "data"
@@ -437,18 +438,6 @@ def test_certify_with_and_without_landmarks():
 # ------------------------------------------------------------------------------------------------
 
 
-def reference():
-    """dataset -> (n, m, f_star) from data/REFERENCE.tsv (for landmark datasets n counts poses
-    and landmarks, m every measurement)."""
-    table = {}
-    for line in (DATA / "REFERENCE.tsv").read_text().splitlines():
-        if not line.strip() or line.startswith("#") or line.startswith("dataset\t"):
-            continue
-        name, n, m, f_star = line.split("\t")
-        table[name] = (int(n), int(m), float(f_star))
-    return table
-
-
 def test_victoria_park_certified():
     g = cplsync.read(DATA / "victoriaPark.g2o")
     assert (g.n, g.m, g.num_landmarks, len(g.observations["pose"])) == (6969, 6968, 151, 3640)
@@ -466,7 +455,7 @@ def test_victoria_park_certified():
 
 @pytest.mark.parametrize("name", ["victoriaPark", "cityTrees10000"])
 def test_landmark_dataset_certified_at_reference(name):
-    n, m, f_star = reference()[name]
+    n, m, f_star = REFERENCE[name]
     g = cplsync.read(DATA / f"{name}.g2o")
     assert g.num_landmarks > 0
     assert (g.n + g.num_landmarks, g.m + len(g.observations["pose"])) == (n, m)

@@ -129,26 +129,16 @@ pub fn certify_with_landmarks(
     }
     let (user_n, user_m, user_observations) = (graph.n(), graph.m(), graph.observations().len());
     let user_priors = graph.pose_priors().len() + graph.position_priors().len();
+    let objective = objective_of(graph, poses, landmarks);
+    // The certificate is of the rotations, the world pose's (the identity) included.
     let extended = graph.with_world();
     let graph = &extended;
-    let mut poses = poses.to_vec();
+    let mut x: Vec<c64> = poses.iter().map(|p| p.rotation()).collect();
     if graph.world().is_some() {
-        poses.push(Pose::IDENTITY);
+        x.push(Pose::IDENTITY.rotation());
     }
     let q = DataMatrix::new(graph)?;
     let n = q.n();
-    let x: Vec<c64> = poses.iter().map(|p| p.rotation()).collect();
-    let mut rho: Vec<c64> = poses.iter().map(|p| p.translation()).collect();
-    let best;
-    let landmarks = match landmarks {
-        Some(l) => l,
-        None => {
-            best = best_landmarks(graph, &poses);
-            &best[..]
-        }
-    };
-    rho.extend(landmarks.iter().map(|&(a, b)| c64::new(a, b)));
-    let objective = rounding::objective(graph, &rho, &x);
 
     let y = CMat::from_column(x.clone());
     let mut qy = CMat::zeros(n, 1);

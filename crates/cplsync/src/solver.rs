@@ -636,12 +636,7 @@ pub fn chordal_initialization(graph: &PoseGraph) -> Result<Vec<Pose>> {
     graph.validate()?;
     let graph = &graph.with_world();
     let q = DataMatrix::new(graph)?;
-    let x = if graph.observations().is_empty() {
-        chordal_rotations(graph, &q)?
-    } else {
-        let mut aug = Augmented::new(&q)?;
-        linear_rotations(&q, &mut aug, Options::default().preconditioner_shift * q.mean_scale())?
-    };
+    let x = start_rotations(graph, &q, Options::default().preconditioner_shift)?;
     let (rho, x) = rounding::poses(graph, &q, &x);
     let mut poses = rounding::to_poses(&rho, &x);
     poses.truncate(graph.world().unwrap_or(graph.n()));
@@ -800,17 +795,7 @@ fn solve_here(graph: &PoseGraph, options: &Options, start: Instant, x0: Option<(
             let t = Instant::now();
             let x0 = match x0 {
                 Some((x0, _)) => x0,
-                None if !graph.observations().is_empty() => {
-                    let nodes = q.orderings().laplacian.as_ref().map(|p| p.fwd.clone());
-                    match looped_pose_graph(graph).then(|| chordal_rotations_of_edges(graph, nodes.as_deref())).transpose()?.flatten() {
-                        Some(x0) => x0,
-                        None => {
-                            let mut aug = AugmentedPattern::of(&q).analyze()?;
-                            linear_rotations(&q, &mut aug, options.preconditioner_shift * q.mean_scale())?
-                        }
-                    }
-                }
-                None => chordal_rotations(graph, &q)?,
+                None => start_rotations(graph, &q, options.preconditioner_shift)?,
             };
             timings.init = t.elapsed().as_secs_f64();
             let t = Instant::now();
@@ -824,6 +809,23 @@ fn solve_here(graph: &PoseGraph, options: &Options, start: Instant, x0: Option<(
             solve_relaxation(graph, &mut sdp, &x0, options, &opts, timings, clock)
         }
     }
+}
+
+/// The starting rotations of [`solve`] without a coarse start, computed in sequence: the chordal
+/// rotations; for a landmark graph those of its pose edges when they close many loops
+/// ([`looped_pose_graph`]), else the linear relaxation of the whole problem at the shift
+/// `shift` (relative to the mean diagonal). [`ComplexStart::new`] makes the same choice with
+/// the work spread over threads.
+fn start_rotations(graph: &PoseGraph, q: &DataMatrix, shift: f64) -> Result<Vec<c64>> {
+    if graph.observations().is_empty() {
+        return chordal_rotations(graph, q);
+    }
+    let nodes = q.orderings().laplacian.as_ref().map(|p| &p.fwd[..]);
+    if let Some(x) = looped_pose_graph(graph).then(|| chordal_rotations_of_edges(graph, nodes)).transpose()?.flatten() {
+        return Ok(x);
+    }
+    let mut aug = AugmentedPattern::of(q).analyze()?;
+    linear_rotations(q, &mut aug, shift * q.mean_scale())
 }
 
 /// Whether the pose-to-pose edges of a landmark graph close at least `n / 10` independent loops
@@ -869,7 +871,10 @@ impl ComplexStart {
         // With landmarks the start is the linear relaxation of the whole problem, which needs
         // the augmented matrix's analysis: it runs after it (below).
         let landmarks = !graph.observations().is_empty();
-        let node_order: Option<Vec<usize>> = q.orderings().laplacian.as_ref().map(|p| p.fwd.clone());
+        // The nested-dissection order of the translation nodes, for the chordal start of a
+        // landmark graph (copied: the data matrix cannot cross threads).
+        let node_order: Option<Vec<usize>> =
+            if landmarks { q.orderings().laplacian.as_ref().map(|p| p.fwd.clone()) } else { None };
         let chordal = || {
             let t = Instant::now();
             let x0 = match given {

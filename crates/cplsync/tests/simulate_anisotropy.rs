@@ -3,6 +3,9 @@
 //! at the true poses are exactly the drawn noise and follow the covariance, and bad options are
 //! rejected.
 
+mod common;
+
+use common::checksum;
 use cplsync::model::chi2::{information_matrix, residual};
 use cplsync::simulate::{
     gaussian_noise_covariance, kappa_from_angular_rmse, measurement_with_g2o_error, simulate_city,
@@ -10,39 +13,6 @@ use cplsync::simulate::{
 };
 use cplsync::{Edge, Error, Pose};
 use rand::{Rng, SeedableRng};
-
-/// FNV-1a over every bit of a simulation: sizes, edges (indices, measurement, information),
-/// vertex estimates and truth.
-fn checksum(sim: &Simulation) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    let mut eat = |x: u64| {
-        for b in x.to_le_bytes() {
-            h ^= b as u64;
-            h = h.wrapping_mul(0x0000_0100_0000_01b3);
-        }
-    };
-    eat(sim.graph.n() as u64);
-    eat(sim.graph.m() as u64);
-    for e in sim.graph.edges() {
-        eat(e.i as u64);
-        eat(e.j as u64);
-        for v in [e.dx, e.dy, e.dtheta].iter().chain(e.information.iter()) {
-            eat(v.to_bits());
-        }
-    }
-    for p in sim.graph.initial() {
-        let p = p.expect("every simulated pose has an estimate");
-        for v in [p.x, p.y, p.theta] {
-            eat(v.to_bits());
-        }
-    }
-    for p in &sim.truth {
-        for v in [p.x, p.y, p.theta] {
-            eat(v.to_bits());
-        }
-    }
-    h
-}
 
 fn small_default() -> CityOptions {
     CityOptions { poses: 500, seed: 3, ..Default::default() }

@@ -5,44 +5,14 @@
 //! (information diag(tau, tau)), impossible requests fail cleanly, and a solve recovers the
 //! landmarks, certified.
 
+mod common;
+
+use common::checksum;
 use cplsync::simulate::{
     kappa_from_angular_rmse, simulate_city, simulate_city_with_landmarks, simulate_city_with_noise, CityLandmarks,
     CityNoise, CityOptions, Simulation, MAX_LANDMARK_DRAWS,
 };
 use cplsync::{Error, LandmarkIds, Options, Pose, Target};
-
-/// FNV-1a over every bit of a simulation's poses and edges (as `simulate_anisotropy.rs`: sizes,
-/// edges, vertex estimates, truth).
-fn checksum(sim: &Simulation) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    let mut eat = |x: u64| {
-        for b in x.to_le_bytes() {
-            h ^= b as u64;
-            h = h.wrapping_mul(0x0000_0100_0000_01b3);
-        }
-    };
-    eat(sim.graph.n() as u64);
-    eat(sim.graph.m() as u64);
-    for e in sim.graph.edges() {
-        eat(e.i as u64);
-        eat(e.j as u64);
-        for v in [e.dx, e.dy, e.dtheta].iter().chain(e.information.iter()) {
-            eat(v.to_bits());
-        }
-    }
-    for p in sim.graph.initial() {
-        let p = p.expect("every simulated pose has an estimate");
-        for v in [p.x, p.y, p.theta] {
-            eat(v.to_bits());
-        }
-    }
-    for p in &sim.truth {
-        for v in [p.x, p.y, p.theta] {
-            eat(v.to_bits());
-        }
-    }
-    h
-}
 
 fn trees(landmarks: usize, landmark_range: f64) -> CityLandmarks {
     CityLandmarks { landmarks, landmark_range }

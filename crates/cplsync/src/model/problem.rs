@@ -457,40 +457,24 @@ impl DataMatrix {
         let r = y.ncols();
         let mut cost = 0.0;
         let mut tb = vec![ZERO; r];
-        for e in &self.edges {
-            let (yi, pi, pj) = (y.row(e.i), p.row(e.i), p.row(e.j));
+        // Every translation term, the edges' then the observations': pose i sees node h at t.
+        let edges = self.edges.iter().map(|e| (e.i, e.j, e.t, e.tau));
+        let observations = self.observations.iter().map(|o| (o.i, o.h, o.t, o.nu));
+        for (i, h, t, w) in edges.chain(observations) {
+            let (yi, pi, ph) = (y.row(i), p.row(i), p.row(h));
             for k in 0..r {
-                let mut b = pi[k] - pj[k] - e.t * yi[k];
+                let mut b = pi[k] - ph[k] - t * yi[k];
                 if REAL {
                     b.im = 0.0;
                 }
-                cost += e.tau * b.norm_sqr();
-                tb[k] = b * e.tau;
+                cost += w * b.norm_sqr();
+                tb[k] = b * w;
             }
             if let Some(g) = gradient.as_deref_mut() {
-                for (gk, t) in g.row_mut(e.j).iter_mut().zip(&tb) {
+                for (gk, t) in g.row_mut(h).iter_mut().zip(&tb) {
                     *gk += *t;
                 }
-                for (gk, t) in g.row_mut(e.i).iter_mut().zip(&tb) {
-                    *gk -= *t;
-                }
-            }
-        }
-        for o in &self.observations {
-            let (yi, pi, ph) = (y.row(o.i), p.row(o.i), p.row(o.h));
-            for k in 0..r {
-                let mut b = pi[k] - ph[k] - o.t * yi[k];
-                if REAL {
-                    b.im = 0.0;
-                }
-                cost += o.nu * b.norm_sqr();
-                tb[k] = b * o.nu;
-            }
-            if let Some(g) = gradient.as_deref_mut() {
-                for (gk, t) in g.row_mut(o.h).iter_mut().zip(&tb) {
-                    *gk += *t;
-                }
-                for (gk, t) in g.row_mut(o.i).iter_mut().zip(&tb) {
+                for (gk, t) in g.row_mut(i).iter_mut().zip(&tb) {
                     *gk -= *t;
                 }
             }

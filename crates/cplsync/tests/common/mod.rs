@@ -627,3 +627,36 @@ pub fn path_ends(g: &PoseGraph) -> (usize, usize) {
     let ends: Vec<usize> = (0..g.n()).filter(|&k| degree[k] == 1).collect();
     (ends[0], ends[ends.len() - 1])
 }
+
+/// FNV-1a over every bit of a simulation: sizes, edges (indices, measurement, information),
+/// vertex estimates and truth.
+pub fn checksum(sim: &cplsync::simulate::Simulation) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    let mut eat = |x: u64| {
+        for b in x.to_le_bytes() {
+            h ^= b as u64;
+            h = h.wrapping_mul(0x0000_0100_0000_01b3);
+        }
+    };
+    eat(sim.graph.n() as u64);
+    eat(sim.graph.m() as u64);
+    for e in sim.graph.edges() {
+        eat(e.i as u64);
+        eat(e.j as u64);
+        for v in [e.dx, e.dy, e.dtheta].iter().chain(e.information.iter()) {
+            eat(v.to_bits());
+        }
+    }
+    for p in sim.graph.initial() {
+        let p = p.expect("every simulated pose has an estimate");
+        for v in [p.x, p.y, p.theta] {
+            eat(v.to_bits());
+        }
+    }
+    for p in &sim.truth {
+        for v in [p.x, p.y, p.theta] {
+            eat(v.to_bits());
+        }
+    }
+    h
+}
