@@ -23,8 +23,11 @@ echo "== cplsync-py: venv in $venv ($("$python" --version 2>&1))"
 "$python" -m venv "$venv"
 pip=("$venv/bin/python" -m pip --disable-pip-version-check)
 
-echo "== pip install pytest numpy"
-"${pip[@]}" install --quiet pytest numpy
+# Test dependencies: the tools the interop tests check against (issue 16): GTSAM (from_gtsam,
+# certify_gtsam, Marginals), evo (APE/RPE of our TUM export), dask.distributed (solve_many on a
+# local cluster). The package itself needs only numpy.
+echo "== pip install pytest numpy gtsam evo dask[distributed]"
+"${pip[@]}" install --quiet pytest numpy gtsam evo "dask[distributed]"
 
 echo "== pip install $here (CARGO_TARGET_DIR=${CARGO_TARGET_DIR:-<workspace target/>})"
 t=$SECONDS
