@@ -18,6 +18,7 @@
 //! | [`objective`] | which objective: the papers' model, or the file's chi-square with a certified gap, or truncated least squares by GNC with certified steps ([`solve`] dispatches) |
 //! | [`mod@certify`] | certificates for poses computed elsewhere |
 //! | [`simulate`] | synthetic graphs (the paper's City), wrong loop closures added to a graph ([`simulate::outliers`]) |
+//! | [`uncertainty`] | marginal covariances of the optimum: the information matrix $\tfrac12\nabla^2 f$ in body-frame coordinates, selected inversion of its Cholesky factor |
 //! | [`eval`] | an estimate against a reference: ATE, RPE, precision and recall of outlier detection |
 //!
 //! The same planar problem can also be solved through SE-Sync's real relaxation
@@ -39,6 +40,7 @@ pub mod robust;
 pub mod simulate;
 pub mod solver;
 pub mod summary;
+pub mod uncertainty;
 
 pub use certify::{best_landmarks, certify, certify_with_landmarks, objective_of, CertifyReport};
 pub use error::{Error, Result};
@@ -48,4 +50,5 @@ pub use relaxation::Relaxation;
 pub use objective::{certify_chi2, solve};
 pub use model::chi2::Chi2Gap;
 pub use robust::{KnownInliers, Robust, RobustReport, TlsOptions};
+pub use uncertainty::{covariances, Covariances};
 pub use solver::{Objective, Options, Rank1Preconditioner, Report, Solution, Timings};

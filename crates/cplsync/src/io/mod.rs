@@ -80,7 +80,7 @@
 pub mod labels;
 pub mod trajectory;
 mod read;
-mod write;
+pub(crate) mod write;
 
 pub use read::{
     parse_graph, parse_landmark_positions, parse_poses, parse_str, read_graph, read_landmark_positions, read_poses, MAX_LINE_BYTES,

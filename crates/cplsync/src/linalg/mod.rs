@@ -6,6 +6,7 @@
 
 pub use crate::base::c64;
 
+pub mod selinv;
 mod subtree;
 mod triangular;
 pub use triangular::{FactorEntry, RhsEntry};

@@ -107,12 +107,17 @@ pub fn poses(graph: &PoseGraph, data: &DataMatrix, x: &[c64]) -> (Vec<c64>, Vec<
     (rho, x)
 }
 
+/// The pose that [`gauge`] places: the world pose, else the fixed pose, else the first pose.
+pub fn gauge_pose(graph: &PoseGraph) -> usize {
+    graph.world().or(graph.fixed()).unwrap_or(0)
+}
+
 /// Moves poses (and landmarks: `rho` may hold every translation node) by one rigid motion so
 /// that the gauge pose sits at its initial estimate (identity when it has none): the world
 /// pose of a graph with priors ([`PoseGraph::with_world`]), else the fixed pose, else the first
 /// pose. The objective is invariant under this motion.
 pub fn gauge(graph: &PoseGraph, rho: &mut [c64], x: &mut [c64]) {
-    let k = graph.world().or(graph.fixed()).unwrap_or(0);
+    let k = gauge_pose(graph);
     let target = graph.initial()[k].unwrap_or(Pose::IDENTITY);
     let xg = target.rotation() * x[k].conj();
     let rg = target.translation() - xg * rho[k];

@@ -4,6 +4,8 @@
 
 #![allow(dead_code)]
 
+pub mod landmarks;
+
 use std::f64::consts::PI;
 
 use cplsync::linalg::{c64, CMat};
