@@ -475,6 +475,12 @@ struct SolveArgs {
     /// With --trajectory: the poses' times (`id time` per line), as for `export --timestamps`.
     #[arg(long, value_name = "T.tsv", requires = "trajectory")]
     timestamps: Option<PathBuf>,
+    /// Also write each pose's (and landmark's) marginal covariance at the optimum as TSV
+    /// (`kind id xx xy xtheta yy ytheta thetatheta`; poses in their own frame, README
+    /// "Covariances"). The model's, so not with --objective chi2; with --robust tls, of the
+    /// least-squares problem on the accepted edges.
+    #[arg(long, value_name = "FILE")]
+    covariances: Option<PathBuf>,
 }
 
 fn main() -> ExitCode {
@@ -1132,8 +1138,14 @@ fn run_solve(args: &SolveArgs) -> Result<ExitCode, Error> {
         ("--plot", args.plot.as_ref()),
         ("--labels", args.labels.as_ref()),
         ("--trajectory", args.trajectory.as_ref()),
+        ("--covariances", args.covariances.as_ref()),
     ])?;
-    for path in [&args.output, &args.report, &args.labels, &args.trajectory].into_iter().flatten() {
+    if args.covariances.is_some() && options.objective == cplsync::Objective::Chi2 {
+        return Err(Error::InvalidOptions(
+            "--covariances are those of the papers' model f, whose optimum --objective chi2 does not return".into(),
+        ));
+    }
+    for path in [&args.output, &args.report, &args.labels, &args.trajectory, &args.covariances].into_iter().flatten() {
         io::check_writable(path)?;
     }
     let trajectory_format = args.format.as_deref().map(|name| trajectory_format(name, args.timestamps.is_some())).transpose()?;
@@ -1167,6 +1179,21 @@ fn run_solve(args: &SolveArgs) -> Result<ExitCode, Error> {
     report.timings.read = read;
     report.timings.total = clock.elapsed().as_secs_f64();
     let robust = solution.report.robust.as_ref();
+    // Computed before anything is written: a failure leaves no partial output.
+    let covariances = match &args.covariances {
+        Some(_) => {
+            let t = Instant::now();
+            let accepted = match robust {
+                Some(r) => Some(graph.with_edges(&r.inlier)?),
+                None => None,
+            };
+            let model = accepted.as_ref().unwrap_or(&graph);
+            let cov = cplsync::covariances(model, &solution.poses, &solution.landmarks)
+                .map_err(|e| Error::Numerical(format!("{}: {e}", args.input.display())))?;
+            Some((cov, t.elapsed().as_secs_f64()))
+        }
+        None => None,
+    };
     if let Some(path) = &args.output {
         match robust.filter(|_| args.drop_outliers) {
             Some(r) => io::write_atomic(path, |w| io::write_g2o(&graph.with_edges(&r.inlier)?, &solution.poses, w))?,
@@ -1176,6 +1203,16 @@ fn run_solve(args: &SolveArgs) -> Result<ExitCode, Error> {
     if let (Some(path), Some(format)) = (&args.trajectory, trajectory_format) {
         let poses: Vec<(u64, cplsync::Pose)> = graph.ids().iter().copied().zip(solution.poses.iter().copied()).collect();
         io::write_atomic(path, |w| io::trajectory::write_trajectory(&poses, timestamps.as_ref(), format, w))?;
+    }
+    if let (Some(path), Some((cov, seconds))) = (&args.covariances, &covariances) {
+        io::write_atomic(path, |w| cplsync::uncertainty::write_tsv(cov, w))?;
+        eprintln!(
+            "covariances: {} poses{} in {seconds:.3} s ({} factor nonzeros) -> {}",
+            cov.ids.len(),
+            if cov.landmark_ids.is_empty() { String::new() } else { format!(", {} landmarks", cov.landmark_ids.len()) },
+            cov.factor_nnz,
+            path.display()
+        );
     }
     if let (Some(path), Some(r)) = (&args.labels, robust) {
         let labels = io::labels::labels_of(&graph, &r.inlier, &r.weights);

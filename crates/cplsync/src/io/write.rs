@@ -24,7 +24,7 @@ use crate::model::graph::{LandmarkIds, Pose, PoseGraph, Target};
 
 /// Path named in [`Error::Io`] by [`write_g2o`] and [`write_g2o_with_landmarks`], which do not
 /// know where their output goes. [`write_atomic`] replaces it by the real path.
-const OUTPUT_NAME: &str = "<output>";
+pub(crate) const OUTPUT_NAME: &str = "<output>";
 
 /// Distinguishes temporary files created by concurrent calls in one process.
 static TEMP_COUNTER: AtomicU64 = AtomicU64::new(0);

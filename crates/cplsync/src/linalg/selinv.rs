@@ -10,7 +10,8 @@
 //! Z_{jj} = \frac1{L_{jj}}\Big(\frac1{L_{jj}} - \sum_{k\in\mathcal S_j} L_{kj} Z_{kj}\Big).$$
 //! Every $Z_{ik}$ it reads has $i, k \in \mathcal S_j$, an entry of the factor's pattern (the
 //! rows of column $j$ form a clique of the filled graph) in a column $> j$, computed already.
-//! The cost is $\sum_j |\mathcal S_j|^2 \log|\mathcal S_j|$, the order of the factorization's.
+//! Reading $Z_{ik}$, $k < i$, for all $i \in \mathcal S_j$ is one merge of $\mathcal S_j$ with column
+//! $k$'s sorted rows, so the cost is about $\sum_j |\mathcal S_j|^2$, the factorization's.
 //! Since the pattern of $A$ lies inside that of $L + L^{\mathsf T}$, every entry $(A^{-1})_{ab}$
 //! with $A_{ab} \ne 0$ (in particular dense diagonal blocks) is available.
 
@@ -59,23 +60,35 @@ impl SelectedInverse {
             }
         }
         let mut z = vec![0.0; rows.len()];
+        let mut sums: Vec<f64> = Vec::new();
         for j in (0..n).rev() {
             let (s, e) = (col_ptr[j], col_ptr[j + 1]);
             let d = vals[s];
             let below = &rows[s + 1..e];
             let lj = &vals[s + 1..e];
-            // Z_{r_a j} for every row r_a below the diagonal.
+            // sums[a] = sum_b Z_{r_a r_b} L_{r_b j}. Z is symmetric: each pair a < b is read
+            // once, as Z_{r_b r_a} in column r_a, whose rows after r_a include r_{a+1}.. (a
+            // merge of two sorted lists, no search).
+            sums.clear();
+            sums.extend(below.iter().zip(lj).map(|(&r, &l)| z[col_ptr[r]] * l));
             for (a, &ra) in below.iter().enumerate() {
-                let mut sum = 0.0;
-                for (b, &rb) in below.iter().enumerate() {
-                    let zab = if a == b {
-                        z[col_ptr[ra]]
-                    } else {
-                        let (hi, lo) = if ra > rb { (ra, rb) } else { (rb, ra) };
-                        z[find(&rows, &col_ptr, hi, lo)]
-                    };
-                    sum += zab * lj[b];
+                let mut b = a + 1;
+                if b == below.len() {
+                    break;
                 }
+                for p in col_ptr[ra] + 1..col_ptr[ra + 1] {
+                    if rows[p] == below[b] {
+                        sums[a] += z[p] * lj[b];
+                        sums[b] += z[p] * lj[a];
+                        b += 1;
+                        if b == below.len() {
+                            break;
+                        }
+                    }
+                }
+                debug_assert_eq!(b, below.len(), "column {ra} misses a row of column {j}");
+            }
+            for (a, sum) in sums.iter().enumerate() {
                 z[s + 1 + a] = -sum / d;
             }
             let sum: f64 = lj.iter().zip(&z[s + 1..e]).map(|(l, z)| l * z).sum();
@@ -111,16 +124,6 @@ impl SelectedInverse {
     /// Number of entries computed (the factor's nonzeros).
     pub fn nnz(&self) -> usize {
         self.z.len()
-    }
-}
-
-/// Position of $Z_{hi,lo}$ ($hi > lo$) in the sorted pattern; the recursion only asks for
-/// entries that are on it (module docs), so a miss is a bug.
-fn find(rows: &[usize], col_ptr: &[usize], hi: usize, lo: usize) -> usize {
-    let (s, e) = (col_ptr[lo] + 1, col_ptr[lo + 1]);
-    match rows[s..e].binary_search(&hi) {
-        Ok(k) => s + k,
-        Err(_) => unreachable!("Z_{hi},{lo} is off the factor's pattern"),
     }
 }
 

@@ -89,7 +89,7 @@ pub(crate) fn augmented_order(nodes: &[usize], n: usize, nt: usize) -> Permutati
 /// creates no fill beyond one edge between the chain's two ends; METIS then orders only the
 /// *core* (poses of degree at least 3) with the chains contracted to such edges. This is the
 /// ordering METIS would aim for on the whole graph, in about half its time.
-fn nested_dissection(graph: &PoseGraph) -> Option<Vec<usize>> {
+pub(crate) fn nested_dissection(graph: &PoseGraph) -> Option<Vec<usize>> {
     // The graph of the translation nodes (poses and landmarks), whose Laplacian is factored.
     let n = graph.translation_nodes();
     if n > i32::MAX as usize / 4 {

@@ -23,7 +23,9 @@ pub mod information;
 
 use crate::base::c64;
 use crate::error::{Error, Result};
+use crate::base::Permutation;
 use crate::linalg::selinv::SelectedInverse;
+use crate::model::ordering::{nested_dissection, NESTED_DISSECTION_MIN_POSES};
 use crate::model::graph::{Pose, PoseGraph};
 use crate::relaxation::rounding::gauge_pose;
 use information::{information_matrix, Unknowns};
@@ -102,7 +104,8 @@ pub fn covariances(graph: &PoseGraph, poses: &[Pose], landmarks: &[(f64, f64)]) 
     let gauge = gauge_pose(&extended);
     let unknowns = Unknowns::new(&extended, gauge);
     let lambda = information_matrix(&extended, &rho, &x, &unknowns);
-    let sigma = SelectedInverse::of(&lambda, None).map_err(|_| {
+    let order = unknowns_order(&extended, &unknowns);
+    let sigma = SelectedInverse::of(&lambda, order.as_ref()).map_err(|_| {
         Error::Numerical(
             "covariances: the information matrix at these poses is not positive definite (they \
              are not a strict local minimum of the model: pass the optimum)"
@@ -140,11 +143,40 @@ pub fn covariances(graph: &PoseGraph, poses: &[Pose], landmarks: &[(f64, f64)]) 
     })
 }
 
+/// The elimination order of the unknowns: on large graphs (at least
+/// [`NESTED_DISSECTION_MIN_POSES`] translation nodes) the nested dissection of the translation
+/// nodes that the solver's factorizations use, each node's unknowns together; else `None`
+/// (faer's AMD, which finds the nodes' blocks as supervariables).
+fn unknowns_order(graph: &PoseGraph, unknowns: &Unknowns) -> Option<Permutation> {
+    if graph.translation_nodes() < NESTED_DISSECTION_MIN_POSES {
+        return None;
+    }
+    let nodes = nested_dissection(graph)?;
+    let n = graph.n();
+    let mut fwd = Vec::with_capacity(unknowns.count);
+    for node in nodes {
+        let (first, k) = if node < n { (unknowns.pose[node], 3) } else { (Some(unknowns.landmark[node - n]), 2) };
+        if let Some(v) = first {
+            fwd.extend(v..v + k);
+        }
+    }
+    (fwd.len() == unknowns.count).then(|| Permutation::from_fwd(fwd))
+}
+
 /// Writes `cov` as tab-separated text: a header line, one row per pose
 /// `pose ID xx xy xtheta yy ytheta thetatheta` (the upper triangle of its body-frame
 /// covariance) and one per landmark `landmark ID xx xy yy` with the three theta columns empty
 /// (full precision: the numbers read back exactly).
-pub fn write_tsv(cov: &Covariances, out: &mut impl std::io::Write) -> std::io::Result<()> {
+///
+/// # Errors
+/// [`Error::Io`] when writing fails.
+pub fn write_tsv<W: std::io::Write>(cov: &Covariances, mut out: W) -> Result<()> {
+    rows(cov, &mut out)
+        .and_then(|()| out.flush())
+        .map_err(|source| Error::Io { path: crate::io::write::OUTPUT_NAME.into(), source })
+}
+
+fn rows(cov: &Covariances, out: &mut impl std::io::Write) -> std::io::Result<()> {
     use crate::io::write::Exact;
     writeln!(out, "kind\tid\txx\txy\txtheta\tyy\tytheta\tthetatheta")?;
     for (id, c) in cov.ids.iter().zip(&cov.poses) {
