@@ -41,6 +41,7 @@ from ._cplsync import (
     read,
     solve,
 )
+from .batch import solve_many
 
 __all__ = [
     "Certificate",
@@ -52,4 +53,5 @@ __all__ = [
     "certify_chi2",
     "read",
     "solve",
+    "solve_many",
 ]
