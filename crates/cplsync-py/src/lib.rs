@@ -8,7 +8,7 @@
 //! [`std::panic::catch_unwind`], so a bug surfaces as a `RuntimeError`, never as a crash or a
 //! `PanicException`.
 
-use std::collections::HashSet;
+use std::collections::{HashMap, HashSet};
 use std::ffi::CString;
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::PathBuf;
@@ -17,6 +17,7 @@ use std::sync::mpsc::{self, RecvTimeoutError};
 use std::sync::{Arc, Mutex, OnceLock, PoisonError};
 use std::time::{Duration, Instant};
 
+use cplsync::io::trajectory::{self, TrajectoryFormat};
 use cplsync::io::Format;
 use cplsync::model::chi2::MinorantRule;
 use cplsync::{
@@ -1080,6 +1081,28 @@ impl PoseGraph {
         })
     }
 
+    /// Builds a graph from a GTSAM ``NonlinearFactorGraph`` of ``BetweenFactorPose2`` (edges)
+    /// and ``PriorFactorPose2`` (pose priors) factors and, optionally, a ``gtsam.Values`` of
+    /// ``Pose2`` initial estimates: see :func:`cplsync.gtsam.from_gtsam` (the same function).
+    /// Needs the ``gtsam`` package (imported only by this call).
+    ///
+    /// Raises:
+    ///     ImportError: gtsam is not installed.
+    ///     ValueError: unsupported factors or noise models (listed with their counts), 3D
+    ///         factors, a pose key without a ``Pose2`` value, or the errors of
+    ///         :meth:`from_arrays`.
+    #[staticmethod]
+    #[pyo3(signature = (graph, values=None))]
+    fn from_gtsam<'py>(
+        py: Python<'py>,
+        graph: &Bound<'py, PyAny>,
+        values: Option<&Bound<'py, PyAny>>,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        py.import(intern!(py, "cplsync.gtsam"))?
+            .getattr(intern!(py, "from_gtsam"))?
+            .call1((graph, values))
+    }
+
     /// Number of poses n.
     #[getter]
     fn n(&self) -> usize {
@@ -1782,6 +1805,58 @@ fn _pose_graph_from_state(py: Python<'_>, state: &Bound<'_, PyDict>) -> PyResult
     })
 }
 
+/// The `timestamps` of `Result.to_trajectory`: a mapping pose id -> seconds, or a path to a
+/// timestamps file (read by the library), with the name its errors use (`timestamps` for a
+/// mapping, else the file). `output` is the trajectory file, which must be another file.
+fn given_timestamps(
+    py: Python<'_>,
+    obj: &Bound<'_, PyAny>,
+    output: &std::path::Path,
+) -> PyResult<(HashMap<u64, f64>, String)> {
+    let repr = |o: &Bound<'_, PyAny>| o.repr().map(|r| r.to_string()).unwrap_or_default();
+    if let Ok(mapping) = obj.cast::<PyMapping>() {
+        let mut times = HashMap::with_capacity(mapping.len()?);
+        for item in mapping.items()?.iter() {
+            let (key, value): (Bound<'_, PyAny>, Bound<'_, PyAny>) = item.extract()?;
+            let id: u64 = key.extract().map_err(|_| {
+                value_error(format!(
+                    "timestamps: dict keys must be pose ids (non-negative integers), got {}",
+                    repr(&key)
+                ))
+            })?;
+            let time: f64 = value.extract().map_err(|_| {
+                value_error(format!(
+                    "timestamps[{id}]: expected a number (seconds), got {}",
+                    repr(&value)
+                ))
+            })?;
+            if !time.is_finite() {
+                return Err(value_error(format!(
+                    "timestamps[{id}]: {time} is not finite"
+                )));
+            }
+            times.insert(id, time);
+        }
+        return Ok((times, "timestamps".to_string()));
+    }
+    let path: PathBuf = obj.extract().map_err(|_| {
+        value_error(format!(
+            "timestamps: expected None, a path to a timestamps file (`id time` per line) or a \
+             dict pose id -> seconds, got {}",
+            repr(obj)
+        ))
+    })?;
+    if path.as_os_str() != "-" && cplsync::io::same_destination(&path, output) {
+        return Err(value_error(format!(
+            "the trajectory {} would replace the timestamps file {}: give it its own file",
+            output.display(),
+            path.display()
+        )));
+    }
+    let times = call(py, || trajectory::read_timestamps(&path))?;
+    Ok((times, path.display().to_string()))
+}
+
 /// Writes `graph` as g2o with `poses` and `landmarks` (None: the landmarks' initial positions).
 fn write_graph(
     py: Python<'_>,
@@ -2258,6 +2333,108 @@ impl SolveResult {
             Some(&self.landmarks),
             path,
         )
+    }
+
+    /// Writes the returned poses as a trajectory for evaluation tools (evo and others), exactly
+    /// like the CLI's ``cplsync export`` (the library's ``cplsync::io::trajectory``): one line
+    /// per pose in increasing id order, every number round-trip exact, the planar pose lifted
+    /// to 3D with ``z = 0`` and the rotation by theta about z.
+    ///
+    /// * ``"tum"``: ``t x y z qx qy qz qw`` with ``z = qx = qy = 0``, ``qz = sin(theta/2)``,
+    ///   ``qw = cos(theta/2)`` (sign chosen so that ``qw >= 0``); ``t`` is the pose's timestamp,
+    ///   else its id (written as an integer).
+    /// * ``"kitti"``: the 3x4 row-major ``[R | t]``, no time column (timestamps are an error).
+    /// * ``"csv"``: header ``id,timestamp,x,y,theta``; the timestamp field is empty without
+    ///   timestamps.
+    ///
+    /// Landmarks are not written (a trajectory has poses only). The file is replaced
+    /// atomically: on any error nothing is written and an existing file is left untouched.
+    ///
+    /// Args:
+    ///     path: output file (str or os.PathLike).
+    ///     format: ``"tum"`` (default), ``"kitti"`` or ``"csv"`` (ASCII case ignored).
+    ///     timestamps: the poses' times in seconds: None; a path to a timestamps file (``id
+    ///         time`` per line, ``#`` comments allowed, as ``export --timestamps``); or a dict
+    ///         (any mapping) pose id -> seconds. Every pose needs one; extra ids are fine.
+    ///
+    /// Raises:
+    ///     ValueError: an unknown format, timestamps with ``"kitti"``, a pose without a timestamp
+    ///         (the message names the first such id and the file, or ``timestamps`` for a dict),
+    ///         a malformed timestamps file (``FILE:LINE: ...``), a dict key that is not a
+    ///         non-negative integer or a value that is not a finite number, or a timestamps file
+    ///         that is the output file.
+    ///     OSError: the timestamps file cannot be read or the output cannot be written.
+    #[pyo3(signature = (path, format="tum", timestamps=None))]
+    fn to_trajectory(
+        &self,
+        py: Python<'_>,
+        path: PathBuf,
+        format: &str,
+        timestamps: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<()> {
+        let format = TrajectoryFormat::parse(format).map_err(to_py_err)?;
+        let timestamps = timestamps.filter(|t| !t.is_none());
+        if format == TrajectoryFormat::Kitti && timestamps.is_some() {
+            return Err(value_error(
+                "timestamps with format=\"kitti\": the KITTI format has no time column (use \
+                 format=\"tum\" or \"csv\" to keep the times)",
+            ));
+        }
+        let ids = self.graph.get().graph.ids();
+        let poses: Vec<(u64, Pose)> = ids
+            .iter()
+            .copied()
+            .zip(self.poses.iter().copied())
+            .collect();
+        let times = match timestamps {
+            Some(t) => {
+                let (times, source) = given_timestamps(py, t, &path)?;
+                trajectory::check_timestamps(&poses, &times, &source).map_err(to_py_err)?;
+                Some(times)
+            }
+            None => None,
+        };
+        call(py, || {
+            cplsync::io::write_atomic(&path, |w| {
+                trajectory::write_trajectory(&poses, times.as_ref(), format, w)
+            })
+        })
+    }
+
+    /// Writes the returned poses as a TUM trajectory: ``to_trajectory(path, "tum",
+    /// timestamps)`` (see :meth:`to_trajectory`). evo reads it with
+    /// ``evo.tools.file_interface.read_tum_trajectory_file``.
+    ///
+    /// Raises:
+    ///     ValueError, OSError: as :meth:`to_trajectory`.
+    #[pyo3(signature = (path, timestamps=None))]
+    fn to_tum(
+        &self,
+        py: Python<'_>,
+        path: PathBuf,
+        timestamps: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<()> {
+        self.to_trajectory(py, path, "tum", timestamps)
+    }
+
+    /// The returned poses as a ``gtsam.Values`` of ``gtsam.Pose2`` keyed by the pose ids (and
+    /// ``gtsam.Point2`` for the landmarks, keyed by the landmark ids, with ``landmarks=True``):
+    /// see :func:`cplsync.gtsam.to_gtsam_values`. Needs the ``gtsam`` package.
+    ///
+    /// Raises:
+    ///     ImportError: gtsam is not installed.
+    ///     ValueError: with ``landmarks=True``, a landmark id that is also a pose id.
+    #[pyo3(signature = (landmarks=true))]
+    fn to_gtsam_values<'py>(
+        slf: &Bound<'py, Self>,
+        landmarks: bool,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let py = slf.py();
+        let kwargs = PyDict::new(py);
+        kwargs.set_item("landmarks", landmarks)?;
+        py.import(intern!(py, "cplsync.gtsam"))?
+            .getattr(intern!(py, "to_gtsam_values"))?
+            .call((slf,), Some(&kwargs))
     }
 
     /// Pickling: ``_result_from_state(state)`` with the graph, the poses, the report as JSON and

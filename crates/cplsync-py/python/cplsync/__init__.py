@@ -26,6 +26,12 @@ rows in the order of ``graph.ids``, landmark arrays (K, 2) arrays of (x, y) in t
 bad input (file messages name ``FILE:LINE``), ``OSError`` for I/O, ``RuntimeError`` for
 numerical failures, ``KeyboardInterrupt`` for Ctrl-C during :func:`solve`.
 
+Interop: ``Result.to_trajectory(path, format="tum"|"kitti"|"csv", timestamps=None)`` /
+``Result.to_tum`` write trajectories for evo; :func:`from_gtsam` (also
+``PoseGraph.from_gtsam``), ``Result.to_gtsam_values`` and :func:`certify_gtsam` convert GTSAM
+planar graphs and Values (module :mod:`cplsync.gtsam`; the ``gtsam`` package is needed only
+when they are called).
+
 The algorithm lives in the Rust library ``cplsync``; this package is a thin binding
 (``cplsync._cplsync``).
 """
@@ -42,6 +48,7 @@ from ._cplsync import (
     solve,
 )
 from .batch import solve_many
+from .gtsam import certify_gtsam, from_gtsam  # gtsam itself is imported only when they are called
 
 __all__ = [
     "Certificate",
@@ -51,6 +58,8 @@ __all__ = [
     "__version__",
     "certify",
     "certify_chi2",
+    "certify_gtsam",
+    "from_gtsam",
     "read",
     "solve",
     "solve_many",

@@ -77,6 +77,15 @@ class PoseGraph:
         world frame. Raises ValueError on bad input (naming the argument) or a disconnected
         graph.
         """
+    @staticmethod
+    def from_gtsam(graph: Any, values: Optional[Any] = None) -> "PoseGraph":
+        """A graph from a ``gtsam.NonlinearFactorGraph`` of ``BetweenFactorPose2`` (edges) and
+        ``PriorFactorPose2`` (pose priors) factors with Gaussian noise models (information =
+        ``model.information()``, order x, y, theta) and optional ``gtsam.Values`` of ``Pose2``
+        initial estimates; ids = the GTSAM keys in increasing order. The same as
+        :func:`cplsync.gtsam.from_gtsam`; needs gtsam (ImportError without). Raises ValueError
+        for other factor types, robust/constrained noise models (listed with counts), 3D
+        factors, a pose key without a Pose2 value, or a key of ``values`` no factor uses."""
     @property
     def n(self) -> int:
         """Number of poses."""
@@ -213,6 +222,24 @@ class Result:
     def write(self, path: _Path) -> None:
         """Writes the optimized poses (and landmark positions) and the graph's measurements as
         g2o (like the CLI's ``-o``)."""
+    def to_trajectory(
+        self,
+        path: _Path,
+        format: Literal["tum", "kitti", "csv"] = "tum",
+        timestamps: Optional[Union[_Path, Mapping[int, float]]] = None,
+    ) -> None:
+        """Writes the poses as a trajectory (like ``cplsync export``), in increasing id order,
+        numbers round-trip exact: ``"tum"`` (``t x y z qx qy qz qw``, z = qx = qy = 0, qw >= 0;
+        t = timestamp, else the id), ``"kitti"`` (3x4 row-major ``[R | t]``, no time) or
+        ``"csv"`` (``id,timestamp,x,y,theta``). ``timestamps``: a file of ``id time`` lines or a
+        dict id -> seconds, one for every pose. Atomic: nothing is written on error. Raises
+        ValueError (unknown format, timestamps with kitti, a pose without a timestamp, a
+        malformed timestamps file) or OSError."""
+    def to_tum(self, path: _Path, timestamps: Optional[Union[_Path, Mapping[int, float]]] = None) -> None:
+        """``to_trajectory(path, "tum", timestamps)``: a TUM file for evo."""
+    def to_gtsam_values(self, landmarks: bool = True) -> Any:
+        """The poses as a ``gtsam.Values`` of ``Pose2`` keyed by the ids (and ``Point2`` per
+        landmark with ``landmarks``); :func:`cplsync.gtsam.to_gtsam_values`. Needs gtsam."""
     def __repr__(self) -> str: ...
 
 @final
