@@ -20,7 +20,10 @@ Conversion rules:
   as g2o's ``EDGE_SE2``) and the information matrix of the noise model, ``model.information()``
   (``R^T R`` of its square-root information ``R``), in GTSAM's Pose2 tangent order (x, y,
   theta): the order of g2o's ``EDGE_SE2``, so ``gtsam.readG2o`` of a file and
-  :func:`cplsync.read` of it give the same graph. Gaussian noise models of every kind
+  :func:`cplsync.read` of it give the same graph, up to round-off (GTSAM keeps an angle as its
+  cosine and sine and the information as its square root ``R``, so ``R^T R`` differs from the
+  file's matrix in the last digits, and ``tau`` by that times the condition number of
+  ``I_xy``). Gaussian noise models of every kind
   (``Gaussian``, ``Diagonal``, ``Isotropic``, ``Unit``) are accepted; robust ones
   (``noiseModel.Robust``: a loss is not part of cplsync's least-squares model) and constrained
   ones (zero sigmas: infinite information) are not.
