@@ -276,8 +276,11 @@ def certify_gtsam(graph, values, *, tolerance=1e-7):
     ``suboptimality_bound`` (>= f(values) - f*) says how far it is from ``f``'s optimum, often
     a small fraction of ``f``. It is certified (within that bound) when the two optima
     coincide to the certificate's tolerance (e.g. noise-free graphs) or GTSAM's answer is close
-    enough. To certify GTSAM's own objective instead, see :func:`cplsync.certify_chi2` (a
-    certified gap on the file's chi-square, with ``from_gtsam(graph, values)`` as the graph).
+    enough. (On intel, GTSAM's LM answer has f = 54.504 against f* = 52.348: refuted, with
+    ``suboptimality_bound`` 2.40.) For a bound closer to GTSAM's own objective, use
+    :func:`cplsync.certify_chi2` with ``from_gtsam(graph, values)``: a certified gap on g2o's
+    full-information chi-square, which differs from ``2 * graph.error(values)`` only in the
+    error chart (g2o takes the error pose's (x, y, theta), GTSAM's Pose2 its Logmap).
 
     Args:
         graph: a ``gtsam.NonlinearFactorGraph`` (as :func:`from_gtsam`).
