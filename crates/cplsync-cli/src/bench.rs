@@ -202,16 +202,28 @@ fn median(mut v: Vec<f64>) -> f64 {
 
 /// Runs the benchmark: `runs` (at least 1) runs of each file, each row compared with its
 /// reference entry (from `reference`, else the REFERENCE.tsv beside the file).
-pub fn bench(files: &[PathBuf], runs: usize, extra: &[String], reference: Option<&Path>) -> Result<Vec<Row>, Error> {
+///
+/// With `progress`, each finished run is counted on stderr ([`crate::progress::Progress`]: a
+/// bar on a terminal, `3/12 runs: ...` lines otherwise).
+pub fn bench(files: &[PathBuf], runs: usize, extra: &[String], reference: Option<&Path>, progress: bool) -> Result<Vec<Row>, Error> {
     // A bad reference file fails before any run.
     let refs = references(files, reference)?;
     let exe = std::env::current_exe().map_err(|e| Error::Io { path: "cplsync".into(), source: e })?;
     let dir = std::env::temp_dir().join(format!("cplsync-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir).map_err(|e| Error::Io { path: dir.clone(), source: e })?;
     let mut rows = Vec::new();
+    let bar = progress.then(|| crate::progress::Progress::new(files.len() * runs, "runs"));
     for (file, reference) in files.iter().zip(refs) {
         let report = dir.join("report.json");
-        let runs: Vec<Run> = (0..runs).map(|_| run_once(&exe, file, &report, extra)).collect::<Result<_, _>>()?;
+        let runs: Vec<Run> = (0..runs)
+            .map(|k| {
+                let run = run_once(&exe, file, &report, extra)?;
+                if let Some(bar) = &bar {
+                    bar.finish_one(&format!("{} run {} ({:.2} s)", dataset_name(file), k + 1, run.wall));
+                }
+                Ok(run)
+            })
+            .collect::<Result<_, Error>>()?;
         let get = |r: &Run, k: &str| r.report[k].as_f64().unwrap_or(f64::NAN);
         let phase = |k: &str| median(runs.iter().map(|r| r.report["timings"][k].as_f64().unwrap_or(f64::NAN)).collect());
         let last = &runs[runs.len() - 1];

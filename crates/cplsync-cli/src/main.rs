@@ -12,6 +12,7 @@ mod bench;
 mod eval;
 mod outliers;
 mod plot;
+mod progress;
 mod study;
 mod study_chi2;
 mod study_robust;
@@ -222,6 +223,10 @@ struct TightnessArgs {
     /// Trials solved in parallel (each solve single-threaded) [default: all cores].
     #[arg(long)]
     jobs: Option<usize>,
+    /// Run no trials: write the tables and panels of the trials in FILE (the trials.json of an
+    /// earlier run, or of `python -m cplsync.study tightness` on a cluster), with its settings.
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["quick", "trials", "rmse", "poses", "grid", "loop_prob", "tau", "relaxations", "max_rank", "seed", "jobs"])]
+    from_trials: Option<PathBuf>,
     /// Output directory (created if missing).
     #[arg(short = 'o', long = "output", value_name = "DIR")]
     output: PathBuf,
@@ -705,7 +710,7 @@ fn run_bench(args: &BenchArgs) -> Result<ExitCode, Error> {
     } else {
         args.files.clone()
     };
-    let rows = bench::bench(&files, args.runs, &args.solve_args, args.reference.as_deref())?;
+    let rows = bench::bench(&files, args.runs, &args.solve_args, args.reference.as_deref(), true)?;
     print!("{}", bench::format(&rows, &args.format));
     Ok(ExitCode::SUCCESS)
 }
@@ -984,6 +989,14 @@ fn run_plot(args: &PlotArgs) -> Result<ExitCode, Error> {
 }
 
 fn run_tightness(args: &TightnessArgs) -> Result<ExitCode, Error> {
+    if let Some(path) = &args.from_trials {
+        let (config, rows, wall) = study::read_trials(path)?;
+        study::prepare_output(&args.output, "summary.tsv")?;
+        let out = study::write_outputs(&args.output, &config, &rows, wall)?;
+        eprint!("{}", study::summary_markdown(&out.summary));
+        eprintln!("{} solves from {}; wrote {} files to {}", rows.len(), path.display(), out.files.len(), args.output.display());
+        return Ok(ExitCode::SUCCESS);
+    }
     let poses = args.poses.unwrap_or(if args.quick { 500 } else { 3000 });
     let config = study::Config {
         rmse: args.rmse.clone().unwrap_or_else(|| if args.quick { vec![0.05, 0.2, 0.4] } else { study::default_rmse() }),

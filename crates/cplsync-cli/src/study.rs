@@ -29,23 +29,22 @@
 //! timings) do not depend on scheduling.
 
 use std::path::{Path, PathBuf};
-use std::time::Instant;
 
-use cplsync::simulate::{kappa_from_angular_rmse, simulate_city, CityOptions};
-use cplsync::{io, Error, Options, Relaxation};
+use cplsync::simulate::tightness::run_trial;
+pub use cplsync::simulate::tightness::{Trial, TrialSettings, EXACT_THRESHOLD};
+use cplsync::{io, Error, Relaxation};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use rayon::prelude::*;
 
 use crate::plot::{draw_err, DrawResult, Picture};
+use crate::progress::Progress;
 
-/// Exact recovery: the paper's threshold on the relative suboptimality bound.
-pub const EXACT_THRESHOLD: f64 = 1e-6;
 /// Bounds below this are drawn at it on the log-scale panel.
 const LOG_FLOOR: f64 = 1e-16;
 
 /// Settings of one study.
-#[derive(Clone, Debug, serde::Serialize)]
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct Config {
     pub rmse: Vec<f64>,
     pub trials: usize,
@@ -58,32 +57,6 @@ pub struct Config {
     pub seed: u64,
     /// Parallel trials (threads of the rayon pool).
     pub jobs: usize,
-}
-
-/// One solve of one simulated graph.
-#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
-pub struct Trial {
-    pub rmse: f64,
-    pub trial: usize,
-    pub seed: u64,
-    pub relaxation: Relaxation,
-    pub kappa: f64,
-    pub n: usize,
-    pub m: usize,
-    pub outcome: String,
-    pub exact_recovery: bool,
-    pub sdp_optimal: bool,
-    pub relative_gap: f64,
-    pub relative_gap_upper: f64,
-    pub rounded_objective: f64,
-    pub relaxed_objective: f64,
-    pub objective: f64,
-    pub relative_suboptimality_bound: f64,
-    pub certified: bool,
-    pub rank: usize,
-    pub iterations: usize,
-    pub seconds: f64,
-    pub error: String,
 }
 
 /// Per (rmse, relaxation) statistics.
@@ -125,21 +98,6 @@ pub fn default_rmse() -> Vec<f64> {
     (1..=7).map(|k| (5 * k) as f64 / 100.0).collect()
 }
 
-/// A well-mixed 64-bit function (SplitMix64's finalizer) for per-trial seeds.
-pub(crate) fn mix(mut z: u64) -> u64 {
-    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
-
-/// The seed of trial `trial` at angular RMSE `rmse` (micro-radian resolution, so that 0.1 and
-/// 0.05 * 2 give the same graphs).
-pub fn trial_seed(base: u64, rmse: f64, trial: usize) -> u64 {
-    let micro = (rmse * 1e6).round() as u64;
-    mix(mix(base ^ mix(micro)) ^ trial as u64)
-}
-
 /// Checks the settings.
 pub fn check(config: &Config) -> Result<(), Error> {
     let bad = |m: String| Err(Error::InvalidOptions(m));
@@ -161,83 +119,19 @@ pub fn check(config: &Config) -> Result<(), Error> {
     Ok(())
 }
 
-fn solve_one(config: &Config, rmse: f64, trial: usize) -> Result<Vec<Trial>, Error> {
-    let seed = trial_seed(config.seed, rmse, trial);
-    let kappa = kappa_from_angular_rmse(rmse);
-    let sim = simulate_city(&CityOptions {
-        grid: config.grid,
-        poses: config.poses,
-        loop_probability: config.loop_probability,
-        tau: config.tau,
-        kappa,
-        seed,
-    })?;
-    let graph = &sim.graph;
-    let mut rows = Vec::new();
-    for &relaxation in &config.relaxations {
-        let options = Options { relaxation, max_rank: config.max_rank, threads: Some(1), ..Options::default() };
-        let clock = Instant::now();
-        let mut row = Trial {
-            rmse,
-            trial,
-            seed,
-            relaxation,
-            kappa,
-            n: graph.n(),
-            m: graph.m(),
-            outcome: String::new(),
-            exact_recovery: false,
-            sdp_optimal: false,
-            relative_gap: f64::NAN,
-            relative_gap_upper: f64::NAN,
-            rounded_objective: f64::NAN,
-            relaxed_objective: f64::NAN,
-            objective: f64::NAN,
-            relative_suboptimality_bound: f64::NAN,
-            certified: false,
-            rank: 0,
-            iterations: 0,
-            seconds: 0.0,
-            error: String::new(),
-        };
-        match cplsync::solve(graph, &options) {
-            Ok(solution) => {
-                let r = &solution.report;
-                let sdp_optimal = r.levels.last().is_some_and(|l| l.psd);
-                let gap = (r.rounded_objective - r.lower_bound) / r.lower_bound;
-                let gap_upper = (r.rounded_objective - r.dual_bound) / r.dual_bound;
-                let exact = if sdp_optimal { gap < EXACT_THRESHOLD } else { gap_upper < EXACT_THRESHOLD };
-                row.outcome = if exact {
-                    "exact"
-                } else if gap >= EXACT_THRESHOLD {
-                    "gap"
-                } else {
-                    "unverified"
-                }
-                .into();
-                row.exact_recovery = exact;
-                row.sdp_optimal = sdp_optimal;
-                row.relative_gap = gap;
-                row.relative_gap_upper = gap_upper;
-                row.rounded_objective = r.rounded_objective;
-                row.relaxed_objective = r.lower_bound;
-                row.objective = r.objective;
-                row.relative_suboptimality_bound = r.relative_suboptimality_bound;
-                row.certified = r.certified;
-                row.rank = r.rank;
-                row.iterations = r.iterations;
-            }
-            // Bad settings (e.g. a relaxation that is not available) stop the study.
-            Err(e) if e.is_input_error() => return Err(e),
-            Err(e) => {
-                row.outcome = "error".into();
-                row.error = e.to_string();
-            }
+impl Config {
+    /// The settings every trial shares.
+    pub fn trial_settings(&self) -> TrialSettings {
+        TrialSettings {
+            poses: self.poses,
+            grid: self.grid,
+            loop_probability: self.loop_probability,
+            tau: self.tau,
+            relaxations: self.relaxations.clone(),
+            max_rank: self.max_rank,
+            seed: self.seed,
         }
-        row.seconds = clock.elapsed().as_secs_f64();
-        rows.push(row);
     }
-    Ok(rows)
 }
 
 /// Runs every trial; rows sorted by (rmse, trial, relaxation as listed).
@@ -249,20 +143,19 @@ pub fn run(config: &Config, progress: bool) -> Result<Vec<Trial>, Error> {
         .num_threads(config.jobs)
         .build()
         .map_err(|e| Error::InvalidOptions(format!("cannot start {} threads: {e}", config.jobs)))?;
-    let done = std::sync::atomic::AtomicUsize::new(0);
-    let total = tasks.len();
+    let settings = config.trial_settings();
+    let bar = progress.then(|| Progress::new(tasks.len(), "graphs"));
     let results: Vec<Vec<Trial>> = pool.install(|| {
         tasks
             .par_iter()
             .map(|&(rmse, trial)| {
-                let rows = solve_one(config, rmse, trial)?;
-                if progress {
-                    let k = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+                let rows = run_trial(&settings, rmse, trial)?;
+                if let Some(bar) = &bar {
                     let what: Vec<String> = rows
                         .iter()
                         .map(|r| format!("{} {} (rank {}, {:.1} s)", relaxation_name(r.relaxation), r.outcome, r.rank, r.seconds))
                         .collect();
-                    eprintln!("[{k}/{total}] rmse {rmse:.3} trial {trial}: {}", what.join(", "));
+                    bar.finish_one(&format!("rmse {rmse:.3} trial {trial}: {}", what.join(", ")));
                 }
                 Ok(rows)
             })
@@ -695,6 +588,29 @@ pub(crate) fn write_text(dir: &Path, name: &str, content: &str, files: &mut Vec<
     Ok(())
 }
 
+/// The settings, trials and wall time of a `trials.json` (as [`write_outputs`] writes it, or
+/// `python -m cplsync.study tightness`); the settings are checked and every trial's RMSE and
+/// relaxation must be among them.
+pub fn read_trials(path: &Path) -> Result<(Config, Vec<Trial>, f64), Error> {
+    #[derive(serde::Deserialize)]
+    struct File {
+        config: Config,
+        #[serde(default)]
+        wall_seconds: f64,
+        trials: Vec<Trial>,
+    }
+    let text = std::fs::read_to_string(path).map_err(|e| Error::Io { path: path.to_path_buf(), source: e })?;
+    let bad = |m: String| Error::InvalidOptions(format!("{}: {m}", path.display()));
+    let mut file: File = serde_json::from_str(&text).map_err(|e| bad(format!("not a tightness study's trials.json ({e})")))?;
+    // `jobs` only describes the run (0: unknown, e.g. the workers of a cluster).
+    file.config.jobs = file.config.jobs.max(1);
+    check(&file.config).map_err(|e| bad(e.to_string()))?;
+    if let Some(t) = file.trials.iter().find(|t| !file.config.rmse.contains(&t.rmse) || !file.config.relaxations.contains(&t.relaxation)) {
+        return Err(bad(format!("trial {} at rmse {} ({}) is not one of the settings' RMSEs and relaxations", t.trial, t.rmse, relaxation_name(t.relaxation))));
+    }
+    Ok((file.config, file.trials, file.wall_seconds))
+}
+
 /// Writes the tables and the panels into `dir` (created if missing), each file atomically.
 pub fn write_outputs(dir: &Path, config: &Config, rows: &[Trial], wall_seconds: f64) -> Result<Outputs, Error> {
     let summary = summarize(config, rows);
@@ -723,14 +639,6 @@ pub fn write_outputs(dir: &Path, config: &Config, rows: &[Trial], wall_seconds: 
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn seeds_depend_only_on_rmse_and_trial() {
-        assert_eq!(trial_seed(0, 0.1, 3), trial_seed(0, 0.05 * 2.0, 3));
-        assert_ne!(trial_seed(0, 0.1, 3), trial_seed(0, 0.1, 4));
-        assert_ne!(trial_seed(0, 0.1, 3), trial_seed(0, 0.15, 3));
-        assert_ne!(trial_seed(0, 0.1, 3), trial_seed(1, 0.1, 3));
-    }
 
     #[test]
     fn default_rmses_are_the_decimal_values() {

@@ -215,22 +215,22 @@ pub fn run(config: &Config, progress: bool) -> Result<Vec<Row>, Error> {
     check(config)?;
     let total = config.anisotropy.len() * config.correlation.len() * config.seeds;
     let mut rows = Vec::with_capacity(2 * total);
+    let bar = progress.then(|| crate::progress::Progress::new(total, "graphs"));
     for &a in &config.anisotropy {
         for &r in &config.correlation {
             for k in 0..config.seeds {
                 let pair = solve_one(config, a, r, k)?;
-                if progress {
+                if let Some(bar) = &bar {
                     let [d, c] = &pair;
-                    eprintln!(
-                        "[{}/{total}] A {a} R {r} seed {}: chi2 default {} ({:.2} s), refined {} ({:.2} s), relative gap {}",
-                        rows.len() / 2 + 1,
+                    bar.finish_one(&format!(
+                        "A {a} R {r} seed {}: chi2 default {} ({:.2} s), refined {} ({:.2} s), relative gap {}",
                         d.seed,
                         show(d.chi2, 6),
                         d.seconds,
                         show(c.chi2, 6),
                         c.seconds,
                         show(c.relative_gap, 3),
-                    );
+                    ));
                 }
                 rows.extend(pair);
             }

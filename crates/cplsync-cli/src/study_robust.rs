@@ -214,14 +214,16 @@ fn run_trial(clean: &Clean, kind: OutlierKind, rate: f64, seed: u64, weight_floo
 /// Runs every trial, graph by graph (each clean graph solved once), one after the other.
 pub fn run(config: &Config, progress: bool) -> Result<Vec<Row>, Error> {
     let mut rows = Vec::new();
+    let total = config.sources.len() * config.kinds.len() * config.rates.len() * config.seeds;
+    let bar = progress.then(|| crate::progress::Progress::new(total, "trials"));
     for source in &config.sources {
         let clean = clean(source)?;
         for &kind in &config.kinds {
             for &rate in &config.rates {
                 for k in 0..config.seeds {
                     let row = trial(source, &clean, kind, rate, config.seed + k as u64, config.weight_floor);
-                    if progress {
-                        eprintln!(
+                    if let Some(bar) = &bar {
+                        bar.finish_one(&format!(
                             "{} {} {:.1} seed {}: precision {:.4} recall {:.4} clean ratio {:.6} certified {} {:.2} s{}",
                             row.graph,
                             row.kind,
@@ -233,7 +235,7 @@ pub fn run(config: &Config, progress: bool) -> Result<Vec<Row>, Error> {
                             row.certified,
                             row.seconds,
                             if row.error.is_empty() { String::new() } else { format!(" ERROR {}", row.error) }
-                        );
+                        ));
                     }
                     rows.push(row);
                 }

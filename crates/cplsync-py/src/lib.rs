@@ -3418,6 +3418,21 @@ fn certify_chi2(
     Ok(Chi2Gap { gap })
 }
 
+/// One trial of the tightness study (the paper's Fig. 3; the worker function of
+/// :func:`cplsync.study.tightness`): simulates the City graph of (``rmse``, ``trial``) and solves
+/// it with each relaxation of ``settings`` (the JSON of the library's
+/// ``simulate::tightness::TrialSettings``), single-threaded, with the GIL released. Returns the
+/// rows (one per relaxation) as JSON, the rows of the CLI's ``trials.json``. ValueError for bad
+/// settings.
+#[pyfunction]
+fn _tightness_trial(py: Python<'_>, settings: &str, rmse: f64, trial: usize) -> PyResult<String> {
+    let settings: cplsync::simulate::tightness::TrialSettings = serde_json::from_str(settings)
+        .map_err(|e| value_error(format!("tightness trial settings: {e}")))?;
+    let rows = call(py, move || cplsync::simulate::tightness::run_trial(&settings, rmse, trial))?;
+    serde_json::to_string(&rows)
+        .map_err(|e| PyRuntimeError::new_err(format!("tightness trial rows: {e}")))
+}
+
 /// The compiled core of the ``cplsync`` package (import ``cplsync``, not this module).
 #[pymodule]
 fn _cplsync(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -3433,5 +3448,6 @@ fn _cplsync(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(_pose_graph_from_state, m)?)?;
     m.add_function(wrap_pyfunction!(_result_from_state, m)?)?;
     m.add_function(wrap_pyfunction!(_chi2_gap_from_state, m)?)?;
+    m.add_function(wrap_pyfunction!(_tightness_trial, m)?)?;
     Ok(())
 }

@@ -170,11 +170,12 @@ def test_results_pickle_back():
 
 
 def test_two_threads_are_faster_than_one():
-    # The solve releases the GIL: two threads solve four graphs in clearly less wall time than
-    # one (measured 1.8-1.95x on 2 idle cores; asserted loosely for loaded CI machines).
+    # The solve releases the GIL: two threads solve six graphs in clearly less wall time than
+    # one (measured 1.8-1.95x on 2 idle cores; asserted loosely, best of 4 interleaved rounds,
+    # for loaded CI machines).
     if len(os.sched_getaffinity(0)) < 2:
         pytest.fail("this test needs 2 cores")
-    graphs = [cplsync.read(DATA / "intel.g2o"), cplsync.read(DATA / "CSAIL.g2o")] * 2
+    graphs = [cplsync.read(DATA / "intel.g2o"), cplsync.read(DATA / "CSAIL.g2o")] * 3
     cplsync.solve_many(graphs, max_workers=1, progress=False)
 
     def wall(workers):
@@ -182,5 +183,6 @@ def test_two_threads_are_faster_than_one():
         cplsync.solve_many(graphs, max_workers=workers, progress=False)
         return time.perf_counter() - start
 
-    best = [min(wall(1) for _ in range(3)), min(wall(2) for _ in range(3))]
-    assert best[1] < 0.8 * best[0], best
+    rounds = [(wall(1), wall(2)) for _ in range(4)]
+    one, two = min(r[0] for r in rounds), min(r[1] for r in rounds)
+    assert two < 0.85 * one, rounds

@@ -60,6 +60,7 @@ use crate::model::graph::{LandmarkIds, Pose, PoseGraph, Weights};
 use crate::linalg::c64;
 
 pub mod outliers;
+pub mod tightness;
 
 /// Parameters of the city simulator.
 #[derive(Clone, Debug)]
