@@ -169,20 +169,29 @@ def test_results_pickle_back():
     assert back.objective == r.objective and back.certified
 
 
-def test_two_threads_are_faster_than_one():
-    # The solve releases the GIL: two threads solve six graphs in clearly less wall time than
-    # one (measured 1.8-1.95x on 2 idle cores; asserted loosely, best of 4 interleaved rounds,
-    # for loaded CI machines).
-    if len(os.sched_getaffinity(0)) < 2:
-        pytest.fail("this test needs 2 cores")
-    graphs = [cplsync.read(DATA / "intel.g2o"), cplsync.read(DATA / "CSAIL.g2o")] * 3
-    cplsync.solve_many(graphs, max_workers=1, progress=False)
+def test_the_solve_releases_the_gil():
+    # While a solve runs on a worker thread of solve_many, the calling thread keeps running
+    # Python: the solve holds no GIL. (Load-independent; the wall-clock speedup of two threads
+    # over one, 1.8-1.95x on 2 idle cores, is measured, not asserted: CI machines are shared.)
+    import threading
 
-    def wall(workers):
-        start = time.perf_counter()
-        cplsync.solve_many(graphs, max_workers=workers, progress=False)
-        return time.perf_counter() - start
+    graph = cplsync.read(DATA / "M3500.g2o")
+    done = threading.Event()
+    ticks = 0
 
-    rounds = [(wall(1), wall(2)) for _ in range(4)]
-    one, two = min(r[0] for r in rounds), min(r[1] for r in rounds)
-    assert two < 0.85 * one, rounds
+    def run():
+        try:
+            cplsync.solve_many([graph, graph], max_workers=1, progress=False)
+        finally:
+            done.set()
+
+    worker = threading.Thread(target=run)
+    start = time.perf_counter()
+    worker.start()
+    while not done.is_set():
+        ticks += 1
+        time.sleep(0.001)
+    worker.join()
+    seconds = time.perf_counter() - start
+    # A solve that held the GIL would let this loop run about once (at its end).
+    assert seconds > 0.05 and ticks >= 10, (seconds, ticks)

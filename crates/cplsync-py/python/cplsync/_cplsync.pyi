@@ -7,6 +7,7 @@ import numpy as np
 import numpy.typing as npt
 
 __version__: str
+# The module's own __all__ (PyO3 lists every name added to the module, the private ones too).
 __all__ = [
     "__version__",
     "PoseGraph",
@@ -17,6 +18,10 @@ __all__ = [
     "solve",
     "certify",
     "certify_chi2",
+    "_pose_graph_from_state",
+    "_result_from_state",
+    "_chi2_gap_from_state",
+    "_tightness_trial",
 ]
 
 _Path = Union[str, "os.PathLike[str]"]
@@ -399,3 +404,10 @@ def certify_chi2(
     their chi-square, a certified lower bound on its minimum (isotropic minorants solved like
     :func:`solve`, so about a solve's cost; Ctrl-C interrupts), and the gap. Pose graphs only
     (ValueError for a graph with landmarks or priors)."""
+
+# Private: the targets of the pickles' __reduce__ (state: the pickled dict), and the worker
+# function of cplsync.study.tightness (settings and rows as JSON).
+def _pose_graph_from_state(state: Dict[str, Any]) -> PoseGraph: ...
+def _result_from_state(state: Dict[str, Any]) -> Result: ...
+def _chi2_gap_from_state(state: Dict[str, Any]) -> Chi2Gap: ...
+def _tightness_trial(settings: str, rmse: float, trial: int) -> str: ...

@@ -170,15 +170,14 @@ def solve_many(
     report = _progress_callback(progress, len(items))
     if not items:
         return []
-    own = executor is None
-    if own:
-        workers = max_workers if max_workers is not None else min(len(items), _available_cores())
-        executor = cf.ThreadPoolExecutor(max_workers=workers, thread_name_prefix="cplsync-solve_many")
-    try:
+    if executor is not None:
         return _run(executor, items, solve_kwargs, report, return_exceptions)
+    workers = max_workers if max_workers is not None else min(len(items), _available_cores())
+    pool = cf.ThreadPoolExecutor(max_workers=workers, thread_name_prefix="cplsync-solve_many")
+    try:
+        return _run(pool, items, solve_kwargs, report, return_exceptions)
     finally:
-        if own:
-            executor.shutdown(wait=True, cancel_futures=True)
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 def _run(

@@ -108,11 +108,10 @@ def tightness(
     tasks = [(r, t) for r in rmse for t in range(trials)]
     report = _progress_callback(progress, len(tasks))
     own = executor is None
-    if own:
-        executor = cf.ThreadPoolExecutor(max_workers=_available_cores(), thread_name_prefix="cplsync-study")
+    pool = cf.ThreadPoolExecutor(max_workers=_available_cores(), thread_name_prefix="cplsync-study") if executor is None else executor
     start = time.monotonic()
     rows: List[Dict[str, Any]] = []
-    futures = [executor.submit(_run_trial, settings_json, r, t) for r, t in tasks]
+    futures = [pool.submit(_run_trial, settings_json, r, t) for r, t in tasks]
     try:
         for done, future in enumerate(cf.as_completed(futures), 1):
             rows.extend(future.result())
@@ -124,7 +123,7 @@ def tightness(
         raise
     finally:
         if own:
-            executor.shutdown(wait=True, cancel_futures=True)
+            pool.shutdown(wait=True, cancel_futures=True)
     wall = time.monotonic() - start
     rows.sort(key=lambda row: (row["rmse"], row["trial"], relaxations.index(row["relaxation"])))
     if output is not None:
