@@ -969,7 +969,7 @@ def test_type_stub_matches_the_module():
             assert public == stubbed - {"__repr__"}, (node.name, public ^ (stubbed - {"__repr__"}))
     assert checked >= 6
     public = {k for k in dir(ext) if not k.startswith("_")}
-    stubbed = {n.name for n in stub.body if isinstance(n, (ast.FunctionDef, ast.ClassDef))}
+    stubbed = {n.name for n in stub.body if isinstance(n, (ast.FunctionDef, ast.ClassDef)) and not n.name.startswith("_")}
     assert public == stubbed, public ^ stubbed
 
 
