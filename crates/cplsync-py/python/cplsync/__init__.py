@@ -10,7 +10,9 @@ the returned poses can be.
 >>> result.certified, result.objective, result.poses.shape
 (True, 52.348227..., (1728, 3))
 
-Functions: :func:`read`, :func:`solve`, :func:`certify`, :func:`certify_chi2`. Classes:
+Functions: :func:`read`, :func:`solve`, :func:`certify`, :func:`certify_chi2`,
+:func:`solve_many` (many graphs on threads, processes or a cluster; ``cplsync.study`` runs the
+paper's tightness study the same way). Classes:
 :class:`PoseGraph`, :class:`Result`, :class:`Certificate`, :class:`Chi2Gap`. ``solve(graph,
 objective="chi2")`` minimizes the file's own chi-square (g2o's, with the full information
 matrices) instead of the papers' isotropic model and bounds its gap (``Result.chi2_gap``);
