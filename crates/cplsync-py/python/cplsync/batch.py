@@ -2,7 +2,8 @@
 
 The Rust solve releases the GIL, so the default thread pool solves graphs in parallel in one
 process. Any :class:`concurrent.futures.Executor` works instead: a ``ProcessPoolExecutor``, a
-``dask.distributed`` client's ``client.get_executor()``, a Ray or loky pool. What is shipped to
+``dask.distributed`` client's ``client.get_executor()``, loky, ``mpi4py.futures``, Ray through
+a small Executor over ``ObjectRef.future()``. What is shipped to
 the workers is the module-level function :func:`_solve_item` (pickled by reference: the workers
 need ``cplsync`` installed), the item (a pickled :class:`PoseGraph`, or a path that the worker
 reads) and the keyword arguments of :func:`cplsync.solve`; what comes back is a pickled
@@ -120,9 +121,12 @@ def solve_many(
 
     Args:
         graphs_or_paths: the items (any iterable; it is consumed once).
-        executor: any :class:`concurrent.futures.Executor`: a ``ThreadPoolExecutor`` or
-            ``ProcessPoolExecutor``, ``dask.distributed.Client(...).get_executor()``, a Ray or
-            loky pool. It is used, not shut down. None (the default): a thread pool of
+        executor: any :class:`concurrent.futures.Executor` (its ``submit`` returns
+            :class:`concurrent.futures.Future` objects): a ``ThreadPoolExecutor`` or
+            ``ProcessPoolExecutor``, ``dask.distributed.Client(...).get_executor()``, loky,
+            ``mpi4py.futures``; for Ray, an Executor whose ``submit`` returns
+            ``ray.remote(fn).remote(...).future()``. It is used, not shut down. None (the
+            default): a thread pool of
             ``max_workers`` threads, shut down before returning (the solve releases the GIL,
             so threads solve in parallel).
         progress: None (the default): a bar on stderr when stderr is a terminal, else nothing;
