@@ -63,7 +63,8 @@ def test_mixed_graphs_and_paths_in_input_order(one_by_one):
 
 def test_relative_paths_are_resolved_by_the_caller(one_by_one, monkeypatch):
     monkeypatch.chdir(REPO)
-    results = cplsync.solve_many(["data/MIT.g2o"], executor=ThreadPoolExecutor(1), progress=False)
+    with ThreadPoolExecutor(1) as pool:
+        results = cplsync.solve_many(["data/MIT.g2o"], executor=pool, progress=False)
     same_result(results[0], one_by_one["MIT"])
 
 
@@ -72,9 +73,15 @@ def test_solve_kwargs_and_threads_are_passed():
     [a, b] = cplsync.solve_many([graph, graph], progress=False, threads=2, max_rank=3)
     assert a.report["threads"] == min(2, os.cpu_count())
     assert a.objective == b.objective
-    # One item on the default pool: all cores, as cplsync.solve.
+    # One solve at a time on the default pool: all cores, as cplsync.solve.
     [c] = cplsync.solve_many([graph], progress=False)
-    assert c.report["threads"] == cplsync.solve(graph).report["threads"]
+    cores = cplsync.solve(graph).report["threads"]
+    assert c.report["threads"] == cores
+    assert [r.report["threads"] for r in cplsync.solve_many([graph] * 2, max_workers=1, progress=False)] == [cores] * 2
+    # A given executor: one thread per solve.
+    with ThreadPoolExecutor(1) as pool:
+        [d] = cplsync.solve_many([graph], pool, progress=False)
+    assert d.report["threads"] == 1
 
 
 def test_process_pool(one_by_one):
@@ -125,8 +132,8 @@ def test_bad_arguments():
         cplsync.solve_many([DATA / "MIT.g2o", 3])
     with pytest.raises(TypeError, match="progress"):
         cplsync.solve_many([DATA / "MIT.g2o"], progress="yes")
-    with pytest.raises(ValueError, match="max_workers"):
-        cplsync.solve_many([DATA / "MIT.g2o"], ThreadPoolExecutor(1), max_workers=2)
+    with pytest.raises(ValueError, match="max_workers"), ThreadPoolExecutor(1) as pool:
+        cplsync.solve_many([DATA / "MIT.g2o"], pool, max_workers=2)
     with pytest.raises(ValueError, match="max_rank"):
         cplsync.solve_many([DATA / "MIT.g2o"], progress=False, max_rank=0)
     assert cplsync.solve_many([], progress=False) == []

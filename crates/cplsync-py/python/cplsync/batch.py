@@ -126,9 +126,8 @@ def solve_many(
             ``ProcessPoolExecutor``, ``dask.distributed.Client(...).get_executor()``, loky,
             ``mpi4py.futures``; for Ray, an Executor whose ``submit`` returns
             ``ray.remote(fn).remote(...).future()``. It is used, not shut down. None (the
-            default): a thread pool of
-            ``max_workers`` threads, shut down before returning (the solve releases the GIL,
-            so threads solve in parallel).
+            default): a thread pool of ``max_workers`` threads, shut down before returning
+            (the solve releases the GIL, so threads solve in parallel).
         progress: None (the default): a bar on stderr when stderr is a terminal, else nothing;
             True: a bar on a terminal, else one count line per finished graph (``3/12
             graphs``) on stderr; False: nothing; a callable: called as ``progress(done,
@@ -141,10 +140,11 @@ def solve_many(
         max_workers: threads of the default pool (default: the cores available, at most one
             per item). With an ``executor``, ValueError: size the executor instead.
         **solve_kwargs: keyword arguments of :func:`cplsync.solve` (``objective=``,
-            ``robust=``, ``max_rank=``, ...). ``threads`` defaults to 1 (one thread per solve:
-            parallel solves use the cores better than parallel factorizations), except for a
-            single item on the default pool, which gets all cores as :func:`cplsync.solve`
-            does; pass ``threads=`` to choose.
+            ``robust=``, ``max_rank=``, ...). ``threads`` defaults to 1 when solves run in
+            parallel (an ``executor``, or a default pool of several threads: parallel solves
+            use the cores better than parallel factorizations); one solve at a time (one item,
+            or ``max_workers=1``) gets all cores, as :func:`cplsync.solve` does. Pass
+            ``threads=`` to choose.
 
     Returns:
         A list with one :class:`Result` per item, in input order (with
@@ -169,14 +169,14 @@ def solve_many(
         raise ValueError("solve_many: max_workers is for the default thread pool; size the executor instead")
     if max_workers is not None and max_workers < 1:
         raise ValueError(f"solve_many: max_workers must be at least 1 (got {max_workers})")
-    if "threads" not in solve_kwargs and (executor is not None or len(items) > 1):
+    workers = max_workers if max_workers is not None else max(1, min(len(items), _available_cores()))
+    if "threads" not in solve_kwargs and (executor is not None or workers > 1):
         solve_kwargs["threads"] = 1
     report = _progress_callback(progress, len(items))
     if not items:
         return []
     if executor is not None:
         return _run(executor, items, solve_kwargs, report, return_exceptions)
-    workers = max_workers if max_workers is not None else min(len(items), _available_cores())
     pool = cf.ThreadPoolExecutor(max_workers=workers, thread_name_prefix="cplsync-solve_many")
     try:
         return _run(pool, items, solve_kwargs, report, return_exceptions)
