@@ -10,7 +10,9 @@ the returned poses can be.
 >>> result.certified, result.objective, result.poses.shape
 (True, 52.348227..., (1728, 3))
 
-Functions: :func:`read`, :func:`solve`, :func:`certify`, :func:`certify_chi2`. Classes:
+Functions: :func:`read`, :func:`solve`, :func:`certify`, :func:`certify_chi2`,
+:func:`solve_many` (many graphs on threads, processes or a cluster; ``cplsync.study`` runs the
+paper's tightness study the same way). Classes:
 :class:`PoseGraph`, :class:`Result`, :class:`Certificate`, :class:`Chi2Gap`. ``solve(graph,
 objective="chi2")`` minimizes the file's own chi-square (g2o's, with the full information
 matrices) instead of the papers' isotropic model and bounds its gap (``Result.chi2_gap``);
@@ -25,6 +27,12 @@ rows in the order of ``graph.ids``, landmark arrays (K, 2) arrays of (x, y) in t
 (``.copy()`` one to modify it). PoseGraph and Result can be pickled. Errors: ``ValueError`` for
 bad input (file messages name ``FILE:LINE``), ``OSError`` for I/O, ``RuntimeError`` for
 numerical failures, ``KeyboardInterrupt`` for Ctrl-C during :func:`solve`.
+
+Interop: ``Result.to_trajectory(path, format="tum"|"kitti"|"csv", timestamps=None)`` /
+``Result.to_tum`` write trajectories for evo; :func:`from_gtsam` (also
+``PoseGraph.from_gtsam``), ``Result.to_gtsam_values`` and :func:`certify_gtsam` convert GTSAM
+planar graphs and Values (module :mod:`cplsync.gtsam`; the ``gtsam`` package is needed only
+when they are called).
 
 The algorithm lives in the Rust library ``cplsync``; this package is a thin binding
 (``cplsync._cplsync``).
@@ -41,6 +49,8 @@ from ._cplsync import (
     read,
     solve,
 )
+from .batch import solve_many
+from .gtsam import certify_gtsam, from_gtsam  # gtsam itself is imported only when they are called
 
 __all__ = [
     "Certificate",
@@ -50,6 +60,9 @@ __all__ = [
     "__version__",
     "certify",
     "certify_chi2",
+    "certify_gtsam",
+    "from_gtsam",
     "read",
     "solve",
+    "solve_many",
 ]

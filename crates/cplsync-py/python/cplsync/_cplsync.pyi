@@ -7,6 +7,7 @@ import numpy as np
 import numpy.typing as npt
 
 __version__: str
+# The module's own __all__ (PyO3 lists every name added to the module, the private ones too).
 __all__ = [
     "__version__",
     "PoseGraph",
@@ -17,6 +18,10 @@ __all__ = [
     "solve",
     "certify",
     "certify_chi2",
+    "_pose_graph_from_state",
+    "_result_from_state",
+    "_chi2_gap_from_state",
+    "_tightness_trial",
 ]
 
 _Path = Union[str, "os.PathLike[str]"]
@@ -77,6 +82,15 @@ class PoseGraph:
         world frame. Raises ValueError on bad input (naming the argument) or a disconnected
         graph.
         """
+    @staticmethod
+    def from_gtsam(graph: Any, values: Optional[Any] = None) -> "PoseGraph":
+        """A graph from a ``gtsam.NonlinearFactorGraph`` of ``BetweenFactorPose2`` (edges) and
+        ``PriorFactorPose2`` (pose priors) factors with Gaussian noise models (information =
+        ``model.information()``, order x, y, theta) and optional ``gtsam.Values`` of ``Pose2``
+        initial estimates; ids = the GTSAM keys in increasing order. The same as
+        :func:`cplsync.gtsam.from_gtsam`; needs gtsam (ImportError without). Raises ValueError
+        for other factor types, robust/constrained noise models (listed with counts), 3D
+        factors, a pose key without a Pose2 value, or a key of ``values`` no factor uses."""
     @property
     def n(self) -> int:
         """Number of poses."""
@@ -213,6 +227,24 @@ class Result:
     def write(self, path: _Path) -> None:
         """Writes the optimized poses (and landmark positions) and the graph's measurements as
         g2o (like the CLI's ``-o``)."""
+    def to_trajectory(
+        self,
+        path: _Path,
+        format: Literal["tum", "kitti", "csv"] = "tum",
+        timestamps: Optional[Union[_Path, Mapping[int, float]]] = None,
+    ) -> None:
+        """Writes the poses as a trajectory (like ``cplsync export``), in increasing id order,
+        numbers round-trip exact: ``"tum"`` (``t x y z qx qy qz qw``, z = qx = qy = 0, qw >= 0;
+        t = timestamp, else the id), ``"kitti"`` (3x4 row-major ``[R | t]``, no time) or
+        ``"csv"`` (``id,timestamp,x,y,theta``). ``timestamps``: a file of ``id time`` lines or a
+        dict id -> seconds, one for every pose. Atomic: nothing is written on error. Raises
+        ValueError (unknown format, timestamps with kitti, a pose without a timestamp, a
+        malformed timestamps file) or OSError."""
+    def to_tum(self, path: _Path, timestamps: Optional[Union[_Path, Mapping[int, float]]] = None) -> None:
+        """``to_trajectory(path, "tum", timestamps)``: a TUM file for evo."""
+    def to_gtsam_values(self, landmarks: bool = True) -> Any:
+        """The poses as a ``gtsam.Values`` of ``Pose2`` keyed by the ids (and ``Point2`` per
+        landmark with ``landmarks``); :func:`cplsync.gtsam.to_gtsam_values`. Needs gtsam."""
     def __repr__(self) -> str: ...
 
 @final
@@ -372,3 +404,10 @@ def certify_chi2(
     their chi-square, a certified lower bound on its minimum (isotropic minorants solved like
     :func:`solve`, so about a solve's cost; Ctrl-C interrupts), and the gap. Pose graphs only
     (ValueError for a graph with landmarks or priors)."""
+
+# Private: the targets of the pickles' __reduce__ (state: the pickled dict), and the worker
+# function of cplsync.study.tightness (settings and rows as JSON).
+def _pose_graph_from_state(state: Dict[str, Any]) -> PoseGraph: ...
+def _result_from_state(state: Dict[str, Any]) -> Result: ...
+def _chi2_gap_from_state(state: Dict[str, Any]) -> Chi2Gap: ...
+def _tightness_trial(settings: str, rmse: float, trial: int) -> str: ...
