@@ -1985,6 +1985,121 @@ struct SolveResult {
     /// The robust report's per-edge labels and weights (solves with `robust="tls"` only).
     robust: Option<(Vec<bool>, Vec<f64>)>,
     report: ReportSource,
+    /// [`SolveResult::covariances`], computed on first use.
+    covariances: OnceLock<Py<Covariances>>,
+}
+
+/// Marginal covariances of a solution (:meth:`Result.covariances`): each pose's (3, 3)
+/// covariance of ``(x, y, theta)`` in its own (body) frame and each landmark's (2, 2)
+/// covariance of its position, from the model's information matrix at the returned poses
+/// (README, *Covariances*). The gauge pose's covariance is zero (it is held fixed), unless the
+/// graph has priors (world frame, ``gauge`` is None).
+#[pyclass(module = "cplsync", frozen, skip_from_py_object)]
+struct Covariances {
+    cov: cplsync::Covariances,
+    /// The poses the covariances belong to (for the world frame).
+    poses: Vec<Pose>,
+    /// Pose id to row, for lookups by id.
+    rows: HashMap<u64, usize>,
+}
+
+impl Covariances {
+    fn new(cov: cplsync::Covariances, poses: Vec<Pose>) -> Self {
+        let rows = cov.ids.iter().enumerate().map(|(k, &id)| (id, k)).collect();
+        Covariances { cov, poses, rows }
+    }
+
+    fn index(&self, id: u64) -> PyResult<usize> {
+        self.rows.get(&id).copied().ok_or_else(|| PyKeyError::new_err(id))
+    }
+}
+
+#[pymethods]
+impl Covariances {
+    /// Pose ids (uint64), aligned with :attr:`poses`.
+    #[getter]
+    fn ids<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<u64>> {
+        read_only(PyArray1::from_slice(py, &self.cov.ids))
+    }
+
+    /// Landmark ids (uint64), aligned with :attr:`landmarks`.
+    #[getter]
+    fn landmark_ids<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<u64>> {
+        read_only(PyArray1::from_slice(py, &self.cov.landmark_ids))
+    }
+
+    /// Every pose's body-frame covariance, an (n, 3, 3) float64 array (read-only).
+    #[getter]
+    fn poses<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        let flat: Vec<f64> = self.cov.poses.iter().flat_map(|c| c.iter().flatten().copied()).collect();
+        let a = numpy::ndarray::Array3::from_shape_vec((self.cov.poses.len(), 3, 3), flat)
+            .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+        Ok(read_only(a.into_pyarray(py)).into_any())
+    }
+
+    /// Every landmark's covariance, a (K, 2, 2) float64 array (read-only).
+    #[getter]
+    fn landmarks<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        let flat: Vec<f64> = self.cov.landmarks.iter().flat_map(|c| c.iter().flatten().copied()).collect();
+        let a = numpy::ndarray::Array3::from_shape_vec((self.cov.landmarks.len(), 2, 2), flat)
+            .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+        Ok(read_only(a.into_pyarray(py)).into_any())
+    }
+
+    /// The id of the pose held fixed (zero covariance), or None in the world frame.
+    #[getter]
+    fn gauge(&self) -> Option<u64> {
+        self.cov.gauge
+    }
+
+    /// Pose ``id``'s covariance, a (3, 3) array over ``(x, y, theta)``: ``frame="body"``
+    /// (default) in the pose's own frame (g2o's and GTSAM's convention), ``"world"`` with the
+    /// position part rotated by the pose's heading into the world frame.
+    ///
+    /// Raises:
+    ///     KeyError: no pose has this id.
+    ///     ValueError: frame is not "body" or "world".
+    #[pyo3(signature = (id, frame = "body"))]
+    fn pose<'py>(&self, py: Python<'py>, id: u64, frame: &str) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let k = self.index(id)?;
+        let c = match frame {
+            "body" => self.cov.poses[k],
+            "world" => cplsync::uncertainty::to_world_frame(&self.poses[k], &self.cov.poses[k]),
+            other => return Err(PyValueError::new_err(format!("frame must be \"body\" or \"world\" (got {other:?})"))),
+        };
+        Ok(matrix(py, 3, c.iter().flatten().copied().collect()))
+    }
+
+    /// Landmark ``id``'s covariance, a (2, 2) array (world frame).
+    ///
+    /// Raises:
+    ///     KeyError: no landmark has this id.
+    fn landmark<'py>(&self, py: Python<'py>, id: u64) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let c = self.cov.landmark(id).ok_or_else(|| PyKeyError::new_err(id))?;
+        Ok(matrix(py, 2, c.iter().flatten().copied().collect()))
+    }
+
+    /// Writes the covariances as TSV, as ``cplsync solve --covariances``: a header, then
+    /// ``pose ID xx xy xtheta yy ytheta thetatheta`` rows (body frame) and ``landmark ID xx xy
+    /// yy`` rows (theta columns empty); numbers round-trip exactly. The file is replaced
+    /// atomically.
+    fn write(&self, py: Python<'_>, path: PathBuf) -> PyResult<()> {
+        let cov = &self.cov;
+        call(py, || cplsync::io::write_atomic(&path, |w| cplsync::uncertainty::write_tsv(cov, w)))
+    }
+
+    fn __len__(&self) -> usize {
+        self.cov.ids.len()
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "Covariances({} poses, {} landmarks, gauge {})",
+            self.cov.ids.len(),
+            self.cov.landmark_ids.len(),
+            self.cov.gauge.map_or("None (world frame)".to_string(), |g| g.to_string())
+        )
+    }
 }
 
 /// Where [`SolveResult::report`] comes from: the library's report (converted to JSON only when
@@ -2036,6 +2151,7 @@ impl SolveResult {
                 input: g.graph.name().to_string(),
                 format: g.format.map(|f| f.to_string()),
             },
+            covariances: OnceLock::new(),
         })
     }
 
@@ -2089,6 +2205,7 @@ impl SolveResult {
             poses,
             numbers,
             report: ReportSource::Text(text),
+            covariances: OnceLock::new(),
         })
     }
 
@@ -2316,6 +2433,53 @@ impl SolveResult {
     #[getter]
     fn report<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
         json_loads(py, &self.report_text()?)
+    }
+
+    /// The marginal covariances of the returned poses and landmarks (:class:`Covariances`),
+    /// computed on the first call (one sparse factorization and selected inversion; the GIL
+    /// is released) and kept.
+    ///
+    /// They are those of the model that is solved and certified (README, *Covariances*): the
+    /// inverse of $\tfrac12\nabla^2 f$ at the returned poses, in each pose's body frame
+    /// (g2o's and GTSAM's coordinates), relative to the gauge pose (or absolute in the world
+    /// frame of a graph with priors). For a robust solve, of the least-squares problem on the
+    /// accepted edges.
+    ///
+    /// Raises:
+    ///     ValueError: the result of ``objective="chi2"`` (not the model's optimum).
+    ///     RuntimeError: the information matrix is not positive definite at the poses.
+    fn covariances(&self, py: Python<'_>) -> PyResult<Py<Covariances>> {
+        if let Some(c) = self.covariances.get() {
+            return Ok(c.clone_ref(py));
+        }
+        if self.chi2_gap.is_some() {
+            return Err(PyValueError::new_err(
+                "covariances are those of the papers' model f, whose optimum objective=\"chi2\" does not return",
+            ));
+        }
+        let graph = &self.graph.get().graph;
+        let (poses, landmarks) = (&self.poses, &self.landmarks);
+        let inlier = self.robust.as_ref().map(|(inlier, _)| inlier.as_slice());
+        let cov = call(py, || match inlier {
+            Some(inlier) => cplsync::covariances(&graph.with_edges(inlier)?, poses, landmarks),
+            None => cplsync::covariances(graph, poses, landmarks),
+        })?;
+        let object = Py::new(py, Covariances::new(cov, self.poses.clone()))?;
+        Ok(self.covariances.get_or_init(|| object).clone_ref(py))
+    }
+
+    /// The marginal covariance of pose ``id``, a (3, 3) array over ``(x, y, theta)``:
+    /// ``frame="body"`` (default) in the pose's own frame, ``"world"`` with the position part
+    /// rotated into the world frame. Shorthand for ``covariances().pose(id, frame)``.
+    ///
+    /// Raises:
+    ///     KeyError: no pose has this id.
+    ///     ValueError: an unknown frame, or as :meth:`covariances`.
+    #[pyo3(signature = (id, frame = "body"))]
+    fn covariance<'py>(&self, py: Python<'py>, id: u64, frame: &str) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let c = self.covariances(py)?;
+        let c = c.bind(py).get();
+        c.pose(py, id, frame)
     }
 
     /// Writes the optimized poses as g2o, exactly like the CLI's ``-o``: ``VERTEX_SE2`` lines with
@@ -3441,6 +3605,7 @@ fn _cplsync(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<SolveResult>()?;
     m.add_class::<Certificate>()?;
     m.add_class::<Chi2Gap>()?;
+    m.add_class::<Covariances>()?;
     m.add_function(wrap_pyfunction!(read, m)?)?;
     m.add_function(wrap_pyfunction!(solve, m)?)?;
     m.add_function(wrap_pyfunction!(certify, m)?)?;

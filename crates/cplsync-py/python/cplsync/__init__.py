@@ -41,6 +41,7 @@ The algorithm lives in the Rust library ``cplsync``; this package is a thin bind
 from ._cplsync import (
     Certificate,
     Chi2Gap,
+    Covariances,
     PoseGraph,
     Result,
     __version__,
@@ -55,6 +56,7 @@ from .gtsam import certify_gtsam, from_gtsam  # gtsam itself is imported only wh
 __all__ = [
     "Certificate",
     "Chi2Gap",
+    "Covariances",
     "PoseGraph",
     "Result",
     "__version__",

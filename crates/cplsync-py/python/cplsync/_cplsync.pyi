@@ -14,6 +14,7 @@ __all__ = [
     "Result",
     "Certificate",
     "Chi2Gap",
+    "Covariances",
     "read",
     "solve",
     "certify",
@@ -242,9 +243,45 @@ class Result:
         malformed timestamps file) or OSError."""
     def to_tum(self, path: _Path, timestamps: Optional[Union[_Path, Mapping[int, float]]] = None) -> None:
         """``to_trajectory(path, "tum", timestamps)``: a TUM file for evo."""
+    def covariances(self) -> "Covariances":
+        """The marginal covariances of the returned poses and landmarks (computed once, then
+        kept): the inverse of half the Hessian of the model's objective at the poses, in each
+        pose's body frame, relative to the gauge pose (absolute with priors). Raises
+        ValueError for an ``objective="chi2"`` result, RuntimeError when the information
+        matrix is not positive definite."""
+    def covariance(self, id: int, frame: Literal["body", "world"] = "body") -> npt.NDArray[np.float64]:
+        """Pose ``id``'s (3, 3) covariance over (x, y, theta): ``covariances().pose(id, frame)``."""
     def to_gtsam_values(self, landmarks: bool = True) -> Any:
         """The poses as a ``gtsam.Values`` of ``Pose2`` keyed by the ids (and ``Point2`` per
         landmark with ``landmarks``); :func:`cplsync.gtsam.to_gtsam_values`. Needs gtsam."""
+    def __repr__(self) -> str: ...
+
+@final
+class Covariances:
+    """Marginal covariances of a solution (:meth:`Result.covariances`)."""
+
+    @property
+    def ids(self) -> npt.NDArray[np.uint64]:
+        """Pose ids, aligned with :attr:`poses`."""
+    @property
+    def landmark_ids(self) -> npt.NDArray[np.uint64]:
+        """Landmark ids, aligned with :attr:`landmarks`."""
+    @property
+    def poses(self) -> npt.NDArray[np.float64]:
+        """Every pose's body-frame covariance, (n, 3, 3)."""
+    @property
+    def landmarks(self) -> npt.NDArray[np.float64]:
+        """Every landmark's covariance, (K, 2, 2)."""
+    @property
+    def gauge(self) -> Optional[int]:
+        """The pose held fixed (zero covariance), None in the world frame."""
+    def pose(self, id: int, frame: Literal["body", "world"] = "body") -> npt.NDArray[np.float64]:
+        """Pose ``id``'s (3, 3) covariance over (x, y, theta), body or world frame."""
+    def landmark(self, id: int) -> npt.NDArray[np.float64]:
+        """Landmark ``id``'s (2, 2) covariance."""
+    def write(self, path: _Path) -> None:
+        """Writes the TSV of ``cplsync solve --covariances``."""
+    def __len__(self) -> int: ...
     def __repr__(self) -> str: ...
 
 @final
