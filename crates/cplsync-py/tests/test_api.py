@@ -117,17 +117,10 @@ def test_every_public_callable_has_a_docstring():
     assert not missing, missing
 
 
-# cplsync.gtsam (another engineer's, issue 16 item 3) has no annotations yet: to be typed there,
-# then removed from this set.
-NOT_YET_TYPED = {"cplsync.gtsam"}
-
-
 def test_the_python_modules_are_typed_inline():
-    assert {m.__name__ for m in SUBMODULES} >= {"cplsync.batch", "cplsync.study"}
+    assert {m.__name__ for m in SUBMODULES} >= {"cplsync.batch", "cplsync.study", "cplsync.gtsam"}
     untyped = []
     for module in SUBMODULES:
-        if module.__name__ in NOT_YET_TYPED:
-            continue
         for name, obj in vars(module).items():
             if name.startswith("_") or not inspect.isfunction(obj) or obj.__module__ != module.__name__:
                 continue

@@ -42,18 +42,29 @@ Conversion rules:
 """
 
 from collections import Counter
+from types import ModuleType
+from typing import Any, Dict, List, Optional, Tuple
 
 import numpy as np
+import numpy.typing as npt
 
-from ._cplsync import PoseGraph, certify
+from ._cplsync import Certificate, PoseGraph, Result, certify
 
 __all__ = ["certify_gtsam", "from_gtsam", "to_gtsam_values"]
+
+# Typing: gtsam objects (NonlinearFactorGraph, Values, noise models, ...) are annotated
+# ``Any``, as in ``_cplsync.pyi`` (``PoseGraph.from_gtsam``, ``Result.to_gtsam_values``): gtsam
+# is optional and imported only inside the functions, so its classes are not available to
+# annotations at runtime, and its stubs vary between releases.
+
+#: A float array (information matrices, initial estimates).
+_Array = npt.NDArray[np.float64]
 
 #: Parts of GTSAM type names that mark a 3D (or camera) factor.
 _THREE_D = ("Pose3", "Rot3", "Point3", "SO3", "Similarity3", "Unit3", "NavState", "Camera", "Cal3")
 
 
-def _gtsam():
+def _gtsam() -> ModuleType:
     """The ``gtsam`` module, or an ImportError that says what needs it."""
     try:
         import gtsam
@@ -65,12 +76,12 @@ def _gtsam():
     return gtsam
 
 
-def _key_name(gtsam, key):
+def _key_name(gtsam: ModuleType, key: int) -> str:
     """A key as GTSAM prints it (``x3`` for a Symbol, ``5`` for an integer key)."""
-    return gtsam.DefaultKeyFormatter(int(key))
+    return str(gtsam.DefaultKeyFormatter(int(key)))
 
 
-def _information(gtsam, model):
+def _information(gtsam: ModuleType, model: Any) -> Tuple[Optional[_Array], Optional[str]]:
     """The 3x3 information matrix of a Gaussian noise model, or (None, reason) if the model
     is not one cplsync can use."""
     noise = gtsam.noiseModel
@@ -85,7 +96,7 @@ def _information(gtsam, model):
     return np.asarray(model.information(), dtype=float), None
 
 
-def from_gtsam(graph, values=None):
+def from_gtsam(graph: Any, values: Optional[Any] = None) -> PoseGraph:
     """Builds a :class:`cplsync.PoseGraph` from a GTSAM factor graph (module documentation).
 
     Args:
@@ -116,10 +127,10 @@ def from_gtsam(graph, values=None):
     if values is not None and not isinstance(values, gtsam.Values):
         raise ValueError(f"from_gtsam: values must be a gtsam.Values or None, got {type(values).__name__}")
 
-    edges = {"i": [], "j": [], "dx": [], "dy": [], "dtheta": [], "information": []}
-    priors = {"pose": [], "x": [], "y": [], "theta": [], "information": []}
-    unsupported = Counter()  # factor type -> count
-    bad_noise = Counter()  # (factor type, reason) -> count
+    edges: Dict[str, List[Any]] = {"i": [], "j": [], "dx": [], "dy": [], "dtheta": [], "information": []}
+    priors: Dict[str, List[Any]] = {"pose": [], "x": [], "y": [], "theta": [], "information": []}
+    unsupported: "Counter[str]" = Counter()  # factor type -> count
+    bad_noise: "Counter[Tuple[str, str]]" = Counter()  # (factor type, reason) -> count
     for k in range(graph.size()):
         factor = graph.at(k)
         if factor is None:
@@ -134,7 +145,7 @@ def from_gtsam(graph, values=None):
             continue
         info, reason = _information(gtsam, factor.noiseModel())
         if info is None:
-            bad_noise[(kind, reason)] += 1
+            bad_noise[(kind, str(reason))] += 1
             continue
         keys = [int(key) for key in factor.keys()]
         if target is edges:
@@ -169,7 +180,7 @@ def from_gtsam(graph, values=None):
         raise ValueError(message)
 
     ids = sorted(set(edges["i"]) | set(edges["j"]) | set(priors["pose"]))
-    initial = None
+    initial: Optional[_Array] = None
     if values is not None:
         initial = np.empty((len(ids), 3))
         for row, key in enumerate(ids):
@@ -195,7 +206,7 @@ def from_gtsam(graph, values=None):
                 f"graph uses ({len(extra)} such keys): cplsync cannot place a pose without measurements"
             )
 
-    def information(rows):
+    def information(rows: List[_Array]) -> _Array:
         return np.array(rows, dtype=float).reshape(len(rows), 3, 3)
 
     return PoseGraph.from_arrays(
@@ -217,7 +228,7 @@ def from_gtsam(graph, values=None):
     )
 
 
-def to_gtsam_values(result, landmarks=True):
+def to_gtsam_values(result: Result, landmarks: bool = True) -> Any:
     """The poses of a :class:`cplsync.Result` as a ``gtsam.Values``: a ``gtsam.Pose2(x, y,
     theta)`` per pose, keyed by its id (the GTSAM key it came from, for a graph of
     :func:`from_gtsam`); with ``landmarks`` (default) also a ``Point2`` per landmark, keyed by
@@ -260,7 +271,7 @@ def to_gtsam_values(result, landmarks=True):
     return values
 
 
-def certify_gtsam(graph, values, *, tolerance=1e-7):
+def certify_gtsam(graph: Any, values: Any, *, tolerance: float = 1e-7) -> Certificate:
     """Certifies the poses of ``values`` (e.g. GTSAM's Levenberg-Marquardt answer) for the GTSAM
     factor graph ``graph``: ``cplsync.certify(from_gtsam(graph, values), ...)``.
 
