@@ -13,6 +13,7 @@ mod eval;
 mod outliers;
 mod plot;
 mod progress;
+mod replay;
 mod study;
 mod study_chi2;
 mod study_robust;
@@ -60,6 +61,9 @@ enum Command {
     /// Write the poses of a solution (e.g. `solve -o` output) as a trajectory for evaluation
     /// tools: TUM, KITTI or CSV, in increasing id order.
     Export(ExportArgs),
+    /// Feed a graph pose by pose (increasing ids) to the incremental solver, updating and
+    /// certifying at every loop closure (online use); one JSON line per update.
+    Replay(replay::ReplayArgs),
 }
 
 #[derive(Args)]
@@ -508,6 +512,7 @@ fn main() -> ExitCode {
         Command::Study(StudyCommand::Robust(args)) => run_robust_study(&args),
         Command::Eval(args) => eval::run(&args),
         Command::Export(args) => run_export(&args),
+        Command::Replay(args) => replay::run(&args),
     }
     .unwrap_or_else(|e| {
         eprintln!("cplsync: error: {e}");

@@ -966,7 +966,9 @@ def test_type_stub_matches_the_module():
                     checked += 1
             public = {k for k in dir(cls) if not k.startswith("_")}
             stubbed = {i.name for i in node.body if isinstance(i, ast.FunctionDef)}
-            assert public == stubbed - {"__repr__"}, (node.name, public ^ (stubbed - {"__repr__"}))
+            dunder = {name for name in stubbed if name.startswith("__")}
+            assert all(hasattr(cls, name) for name in dunder), (node.name, dunder)
+            assert public == stubbed - dunder, (node.name, public ^ (stubbed - dunder))
     assert checked >= 6
     public = {k for k in dir(ext) if not k.startswith("_")}
     stubbed = {n.name for n in stub.body if isinstance(n, (ast.FunctionDef, ast.ClassDef)) and not n.name.startswith("_")}

@@ -19,6 +19,7 @@
 //! | [`mod@certify`] | certificates for poses computed elsewhere |
 //! | [`simulate`] | synthetic graphs (the paper's City), wrong loop closures added to a graph ([`simulate::outliers`]) |
 //! | [`uncertainty`] | marginal covariances of the optimum: the information matrix $\tfrac12\nabla^2 f$ in body-frame coordinates, selected inversion of its Cholesky factor |
+//! | [`incremental`] | online use: a growing graph re-solved from the current estimate (warm start, cold fallback), certified at every update |
 //! | [`eval`] | an estimate against a reference: ATE, RPE, precision and recall of outlier detection |
 //!
 //! The same planar problem can also be solved through SE-Sync's real relaxation
@@ -31,6 +32,7 @@ pub mod base;
 pub mod certify;
 pub mod error;
 pub mod eval;
+pub mod incremental;
 pub mod io;
 pub mod linalg;
 pub mod model;
@@ -51,4 +53,5 @@ pub use objective::{certify_chi2, solve};
 pub use model::chi2::Chi2Gap;
 pub use robust::{KnownInliers, Robust, RobustReport, TlsOptions};
 pub use uncertainty::{covariances, Covariances};
+pub use incremental::{Incremental, IncrementalOptions, Update};
 pub use solver::{Objective, Options, Rank1Preconditioner, Report, Solution, Timings};

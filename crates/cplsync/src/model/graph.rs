@@ -55,6 +55,19 @@ impl Pose {
     pub fn from_complex(rho: c64, x: c64) -> Pose {
         Pose { x: rho.re, y: rho.im, theta: x.im.atan2(x.re) }
     }
+
+    /// $AD$ in SE(2): the pose $D$, given in the frame of this pose $A$, in the frame $A$ is given in
+    /// ($t_A + R_At_D$, $\theta_A + \theta_D$; the angle is not wrapped).
+    pub fn compose(&self, d: &Pose) -> Pose {
+        let t = self.translation() + self.rotation() * d.translation();
+        Pose { x: t.re, y: t.im, theta: self.theta + d.theta }
+    }
+
+    /// $A^{-1}$ in SE(2): $(-R_A^{\mathsf T}t_A, -\theta_A)$.
+    pub fn inverse(&self) -> Pose {
+        let t = -(self.rotation().conj() * self.translation());
+        Pose { x: t.re, y: t.im, theta: -self.theta }
+    }
 }
 
 /// How the weight of a measurement is given.
@@ -95,6 +108,17 @@ pub struct Edge {
 }
 
 impl Edge {
+    /// The edge's weights as they were given: [`Weights::KappaTau`] when its information is
+    /// that of its $\kappa, \tau$ exactly, else its information matrix (which gives the same
+    /// $\kappa, \tau$). Adding the edge again with them reproduces it bit for bit.
+    pub fn weights(&self) -> Weights {
+        if self.information == [self.tau, 0.0, 0.0, self.tau, 0.0, 0.5 * self.kappa] {
+            Weights::KappaTau { kappa: self.kappa, tau: self.tau }
+        } else {
+            Weights::Information(self.information)
+        }
+    }
+
     /// Measured rotation $\tilde x_{ij} = e^{\mathrm i\,d\theta}$.
     pub fn rotation(&self) -> c64 {
         c64::new(self.dtheta.cos(), self.dtheta.sin())

@@ -1,0 +1,216 @@
+//! `cplsync replay`: a pose graph fed to the incremental solver ([`cplsync::Incremental`]) as a
+//! robot would produce it, pose by pose in increasing id order, each pose with its edges to
+//! earlier poses, updating (warm-started, certified) after every pose that closes a loop and
+//! after every `--odometry-every` odometry edges, or after every `--every` edges. One JSON line
+//! per update; a latency summary on stderr.
+
+use std::collections::HashMap;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::Args;
+use cplsync::{io, Error, Incremental, IncrementalOptions};
+
+#[derive(Args)]
+pub struct ReplayArgs {
+    /// The graph to replay (g2o or TORO; poses and edges only).
+    input: PathBuf,
+    /// Update after every K edges, whatever they are (instead of the default schedule: after
+    /// every pose with a loop closure, and after every --odometry-every odometry edges).
+    #[arg(long, value_name = "K")]
+    every: Option<usize>,
+    /// In the default schedule: update after this many odometry edges without a loop closure.
+    #[arg(long, value_name = "K", default_value_t = 100)]
+    odometry_every: usize,
+    /// Write one JSON line per update (`-`: standard output).
+    #[arg(long, value_name = "R.jsonl")]
+    report: Option<PathBuf>,
+    /// Write the final poses (after the last update) as g2o, as `solve -o`.
+    #[arg(short, long, value_name = "OUT.g2o")]
+    output: Option<PathBuf>,
+    /// Also solve the whole graph in one batch at the end and report the relative difference
+    /// of the objectives.
+    #[arg(long)]
+    compare_batch: bool,
+    /// Threads per solve (default: all cores).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Do not solve again from the chordal initialization when a warm-started update is not
+    /// certified.
+    #[arg(long)]
+    no_cold_fallback: bool,
+}
+
+/// One line of the JSON report.
+#[derive(serde::Serialize)]
+struct Line {
+    update: usize,
+    /// Why it ran: "loop_closure", "odometry", "every", "final".
+    trigger: &'static str,
+    poses: usize,
+    edges: usize,
+    /// CPU seconds (user + system) of the process for the update.
+    cpu_seconds: f64,
+    seconds: f64,
+    certified: bool,
+    objective: f64,
+    dual_bound: f64,
+    suboptimality_bound: f64,
+    relative_suboptimality_bound: f64,
+    rank: usize,
+    iterations: usize,
+    fallback: bool,
+    cold: bool,
+}
+
+pub fn run(args: &ReplayArgs) -> Result<ExitCode, Error> {
+    if args.every == Some(0) || args.odometry_every == 0 {
+        return Err(Error::InvalidOptions("--every and --odometry-every must be at least 1".into()));
+    }
+    for path in [&args.report, &args.output].into_iter().flatten() {
+        io::check_writable(path)?;
+    }
+    let (graph, _) = io::read_graph(&args.input)?;
+    graph.validate()?;
+    if graph.landmark_count() > 0 || graph.has_priors() {
+        return Err(Error::InvalidOptions(format!(
+            "{}: replay feeds pose graphs; landmarks and priors are not supported yet",
+            args.input.display()
+        )));
+    }
+    let mut options = IncrementalOptions { cold_fallback: !args.no_cold_fallback, ..Default::default() };
+    options.solve.threads = args.threads;
+    if cplsync::solver::effective_threads(args.threads) == 1 {
+        faer::set_global_parallelism(faer::Par::Seq);
+    }
+    // Poses in increasing id order; each edge arrives with the later of its two poses.
+    let mut order: Vec<usize> = (0..graph.n()).collect();
+    order.sort_by_key(|&k| graph.ids()[k]);
+    let rank: HashMap<usize, usize> = order.iter().enumerate().map(|(r, &k)| (k, r)).collect();
+    let mut arriving: Vec<Vec<usize>> = vec![Vec::new(); graph.n()];
+    for (e, edge) in graph.edges().iter().enumerate() {
+        arriving[rank[&edge.i].max(rank[&edge.j])].push(e);
+    }
+    let mut inc = Incremental::new(graph.name(), options);
+    let mut lines: Vec<Line> = Vec::new();
+    let mut since_update = 0;
+    let mut total_cpu = 0.0;
+    let replay_start = cpu_seconds();
+    for (r, &k) in order.iter().enumerate() {
+        // The first pose keeps the file's estimate (the gauge of `solve`), the others are
+        // composed from odometry.
+        let guess = if r == 0 { graph.initial()[k] } else { None };
+        inc.add_pose(graph.ids()[k], guess)?;
+        let mut loop_closure = false;
+        for &e in &arriving[r] {
+            let edge = &graph.edges()[e];
+            let (from, to) = (graph.ids()[edge.i], graph.ids()[edge.j]);
+            inc.add_edge(from, to, edge.dx, edge.dy, edge.dtheta, edge.weights())?;
+            loop_closure |= rank[&edge.i].abs_diff(rank[&edge.j]) != 1;
+            since_update += 1;
+        }
+        let last = r + 1 == order.len();
+        let trigger = match args.every {
+            Some(k) if since_update >= k => Some("every"),
+            Some(_) => None,
+            None if loop_closure => Some("loop_closure"),
+            None if since_update >= args.odometry_every => Some("odometry"),
+            None => None,
+        };
+        let trigger = trigger.or(if last && since_update > 0 { Some("final") } else { None });
+        let Some(trigger) = trigger else { continue };
+        if inc.graph().m() == 0 {
+            continue;
+        }
+        let before = cpu_seconds();
+        let update = inc.update().map_err(|e| match e {
+            Error::Numerical(m) => Error::Numerical(format!("{}: update at pose {}: {m}", args.input.display(), graph.ids()[k])),
+            other => other,
+        })?;
+        let cpu = cpu_seconds() - before;
+        total_cpu += cpu;
+        since_update = 0;
+        let report = &update.report;
+        lines.push(Line {
+            update: lines.len(),
+            trigger,
+            poses: update.n,
+            edges: update.m,
+            cpu_seconds: cpu,
+            seconds: update.seconds,
+            certified: report.certified,
+            objective: report.objective,
+            dual_bound: report.dual_bound,
+            suboptimality_bound: report.suboptimality_bound,
+            relative_suboptimality_bound: report.relative_suboptimality_bound,
+            rank: report.rank,
+            iterations: report.iterations,
+            fallback: update.fallback,
+            cold: update.cold,
+        });
+    }
+    let replay_cpu = cpu_seconds() - replay_start;
+    if let Some(path) = &args.report {
+        io::write_atomic(path, |w| {
+            for line in &lines {
+                let text = serde_json::to_string(line).map_err(|e| Error::Numerical(e.to_string()))?;
+                writeln!(w, "{text}").map_err(|e| Error::Io { path: path.clone(), source: e })?;
+            }
+            Ok(())
+        })?;
+    }
+    let poses: Vec<cplsync::Pose> = inc.estimate().iter().map(|p| p.expect("every pose has an estimate after the final update")).collect();
+    if let Some(path) = &args.output {
+        io::write_atomic(path, |w| io::write_g2o(inc.graph(), &poses, w))?;
+    }
+    let Some(final_line) = lines.last() else {
+        return Err(Error::InvalidGraph { source_name: args.input.display().to_string(), message: "no update ran".into() });
+    };
+    let mut cpu: Vec<f64> = lines.iter().map(|l| l.cpu_seconds).collect();
+    cpu.sort_by(f64::total_cmp);
+    let quantile = |q: f64| cpu[((q * (cpu.len() - 1) as f64).round() as usize).min(cpu.len() - 1)];
+    let certified = lines.iter().filter(|l| l.certified).count();
+    let fallbacks = lines.iter().filter(|l| l.fallback).count();
+    eprintln!(
+        "{}: replayed {} poses, {} edges: {} updates ({} certified, {} cold fallbacks)",
+        args.input.display(),
+        graph.n(),
+        graph.m(),
+        lines.len(),
+        certified,
+        fallbacks
+    );
+    eprintln!(
+        "  update CPU seconds: median {:.6} p99 {:.6} max {:.6} total {:.3} (replay {:.3})",
+        quantile(0.5),
+        quantile(0.99),
+        cpu[cpu.len() - 1],
+        total_cpu,
+        replay_cpu
+    );
+    eprintln!(
+        "  final: objective {} {} (suboptimality <= {:.3e})",
+        final_line.objective,
+        if final_line.certified { "CERTIFIED" } else { "NOT certified" },
+        final_line.suboptimality_bound
+    );
+    if args.compare_batch {
+        let batch = cplsync::solve(&graph, &cplsync::Options { threads: args.threads, ..Default::default() })?;
+        let rel = (final_line.objective - batch.report.objective).abs() / batch.report.objective.max(f64::MIN_POSITIVE);
+        eprintln!(
+            "  batch: objective {} {} (relative difference {rel:.3e})",
+            batch.report.objective,
+            if batch.report.certified { "CERTIFIED" } else { "NOT certified" }
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// CPU seconds (user + system) of the process (every solver thread), at microsecond resolution.
+fn cpu_seconds() -> f64 {
+    // SAFETY: getrusage only writes the struct it is given.
+    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+    unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut usage) };
+    let tv = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+    tv(usage.ru_utime) + tv(usage.ru_stime)
+}

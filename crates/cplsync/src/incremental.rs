@@ -1,0 +1,176 @@
+//! Online use: a graph that grows as a robot drives, re-solved and re-certified on demand.
+//!
+//! [`Incremental`] holds the graph so far and the current estimate of every pose. Poses and
+//! edges are added one at a time; a new pose without a guess gets one by composing the first
+//! edge that joins it to a pose with an estimate onto that estimate (odometry onto the current
+//! optimum). [`Incremental::update`] solves the graph so far with the current estimate as the
+//! warm start ([`crate::solver::solve_from`]: no chordal initialization, few trust-region
+//! iterations when the graph changed a little) and the same certificate as a batch solve. When
+//! the warm start lands in a basin the certificate rejects (a large loop closure), the update
+//! solves again from the chordal initialization ([`IncrementalOptions::cold_fallback`]), so an
+//! update is certified whenever the batch solve of the same graph is.
+
+use std::time::Instant;
+
+use crate::error::{Error, Result};
+use crate::model::graph::{Pose, PoseGraph, Weights};
+use crate::solver::{solve, solve_from, Options, Report};
+
+/// Options of an [`Incremental`] solver.
+#[derive(Clone, Debug)]
+pub struct IncrementalOptions {
+    /// Options of each solve (tolerances, ranks, threads, ...). Default [`Options::default`].
+    pub solve: Options,
+    /// When a warm-started update is not certified, solve again from the chordal
+    /// initialization and keep that answer if it is certified (or has the smaller
+    /// suboptimality bound). Default `true`.
+    pub cold_fallback: bool,
+}
+
+impl Default for IncrementalOptions {
+    fn default() -> Self {
+        IncrementalOptions { solve: Options::default(), cold_fallback: true }
+    }
+}
+
+/// What one [`Incremental::update`] did.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Update {
+    /// The report of the solve whose poses were kept.
+    pub report: Report,
+    /// Poses and edges of the graph solved.
+    pub n: usize,
+    /// Edges of the graph solved.
+    pub m: usize,
+    /// Wall-clock seconds of the whole update (both solves when the fallback ran).
+    pub seconds: f64,
+    /// Whether the cold fallback ran (the warm start was not certified).
+    pub fallback: bool,
+    /// Whether the kept poses came from the cold solve.
+    pub cold: bool,
+}
+
+/// A pose graph that grows, with its current estimate ([module docs](self)).
+#[derive(Clone, Debug)]
+pub struct Incremental {
+    options: IncrementalOptions,
+    graph: PoseGraph,
+    /// Current estimate of every pose (internal index), `None` until a guess, a joining edge
+    /// or an update gives one.
+    estimate: Vec<Option<Pose>>,
+    /// Edges added since the last update.
+    pending: usize,
+}
+
+impl Incremental {
+    /// An empty graph named `name`.
+    pub fn new(name: impl Into<String>, options: IncrementalOptions) -> Self {
+        Incremental { options, graph: PoseGraph::new(name), estimate: Vec::new(), pending: 0 }
+    }
+
+    /// Adds pose `id`, with an initial guess or none (then the first edge that joins it to a pose
+    /// with an estimate gives it one). The first pose's guess (else the identity) is the gauge:
+    /// every update keeps it there.
+    ///
+    /// # Errors
+    /// [`Error::InvalidGraph`] for an id added before or a guess that is not finite.
+    pub fn add_pose(&mut self, id: u64, guess: Option<Pose>) -> Result<usize> {
+        if self.graph.index_of(id).is_some() {
+            return Err(self.error(format!("pose {id} was added before")));
+        }
+        let k = match guess {
+            Some(pose) => self.graph.add_vertex(id, pose)?,
+            None => self.graph.add_id(id),
+        };
+        debug_assert_eq!(k, self.estimate.len());
+        self.estimate.push(guess);
+        Ok(k)
+    }
+
+    /// Adds the measurement of pose `to` in the frame of pose `from` (as
+    /// [`PoseGraph::add_edge`]); both poses must have been added. If exactly one of them has an
+    /// estimate, the other gets the composition of the measurement with it.
+    ///
+    /// # Errors
+    /// [`Error::InvalidGraph`] when a pose was not added; [`Error::InvalidEdge`] as
+    /// [`PoseGraph::add_edge`] (self-loop, non-finite values, information not positive definite).
+    pub fn add_edge(&mut self, from: u64, to: u64, dx: f64, dy: f64, dtheta: f64, weights: Weights) -> Result<usize> {
+        let (Some(i), Some(j)) = (self.graph.index_of(from), self.graph.index_of(to)) else {
+            let missing = if self.graph.index_of(from).is_none() { from } else { to };
+            return Err(self.error(format!("edge {from} -> {to}: pose {missing} was not added (add_pose first)")));
+        };
+        let e = self.graph.add_edge(from, to, dx, dy, dtheta, weights)?;
+        let measured = Pose { x: dx, y: dy, theta: dtheta };
+        match (self.estimate[i], self.estimate[j]) {
+            (Some(a), None) => self.estimate[j] = Some(a.compose(&measured)),
+            (None, Some(b)) => self.estimate[i] = Some(b.compose(&measured.inverse())),
+            _ => {}
+        }
+        self.pending += 1;
+        Ok(e)
+    }
+
+    /// Solves the graph so far from the current estimate (warm start; the cold fallback when
+    /// that is not certified), keeps the answer as the estimate, and says what it did.
+    ///
+    /// # Errors
+    /// [`Error::InvalidGraph`] when a pose has no estimate yet (no guess and no edge to a pose
+    /// with one) or the graph cannot be solved ([`PoseGraph::validate`]: no edges, a pose without
+    /// edges, disconnected); the errors of [`crate::solver::solve`].
+    pub fn update(&mut self) -> Result<Update> {
+        let clock = Instant::now();
+        let Some(start) = self.estimate.iter().copied().collect::<Option<Vec<Pose>>>() else {
+            let k = self.estimate.iter().position(Option::is_none).expect("a pose without estimate");
+            return Err(self.error(format!(
+                "pose {} has no estimate: give it a guess or an edge to a pose that has one",
+                self.graph.ids()[k]
+            )));
+        };
+        let warm = solve_from(&self.graph, &self.options.solve, &start)?;
+        let (solution, fallback, cold) = if warm.report.certified || !self.options.cold_fallback {
+            (warm, false, false)
+        } else {
+            let cold = solve(&self.graph, &self.options.solve)?;
+            if cold.report.certified || cold.report.suboptimality_bound < warm.report.suboptimality_bound {
+                (cold, true, true)
+            } else {
+                (warm, true, false)
+            }
+        };
+        self.estimate = solution.poses.iter().copied().map(Some).collect();
+        self.pending = 0;
+        Ok(Update {
+            n: self.graph.n(),
+            m: self.graph.m(),
+            report: solution.report,
+            seconds: clock.elapsed().as_secs_f64(),
+            fallback,
+            cold,
+        })
+    }
+
+    /// The graph so far.
+    pub fn graph(&self) -> &PoseGraph {
+        &self.graph
+    }
+
+    /// The current estimate of every pose, aligned with `graph().ids()` (`None`: none yet):
+    /// the last update's optimum, and compositions of odometry onto it for poses added since.
+    pub fn estimate(&self) -> &[Option<Pose>] {
+        &self.estimate
+    }
+
+    /// The current estimate of pose `id`.
+    pub fn pose(&self, id: u64) -> Option<Pose> {
+        self.graph.index_of(id).and_then(|k| self.estimate[k])
+    }
+
+    /// Edges added since the last update.
+    pub fn pending_edges(&self) -> usize {
+        self.pending
+    }
+
+    fn error(&self, message: String) -> Error {
+        Error::InvalidGraph { source_name: self.graph.name().to_string(), message }
+    }
+}
