@@ -39,6 +39,10 @@ pub struct ReplayArgs {
     /// certified.
     #[arg(long)]
     no_cold_fallback: bool,
+    /// Solve every update from the chordal initialization instead of the current estimate
+    /// (what a batch solver would do; to measure the warm start).
+    #[arg(long)]
+    cold: bool,
 }
 
 /// One line of the JSON report.
@@ -61,6 +65,8 @@ struct Line {
     iterations: usize,
     fallback: bool,
     cold: bool,
+    /// The kept solve's phases (seconds): build, init, optimize, verify, round, total.
+    timings: cplsync::Timings,
 }
 
 pub fn run(args: &ReplayArgs) -> Result<ExitCode, Error> {
@@ -78,7 +84,7 @@ pub fn run(args: &ReplayArgs) -> Result<ExitCode, Error> {
             args.input.display()
         )));
     }
-    let mut options = IncrementalOptions { cold_fallback: !args.no_cold_fallback, ..Default::default() };
+    let mut options = IncrementalOptions { cold_fallback: !args.no_cold_fallback, warm_start: !args.cold, ..Default::default() };
     options.solve.threads = args.threads;
     if cplsync::solver::effective_threads(args.threads) == 1 {
         faer::set_global_parallelism(faer::Par::Seq);
@@ -147,6 +153,7 @@ pub fn run(args: &ReplayArgs) -> Result<ExitCode, Error> {
             iterations: report.iterations,
             fallback: update.fallback,
             cold: update.cold,
+            timings: report.timings.clone(),
         });
     }
     let replay_cpu = cpu_seconds() - replay_start;

@@ -25,11 +25,15 @@ pub struct IncrementalOptions {
     /// initialization and keep that answer if it is certified (or has the smaller
     /// suboptimality bound). Default `true`.
     pub cold_fallback: bool,
+    /// Start each update from the current estimate. `false` solves every update from the
+    /// chordal initialization, like a batch solve (to measure what the warm start saves).
+    /// Default `true`.
+    pub warm_start: bool,
 }
 
 impl Default for IncrementalOptions {
     fn default() -> Self {
-        IncrementalOptions { solve: Options::default(), cold_fallback: true }
+        IncrementalOptions { solve: Options::default(), cold_fallback: true, warm_start: true }
     }
 }
 
@@ -126,6 +130,10 @@ impl Incremental {
                 self.graph.ids()[k]
             )));
         };
+        if !self.options.warm_start {
+            let solution = solve(&self.graph, &self.options.solve)?;
+            return Ok(self.keep(solution, clock, false, true));
+        }
         let warm = solve_from(&self.graph, &self.options.solve, &start)?;
         let (solution, fallback, cold) = if warm.report.certified || !self.options.cold_fallback {
             (warm, false, false)
@@ -137,16 +145,21 @@ impl Incremental {
                 (warm, true, false)
             }
         };
+        Ok(self.keep(solution, clock, fallback, cold))
+    }
+
+    /// Keeps `solution`'s poses as the estimate.
+    fn keep(&mut self, solution: crate::solver::Solution, clock: Instant, fallback: bool, cold: bool) -> Update {
         self.estimate = solution.poses.iter().copied().map(Some).collect();
         self.pending = 0;
-        Ok(Update {
+        Update {
             n: self.graph.n(),
             m: self.graph.m(),
             report: solution.report,
             seconds: clock.elapsed().as_secs_f64(),
             fallback,
             cold,
-        })
+        }
     }
 
     /// The graph so far.
