@@ -73,8 +73,8 @@ impl Incremental {
     }
 
     /// Adds pose `id`, with an initial guess or none (then the first edge that joins it to a pose
-    /// with an estimate gives it one). The first pose's guess (else the identity) is the gauge:
-    /// every update keeps it there.
+    /// with an estimate gives it one). The first pose's guess (else the identity, its estimate
+    /// from the start) is the gauge: every update keeps it there.
     ///
     /// # Errors
     /// [`Error::InvalidGraph`] for an id added before or a guess that is not finite.
@@ -87,7 +87,8 @@ impl Incremental {
             None => self.graph.add_id(id),
         };
         debug_assert_eq!(k, self.estimate.len());
-        self.estimate.push(guess);
+        // The first pose is the gauge: at its guess, else at the identity (as in a batch solve).
+        self.estimate.push(guess.or((k == 0).then_some(Pose::IDENTITY)));
         Ok(k)
     }
 

@@ -1,0 +1,146 @@
+//! The incremental solver (`cplsync::Incremental`): after every update its answer is the batch
+//! solve's of the same graph; bad calls get clear errors; a planted large loop closure, which
+//! makes the warm start a poor basin, still ends certified.
+
+use cplsync::{Incremental, IncrementalOptions, Options, Pose, PoseGraph, Weights};
+
+/// Feeds `graph` pose by pose in id order (each pose with its edges to earlier poses) and
+/// updates after every pose whose edges include a loop closure and at the end; calls `check`
+/// after every update.
+fn replay(graph: &PoseGraph, options: IncrementalOptions, mut check: impl FnMut(&Incremental, &cplsync::Update)) -> Incremental {
+    let mut order: Vec<usize> = (0..graph.n()).collect();
+    order.sort_by_key(|&k| graph.ids()[k]);
+    let mut rank = vec![0; graph.n()];
+    for (r, &k) in order.iter().enumerate() {
+        rank[k] = r;
+    }
+    let mut inc = Incremental::new(graph.name(), options);
+    for (r, &k) in order.iter().enumerate() {
+        inc.add_pose(graph.ids()[k], if r == 0 { graph.initial()[k] } else { None }).unwrap();
+        let mut loop_closure = false;
+        let mut any = false;
+        for e in graph.edges().iter().filter(|e| rank[e.i].max(rank[e.j]) == r) {
+            inc.add_edge(graph.ids()[e.i], graph.ids()[e.j], e.dx, e.dy, e.dtheta, e.weights()).unwrap();
+            loop_closure |= rank[e.i].abs_diff(rank[e.j]) != 1;
+            any = true;
+        }
+        if any && (loop_closure || r + 1 == order.len()) {
+            let update = inc.update().unwrap();
+            check(&inc, &update);
+        }
+    }
+    inc
+}
+
+#[test]
+fn every_update_equals_the_batch_solve_of_the_graph_so_far() {
+    for seed in 0..4u64 {
+        let city = cplsync::simulate::CityOptions { grid: 6, poses: 80, loop_probability: 0.3, seed, ..Default::default() };
+        let p = cplsync::simulate::simulate_city(&city).unwrap();
+        let mut updates = 0;
+        let inc = replay(&p.graph, IncrementalOptions::default(), |inc, update| {
+            let batch = cplsync::solve(inc.graph(), &Options::default()).unwrap();
+            let (a, b) = (update.report.objective, batch.report.objective);
+            assert!(update.report.certified && batch.report.certified, "seed {seed}: update {updates}");
+            assert!((a - b).abs() <= 1e-9 * b.max(1e-300), "seed {seed} update {updates}: {a} vs batch {b}");
+            assert_eq!((update.n, update.m), (inc.graph().n(), inc.graph().m()));
+            // The estimate is the update's answer, in the batch solve's gauge (the first pose).
+            for (est, pose) in inc.estimate().iter().zip(&batch.poses) {
+                let est = est.expect("every pose has an estimate after an update");
+                assert!((est.x - pose.x).abs() < 1e-5 && (est.y - pose.y).abs() < 1e-5, "seed {seed}: {est:?} vs {pose:?}");
+            }
+            assert_eq!(inc.pending_edges(), 0);
+            updates += 1;
+        });
+        assert!(updates >= 5, "seed {seed}: only {updates} updates");
+        assert_eq!(inc.graph().m(), p.graph.m());
+    }
+}
+
+#[test]
+fn new_poses_are_composed_from_odometry_onto_the_estimate() {
+    let mut inc = Incremental::new("chain", IncrementalOptions::default());
+    let w = Weights::KappaTau { kappa: 10.0, tau: 5.0 };
+    inc.add_pose(0, Some(Pose { x: 1.0, y: 2.0, theta: 0.5 })).unwrap();
+    inc.add_pose(1, None).unwrap();
+    assert_eq!(inc.pose(1), None);
+    inc.add_edge(0, 1, 2.0, 0.0, 0.25, w).unwrap();
+    let p1 = inc.pose(1).unwrap();
+    assert!((p1.x - (1.0 + 2.0 * 0.5f64.cos())).abs() < 1e-15 && (p1.y - (2.0 + 2.0 * 0.5f64.sin())).abs() < 1e-15);
+    assert!((p1.theta - 0.75).abs() < 1e-15);
+    // An edge given backwards (the new pose in the frame of... the new pose is `from`).
+    inc.add_pose(2, None).unwrap();
+    inc.add_edge(2, 1, -1.0, 0.0, 0.0, w).unwrap();
+    let p2 = inc.pose(2).unwrap();
+    assert!((p2.x - (p1.x + p1.theta.cos())).abs() < 1e-12 && (p2.theta - p1.theta).abs() < 1e-15);
+    // On exact odometry the update changes nothing and certifies.
+    let update = inc.update().unwrap();
+    assert!(update.report.certified && update.report.objective < 1e-20 && !update.fallback);
+    assert!((inc.pose(2).unwrap().x - p2.x).abs() < 1e-9);
+    assert_eq!(inc.pose(0), Some(Pose { x: 1.0, y: 2.0, theta: 0.5 }), "the first pose's guess is the gauge");
+}
+
+#[test]
+fn bad_calls_get_clear_errors() {
+    let w = Weights::KappaTau { kappa: 1.0, tau: 1.0 };
+    let mut inc = Incremental::new("bad", IncrementalOptions::default());
+    inc.add_pose(0, None).unwrap();
+    let e = inc.add_pose(0, None).unwrap_err().to_string();
+    assert!(e.contains("pose 0 was added before"), "{e}");
+    let e = inc.add_edge(0, 7, 1.0, 0.0, 0.0, w).unwrap_err().to_string();
+    assert!(e.contains("edge 0 -> 7: pose 7 was not added"), "{e}");
+    let e = inc.add_edge(9, 0, 1.0, 0.0, 0.0, w).unwrap_err().to_string();
+    assert!(e.contains("pose 9 was not added"), "{e}");
+    let e = inc.add_pose(1, Some(Pose { x: f64::NAN, y: 0.0, theta: 0.0 })).unwrap_err().to_string();
+    assert!(e.contains("not finite"), "{e}");
+    inc.add_pose(1, None).unwrap();
+    let e = inc.add_edge(1, 1, 1.0, 0.0, 0.0, w).unwrap_err().to_string();
+    assert!(e.contains("self-loop"), "{e}");
+    // Pose 2 has no guess and no edge: no estimate to start from.
+    inc.add_edge(0, 1, 1.0, 0.0, 0.0, w).unwrap();
+    inc.add_pose(2, None).unwrap();
+    let e = inc.update().unwrap_err().to_string();
+    assert!(e.contains("pose 2 has no estimate"), "{e}");
+    // With a guess but no edge, the graph is not solvable: the batch solver's reason.
+    let mut inc = Incremental::new("lonely", IncrementalOptions::default());
+    inc.add_pose(0, None).unwrap();
+    inc.add_pose(1, None).unwrap();
+    inc.add_edge(0, 1, 1.0, 0.0, 0.0, w).unwrap();
+    inc.add_pose(2, Some(Pose::IDENTITY)).unwrap();
+    let e = inc.update().unwrap_err().to_string();
+    assert!(e.contains("2"), "{e}");
+}
+
+#[test]
+fn a_planted_large_loop_closure_ends_certified() {
+    // A circle of 400 poses with strongly biased odometry: composing it puts the last pose far
+    // from the first, and the one loop closure back to the start moves every pose.
+    let n = 400;
+    let mut g = PoseGraph::new("circle");
+    let step = 2.0 * std::f64::consts::PI / n as f64;
+    let radius = 20.0;
+    let chord = 2.0 * radius * (step / 2.0).sin();
+    let w = Weights::KappaTau { kappa: 50.0, tau: 10.0 };
+    let mut noise = 0.3f64;
+    for k in 0..n - 1 {
+        noise = (noise * 7.3).fract();
+        g.add_edge(k as u64, k as u64 + 1, chord, 0.0, step + 0.02 * (noise - 0.3), w).unwrap();
+    }
+    g.add_edge(n as u64 - 1, 0, chord, 0.0, step, w).unwrap();
+    // Fed with an update at the end only: the warm start is odometry composed around the
+    // whole circle.
+    let mut inc = Incremental::new("circle", IncrementalOptions::default());
+    for k in 0..n as u64 {
+        inc.add_pose(k, None).unwrap();
+    }
+    for e in g.edges() {
+        inc.add_edge(g.ids()[e.i], g.ids()[e.j], e.dx, e.dy, e.dtheta, e.weights()).unwrap();
+    }
+    let start: Vec<Pose> = inc.estimate().iter().map(|p| p.unwrap()).collect();
+    let start_objective = cplsync::objective_of(inc.graph(), &start, None);
+    let update = inc.update().unwrap();
+    let batch = cplsync::solve(inc.graph(), &Options::default()).unwrap();
+    assert!(update.report.certified && batch.report.certified, "{:?}", update.report.objective);
+    assert!((update.report.objective - batch.report.objective).abs() <= 1e-9 * batch.report.objective);
+    assert!(start_objective > 100.0 * batch.report.objective, "start {start_objective} vs optimum {}", batch.report.objective);
+}
