@@ -2102,6 +2102,168 @@ impl Covariances {
     }
 }
 
+/// An incremental solver for online use (``cplsync::Incremental``): a pose graph that grows
+/// pose by pose, re-solved and re-certified by :meth:`update` from the current estimate (warm
+/// start: no chordal initialization; when that is not certified, a cold solve from the chordal
+/// initialization, unless ``cold_fallback=False``). A new pose without a guess gets one by
+/// composing the first edge that joins it to a pose with an estimate (odometry onto the
+/// current optimum); the first pose's guess (else the identity) is the gauge.
+///
+/// >>> inc = cplsync.Incremental()
+/// >>> inc.add_pose(0); inc.add_pose(1)
+/// >>> inc.add_edge(0, 1, 1.0, 0.0, 0.1, kappa=10.0, tau=5.0)
+/// >>> inc.update()["certified"]
+/// True
+///
+/// Solve options as for :func:`solve`: ``rank``, ``max_rank``, ``tolerance``,
+/// ``gradient_tolerance``, ``threads``.
+#[pyclass(module = "cplsync")]
+struct Incremental {
+    inner: cplsync::Incremental,
+}
+
+#[pymethods]
+impl Incremental {
+    #[new]
+    #[pyo3(signature = (name = "incremental", *, rank = 1, max_rank = 10, tolerance = 1e-7, gradient_tolerance = 1e-7, threads = None, cold_fallback = true, warm_start = true))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        name: &str,
+        rank: i64,
+        max_rank: i64,
+        tolerance: f64,
+        gradient_tolerance: f64,
+        threads: Option<i64>,
+        cold_fallback: bool,
+        warm_start: bool,
+    ) -> PyResult<Self> {
+        let solve = Options {
+            initial_rank: positive(rank, "rank")?,
+            max_rank: positive(max_rank, "max_rank")?,
+            eta_relative: tolerance,
+            gradient_tolerance,
+            threads: threads.map(|t| positive(t, "threads")).transpose()?,
+            ..Options::default()
+        };
+        solve.check().map_err(to_py_err)?;
+        let options = cplsync::IncrementalOptions { solve, cold_fallback, warm_start };
+        Ok(Incremental { inner: cplsync::Incremental::new(name, options) })
+    }
+
+    /// Adds pose ``id`` with an optional guess ``(x, y, theta)``.
+    ///
+    /// Raises:
+    ///     ValueError: the id was added before, or the guess is not finite.
+    #[pyo3(signature = (id, guess = None))]
+    fn add_pose(&mut self, id: u64, guess: Option<(f64, f64, f64)>) -> PyResult<()> {
+        let guess = guess.map(|(x, y, theta)| Pose { x, y, theta });
+        self.inner.add_pose(id, guess).map(|_| ()).map_err(to_py_err)
+    }
+
+    /// Adds the measurement ``(dx, dy, dtheta)`` of pose ``j`` in the frame of pose ``i`` (both
+    /// added before), with a (3, 3) ``information`` matrix (order x, y, theta) or ``kappa`` and
+    /// ``tau`` (neither: identity information). Returns the edge's index.
+    ///
+    /// Raises:
+    ///     ValueError: a pose that was not added, a self-loop, non-finite values, information
+    ///         that is not symmetric positive definite.
+    #[pyo3(signature = (i, j, dx, dy, dtheta, information = None, kappa = None, tau = None))]
+    #[allow(clippy::too_many_arguments)]
+    fn add_edge(
+        &mut self,
+        i: u64,
+        j: u64,
+        dx: f64,
+        dy: f64,
+        dtheta: f64,
+        information: Option<&Bound<'_, PyAny>>,
+        kappa: Option<f64>,
+        tau: Option<f64>,
+    ) -> PyResult<usize> {
+        let weights = match (information, kappa, tau) {
+            (Some(info), None, None) => Weights::Information(information_array(info, 1)?[0]),
+            (None, Some(kappa), Some(tau)) => Weights::KappaTau { kappa, tau },
+            (None, None, None) => Weights::Information([1.0, 0.0, 0.0, 1.0, 0.0, 1.0]),
+            _ => return Err(value_error("give information, or kappa and tau, not both")),
+        };
+        self.inner.add_edge(i, j, dx, dy, dtheta, weights).map_err(to_py_err)
+    }
+
+    /// Solves the graph so far from the current estimate and keeps the answer. Returns a dict:
+    /// ``certified``, ``objective``, ``dual_bound``, ``suboptimality_bound``,
+    /// ``relative_suboptimality_bound``, ``rank``, ``iterations``, ``n``, ``m``, ``seconds``
+    /// (wall clock), ``fallback`` (the cold solve ran), ``cold`` (its answer was kept) and
+    /// ``report`` (the full report, as :attr:`Result.report`). The GIL is released.
+    ///
+    /// Raises:
+    ///     ValueError: a pose has no estimate yet, or the graph cannot be solved (a pose
+    ///         without edges, disconnected).
+    fn update<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let inner = &mut self.inner;
+        let update = call(py, || inner.update())?;
+        let r = &update.report;
+        let out = PyDict::new(py);
+        out.set_item("certified", r.certified)?;
+        out.set_item("objective", r.objective)?;
+        out.set_item("dual_bound", r.dual_bound)?;
+        out.set_item("suboptimality_bound", r.suboptimality_bound)?;
+        out.set_item("relative_suboptimality_bound", r.relative_suboptimality_bound)?;
+        out.set_item("rank", r.rank)?;
+        out.set_item("iterations", r.iterations)?;
+        out.set_item("n", update.n)?;
+        out.set_item("m", update.m)?;
+        out.set_item("seconds", update.seconds)?;
+        out.set_item("fallback", update.fallback)?;
+        out.set_item("cold", update.cold)?;
+        out.set_item("report", to_python(py, &to_json(r)?)?)?;
+        Ok(out)
+    }
+
+    /// The current estimate, an (n, 3) array of (x, y, theta) in the order of :attr:`ids`
+    /// (NaN rows: no estimate yet): the last update's optimum, and odometry composed onto it
+    /// for poses added since.
+    #[getter]
+    fn poses<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        let nan = Pose { x: f64::NAN, y: f64::NAN, theta: f64::NAN };
+        let poses: Vec<Pose> = self.inner.estimate().iter().map(|p| p.unwrap_or(nan)).collect();
+        read_only(poses_to_numpy(py, &poses))
+    }
+
+    /// The pose ids in the order they were added (uint64).
+    #[getter]
+    fn ids<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<u64>> {
+        read_only(PyArray1::from_slice(py, self.inner.graph().ids()))
+    }
+
+    /// The current estimate of pose ``id`` as ``(x, y, theta)``, None if it has none yet.
+    ///
+    /// Raises:
+    ///     KeyError: no pose has this id.
+    fn pose(&self, id: u64) -> PyResult<Option<(f64, f64, f64)>> {
+        if self.inner.graph().index_of(id).is_none() {
+            return Err(PyKeyError::new_err(id));
+        }
+        Ok(self.inner.pose(id).map(|p| (p.x, p.y, p.theta)))
+    }
+
+    /// The graph so far, as a :class:`PoseGraph` (a copy).
+    #[getter]
+    fn graph(&self) -> PoseGraph {
+        PoseGraph { graph: Arc::new(self.inner.graph().clone()), format: None, read_seconds: 0.0 }
+    }
+
+    /// Edges added since the last update.
+    #[getter]
+    fn pending_edges(&self) -> usize {
+        self.inner.pending_edges()
+    }
+
+    fn __repr__(&self) -> String {
+        let g = self.inner.graph();
+        format!("Incremental({} poses, {} edges, {} pending)", g.n(), g.m(), self.inner.pending_edges())
+    }
+}
+
 /// Where [`SolveResult::report`] comes from: the library's report (converted to JSON only when
 /// asked for), or the JSON text of an unpickled result (parsed by Python's `json`, which reads
 /// back every float exactly).
@@ -3606,6 +3768,7 @@ fn _cplsync(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Certificate>()?;
     m.add_class::<Chi2Gap>()?;
     m.add_class::<Covariances>()?;
+    m.add_class::<Incremental>()?;
     m.add_function(wrap_pyfunction!(read, m)?)?;
     m.add_function(wrap_pyfunction!(solve, m)?)?;
     m.add_function(wrap_pyfunction!(certify, m)?)?;

@@ -13,7 +13,9 @@ the returned poses can be.
 Functions: :func:`read`, :func:`solve`, :func:`certify`, :func:`certify_chi2`,
 :func:`solve_many` (many graphs on threads, processes or a cluster; ``cplsync.study`` runs the
 paper's tightness study the same way). Classes:
-:class:`PoseGraph`, :class:`Result`, :class:`Certificate`, :class:`Chi2Gap`. ``solve(graph,
+:class:`PoseGraph`, :class:`Result`, :class:`Certificate`, :class:`Chi2Gap`,
+:class:`Covariances` (``Result.covariances()``: marginal covariances of the optimum),
+:class:`Incremental` (online use: a growing graph re-certified at every update). ``solve(graph,
 objective="chi2")`` minimizes the file's own chi-square (g2o's, with the full information
 matrices) instead of the papers' isotropic model and bounds its gap (``Result.chi2_gap``);
 ``Result.chi2`` is the chi-square of the returned poses for every solve. Graphs may have
@@ -42,6 +44,7 @@ from ._cplsync import (
     Certificate,
     Chi2Gap,
     Covariances,
+    Incremental,
     PoseGraph,
     Result,
     __version__,
@@ -57,6 +60,7 @@ __all__ = [
     "Certificate",
     "Chi2Gap",
     "Covariances",
+    "Incremental",
     "PoseGraph",
     "Result",
     "__version__",

@@ -15,6 +15,7 @@ __all__ = [
     "Certificate",
     "Chi2Gap",
     "Covariances",
+    "Incremental",
     "read",
     "solve",
     "certify",
@@ -282,6 +283,56 @@ class Covariances:
     def write(self, path: _Path) -> None:
         """Writes the TSV of ``cplsync solve --covariances``."""
     def __len__(self) -> int: ...
+    def __repr__(self) -> str: ...
+
+@final
+class Incremental:
+    """An incremental solver for online use: add poses and edges, update() re-solves and
+    re-certifies from the current estimate."""
+
+    def __new__(
+        cls,
+        name: str = "incremental",
+        *,
+        rank: int = 1,
+        max_rank: int = 10,
+        tolerance: float = 1e-7,
+        gradient_tolerance: float = 1e-7,
+        threads: Optional[int] = None,
+        cold_fallback: bool = True,
+        warm_start: bool = True,
+    ) -> "Incremental": ...
+    def add_pose(self, id: int, guess: Optional[Tuple[float, float, float]] = None) -> None:
+        """Adds pose ``id`` with an optional guess (x, y, theta)."""
+    def add_edge(
+        self,
+        i: int,
+        j: int,
+        dx: float,
+        dy: float,
+        dtheta: float,
+        information: Optional[_Floats] = None,
+        kappa: Optional[float] = None,
+        tau: Optional[float] = None,
+    ) -> int:
+        """Adds the measurement of pose j in the frame of pose i; returns the edge index."""
+    def update(self) -> Dict[str, Any]:
+        """Solves the graph so far from the current estimate; certified, objective, bounds,
+        rank, iterations, n, m, seconds, fallback, cold, report."""
+    @property
+    def poses(self) -> npt.NDArray[np.float64]:
+        """The current estimate, (n, 3) in the order of ids (NaN rows: none yet)."""
+    @property
+    def ids(self) -> npt.NDArray[np.uint64]:
+        """Pose ids in the order they were added."""
+    def pose(self, id: int) -> Optional[Tuple[float, float, float]]:
+        """The current estimate of pose ``id`` (None: none yet)."""
+    @property
+    def graph(self) -> PoseGraph:
+        """The graph so far (a copy)."""
+    @property
+    def pending_edges(self) -> int:
+        """Edges added since the last update."""
     def __repr__(self) -> str: ...
 
 @final
