@@ -3,7 +3,9 @@
 
 Both are fed a g2o graph pose by pose in increasing id order, each pose with its edges to
 earlier poses. ISAM2 (default parameters; a tight prior on the first pose for its gauge) gets
-one `update` per new pose with its edges, as its users run it; cplsync updates (solves and
+one `update` per new pose with its edges, as its users run it (the new pose's guess composes
+its odometry onto ISAM2's current estimate of the neighbour; the latency counts building the
+factors, that estimate and `update`, not the Python parsing of the file); cplsync updates (solves and
 certifies) after every pose that closes a loop and every 100 odometry edges, as `cplsync
 replay` does by default. Per-update latency is CPU time (user + sys of this process for ISAM2,
 from time.process_time_ns; the cplsync replay's own per-update rusage), whole-replay CPU time
@@ -40,29 +42,29 @@ for line in open(path):
         edges.setdefault(max(i, j), []).append((i, j, gtsam.Pose2(dx, dy, dth), info))
 ids = sorted(set(k for k in edges) | set(min(e[0], e[1]) for es in edges.values() for e in es))
 isam = gtsam.ISAM2(gtsam.ISAM2Params())
-estimate = {}
+known = set()
 lat = []
 for k in ids:
     graph = gtsam.NonlinearFactorGraph()
     values = gtsam.Values()
-    if not estimate:
-        graph.add(gtsam.PriorFactorPose2(k, gtsam.Pose2(), gtsam.noiseModel.Isotropic.Sigma(3, 1e-6)))
-        values.insert(k, gtsam.Pose2())
-        estimate[k] = gtsam.Pose2()
     guess = None
+    if not known:
+        graph.add(gtsam.PriorFactorPose2(k, gtsam.Pose2(), gtsam.noiseModel.Isotropic.Sigma(3, 1e-6)))
+        guess = gtsam.Pose2()
+    t = time.process_time_ns()
     for i, j, z, info in edges.get(k, []):
         graph.add(gtsam.BetweenFactorPose2(i, j, z, gtsam.noiseModel.Gaussian.Information(info)))
-        if guess is None and k not in estimate:
-            other = i if j == k else j
-            if other in estimate:
-                guess = estimate[other].compose(z) if j == k else estimate[other].compose(z.inverse())
-    if k not in estimate:
-        values.insert(k, guess if guess is not None else gtsam.Pose2())
-    t = time.process_time_ns()
+        other = i if j == k else j
+        if guess is None and other in known:
+            # The new pose from odometry composed onto the current estimate of its neighbour.
+            p = isam.calculateEstimatePose2(other)
+            guess = p.compose(z) if j == k else p.compose(z.inverse())
+    values.insert(k, guess if guess is not None else gtsam.Pose2())
     isam.update(graph, values)
-    current = isam.calculateEstimate()
     lat.append((time.process_time_ns() - t) * 1e-9)
-    estimate = {key: current.atPose2(key) for key in current.keys()}
+    known.add(k)
+current = isam.calculateEstimate()
+estimate = {key: current.atPose2(key) for key in current.keys()}
 with open(out, "w") as fh:
     for key in sorted(estimate):
         p = estimate[key]

@@ -63,6 +63,8 @@ struct Line {
     relative_suboptimality_bound: f64,
     rank: usize,
     iterations: usize,
+    /// Truncated-CG iterations of the trust-region method.
+    inner_iterations: usize,
     fallback: bool,
     cold: bool,
     /// The kept solve's phases (seconds): build, init, optimize, verify, round, total.
@@ -151,6 +153,7 @@ pub fn run(args: &ReplayArgs) -> Result<ExitCode, Error> {
             relative_suboptimality_bound: report.relative_suboptimality_bound,
             rank: report.rank,
             iterations: report.iterations,
+            inner_iterations: report.inner_iterations,
             fallback: update.fallback,
             cold: update.cold,
             timings: report.timings.clone(),

@@ -2146,7 +2146,7 @@ impl Incremental {
             ..Options::default()
         };
         solve.check().map_err(to_py_err)?;
-        let options = cplsync::IncrementalOptions { solve, cold_fallback, warm_start };
+        let options = cplsync::IncrementalOptions { solve, cold_fallback, warm_start, ..Default::default() };
         Ok(Incremental { inner: cplsync::Incremental::new(name, options) })
     }
 

@@ -29,11 +29,15 @@ pub struct IncrementalOptions {
     /// chordal initialization, like a batch solve (to measure what the warm start saves).
     /// Default `true`.
     pub warm_start: bool,
+    /// Keep freed memory for the next update instead of returning it to the operating system:
+    /// [`Incremental::new`] calls [`crate::linalg::keep_freed_memory`] (process-wide allocator
+    /// thresholds) and updates solve with `release_memory = false`. Default `true`.
+    pub keep_memory: bool,
 }
 
 impl Default for IncrementalOptions {
     fn default() -> Self {
-        IncrementalOptions { solve: Options::default(), cold_fallback: true, warm_start: true }
+        IncrementalOptions { solve: Options::default(), cold_fallback: true, warm_start: true, keep_memory: true }
     }
 }
 
@@ -67,8 +71,13 @@ pub struct Incremental {
 }
 
 impl Incremental {
-    /// An empty graph named `name`.
-    pub fn new(name: impl Into<String>, options: IncrementalOptions) -> Self {
+    /// An empty graph named `name`. With [`IncrementalOptions::keep_memory`] (the default) this
+    /// raises the allocator's thresholds process-wide ([`crate::linalg::keep_freed_memory`]).
+    pub fn new(name: impl Into<String>, mut options: IncrementalOptions) -> Self {
+        if options.keep_memory {
+            crate::linalg::keep_freed_memory();
+            options.solve.release_memory = false;
+        }
         Incremental { options, graph: PoseGraph::new(name), estimate: Vec::new(), pending: 0 }
     }
 

@@ -153,6 +153,11 @@ pub struct Options {
     /// [`MIN_PRUNED`] poses can be pruned or the graph is a tree. Default `true`; off, the
     /// whole graph goes through the staircase (as [`replay_staircase`] runs it).
     pub prune_trees: bool,
+    /// After each staircase level, return the freed memory to the operating system before the
+    /// verification allocates its factor ([`crate::linalg::release_free_memory`]): a lower peak
+    /// on large solves. Solves that repeat in one process ([`crate::Incremental`]) turn it
+    /// off: the pages would only be faulted in again. Default `true`.
+    pub release_memory: bool,
     /// Wall-clock budget in seconds for [`solve`], counted from its start. When it runs out
     /// (polled between iterations, tCG steps and factorizations), the solver stops
     /// optimizing, skips the verification it has not done, and returns the best poses so far
@@ -198,6 +203,7 @@ impl Default for Options {
             max_inner_iterations: 1000,
             coarse_start: true,
             prune_trees: true,
+            release_memory: true,
             time_limit: None,
             interrupt: None,
             progress: None,
@@ -249,6 +255,7 @@ impl Options {
                 ..Default::default()
             },
             progress: self.progress.clone(),
+            release_memory: self.release_memory,
         }
     }
 

@@ -519,6 +519,22 @@ pub fn release_free_memory() {
     }
 }
 
+/// Makes the allocator keep freed memory for reuse (process-wide): glibc serves large blocks
+/// from fresh `mmap`s and returns them on `free`, so a process that repeats solves of similar
+/// size faults in (and zeroes) every factor's pages again each time. Raising its mmap and trim
+/// thresholds to 1 GiB keeps them in the heap. Used by [`crate::Incremental`]
+/// (`IncrementalOptions::keep_memory`); measured on M3500's replay together with
+/// [`crate::Options`]'s `release_memory = false`: 22.5 -> 16.3 s CPU. A no-op on other
+/// platforms.
+pub fn keep_freed_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: mallopt only changes the allocator's thresholds.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 1 << 30);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, 1 << 30);
+    }
+}
+
 /// The matrix is not numerically positive definite (a Cholesky pivot was not positive).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct NotPositiveDefinite;

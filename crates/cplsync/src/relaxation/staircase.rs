@@ -59,6 +59,9 @@ pub struct StaircaseOptions {
     pub trust_region: TrustRegionOptions,
     /// Receives every iteration and level as it ends. Default: none.
     pub progress: Option<ProgressSink>,
+    /// Return freed memory to the operating system after each level ([`crate::Options`]'s
+    /// `release_memory`).
+    pub release_memory: bool,
 }
 
 /// What happened at one rank.
@@ -148,7 +151,9 @@ pub fn run(sdp: &mut dyn Sdp, x0: &[c64], opts: &StaircaseOptions) -> Result<Sta
         }
         // The level's vectors are freed; give their pages back before the verification
         // allocates its factor (the peak of a large solve).
-        crate::linalg::release_free_memory();
+        if opts.release_memory {
+            crate::linalg::release_free_memory();
+        }
         let t1 = Instant::now();
         let mut ver_opts = VerifyOptions::for_cost(sdp.data(), point.cost, opts.eta_relative, opts.eta_floor);
         ver_opts.halt = opts.trust_region.halt.clone();
