@@ -178,3 +178,23 @@ def test_evo_reads_our_exports(tmp_path):
         yaw = np.arctan2(se3[:, 1, 0], se3[:, 0, 0])
         assert np.max(np.abs((yaw - poses[:, 2] + np.pi) % (2 * np.pi) - np.pi)) <= TOLERANCE
     assert np.array_equal(file_interface.read_tum_trajectory_file(str(tum)).timestamps, [times[int(k)] for k in ids])
+
+
+def test_readme_evo_plot_lines(tmp_path, monkeypatch):
+    # The README's lines from a result to an evo plot (matplotlib without a display).
+    import matplotlib
+
+    matplotlib.use("Agg")
+    monkeypatch.setenv("HOME", str(tmp_path))  # evo writes its settings file under ~/.evo
+    import matplotlib.pyplot as plt
+    from evo.tools import plot
+
+    result = cplsync.solve(cplsync.read(DATA / "intel.g2o"))
+    tum, png = tmp_path / "estimate.tum", tmp_path / "estimate.png"
+    result.to_tum(tum)
+    trajectory = file_interface.read_tum_trajectory_file(str(tum))
+    fig = plt.figure()
+    plot.traj(plot.prepare_axis(fig, plot.PlotMode.xy), plot.PlotMode.xy, trajectory, label="cplsync")
+    fig.savefig(png)
+    assert png.stat().st_size > 10_000 and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    np.testing.assert_array_equal(trajectory.positions_xyz[:, :2], result.poses[:, :2])
