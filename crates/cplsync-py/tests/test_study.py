@@ -7,7 +7,6 @@ The CLI is the binary named by ``CPLSYNC_BIN``, or built with cargo (as in test_
 import csv
 import json
 import math
-import os
 import subprocess
 import sys
 from concurrent.futures import ThreadPoolExecutor
@@ -17,28 +16,12 @@ import pytest
 from dask.distributed import Client, LocalCluster
 
 import cplsync.study
+from test_cplsync import cli_binary  # noqa: F401  (a pytest fixture)
 
 REPO = Path(__file__).resolve().parents[3]
 SETTINGS = ["--trials", "2", "--rmse", "0.05,0.3", "--poses", "80"]
 
 
-@pytest.fixture(scope="module")
-def cli():
-    """The `cplsync` binary: $CPLSYNC_BIN, else built with cargo from this repository."""
-    env = os.environ.get("CPLSYNC_BIN")
-    if env:
-        assert Path(env).is_file(), f"CPLSYNC_BIN={env} is not a file"
-        return Path(env)
-    proc = subprocess.run(
-        ["cargo", "build", "--release", "-p", "cplsync-cli", "--message-format=json-render-diagnostics"],
-        cwd=REPO, stdout=subprocess.PIPE, check=True, text=True,
-    )
-    for line in proc.stdout.splitlines():
-        message = json.loads(line)
-        if message.get("reason") == "compiler-artifact" and message.get("executable"):
-            if message["target"]["name"] == "cplsync":
-                return Path(message["executable"])
-    pytest.fail("cargo did not report the cplsync executable")
 
 
 def table(path, drop=("seconds", "seconds_median")):
@@ -49,7 +32,7 @@ def table(path, drop=("seconds", "seconds_median")):
     return [{k: v for k, v in row.items() if k not in drop} for row in rows]
 
 
-def test_study_on_a_dask_cluster_equals_the_cli(cli, tmp_path):
+def test_study_on_a_dask_cluster_equals_the_cli(cli_binary, tmp_path):  # noqa: F811
     ours, theirs = tmp_path / "dask", tmp_path / "cli"
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
         proc = subprocess.run(
@@ -63,9 +46,9 @@ def test_study_on_a_dask_cluster_equals_the_cli(cli, tmp_path):
     assert [l for l in proc.stderr.splitlines() if l.endswith("/4 graphs")] == [f"{k}/4 graphs" for k in range(1, 5)]
     assert "rmse 0.05 complex: 2/2 exact" in proc.stderr
 
-    res = subprocess.run([str(cli), "study", "tightness", *SETTINGS, "-o", str(theirs)], capture_output=True, text=True)
+    res = subprocess.run([str(cli_binary), "study", "tightness", *SETTINGS, "-o", str(theirs)], capture_output=True, text=True)
     assert res.returncode == 0, res.stderr
-    res = subprocess.run([str(cli), "study", "tightness", "--from-trials", str(ours / "trials.json"), "-o", str(ours)],
+    res = subprocess.run([str(cli_binary), "study", "tightness", "--from-trials", str(ours / "trials.json"), "-o", str(ours)],
                          capture_output=True, text=True)
     assert res.returncode == 0, res.stderr
     # The same graphs (seeds from rmse and trial), the same single-threaded solves: the same

@@ -235,12 +235,6 @@ pub fn objective_of(graph: &PoseGraph, poses: &[Pose], landmarks: Option<&[(f64,
         }
     };
     let extended = graph.with_world();
-    let mut x: Vec<c64> = poses.iter().map(|p| p.rotation()).collect();
-    let mut rho: Vec<c64> = poses.iter().map(|p| p.translation()).collect();
-    if extended.world().is_some() {
-        x.push(Pose::IDENTITY.rotation());
-        rho.push(Pose::IDENTITY.translation());
-    }
-    rho.extend(landmarks.iter().map(|&(a, b)| c64::new(a, b)));
+    let (rho, x) = rounding::complex_unknowns(&extended, poses, landmarks);
     rounding::objective(&extended, &rho, &x)
 }

@@ -13,13 +13,7 @@ use cplsync::{Options, Pose, PoseGraph, Weights};
 /// $\Lambda$ of `graph` at `poses`/`landmarks` as the library builds it, and its unknowns.
 fn lambda_of(graph: &PoseGraph, poses: &[Pose], landmarks: &[(f64, f64)]) -> (LowerCsc<f64>, Unknowns, PoseGraph) {
     let extended = graph.with_world();
-    let mut x: Vec<c64> = poses.iter().map(|p| p.rotation()).collect();
-    let mut rho: Vec<c64> = poses.iter().map(|p| p.translation()).collect();
-    if extended.world().is_some() {
-        x.push(c64::new(1.0, 0.0));
-        rho.push(c64::new(0.0, 0.0));
-    }
-    rho.extend(landmarks.iter().map(|&(a, b)| c64::new(a, b)));
+    let (rho, x) = cplsync::relaxation::rounding::complex_unknowns(&extended, poses, landmarks);
     let gauge = cplsync::relaxation::rounding::gauge_pose(&extended);
     let unknowns = Unknowns::new(&extended, gauge);
     (information_matrix(&extended, &rho, &x, &unknowns), unknowns, extended)

@@ -107,6 +107,20 @@ pub fn poses(graph: &PoseGraph, data: &DataMatrix, x: &[c64]) -> (Vec<c64>, Vec<
     (rho, x)
 }
 
+/// The complex unknowns of `extended` (a graph after [`PoseGraph::with_world`]) at `poses`
+/// (the original graph's) and `landmarks`: the translations of every translation node (the
+/// poses, the world pose at the identity if any, then the landmarks) and the rotations.
+pub fn complex_unknowns(extended: &PoseGraph, poses: &[Pose], landmarks: &[(f64, f64)]) -> (Vec<c64>, Vec<c64>) {
+    let mut x: Vec<c64> = poses.iter().map(|p| p.rotation()).collect();
+    let mut rho: Vec<c64> = poses.iter().map(|p| p.translation()).collect();
+    if extended.world().is_some() {
+        x.push(Pose::IDENTITY.rotation());
+        rho.push(Pose::IDENTITY.translation());
+    }
+    rho.extend(landmarks.iter().map(|&(a, b)| c64::new(a, b)));
+    (rho, x)
+}
+
 /// The pose that [`gauge`] places: the world pose, else the fixed pose, else the first pose.
 pub fn gauge_pose(graph: &PoseGraph) -> usize {
     graph.world().or(graph.fixed()).unwrap_or(0)

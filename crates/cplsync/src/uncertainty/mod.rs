@@ -21,13 +21,12 @@
 
 pub mod information;
 
-use crate::base::c64;
 use crate::error::{Error, Result};
 use crate::base::Permutation;
 use crate::linalg::selinv::SelectedInverse;
 use crate::model::ordering::{nested_dissection, NESTED_DISSECTION_MIN_POSES};
 use crate::model::graph::{Pose, PoseGraph};
-use crate::relaxation::rounding::gauge_pose;
+use crate::relaxation::rounding::{complex_unknowns, gauge_pose};
 use information::{information_matrix, Unknowns};
 
 /// Marginal covariances of every pose and landmark ([module docs](self)).
@@ -94,13 +93,7 @@ pub fn covariances(graph: &PoseGraph, poses: &[Pose], landmarks: &[(f64, f64)]) 
         )));
     }
     let extended = graph.with_world();
-    let mut x: Vec<c64> = poses.iter().map(|p| p.rotation()).collect();
-    let mut rho: Vec<c64> = poses.iter().map(|p| p.translation()).collect();
-    if extended.world().is_some() {
-        x.push(Pose::IDENTITY.rotation());
-        rho.push(Pose::IDENTITY.translation());
-    }
-    rho.extend(landmarks.iter().map(|&(a, b)| c64::new(a, b)));
+    let (rho, x) = complex_unknowns(&extended, poses, landmarks);
     let gauge = gauge_pose(&extended);
     let unknowns = Unknowns::new(&extended, gauge);
     let lambda = information_matrix(&extended, &rho, &x, &unknowns);
