@@ -30,7 +30,7 @@ import time
 ISAM2_CHILD = r'''
 import json, sys, time
 import gtsam, numpy as np
-path, out = sys.argv[1], sys.argv[2]
+path, out, factorization = sys.argv[1], sys.argv[2], sys.argv[3]
 edges = {}
 first = None
 for line in open(path):
@@ -41,7 +41,10 @@ for line in open(path):
         info = np.array([[i11, i12, i13], [i12, i22, i23], [i13, i23, i33]])
         edges.setdefault(max(i, j), []).append((i, j, gtsam.Pose2(dx, dy, dth), info))
 ids = sorted(set(k for k in edges) | set(min(e[0], e[1]) for es in edges.values() for e in es))
-isam = gtsam.ISAM2(gtsam.ISAM2Params())
+params = gtsam.ISAM2Params()
+if factorization != "default":
+    params.setFactorization(factorization)
+isam = gtsam.ISAM2(params)
 known = set()
 lat = []
 for k in ids:
@@ -109,6 +112,9 @@ def main():
     ap.add_argument("--cplsync", default="target/release/cplsync")
     ap.add_argument("-k", type=int, default=3, help="runs of each (interleaved)")
     ap.add_argument("-o", "--output", help="JSON with every figure")
+    ap.add_argument("--isam2-factorization", default="default", choices=["default", "QR", "CHOLESKY"],
+                    help="ISAM2Params factorization (default: GTSAM's, Cholesky; QR survives the "
+                         "ill-conditioned information of CSAIL, MIT and manhattan, where Cholesky throws)")
     args = ap.parse_args()
     results = {}
     with tempfile.TemporaryDirectory() as tmp:
@@ -126,9 +132,24 @@ def main():
                              "certified": sum(l["certified"] for l in lines), "updates": len(lines),
                              "objective": lines[-1]["objective"]})
                 poses = os.path.join(tmp, f"{name}.isam2.g2o")
-                out, _, cpu = run_timed([sys.executable, child, graph, poses])
+                try:
+                    out, _, cpu = run_timed([sys.executable, child, graph, poses, args.isam2_factorization])
+                except RuntimeError as error:
+                    # ISAM2 can throw (IndeterminateSystemException on ill-conditioned graphs).
+                    failure = str(error).strip().splitlines()[-12:]
+                    print(f"{name} run {run}: cplsync {ours[-1]['cpu']:.3f} s, ISAM2 FAILED", file=sys.stderr)
+                    theirs.append({"failed": "\n".join(failure)})
+                    continue
                 theirs.append({"cpu": cpu, "lat": json.loads(out)["latencies"], "poses": poses})
                 print(f"{name} run {run}: cplsync {ours[-1]['cpu']:.3f} s, ISAM2 {theirs[-1]['cpu']:.3f} s", file=sys.stderr)
+            if any("failed" in r for r in theirs):
+                c = {"cpu_median": statistics.median(r["cpu"] for r in ours), "latency": quantiles(ours[-1]["lat"]),
+                     "updates": ours[-1]["updates"], "certified_updates": ours[-1]["certified"]}
+                results[name] = {"cplsync": c, "isam2": {"failed": theirs[-1].get("failed", "")}}
+                print(f"{name}: cplsync {c['cpu_median']:.3f} s ({c['updates']} updates, {c['certified_updates']} certified; "
+                      f"median {c['latency']['median']*1e3:.2f} ms, p99 {c['latency']['p99']*1e3:.2f} ms, "
+                      f"max {c['latency']['max']*1e3:.1f} ms) | ISAM2 failed: {theirs[-1].get('failed', '')[:300]}")
+                continue
             # ISAM2's final answer in our objective.
             _, err, _ = run_timed([args.cplsync, "certify", graph, theirs[-1]["poses"], "--report", os.path.join(tmp, "c.json")])
             cert = json.load(open(os.path.join(tmp, "c.json")))
