@@ -144,3 +144,44 @@ fn a_planted_large_loop_closure_ends_certified() {
     assert!((update.report.objective - batch.report.objective).abs() <= 1e-9 * batch.report.objective);
     assert!(start_objective > 100.0 * batch.report.objective, "start {start_objective} vs optimum {}", batch.report.objective);
 }
+
+#[test]
+fn a_warm_start_in_a_wrong_basin_falls_back_to_the_chordal_start() {
+    // Guesses with scrambled headings on a noisy City (0.3 rad), and a staircase held at rank 1
+    // (no escape):
+    // the warm-started solve stops at a point the certificate rejects; the cold fallback from the
+    // chordal initialization is certified, as the batch solve is.
+    let city = cplsync::simulate::CityOptions {
+        grid: 6,
+        poses: 120,
+        loop_probability: 0.4,
+        kappa: cplsync::simulate::kappa_from_angular_rmse(0.3),
+        tau: 10.0,
+        seed: 5,
+        ..Default::default()
+    };
+    let g = cplsync::simulate::simulate_city(&city).unwrap().graph;
+    let solve = Options { max_rank: 1, ..Options::default() };
+    let mut fallbacks = 0;
+    for seed in 0..12u64 {
+        let mut inc = Incremental::new("scrambled", IncrementalOptions { solve: solve.clone(), ..Default::default() });
+        let mut state = seed + 1;
+        for k in 0..g.n() as u64 {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            let theta = (state >> 11) as f64 / (1u64 << 53) as f64 * 6.28;
+            inc.add_pose(k, Some(Pose { x: 0.0, y: 0.0, theta })).unwrap();
+        }
+        for e in g.edges() {
+            inc.add_edge(g.ids()[e.i], g.ids()[e.j], e.dx, e.dy, e.dtheta, e.weights()).unwrap();
+        }
+        let update = inc.update().unwrap();
+        let batch = cplsync::solve(inc.graph(), &solve).unwrap();
+        assert!(update.report.certified && batch.report.certified, "seed {seed}");
+        assert!((update.report.objective - batch.report.objective).abs() <= 1e-9 * batch.report.objective);
+        if update.fallback {
+            assert!(update.cold, "seed {seed}: the cold answer is kept when it is certified");
+            fallbacks += 1;
+        }
+    }
+    assert!(fallbacks >= 1, "no scrambled start needed the fallback (3 of the 12 did when written)");
+}
