@@ -43,6 +43,9 @@ pub struct ReplayArgs {
     /// (what a batch solver would do; to measure the warm start).
     #[arg(long)]
     cold: bool,
+    /// The rank-1 preconditioner of each solve, as for `solve`.
+    #[arg(long, default_value = "auto", value_parser = ["auto", "tangent", "complex"])]
+    preconditioner: String,
 }
 
 /// One line of the JSON report.
@@ -88,6 +91,11 @@ pub fn run(args: &ReplayArgs) -> Result<ExitCode, Error> {
     }
     let mut options = IncrementalOptions { cold_fallback: !args.no_cold_fallback, warm_start: !args.cold, ..Default::default() };
     options.solve.threads = args.threads;
+    options.solve.rank1_preconditioner = match args.preconditioner.as_str() {
+        "tangent" => cplsync::Rank1Preconditioner::Tangent,
+        "complex" => cplsync::Rank1Preconditioner::Complex,
+        _ => cplsync::Rank1Preconditioner::Auto,
+    };
     if cplsync::solver::effective_threads(args.threads) == 1 {
         faer::set_global_parallelism(faer::Par::Seq);
     }
