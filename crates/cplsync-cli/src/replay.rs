@@ -83,12 +83,6 @@ pub fn run(args: &ReplayArgs) -> Result<ExitCode, Error> {
     }
     let (graph, _) = io::read_graph(&args.input)?;
     graph.validate()?;
-    if graph.landmark_count() > 0 || graph.has_priors() {
-        return Err(Error::InvalidOptions(format!(
-            "{}: replay feeds pose graphs; landmarks and priors are not supported yet",
-            args.input.display()
-        )));
-    }
     let mut options = IncrementalOptions { cold_fallback: !args.no_cold_fallback, warm_start: !args.cold, ..Default::default() };
     options.solve.threads = args.threads;
     options.solve.rank1_preconditioner = match args.preconditioner.as_str() {
@@ -107,6 +101,21 @@ pub fn run(args: &ReplayArgs) -> Result<ExitCode, Error> {
     for (e, edge) in graph.edges().iter().enumerate() {
         arriving[rank[&edge.i].max(rank[&edge.j])].push(e);
     }
+    // Observations and priors arrive with their pose (the observer, the pose of the prior).
+    let mut observed: Vec<Vec<usize>> = vec![Vec::new(); graph.n()];
+    for (o, obs) in graph.observations().iter().enumerate() {
+        observed[rank[&obs.i]].push(o);
+    }
+    let mut priors: Vec<(Vec<usize>, Vec<usize>)> = vec![(Vec::new(), Vec::new()); graph.n()];
+    for (p, prior) in graph.pose_priors().iter().enumerate() {
+        priors[rank[&prior.pose]].0.push(p);
+    }
+    for (p, prior) in graph.position_priors().iter().enumerate() {
+        priors[rank[&prior.pose]].1.push(p);
+    }
+    // The rank of the last pose that observed each landmark: seeing it again after it was out
+    // of sight closes a loop through it.
+    let mut last_seen: Vec<Option<usize>> = vec![None; graph.landmark_count()];
     let mut inc = Incremental::new(graph.name(), options);
     let mut lines: Vec<Line> = Vec::new();
     let mut since_update = 0;
@@ -125,11 +134,33 @@ pub fn run(args: &ReplayArgs) -> Result<ExitCode, Error> {
             loop_closure |= rank[&edge.i].abs_diff(rank[&edge.j]) != 1;
             since_update += 1;
         }
+        for &o in &observed[r] {
+            let obs = &graph.observations()[o];
+            let cplsync::Target::Landmark(l) = obs.target else { continue };
+            inc.add_observation(graph.ids()[k], graph.landmark_ids()[l], obs.dx, obs.dy, obs.information)?;
+            loop_closure |= last_seen[l].is_some_and(|seen| seen + 1 < r);
+            last_seen[l] = Some(r);
+            since_update += 1;
+        }
+        for &p in &priors[r].0 {
+            let prior = &graph.pose_priors()[p];
+            let weights = cplsync::Weights::Information(prior.information);
+            inc.add_pose_prior(graph.ids()[k], prior.x, prior.y, prior.theta, weights)?;
+            loop_closure = true;
+            since_update += 1;
+        }
+        for &p in &priors[r].1 {
+            let prior = &graph.position_priors()[p];
+            inc.add_position_prior(graph.ids()[k], prior.x, prior.y, prior.information)?;
+            loop_closure = true;
+            since_update += 1;
+        }
         let last = r + 1 == order.len();
         let trigger = match args.every {
             Some(k) if since_update >= k => Some("every"),
             Some(_) => None,
-            None if loop_closure => Some("loop_closure"),
+            // A loop closed by an edge, a landmark seen again, or a prior.
+        None if loop_closure => Some("loop_closure"),
             None if since_update >= args.odometry_every => Some("odometry"),
             None => None,
         };
@@ -177,9 +208,19 @@ pub fn run(args: &ReplayArgs) -> Result<ExitCode, Error> {
             Ok(())
         })?;
     }
-    let poses: Vec<cplsync::Pose> = inc.estimate().iter().map(|p| p.expect("every pose has an estimate after the final update")).collect();
     if let Some(path) = &args.output {
-        io::write_atomic(path, |w| io::write_g2o(inc.graph(), &poses, w))?;
+        // In the input's order and record styles (the replay added poses in id order).
+        let poses: Vec<cplsync::Pose> = graph
+            .ids()
+            .iter()
+            .map(|&id| inc.pose(id).expect("every pose has an estimate after the final update"))
+            .collect();
+        let landmarks: Vec<(f64, f64)> = graph
+            .landmark_ids()
+            .iter()
+            .map(|&id| inc.landmarks()[inc.graph().landmark_index_of(id).expect("every landmark was fed")])
+            .collect();
+        io::write_atomic(path, |w| io::write_g2o_with_landmarks(&graph, &poses, &landmarks, w))?;
     }
     let Some(final_line) = lines.last() else {
         return Err(Error::InvalidGraph { source_name: args.input.display().to_string(), message: "no update ran".into() });

@@ -60,12 +60,37 @@ fn replay_certifies_every_update_and_ends_at_the_batch_optimum() {
 }
 
 #[test]
+fn replay_feeds_landmarks_and_ends_at_the_batch_optimum() {
+    // An odometry chain whose loops close only through landmarks seen again (victoriaPark's and
+    // cityTrees10000's kind; both replay certified at every update, README).
+    let dir = tmpdir("replay-landmarks");
+    let chain = dir.join("chain.g2o");
+    let out = run(&[&"simulate", &"city", &"--poses", &"400", &"--grid", &"8", &"--loop-prob", &"0", &"--landmarks", &"15", &"-o", &chain]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let report = dir.join("r.jsonl");
+    let final_poses = dir.join("final.g2o");
+    let out = run(&[&"replay", &chain, &"--report", &report, &"-o", &final_poses, &"--compare-batch", &"--threads", &"1"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let updates = lines(&report);
+    assert!(updates.iter().all(|u| u["certified"] == true), "{}", updates.len());
+    assert!(updates.iter().filter(|u| u["trigger"] == "loop_closure").count() >= 10, "{}", updates.len());
+    let text = stderr(&out);
+    let rel: f64 = text.split("relative difference ").nth(1).unwrap().split(')').next().unwrap().parse().unwrap();
+    assert!(rel < 1e-9, "{text}");
+    // The output has the input's landmark records and certifies with its landmarks.
+    let input = fs::read_to_string(&chain).unwrap();
+    let written = fs::read_to_string(&final_poses).unwrap();
+    let count = |text: &str, record: &str| text.lines().filter(|l| l.starts_with(record)).count();
+    assert_eq!(count(&written, "VERTEX_XY"), 15);
+    assert_eq!(count(&written, "LANDMARK2"), count(&input, "LANDMARK2"));
+    let out = run(&[&"certify", &chain, &final_poses]);
+    assert!(out.status.success() && stderr(&out).contains("CERTIFIED"), "{}", stderr(&out));
+}
+
+#[test]
 fn replay_refuses_what_it_cannot_feed() {
     let dir = tmpdir("replay-bad");
     let report = dir.join("r.jsonl");
-    let out = run(&[&"replay", &data("victoriaPark.g2o"), &"--report", &report]);
-    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
-    assert!(stderr(&out).contains("landmarks and priors are not supported"), "{}", stderr(&out));
     let out = run(&[&"replay", &data("intel.g2o"), &"--every", &"0", &"--report", &report]);
     assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
     assert!(!report.exists());

@@ -2102,6 +2102,19 @@ impl Covariances {
     }
 }
 
+/// A 2x2 information matrix given as a (2, 2) array or ``[I11, I12, I22]``.
+fn information_2x2(obj: &Bound<'_, PyAny>) -> PyResult<[f64; 3]> {
+    let a = float_array(obj, "information")?;
+    match a.shape.as_slice() {
+        [2, 2] if (a.data[1] - a.data[2]).abs() <= 1e-9 * a.data.iter().fold(0.0f64, |m, v| m.max(v.abs())) => {
+            Ok([a.data[0], a.data[1], a.data[3]])
+        }
+        [2, 2] => Err(value_error(format!("information is not symmetric: {:?}", a.data))),
+        [3] => Ok([a.data[0], a.data[1], a.data[2]]),
+        shape => Err(value_error(format!("information: expected a (2, 2) matrix or [I11, I12, I22], got shape {shape:?}"))),
+    }
+}
+
 /// An incremental solver for online use (``cplsync::Incremental``): a pose graph that grows
 /// pose by pose, re-solved and re-certified by :meth:`update` from the current estimate (warm
 /// start: no chordal initialization; when that is not certified, a cold solve from the chordal
@@ -2187,6 +2200,47 @@ impl Incremental {
             _ => return Err(value_error("give information, or kappa and tau, not both")),
         };
         self.inner.add_edge(i, j, dx, dy, dtheta, weights).map_err(to_py_err)
+    }
+
+    /// Adds the observation of landmark ``landmark`` (own id namespace) from pose ``pose``
+    /// (added before): its position ``(dx, dy)`` in the pose's frame, ``information`` a (2, 2)
+    /// matrix or ``[I11, I12, I22]`` (default identity). Returns the observation's index.
+    ///
+    /// Raises:
+    ///     ValueError: the pose was not added; non-finite values; information not positive
+    ///         definite.
+    #[pyo3(signature = (pose, landmark, dx, dy, information = None))]
+    fn add_observation(&mut self, pose: u64, landmark: u64, dx: f64, dy: f64, information: Option<&Bound<'_, PyAny>>) -> PyResult<usize> {
+        let info = information.map(information_2x2).transpose()?.unwrap_or([1.0, 0.0, 1.0]);
+        self.inner.add_observation(pose, landmark, dx, dy, info).map_err(to_py_err)
+    }
+
+    /// Adds a prior on the position ``(x, y)`` of pose ``id`` (added before) in the world frame
+    /// (a GPS fix); ``information`` as for :meth:`add_observation`. From then on the estimate
+    /// is in the world frame.
+    ///
+    /// Raises:
+    ///     ValueError: the pose was not added; bad values.
+    #[pyo3(signature = (id, x, y, information = None))]
+    fn add_position_prior(&mut self, id: u64, x: f64, y: f64, information: Option<&Bound<'_, PyAny>>) -> PyResult<usize> {
+        let info = information.map(information_2x2).transpose()?.unwrap_or([1.0, 0.0, 1.0]);
+        self.inner.add_position_prior(id, x, y, info).map_err(to_py_err)
+    }
+
+    /// The last update's landmark positions, a (K, 2) array in the order of
+    /// :attr:`landmark_ids` (rows for landmarks added since are NaN).
+    #[getter]
+    fn landmarks<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        let k = self.inner.graph().landmark_count();
+        let mut rows: Vec<(f64, f64)> = self.inner.landmarks().to_vec();
+        rows.resize(k, (f64::NAN, f64::NAN));
+        read_only(landmarks_to_numpy(py, &rows))
+    }
+
+    /// The landmark ids in the order they were first observed (uint64).
+    #[getter]
+    fn landmark_ids<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<u64>> {
+        read_only(PyArray1::from_slice(py, self.inner.graph().landmark_ids()))
     }
 
     /// Solves the graph so far from the current estimate and keeps the answer. Returns a dict:

@@ -43,7 +43,9 @@ def test_updates_equal_batch_solves_on_intel():
             assert u["certified"] and batch.certified
             assert abs(u["objective"] - batch.objective) <= 1e-9 * batch.objective
             assert (u["n"], u["m"]) == (inc.graph.n, inc.graph.m) and inc.pending_edges == 0
-            np.testing.assert_allclose(inc.poses, batch.poses, atol=1e-5)
+            np.testing.assert_allclose(inc.poses[:, :2], batch.poses[:, :2], atol=1e-5)
+            turn = np.angle(np.exp(1j * (inc.poses[:, 2] - batch.poses[:, 2])))
+            np.testing.assert_allclose(turn, 0.0, atol=1e-5)
             assert u["report"]["certified"] is True
             updates += 1
     assert updates >= 10
@@ -73,3 +75,33 @@ def test_odometry_is_composed_and_errors_are_clear():
     with pytest.raises(KeyError):
         inc.pose(13)
     assert "3 poses" in repr(inc)
+
+
+def test_landmarks_and_priors_online():
+    # A square walked twice, a landmark in the middle seen from every corner, a GPS fix.
+    inc = cplsync.Incremental(threads=1)
+    steps = 8
+    for k in range(steps):
+        inc.add_pose(k)
+        if k:
+            inc.add_edge(k - 1, k, 1.0, 0.0, np.pi / 2, kappa=20.0, tau=10.0)
+        # The landmark at the square's centre (0.5, 0.5) from the corner poses, in their frame.
+        inc.add_observation(k, 7, 0.5, 0.5, information=np.eye(2) * 4.0)
+    with pytest.raises(ValueError, match="pose 99 was not added"):
+        inc.add_observation(99, 7, 0.0, 0.0)
+    u = inc.update()
+    assert u["certified"] and u["report"]["landmarks"] == 1 and not u["report"]["world_frame"]
+    np.testing.assert_allclose(inc.landmarks, [[0.5, 0.5]], atol=1e-9)
+    assert list(inc.landmark_ids) == [7]
+    # Two GPS fixes (one leaves the rotation about it free): the square, moved by (10, 20).
+    inc.add_position_prior(1, 11.0, 20.0, information=[100.0, 0.0, 100.0])
+    inc.add_position_prior(3, 10.0, 21.0, information=[100.0, 0.0, 100.0])
+    u = inc.update()
+    assert u["certified"] and u["report"]["world_frame"]
+    batch = cplsync.solve(inc.graph, threads=1)
+    assert abs(u["objective"] - batch.objective) <= 1e-9 * max(batch.objective, 1e-12) + 1e-12
+    np.testing.assert_allclose(inc.poses[:, :2], batch.poses[:, :2], atol=1e-7)
+    turn = np.angle(np.exp(1j * (inc.poses[:, 2] - batch.poses[:, 2])))  # headings: +-pi alike
+    np.testing.assert_allclose(turn, 0.0, atol=1e-7)
+    np.testing.assert_allclose(inc.poses[0], [10.0, 20.0, 0.0], atol=1e-7)
+    np.testing.assert_allclose(inc.landmarks, [[10.5, 20.5]], atol=1e-7)

@@ -8,7 +8,9 @@
 //! iterations when the graph changed a little) and the same certificate as a batch solve. When
 //! the warm start lands in a basin the certificate rejects (a large loop closure), the update
 //! solves again from the chordal initialization ([`IncrementalOptions::cold_fallback`]), so an
-//! update is certified whenever the batch solve of the same graph is.
+//! update is certified whenever the batch solve of the same graph is. Landmark observations
+//! and priors are added the same way (CPL-SLAM's model; with a prior the estimate is in the
+//! world frame).
 
 use std::time::Instant;
 
@@ -66,8 +68,11 @@ pub struct Incremental {
     /// Current estimate of every pose (internal index), `None` until a guess, a joining edge
     /// or an update gives one.
     estimate: Vec<Option<Pose>>,
-    /// Edges added since the last update.
+    /// Measurements (edges, observations, priors) added since the last update.
     pending: usize,
+    /// The last update's landmark positions, by internal landmark index (landmarks added since
+    /// have none).
+    landmarks: Vec<(f64, f64)>,
 }
 
 impl Incremental {
@@ -78,7 +83,7 @@ impl Incremental {
             crate::linalg::keep_freed_memory();
             options.solve.release_memory = false;
         }
-        Incremental { options, graph: PoseGraph::new(name), estimate: Vec::new(), pending: 0 }
+        Incremental { options, graph: PoseGraph::new(name), estimate: Vec::new(), pending: 0, landmarks: Vec::new() }
     }
 
     /// Adds pose `id`, with an initial guess or none (then the first edge that joins it to a pose
@@ -124,6 +129,53 @@ impl Incremental {
         Ok(e)
     }
 
+    /// Adds the observation of landmark `landmark` (its own id namespace; new ids are added)
+    /// from pose `pose` (added before): its position $(dx, dy)$ in the pose's frame with
+    /// information `[I11, I12, I22]`, as [`PoseGraph::add_observation`]. Landmark positions
+    /// are eliminated with the translations, so they need no estimate.
+    ///
+    /// # Errors
+    /// [`Error::InvalidGraph`] when the pose was not added; [`Error::InvalidEdge`] as
+    /// [`PoseGraph::add_observation`].
+    pub fn add_observation(&mut self, pose: u64, landmark: u64, dx: f64, dy: f64, information: [f64; 3]) -> Result<usize> {
+        if self.graph.index_of(pose).is_none() {
+            return Err(self.error(format!("observation of landmark {landmark}: pose {pose} was not added (add_pose first)")));
+        }
+        let k = self.graph.add_observation(pose, landmark, dx, dy, information)?;
+        self.pending += 1;
+        Ok(k)
+    }
+
+    /// Adds a prior on the position of pose `id` (added before) in the world frame, as
+    /// [`PoseGraph::add_position_prior`]: from then on the estimate is in the world frame.
+    ///
+    /// # Errors
+    /// [`Error::InvalidGraph`] when the pose was not added; [`Error::InvalidEdge`] as
+    /// [`PoseGraph::add_position_prior`].
+    pub fn add_position_prior(&mut self, id: u64, x: f64, y: f64, information: [f64; 3]) -> Result<usize> {
+        if self.graph.index_of(id).is_none() {
+            return Err(self.error(format!("position prior: pose {id} was not added (add_pose first)")));
+        }
+        let k = self.graph.add_position_prior(id, x, y, information)?;
+        self.pending += 1;
+        Ok(k)
+    }
+
+    /// Adds a prior on pose `id` (added before) in the world frame, as
+    /// [`PoseGraph::add_pose_prior`].
+    ///
+    /// # Errors
+    /// [`Error::InvalidGraph`] when the pose was not added; [`Error::InvalidEdge`] as
+    /// [`PoseGraph::add_pose_prior`].
+    pub fn add_pose_prior(&mut self, id: u64, x: f64, y: f64, theta: f64, weights: Weights) -> Result<usize> {
+        if self.graph.index_of(id).is_none() {
+            return Err(self.error(format!("pose prior: pose {id} was not added (add_pose first)")));
+        }
+        let k = self.graph.add_pose_prior(id, x, y, theta, weights)?;
+        self.pending += 1;
+        Ok(k)
+    }
+
     /// Solves the graph so far from the current estimate (warm start; the cold fallback when
     /// that is not certified), keeps the answer as the estimate, and says what it did.
     ///
@@ -161,6 +213,7 @@ impl Incremental {
     /// Keeps `solution`'s poses as the estimate.
     fn keep(&mut self, solution: crate::solver::Solution, clock: Instant, fallback: bool, cold: bool) -> Update {
         self.estimate = solution.poses.iter().copied().map(Some).collect();
+        self.landmarks = solution.landmarks;
         self.pending = 0;
         Update {
             n: self.graph.n(),
@@ -188,7 +241,13 @@ impl Incremental {
         self.graph.index_of(id).and_then(|k| self.estimate[k])
     }
 
-    /// Edges added since the last update.
+    /// The last update's landmark positions, aligned with `graph().landmark_ids()` (shorter
+    /// when landmarks were added since).
+    pub fn landmarks(&self) -> &[(f64, f64)] {
+        &self.landmarks
+    }
+
+    /// Measurements (edges, observations, priors) added since the last update.
     pub fn pending_edges(&self) -> usize {
         self.pending
     }

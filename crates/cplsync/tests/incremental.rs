@@ -2,7 +2,9 @@
 //! solve's of the same graph; bad calls get clear errors; a planted large loop closure, which
 //! makes the warm start a poor basin, still ends certified.
 
-use cplsync::{Incremental, IncrementalOptions, Options, Pose, PoseGraph, Weights};
+mod common;
+
+use cplsync::{Incremental, IncrementalOptions, Options, Pose, PoseGraph, Target, Weights};
 
 /// Feeds `graph` pose by pose in id order (each pose with its edges to earlier poses) and
 /// updates after every pose whose edges include a loop closure and at the end; calls `check`
@@ -184,4 +186,48 @@ fn a_warm_start_in_a_wrong_basin_falls_back_to_the_chordal_start() {
         }
     }
     assert!(fallbacks >= 1, "no scrambled start needed the fallback (3 of the 12 did when written)");
+}
+
+#[test]
+fn landmarks_and_priors_are_fed_too_and_every_update_equals_the_batch_solve() {
+    // A chain of 60 poses with landmarks and GPS-like position priors (CPL-SLAM's model).
+    for (seed, priors) in [(11u64, 0usize), (12, 3)] {
+        let c = common::landmarks::make_case(seed, 60, 8, 2, 4, priors, 0.02, true);
+        let g = &c.graph;
+        let mut inc = Incremental::new("slam", IncrementalOptions::default());
+        let mut updates = 0;
+        for k in 0..g.n() {
+            let id = g.ids()[k];
+            inc.add_pose(id, None).unwrap();
+            for e in g.edges().iter().filter(|e| e.i.max(e.j) == k) {
+                inc.add_edge(g.ids()[e.i], g.ids()[e.j], e.dx, e.dy, e.dtheta, e.weights()).unwrap();
+            }
+            for o in g.observations().iter().filter(|o| o.i == k) {
+                let Target::Landmark(l) = o.target else { unreachable!() };
+                inc.add_observation(id, g.landmark_ids()[l], o.dx, o.dy, o.information).unwrap();
+            }
+            for p in g.position_priors().iter().filter(|p| p.pose == k) {
+                inc.add_position_prior(id, p.x, p.y, p.information).unwrap();
+            }
+            if (k % 10 == 9 || k + 1 == g.n()) && inc.graph().observations().len() + inc.graph().m() > 0 {
+                let update = inc.update().unwrap();
+                let batch = cplsync::solve(inc.graph(), &Options::default()).unwrap();
+                assert!(update.report.certified && batch.report.certified, "seed {seed} at pose {k}");
+                let (a, b) = (update.report.objective, batch.report.objective);
+                // (While the graph is a tree both are 0 up to round-off.)
+                assert!((a - b).abs() <= 1e-9 * b + 1e-12, "seed {seed} at pose {k}: {a} vs {b}");
+                assert_eq!(update.report.world_frame, inc.graph().has_priors());
+                assert_eq!(inc.landmarks().len(), inc.graph().landmark_count());
+                updates += 1;
+            }
+        }
+        assert_eq!(updates, 6);
+        assert_eq!((inc.graph().observations().len(), inc.graph().landmark_count()), (g.observations().len(), g.landmark_count()));
+    }
+    // Measurements of poses not added are refused.
+    let mut inc = Incremental::new("bad", IncrementalOptions::default());
+    let e = inc.add_observation(3, 0, 1.0, 0.0, [1.0, 0.0, 1.0]).unwrap_err().to_string();
+    assert!(e.contains("pose 3 was not added"), "{e}");
+    let e = inc.add_position_prior(3, 1.0, 0.0, [1.0, 0.0, 1.0]).unwrap_err().to_string();
+    assert!(e.contains("pose 3 was not added"), "{e}");
 }

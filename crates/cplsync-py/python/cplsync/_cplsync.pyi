@@ -316,6 +316,18 @@ class Incremental:
         tau: Optional[float] = None,
     ) -> int:
         """Adds the measurement of pose j in the frame of pose i; returns the edge index."""
+    def add_observation(
+        self, pose: int, landmark: int, dx: float, dy: float, information: Optional[_Floats] = None
+    ) -> int:
+        """Adds the observation (dx, dy) of a landmark from a pose; returns its index."""
+    def add_position_prior(self, id: int, x: float, y: float, information: Optional[_Floats] = None) -> int:
+        """Adds a world-frame position prior on a pose; returns its index."""
+    @property
+    def landmarks(self) -> npt.NDArray[np.float64]:
+        """The last update's landmark positions, (K, 2) in the order of landmark_ids."""
+    @property
+    def landmark_ids(self) -> npt.NDArray[np.uint64]:
+        """Landmark ids in the order they were first observed."""
     def update(self) -> Dict[str, Any]:
         """Solves the graph so far from the current estimate; certified, objective, bounds,
         rank, iterations, n, m, seconds, fallback, cold, report."""
