@@ -4,7 +4,6 @@
 //! after every `--odometry-every` odometry edges, or after every `--every` edges. One JSON line
 //! per update; a latency summary on stderr.
 
-use std::collections::HashMap;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -96,22 +95,25 @@ pub fn run(args: &ReplayArgs) -> Result<ExitCode, Error> {
     // Poses in increasing id order; each edge arrives with the later of its two poses.
     let mut order: Vec<usize> = (0..graph.n()).collect();
     order.sort_by_key(|&k| graph.ids()[k]);
-    let rank: HashMap<usize, usize> = order.iter().enumerate().map(|(r, &k)| (k, r)).collect();
+    let mut rank = vec![0; graph.n()];
+    for (r, &k) in order.iter().enumerate() {
+        rank[k] = r;
+    }
     let mut arriving: Vec<Vec<usize>> = vec![Vec::new(); graph.n()];
     for (e, edge) in graph.edges().iter().enumerate() {
-        arriving[rank[&edge.i].max(rank[&edge.j])].push(e);
+        arriving[rank[edge.i].max(rank[edge.j])].push(e);
     }
     // Observations and priors arrive with their pose (the observer, the pose of the prior).
     let mut observed: Vec<Vec<usize>> = vec![Vec::new(); graph.n()];
     for (o, obs) in graph.observations().iter().enumerate() {
-        observed[rank[&obs.i]].push(o);
+        observed[rank[obs.i]].push(o);
     }
     let mut priors: Vec<(Vec<usize>, Vec<usize>)> = vec![(Vec::new(), Vec::new()); graph.n()];
     for (p, prior) in graph.pose_priors().iter().enumerate() {
-        priors[rank[&prior.pose]].0.push(p);
+        priors[rank[prior.pose]].0.push(p);
     }
     for (p, prior) in graph.position_priors().iter().enumerate() {
-        priors[rank[&prior.pose]].1.push(p);
+        priors[rank[prior.pose]].1.push(p);
     }
     // The rank of the last pose that observed each landmark: seeing it again after it was out
     // of sight closes a loop through it.
@@ -131,7 +133,7 @@ pub fn run(args: &ReplayArgs) -> Result<ExitCode, Error> {
             let edge = &graph.edges()[e];
             let (from, to) = (graph.ids()[edge.i], graph.ids()[edge.j]);
             inc.add_edge(from, to, edge.dx, edge.dy, edge.dtheta, edge.weights())?;
-            loop_closure |= rank[&edge.i].abs_diff(rank[&edge.j]) != 1;
+            loop_closure |= rank[edge.i].abs_diff(rank[edge.j]) != 1;
             since_update += 1;
         }
         for &o in &observed[r] {
@@ -144,7 +146,7 @@ pub fn run(args: &ReplayArgs) -> Result<ExitCode, Error> {
         }
         for &p in &priors[r].0 {
             let prior = &graph.pose_priors()[p];
-            let weights = cplsync::Weights::Information(prior.information);
+            let weights = cplsync::Weights::as_given(prior.information, prior.kappa, prior.tau);
             inc.add_pose_prior(graph.ids()[k], prior.x, prior.y, prior.theta, weights)?;
             loop_closure = true;
             since_update += 1;
@@ -160,15 +162,13 @@ pub fn run(args: &ReplayArgs) -> Result<ExitCode, Error> {
             Some(k) if since_update >= k => Some("every"),
             Some(_) => None,
             // A loop closed by an edge, a landmark seen again, or a prior.
-        None if loop_closure => Some("loop_closure"),
+            None if loop_closure => Some("loop_closure"),
             None if since_update >= args.odometry_every => Some("odometry"),
             None => None,
         };
         let trigger = trigger.or(if last && since_update > 0 { Some("final") } else { None });
+        // Every trigger follows at least one new measurement.
         let Some(trigger) = trigger else { continue };
-        if inc.graph().m() == 0 {
-            continue;
-        }
         let before = cpu_seconds();
         let update = inc.update().map_err(|e| match e {
             Error::Numerical(m) => Error::Numerical(format!("{}: update at pose {}: {m}", args.input.display(), graph.ids()[k])),

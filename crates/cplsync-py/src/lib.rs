@@ -770,7 +770,7 @@ fn pose_prior_rows(obj: &Bound<'_, PyAny>, exact_weights: bool) -> PyResult<Vec<
         .map(|e| {
             let info: [f64; 6] = info[e].as_slice().try_into().expect("6 values");
             let weights = match &exact {
-                Some((kappa, tau)) => exact_weights_of(info, kappa[e], tau[e]),
+                Some((kappa, tau)) => Weights::as_given(info, kappa[e], tau[e]),
                 None => Weights::Information(info),
             };
             PosePriorRow {
@@ -784,17 +784,6 @@ fn pose_prior_rows(obj: &Bound<'_, PyAny>, exact_weights: bool) -> PyResult<Vec<
             }
         })
         .collect())
-}
-
-/// Weights that rebuild a measurement bit for bit: kappa and tau when the information matrix is
-/// the one they imply (recomputing them from it could round differently), else the matrix (from
-/// which the library derives kappa and tau exactly as it did the first time).
-fn exact_weights_of(info: [f64; 6], kappa: f64, tau: f64) -> Weights {
-    if info == [tau, 0.0, 0.0, tau, 0.0, 0.5 * kappa] {
-        Weights::KappaTau { kappa, tau }
-    } else {
-        Weights::Information(info)
-    }
 }
 
 /// Landmark positions given for a graph, by internal landmark index: a (K, 2) array in the
@@ -1760,14 +1749,14 @@ fn _pose_graph_from_state(py: Python<'_>, state: &Bound<'_, PyDict>) -> PyResult
     if to.len() != m || information.shape != [m, 6] {
         return Err(bad("the edge arrays differ in length".into()));
     }
-    // Weights that rebuild each edge bit for bit (`exact_weights_of`).
+    // Weights that rebuild each edge bit for bit (`Weights::as_given`).
     let weights = information
         .data
         .chunks_exact(6)
         .zip(kappa.iter().zip(&tau))
         .map(|(info, (&kappa, &tau))| {
             let info: [f64; 6] = info.try_into().expect("6 values per edge");
-            exact_weights_of(info, kappa, tau)
+            Weights::as_given(info, kappa, tau)
         })
         .collect();
     let initial = float_array(&item("initial")?, "initial")?;
@@ -2014,6 +2003,13 @@ impl Covariances {
     }
 }
 
+/// Square $D\times D$ blocks as a read-only (k, D, D) array.
+fn stacked<'py, const D: usize>(py: Python<'py>, blocks: &[[[f64; D]; D]]) -> Bound<'py, PyAny> {
+    let flat: Vec<f64> = blocks.iter().flat_map(|c| c.iter().flatten().copied()).collect();
+    let a = numpy::ndarray::Array3::from_shape_vec((blocks.len(), D, D), flat).expect("k blocks of D x D");
+    read_only(a.into_pyarray(py)).into_any()
+}
+
 #[pymethods]
 impl Covariances {
     /// Pose ids (uint64), aligned with :attr:`poses`.
@@ -2030,20 +2026,14 @@ impl Covariances {
 
     /// Every pose's body-frame covariance, an (n, 3, 3) float64 array (read-only).
     #[getter]
-    fn poses<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        let flat: Vec<f64> = self.cov.poses.iter().flat_map(|c| c.iter().flatten().copied()).collect();
-        let a = numpy::ndarray::Array3::from_shape_vec((self.cov.poses.len(), 3, 3), flat)
-            .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
-        Ok(read_only(a.into_pyarray(py)).into_any())
+    fn poses<'py>(&self, py: Python<'py>) -> Bound<'py, PyAny> {
+        stacked(py, &self.cov.poses)
     }
 
     /// Every landmark's covariance, a (K, 2, 2) float64 array (read-only).
     #[getter]
-    fn landmarks<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        let flat: Vec<f64> = self.cov.landmarks.iter().flat_map(|c| c.iter().flatten().copied()).collect();
-        let a = numpy::ndarray::Array3::from_shape_vec((self.cov.landmarks.len(), 2, 2), flat)
-            .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
-        Ok(read_only(a.into_pyarray(py)).into_any())
+    fn landmarks<'py>(&self, py: Python<'py>) -> Bound<'py, PyAny> {
+        stacked(py, &self.cov.landmarks)
     }
 
     /// The id of the pose held fixed (zero covariance), or None in the world frame.
@@ -2102,17 +2092,11 @@ impl Covariances {
     }
 }
 
-/// A 2x2 information matrix given as a (2, 2) array or ``[I11, I12, I22]``.
-fn information_2x2(obj: &Bound<'_, PyAny>) -> PyResult<[f64; 3]> {
-    let a = float_array(obj, "information")?;
-    match a.shape.as_slice() {
-        [2, 2] if (a.data[1] - a.data[2]).abs() <= 1e-9 * a.data.iter().fold(0.0f64, |m, v| m.max(v.abs())) => {
-            Ok([a.data[0], a.data[1], a.data[3]])
-        }
-        [2, 2] => Err(value_error(format!("information is not symmetric: {:?}", a.data))),
-        [3] => Ok([a.data[0], a.data[1], a.data[2]]),
-        shape => Err(value_error(format!("information: expected a (2, 2) matrix or [I11, I12, I22], got shape {shape:?}"))),
-    }
+/// One 2x2 information matrix as ``[I11, I12, I22]``, in any form :func:`triangles` reads
+/// (``[I11, I12, I22]`` or a (2, 2) matrix; None: identity).
+fn upper_2x2(information: Option<&Bound<'_, PyAny>>, arg: &str) -> PyResult<[f64; 3]> {
+    let row = triangles(information, arg, 2, 1)?.remove(0);
+    Ok([row[0], row[1], row[2]])
 }
 
 /// An incremental solver for online use (``cplsync::Incremental``): a pose graph that grows
@@ -2211,7 +2195,7 @@ impl Incremental {
     ///         definite.
     #[pyo3(signature = (pose, landmark, dx, dy, information = None))]
     fn add_observation(&mut self, pose: u64, landmark: u64, dx: f64, dy: f64, information: Option<&Bound<'_, PyAny>>) -> PyResult<usize> {
-        let info = information.map(information_2x2).transpose()?.unwrap_or([1.0, 0.0, 1.0]);
+        let info = upper_2x2(information, "add_observation")?;
         self.inner.add_observation(pose, landmark, dx, dy, info).map_err(to_py_err)
     }
 
@@ -2223,7 +2207,7 @@ impl Incremental {
     ///     ValueError: the pose was not added; bad values.
     #[pyo3(signature = (id, x, y, information = None))]
     fn add_position_prior(&mut self, id: u64, x: f64, y: f64, information: Option<&Bound<'_, PyAny>>) -> PyResult<usize> {
-        let info = information.map(information_2x2).transpose()?.unwrap_or([1.0, 0.0, 1.0]);
+        let info = upper_2x2(information, "add_position_prior")?;
         self.inner.add_position_prior(id, x, y, info).map_err(to_py_err)
     }
 

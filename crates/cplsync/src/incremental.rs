@@ -114,10 +114,8 @@ impl Incremental {
     /// [`Error::InvalidGraph`] when a pose was not added; [`Error::InvalidEdge`] as
     /// [`PoseGraph::add_edge`] (self-loop, non-finite values, information not positive definite).
     pub fn add_edge(&mut self, from: u64, to: u64, dx: f64, dy: f64, dtheta: f64, weights: Weights) -> Result<usize> {
-        let (Some(i), Some(j)) = (self.graph.index_of(from), self.graph.index_of(to)) else {
-            let missing = if self.graph.index_of(from).is_none() { from } else { to };
-            return Err(self.error(format!("edge {from} -> {to}: pose {missing} was not added (add_pose first)")));
-        };
+        let what = format!("edge {from} -> {to}");
+        let (i, j) = (self.index(from, &what)?, self.index(to, &what)?);
         let e = self.graph.add_edge(from, to, dx, dy, dtheta, weights)?;
         let measured = Pose { x: dx, y: dy, theta: dtheta };
         match (self.estimate[i], self.estimate[j]) {
@@ -138,9 +136,7 @@ impl Incremental {
     /// [`Error::InvalidGraph`] when the pose was not added; [`Error::InvalidEdge`] as
     /// [`PoseGraph::add_observation`].
     pub fn add_observation(&mut self, pose: u64, landmark: u64, dx: f64, dy: f64, information: [f64; 3]) -> Result<usize> {
-        if self.graph.index_of(pose).is_none() {
-            return Err(self.error(format!("observation of landmark {landmark}: pose {pose} was not added (add_pose first)")));
-        }
+        self.index(pose, &format!("observation of landmark {landmark}"))?;
         let k = self.graph.add_observation(pose, landmark, dx, dy, information)?;
         self.pending += 1;
         Ok(k)
@@ -153,9 +149,7 @@ impl Incremental {
     /// [`Error::InvalidGraph`] when the pose was not added; [`Error::InvalidEdge`] as
     /// [`PoseGraph::add_position_prior`].
     pub fn add_position_prior(&mut self, id: u64, x: f64, y: f64, information: [f64; 3]) -> Result<usize> {
-        if self.graph.index_of(id).is_none() {
-            return Err(self.error(format!("position prior: pose {id} was not added (add_pose first)")));
-        }
+        self.index(id, "position prior")?;
         let k = self.graph.add_position_prior(id, x, y, information)?;
         self.pending += 1;
         Ok(k)
@@ -168,9 +162,7 @@ impl Incremental {
     /// [`Error::InvalidGraph`] when the pose was not added; [`Error::InvalidEdge`] as
     /// [`PoseGraph::add_pose_prior`].
     pub fn add_pose_prior(&mut self, id: u64, x: f64, y: f64, theta: f64, weights: Weights) -> Result<usize> {
-        if self.graph.index_of(id).is_none() {
-            return Err(self.error(format!("pose prior: pose {id} was not added (add_pose first)")));
-        }
+        self.index(id, "pose prior")?;
         let k = self.graph.add_pose_prior(id, x, y, theta, weights)?;
         self.pending += 1;
         Ok(k)
@@ -250,6 +242,11 @@ impl Incremental {
     /// Measurements (edges, observations, priors) added since the last update.
     pub fn pending_edges(&self) -> usize {
         self.pending
+    }
+
+    /// The internal index of pose `id`, or the error that `what` needs it added first.
+    fn index(&self, id: u64, what: &str) -> Result<usize> {
+        self.graph.index_of(id).ok_or_else(|| self.error(format!("{what}: pose {id} was not added (add_pose first)")))
     }
 
     fn error(&self, message: String) -> Error {

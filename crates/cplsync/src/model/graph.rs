@@ -86,6 +86,21 @@ pub enum Weights {
     },
 }
 
+impl Weights {
+    /// The weights that produced a measurement's stored `information`, `kappa` and `tau`:
+    /// [`Weights::KappaTau`] when the information is that of its $\kappa, \tau$ exactly
+    /// ($\operatorname{diag}(\tau, \tau, \kappa/2)$: recomputing them from it could round
+    /// differently), else the information matrix (from which they are derived exactly as the
+    /// first time).
+    pub fn as_given(information: [f64; 6], kappa: f64, tau: f64) -> Weights {
+        if information == [tau, 0.0, 0.0, tau, 0.0, 0.5 * kappa] {
+            Weights::KappaTau { kappa, tau }
+        } else {
+            Weights::Information(information)
+        }
+    }
+}
+
 /// One relative measurement between two poses (internal indices).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Edge {
@@ -108,15 +123,10 @@ pub struct Edge {
 }
 
 impl Edge {
-    /// The edge's weights as they were given: [`Weights::KappaTau`] when its information is
-    /// that of its $\kappa, \tau$ exactly, else its information matrix (which gives the same
-    /// $\kappa, \tau$). Adding the edge again with them reproduces it bit for bit.
+    /// The edge's weights as they were given ([`Weights::as_given`]): adding the edge again
+    /// with them reproduces it bit for bit.
     pub fn weights(&self) -> Weights {
-        if self.information == [self.tau, 0.0, 0.0, self.tau, 0.0, 0.5 * self.kappa] {
-            Weights::KappaTau { kappa: self.kappa, tau: self.tau }
-        } else {
-            Weights::Information(self.information)
-        }
+        Weights::as_given(self.information, self.kappa, self.tau)
     }
 
     /// Measured rotation $\tilde x_{ij} = e^{\mathrm i\,d\theta}$.
