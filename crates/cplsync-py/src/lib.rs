@@ -2231,11 +2231,12 @@ impl Incremental {
     /// ``certified``, ``objective``, ``dual_bound``, ``suboptimality_bound``,
     /// ``relative_suboptimality_bound``, ``rank``, ``iterations``, ``n``, ``m``, ``seconds``
     /// (wall clock), ``fallback`` (the cold solve ran), ``cold`` (its answer was kept) and
-    /// ``report`` (the full report, as :attr:`Result.report`). The GIL is released.
+    /// ``report`` (the full report, as :attr:`Result.report`). While a pose has no estimate
+    /// (joined only through landmarks or a prior), the update is a cold solve. The GIL is
+    /// released.
     ///
     /// Raises:
-    ///     ValueError: a pose has no estimate yet, or the graph cannot be solved (a pose
-    ///         without edges, disconnected).
+    ///     ValueError: the graph cannot be solved (a pose without measurements, disconnected).
     fn update<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let inner = &mut self.inner;
         let update = call(py, || inner.update())?;

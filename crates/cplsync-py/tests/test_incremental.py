@@ -70,7 +70,7 @@ def test_odometry_is_composed_and_errors_are_clear():
     with pytest.raises(ValueError, match="self-loop"):
         inc.add_edge(11, 11, 1.0, 0.0, 0.0)
     inc.add_pose(12)
-    with pytest.raises(ValueError, match="pose 12 has no estimate"):
+    with pytest.raises(ValueError, match="pose 12 has no measurements"):
         inc.update()
     with pytest.raises(KeyError):
         inc.pose(13)

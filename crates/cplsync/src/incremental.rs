@@ -169,25 +169,22 @@ impl Incremental {
     }
 
     /// Solves the graph so far from the current estimate (warm start; the cold fallback when
-    /// that is not certified), keeps the answer as the estimate, and says what it did.
+    /// that is not certified), keeps the answer as the estimate, and says what it did. While a
+    /// pose has no estimate (no guess, and no edge to a pose with one: a pose joined only
+    /// through landmark observations or a position prior), the update is a cold solve from the
+    /// batch solver's own start.
     ///
     /// # Errors
-    /// [`Error::InvalidGraph`] when a pose has no estimate yet (no guess and no edge to a pose
-    /// with one) or the graph cannot be solved ([`PoseGraph::validate`]: no edges, a pose without
-    /// edges, disconnected); the errors of [`crate::solver::solve`].
+    /// [`Error::InvalidGraph`] when the graph cannot be solved ([`PoseGraph::validate`]: no
+    /// edges, a pose without measurements, disconnected); the errors of
+    /// [`crate::solver::solve`].
     pub fn update(&mut self) -> Result<Update> {
         let clock = Instant::now();
-        let Some(start) = self.estimate.iter().copied().collect::<Option<Vec<Pose>>>() else {
-            let k = self.estimate.iter().position(Option::is_none).expect("a pose without estimate");
-            return Err(self.error(format!(
-                "pose {} has no estimate: give it a guess or an edge to a pose that has one",
-                self.graph.ids()[k]
-            )));
-        };
-        if !self.options.warm_start {
+        let start = self.estimate.iter().copied().collect::<Option<Vec<Pose>>>();
+        let Some(start) = start.filter(|_| self.options.warm_start) else {
             let solution = solve(&self.graph, &self.options.solve)?;
             return Ok(self.keep(solution, clock, false, true));
-        }
+        };
         let warm = solve_from(&self.graph, &self.options.solve, &start)?;
         let (solution, fallback, cold) = if warm.report.certified || !self.options.cold_fallback {
             (warm, false, false)

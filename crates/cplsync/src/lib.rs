@@ -54,4 +54,4 @@ pub use model::chi2::Chi2Gap;
 pub use robust::{KnownInliers, Robust, RobustReport, TlsOptions};
 pub use uncertainty::{covariances, Covariances};
 pub use incremental::{Incremental, IncrementalOptions, Update};
-pub use solver::{Objective, Options, Rank1Preconditioner, Report, Solution, Timings};
+pub use solver::{Objective, Options, Rank1Preconditioner, Report, Solution, Start, Timings};

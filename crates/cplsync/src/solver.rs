@@ -144,7 +144,9 @@ pub struct Options {
     /// Start graphs made of long chains (one long loop, a trajectory with few loop closures)
     /// from the optimum of their coarse graph (chains contracted to composed measurements,
     /// [`crate::model::reduce::Coarse`]) instead of the chordal rotations, which can be far
-    /// from the optimum there. Only the starting point changes. Used from
+    /// from the optimum there (a landmark graph's odometry chains too, their observations
+    /// moved to the junctions, instead of the linear relaxation's rotations). Only the
+    /// starting point changes. Used from
     /// [`COARSE_MIN_POSES`] poses when the coarse graph is at least eight times smaller.
     /// Default `true`.
     pub coarse_start: bool,
@@ -421,6 +423,8 @@ pub struct Report {
     /// Whether that preconditioner was dropped during the first level because an inner solve
     /// stalled with it ([`crate::relaxation::cost::TANGENT_STALL`]).
     pub tangent_abandoned: bool,
+    /// Where the starting rotations came from (`None` for a tree, which needs none).
+    pub start: Option<Start>,
     /// `time_limit` when [`Options::time_limit`] stopped the solve early (the poses are then
     /// the best iterate's rounding, not certified, and `dual_bound` is only $f^* \ge 0$ unless
     /// an earlier level's test proved more); `None` otherwise.
@@ -492,6 +496,7 @@ impl Report {
             preconditioner_refactorizations: 0,
             tangent_preconditioner: false,
             tangent_abandoned: false,
+            start: None,
             halted: None,
             threads: crate::linalg::threads(),
             pruned: 0,
@@ -643,7 +648,7 @@ pub fn chordal_initialization(graph: &PoseGraph) -> Result<Vec<Pose>> {
     graph.validate()?;
     let graph = &graph.with_world();
     let q = DataMatrix::new(graph)?;
-    let x = start_rotations(graph, &q, Options::default().preconditioner_shift)?;
+    let (x, _) = start_rotations(graph, &q, Options::default().preconditioner_shift)?;
     let (rho, x) = rounding::poses(graph, &q, &x);
     let mut poses = rounding::to_poses(&rho, &x);
     poses.truncate(graph.world().unwrap_or(graph.n()));
@@ -737,12 +742,16 @@ fn solve_started(graph: &PoseGraph, options: &Options, start: Instant, given: Op
 /// [`Coarse`]), when [`Options::coarse_start`] is on, the core has at least
 /// [`COARSE_MIN_POSES`] poses and its chains shrink it at least eightfold; `None` otherwise
 /// (the chordal start is used). Chain segments have at most $\max(16, \lceil\sqrt n\rceil)$
-/// measurements.
+/// measurements, half as many in a landmark graph, whose observations move to the segments'
+/// junctions. Not for a graph with priors (its position priors are observations of poses).
 fn coarse_start(core: &PoseGraph, options: &Options, start: Instant) -> Result<Option<Vec<c64>>> {
-    if !options.coarse_start || core.n() < COARSE_MIN_POSES || !core.observations().is_empty() {
+    if !options.coarse_start || core.n() < COARSE_MIN_POSES || core.world().is_some() {
         return Ok(None);
     }
-    let segment = ((core.n() as f64).sqrt().ceil() as usize).max(16);
+    // Landmark graphs: half as long (their observations move along the segments; measured on
+    // a simulated 3e4-pose chain with 300 landmarks: 0.38 s at 50, 0.43 s at 174).
+    let root = (core.n() as f64).sqrt().ceil() as usize;
+    let segment = if core.observations().is_empty() { root } else { root.div_ceil(2) }.max(16);
     let Some(coarse) = Coarse::of(core, segment, 8) else {
         return Ok(None);
     };
@@ -759,13 +768,20 @@ fn coarse_start(core: &PoseGraph, options: &Options, start: Instant) -> Result<O
     Ok(Some(coarse.interpolate(&x_coarse)))
 }
 
-/// Where a start other than the chordal rotations came from.
-#[derive(Clone, Copy, PartialEq, Eq)]
-enum Start {
+/// Where the staircase's first iterate (the starting rotations) came from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Start {
+    /// The chordal rotations (module [`crate::relaxation::chordal`]; of the pose edges alone
+    /// in a landmark graph whose pose edges close many loops).
+    Chordal,
+    /// The linear relaxation of the whole problem (landmark graphs whose loops close through
+    /// the landmarks; [`crate::relaxation::chordal::linear_rotations`]).
+    Linear,
+    /// The coarse graph's optimum, interpolated along the chains ([`Options::coarse_start`]).
+    Coarse,
     /// The caller's ([`solve_from`]).
     Given,
-    /// The coarse graph's optimum ([`coarse_start`]): a graph of long chains.
-    Coarse,
 }
 
 fn solve_here(graph: &PoseGraph, options: &Options, start: Instant, x0: Option<(Vec<c64>, Start)>) -> Result<Solution> {
@@ -791,17 +807,18 @@ fn solve_here(graph: &PoseGraph, options: &Options, start: Instant, x0: Option<(
             timings.build = t_q + t.elapsed().as_secs_f64() - start.init_seconds;
             interrupted()?;
             let used = start.tangent.is_some();
-            let ComplexStart { x0, factors, tangent, .. } = start;
+            let ComplexStart { x0, kind, factors, tangent, .. } = start;
             let mut sdp = ComplexSdp::new(&q, &factors, tangent);
             let mut solution = solve_relaxation(graph, &mut sdp, &x0, options, &opts, timings, clock)?;
+            solution.report.start = Some(kind);
             solution.report.tangent_preconditioner = used;
             solution.report.tangent_abandoned = used && sdp.tangent_lasted.get() == Some(false);
             Ok(solution)
         }
         Relaxation::Matrix => {
             let t = Instant::now();
-            let x0 = match x0 {
-                Some((x0, _)) => x0,
+            let (x0, kind) = match x0 {
+                Some((x0, kind)) => (x0, kind),
                 None => start_rotations(graph, &q, options.preconditioner_shift)?,
             };
             timings.init = t.elapsed().as_secs_f64();
@@ -813,7 +830,9 @@ fn solve_here(graph: &PoseGraph, options: &Options, start: Instant, x0: Option<(
             timings.build = t_q + t.elapsed().as_secs_f64();
             interrupted()?;
             let mut sdp = RealSdp { q: &real, factors: &factors };
-            solve_relaxation(graph, &mut sdp, &x0, options, &opts, timings, clock)
+            let mut solution = solve_relaxation(graph, &mut sdp, &x0, options, &opts, timings, clock)?;
+            solution.report.start = Some(kind);
+            Ok(solution)
         }
     }
 }
@@ -823,16 +842,16 @@ fn solve_here(graph: &PoseGraph, options: &Options, start: Instant, x0: Option<(
 /// ([`looped_pose_graph`]), else the linear relaxation of the whole problem at the shift
 /// `shift` (relative to the mean diagonal). [`ComplexStart::new`] makes the same choice with
 /// the work spread over threads.
-fn start_rotations(graph: &PoseGraph, q: &DataMatrix, shift: f64) -> Result<Vec<c64>> {
+fn start_rotations(graph: &PoseGraph, q: &DataMatrix, shift: f64) -> Result<(Vec<c64>, Start)> {
     if graph.observations().is_empty() {
-        return chordal_rotations(graph, q);
+        return Ok((chordal_rotations(graph, q)?, Start::Chordal));
     }
     let nodes = q.orderings().laplacian.as_ref().map(|p| &p.fwd[..]);
     if let Some(x) = looped_pose_graph(graph).then(|| chordal_rotations_of_edges(graph, nodes)).transpose()?.flatten() {
-        return Ok(x);
+        return Ok((x, Start::Chordal));
     }
     let mut aug = AugmentedPattern::of(q).analyze()?;
-    linear_rotations(q, &mut aug, shift * q.mean_scale())
+    Ok((linear_rotations(q, &mut aug, shift * q.mean_scale())?, Start::Linear))
 }
 
 /// Whether the pose-to-pose edges of a landmark graph close at least `n / 10` independent loops
@@ -852,6 +871,8 @@ fn looped_pose_graph(graph: &PoseGraph) -> bool {
 /// $K(\delta\mathbf 1)$, factored only when first needed if the tangent one serves rank 1.
 struct ComplexStart {
     x0: Vec<crate::linalg::c64>,
+    /// Where `x0` came from.
+    kind: Start,
     /// Seconds of the chordal initialization alone.
     init_seconds: f64,
     factors: Factorizations<Augmented>,
@@ -864,12 +885,16 @@ impl ComplexStart {
     /// the largest ones are allocated. Should $K_\theta$ fail to be positive definite
     /// (round-off only: $\Re(D^H\tilde QD) \succeq 0$), $K(\delta\mathbf 1)$ serves instead.
     fn new(graph: &PoseGraph, q: &DataMatrix, options: &Options, given: Option<(Vec<c64>, Start)>) -> Result<Self> {
-        // Auto: not on graphs of long chains (a coarse start was given), whose lever arms the
-        // single-precision factor cannot resolve.
+        // Auto: not on pose graphs of long chains (a coarse start was given), whose lever arms
+        // the single-precision factor cannot resolve; landmark graphs' observations tie the
+        // chains down (measured with their coarse start: cityTrees10000 9 tCG with it, 50
+        // without; victoriaPark 22 and 43).
+        let landmark_graph = !graph.observations().is_empty();
         let use_tangent = options.initial_rank == 1
             && match options.rank1_preconditioner {
                 Rank1Preconditioner::Auto => {
-                    graph.n() >= TANGENT_MIN_POSES && given.as_ref().is_none_or(|(_, s)| *s != Start::Coarse)
+                    graph.n() >= TANGENT_MIN_POSES
+                        && (landmark_graph || given.as_ref().is_none_or(|(_, s)| *s != Start::Coarse))
                 }
                 Rank1Preconditioner::Tangent => true,
                 Rank1Preconditioner::Complex => false,
@@ -882,6 +907,7 @@ impl ComplexStart {
         // landmark graph (copied: the data matrix cannot cross threads).
         let node_order: Option<Vec<usize>> =
             if landmarks { q.orderings().laplacian.as_ref().map(|p| p.fwd.clone()) } else { None };
+        let kind = given.as_ref().map_or(Start::Chordal, |(_, kind)| *kind);
         let chordal = || {
             let t = Instant::now();
             let x0 = match given {
@@ -902,12 +928,12 @@ impl ComplexStart {
             if crate::linalg::threads() > 1 { rayon::join(chordal, analyses) } else { (chordal(), analyses()) };
         let (x0, (mut aug, pattern)) = (x0?, analysed?);
         let delta = options.preconditioner_shift * q.mean_scale();
-        let (x0, init_seconds) = match x0 {
-            Some(x0) => (x0, init_seconds),
+        let (x0, kind, init_seconds) = match x0 {
+            Some(x0) => (x0, kind, init_seconds),
             None => {
                 let t = Instant::now();
                 let x0 = linear_rotations(q, &mut aug, delta)?;
-                (x0, init_seconds + t.elapsed().as_secs_f64())
+                (x0, Start::Linear, init_seconds + t.elapsed().as_secs_f64())
             }
         };
         // The tangent factor is single precision: a shift below its rounding is lost in it.
@@ -919,7 +945,7 @@ impl ComplexStart {
             Factorizations::new(aug, delta, options.shared_factor_nnz)
                 .map_err(|_| Error::Numerical("Q + delta I is not positive definite".into()))?
         };
-        Ok(ComplexStart { x0, init_seconds, factors, tangent })
+        Ok(ComplexStart { x0, kind, init_seconds, factors, tangent })
     }
 }
 
@@ -1053,6 +1079,7 @@ fn solve_relaxation(
         preconditioner_refactorizations,
         tangent_preconditioner: false,
         tangent_abandoned: false,
+        start: None,
         halted: ver.halted,
         threads: crate::linalg::threads(),
         pruned: 0,

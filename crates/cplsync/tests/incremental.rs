@@ -102,7 +102,7 @@ fn bad_calls_get_clear_errors() {
     inc.add_edge(0, 1, 1.0, 0.0, 0.0, w).unwrap();
     inc.add_pose(2, None).unwrap();
     let e = inc.update().unwrap_err().to_string();
-    assert!(e.contains("pose 2 has no estimate"), "{e}");
+    assert!(e.contains("pose 2 has no measurements"), "{e}");
     // With a guess but no edge, the graph is not solvable: the batch solver's reason.
     let mut inc = Incremental::new("lonely", IncrementalOptions::default());
     inc.add_pose(0, None).unwrap();
@@ -230,4 +230,41 @@ fn landmarks_and_priors_are_fed_too_and_every_update_equals_the_batch_solve() {
     assert!(e.contains("pose 3 was not added"), "{e}");
     let e = inc.add_position_prior(3, 1.0, 0.0, [1.0, 0.0, 1.0]).unwrap_err().to_string();
     assert!(e.contains("pose 3 was not added"), "{e}");
+}
+
+/// Poses joined to the rest only through landmarks (an odometry chain broken in the middle,
+/// the two halves seeing the same landmarks) have no estimate until an update: that update is
+/// a cold solve, the later ones warm again; each equals the batch solve.
+#[test]
+fn poses_joined_only_through_landmarks_get_a_cold_update() {
+    use cplsync::simulate::{simulate_city_with_landmarks, CityLandmarks, CityNoise, CityOptions};
+    let opts = CityOptions { grid: 6, poses: 300, loop_probability: 0.0, seed: 5, ..CityOptions::default() };
+    let sim = simulate_city_with_landmarks(&opts, CityNoise::Paper, &CityLandmarks { landmarks: 12, landmark_range: 2.0 }).unwrap();
+    let g = &sim.graph;
+    let broken = 150; // the odometry edge 149 -> 150 is left out
+    let mut inc = Incremental::new("broken", IncrementalOptions::default());
+    let mut kinds = Vec::new();
+    for k in 0..g.n() {
+        let id = g.ids()[k];
+        inc.add_pose(id, if k == 0 { g.initial()[k] } else { None }).unwrap();
+        for e in g.edges().iter().filter(|e| e.i.max(e.j) == k && !(e.i.min(e.j) == broken - 1 && k == broken)) {
+            inc.add_edge(g.ids()[e.i], g.ids()[e.j], e.dx, e.dy, e.dtheta, e.weights()).unwrap();
+        }
+        for o in g.observations().iter().filter(|o| o.i == k) {
+            let Target::Landmark(l) = o.target else { unreachable!() };
+            inc.add_observation(id, g.landmark_ids()[l], o.dx, o.dy, o.information).unwrap();
+        }
+        if k % 50 == 49 {
+            assert_eq!(inc.estimate().iter().all(Option::is_some), !(broken..broken + 50).contains(&k), "estimates at pose {k}");
+            let update = inc.update().unwrap();
+            let batch = cplsync::solve(inc.graph(), &Options::default()).unwrap();
+            assert!(update.report.certified && batch.report.certified, "at pose {k}");
+            let (a, b) = (update.report.objective, batch.report.objective);
+            assert!((a - b).abs() <= 1e-9 * b, "at pose {k}: {a} vs {b}");
+            kinds.push(update.cold);
+        }
+    }
+    assert_eq!(inc.graph().m(), g.m() - 1);
+    // Updates at poses 49, 99, 149 warm; at 199 cold (poses 150.. had no estimate); then warm.
+    assert_eq!(kinds, [false, false, false, true, false, false]);
 }

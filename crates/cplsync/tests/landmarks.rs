@@ -339,3 +339,27 @@ fn the_matrix_relaxation_certifies_the_same_landmark_optimum() {
         assert!((f - b).abs() <= 1e-9 * f);
     }
 }
+
+/// Chain-only landmark graphs (an odometry chain whose loops close through the landmarks, the
+/// kind of Victoria Park) start from their coarse graph, with the observations moved to the
+/// junctions: the solve certifies the same optimum as from the linear relaxation's start.
+#[test]
+fn the_coarse_start_of_a_landmark_chain_certifies_the_same_optimum() {
+    use cplsync::simulate::{simulate_city_with_landmarks, CityLandmarks, CityNoise, CityOptions};
+    use cplsync::Start;
+    for seed in [1u64, 2] {
+        let opts = CityOptions { grid: 12, poses: 2500, loop_probability: 0.0, seed, ..CityOptions::default() };
+        let sim = simulate_city_with_landmarks(&opts, CityNoise::Paper, &CityLandmarks { landmarks: 30, landmark_range: 2.0 }).unwrap();
+        let g = &sim.graph;
+        assert_eq!(g.m(), g.n() - 1, "an odometry chain");
+        let coarse = cplsync::solve(g, &Options::default()).unwrap();
+        let linear = cplsync::solve(g, &Options { coarse_start: false, ..Options::default() }).unwrap();
+        assert_eq!((coarse.report.start, linear.report.start), (Some(Start::Coarse), Some(Start::Linear)));
+        assert!(coarse.report.certified && linear.report.certified, "seed {seed}");
+        let (a, b) = (coarse.report.objective, linear.report.objective);
+        assert!((a - b).abs() <= 1e-9 * b, "seed {seed}: {a} vs {b}");
+        for (p, q) in coarse.poses.iter().zip(&linear.poses) {
+            assert!((p.x - q.x).abs() < 1e-5 && (p.y - q.y).abs() < 1e-5, "seed {seed}: {p:?} vs {q:?}");
+        }
+    }
+}

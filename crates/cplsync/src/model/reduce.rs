@@ -17,7 +17,7 @@
 //! poses have the core's objective plus the round-off of the compositions.
 
 use crate::base::c64;
-use crate::model::graph::{Edge, PoseGraph, Weights};
+use crate::model::graph::{Edge, PoseGraph, Target, Weights};
 
 /// The 2-core of a pose graph, and how to place the pruned poses (module documentation).
 pub struct Core {
@@ -230,6 +230,9 @@ impl Coarse {
             junction[v] = Some(graph.add_id(core.ids()[v]));
         }
         let mut chains = Vec::new();
+        // Each pose's frame relative to the junction its observations move to (landmark graphs).
+        let landmarks = !core.observations().is_empty();
+        let mut frames: Vec<Option<Frame>> = vec![None; if landmarks { n } else { 0 }];
         let mut used = vec![false; core.m()];
         for a in 0..n {
             if !is_junction[a] {
@@ -250,6 +253,11 @@ impl Coarse {
                 let v = walk[walk.len() - 1].2;
                 let chain = Chain::compose(core, a, v, &walk);
                 let (rotation, translation, kappa, tau) = chain.measurement(core, &walk);
+                if landmarks {
+                    for (w, frame) in Frame::along(core, a, &walk) {
+                        frames[w] = Some(frame);
+                    }
+                }
                 let weights = Weights::KappaTau { kappa, tau };
                 let (ia, ib) = (core.ids()[a], core.ids()[v]);
                 if graph.add_edge(ia, ib, translation.re, translation.im, rotation.arg(), weights).is_err() {
@@ -257,6 +265,9 @@ impl Coarse {
                 }
                 chains.push(chain);
             }
+        }
+        if landmarks && !attach_observations(core, &mut graph, &junction, &frames) {
+            return None;
         }
         Some(Coarse { graph, junction, chains })
     }
@@ -281,6 +292,97 @@ impl Coarse {
         }
         x
     }
+}
+
+/// # Landmark observations on the coarse graph
+/// An observation $\tilde l$ of landmark $k$ from an interior pose $v$ of a chain segment that
+/// starts at junction $a$ moves to $a$: with $v$'s pose relative to $a$ dead reckoned along the
+/// segment, $(P_v, X_v)$, it becomes the observation $p = P_v + X_v\tilde l$ from $a$, whose
+/// variance adds the segment's noise up to $v$ as for a composed measurement:
+/// $1/\nu' = 1/\nu + \sum_{e \le v} (1/\tau_e + |p - h_e|^2/\kappa_e)$, with $h_e$ the position
+/// (relative to $a$) of the pose that step $e$ reaches. The observations of one landmark from
+/// one junction then merge exactly into one: $\sum_k \nu_k |l - \rho_a - x_a p_k|^2$ is
+/// $(\sum_k \nu_k)\,|l - \rho_a - x_a \bar p|^2$ plus a constant, $\bar p$ the $\nu$-weighted mean.
+#[derive(Clone, Copy)]
+struct Frame {
+    /// The junction the pose's observations move to.
+    junction: usize,
+    /// Position $P_v$ and rotation $X_v$ of the pose relative to the junction.
+    position: c64,
+    rotation: c64,
+    /// Prefix sums over the steps up to the pose: $\sum 1/\tau_e$, $\sum 1/\kappa_e$,
+    /// $\sum h_e/\kappa_e$, $\sum |h_e|^2/\kappa_e$ (the variance is a quadratic in $p$).
+    sums: (f64, f64, c64, f64),
+}
+
+impl Frame {
+    /// The frames of the poses a walk from junction `a` reaches (its last one, a junction, too:
+    /// unused, as junctions keep their observations).
+    fn along<'a>(core: &'a PoseGraph, a: usize, walk: &'a [(usize, usize, usize)]) -> impl Iterator<Item = (usize, Frame)> + 'a {
+        let (mut rho, mut x) = (c64::new(0.0, 0.0), c64::new(1.0, 0.0));
+        let mut sums = (0.0, 0.0, c64::new(0.0, 0.0), 0.0);
+        walk.iter().map(move |&(k, u, w)| {
+            let e = &core.edges()[k];
+            if e.i == u {
+                rho += x * e.translation();
+                x *= e.rotation();
+            } else {
+                x *= e.rotation().conj();
+                rho -= x * e.translation();
+            }
+            x /= x.norm();
+            sums.0 += 1.0 / e.tau;
+            sums.1 += 1.0 / e.kappa;
+            sums.2 += rho / e.kappa;
+            sums.3 += rho.norm_sqr() / e.kappa;
+            (w, Frame { junction: a, position: rho, rotation: x, sums })
+        })
+    }
+
+    /// The observation $\tilde l$ with weight $\nu$ moved to the junction: $(p, \nu')$.
+    fn carry(&self, l: c64, nu: f64) -> (c64, f64) {
+        let p = self.position + self.rotation * l;
+        let (t, k, h, hh) = self.sums;
+        let lever = (p.norm_sqr() * k - 2.0 * (p.conj() * h).re + hh).max(0.0);
+        (p, 1.0 / (1.0 / nu + t + lever))
+    }
+}
+
+/// Adds the landmarks of `core` and its observations, moved to the junctions and merged per
+/// junction and landmark (documentation of [`Frame`]), to the coarse `graph`. `false` when an
+/// observation targets a pose (a position prior's: not moved) or the merged weights are not
+/// usable.
+fn attach_observations(core: &PoseGraph, graph: &mut PoseGraph, junction: &[Option<usize>], frames: &[Option<Frame>]) -> bool {
+    use std::collections::HashMap;
+    // (junction, landmark) -> index into `merged` (first-seen order: deterministic).
+    let mut slot: HashMap<(usize, usize), usize> = HashMap::new();
+    let mut merged: Vec<(usize, usize, f64, c64)> = Vec::new();
+    for o in core.observations() {
+        let Target::Landmark(k) = o.target else {
+            return false;
+        };
+        let (a, p, nu) = match (junction[o.i], &frames[o.i]) {
+            (Some(_), _) => (o.i, o.translation(), o.nu),
+            (None, Some(f)) => {
+                let (p, nu) = f.carry(o.translation(), o.nu);
+                (f.junction, p, nu)
+            }
+            (None, None) => return false,
+        };
+        let s = *slot.entry((a, k)).or_insert_with(|| {
+            merged.push((a, k, 0.0, c64::new(0.0, 0.0)));
+            merged.len() - 1
+        });
+        merged[s].2 += nu;
+        merged[s].3 += p * nu;
+    }
+    for &id in core.landmark_ids() {
+        graph.add_landmark_id(id);
+    }
+    merged.into_iter().all(|(a, k, nu, sum)| {
+        let p = sum / nu;
+        graph.add_observation(core.ids()[a], core.landmark_ids()[k], p.re, p.im, [nu, 0.0, nu]).is_ok()
+    })
 }
 
 /// The chain that leaves junction `a` by its unused measurement `k0`, walked to the next
@@ -433,6 +535,74 @@ mod tests {
         }
         let x = coarse.interpolate(&x_coarse);
         for (k, z) in x.iter().enumerate() {
+            assert!((z - c64::from_polar(1.0, truth[k].2)).norm() < 1e-9, "pose {k}");
+        }
+    }
+
+    /// Pose `b` in the frame of pose `a` (x, y, theta), and a point `p` in the frame of `a`.
+    fn relative(a: (f64, f64, f64), b: (f64, f64, f64)) -> (f64, f64, f64) {
+        let (c, s) = (a.2.cos(), a.2.sin());
+        let (dx, dy) = (b.0 - a.0, b.1 - a.1);
+        (c * dx + s * dy, -s * dx + c * dy, b.2 - a.2)
+    }
+
+    #[test]
+    fn landmark_observations_move_to_the_junctions_exactly_and_merge() {
+        // A noise-free open chain of 30 poses on an arc; landmark 0 seen from every pose,
+        // landmark 1 only from pose 5 (interior of the first segment).
+        let truth: Vec<(f64, f64, f64)> = (0..30).map(|k| {
+            let a = 0.05 * k as f64;
+            (8.0 * a.sin(), 8.0 * (1.0 - a.cos()), a)
+        }).collect();
+        let marks = [(3.0, 4.0), (-1.0, 2.5)];
+        let (kappa, tau, nu) = (50.0, 20.0, 4.0);
+        let mut g = PoseGraph::new("arc");
+        for k in 0..29 {
+            let (dx, dy, dt) = relative(truth[k], truth[k + 1]);
+            g.add_edge(k as u64, k as u64 + 1, dx, dy, dt, Weights::KappaTau { kappa, tau }).unwrap();
+        }
+        let observe = |g: &mut PoseGraph, pose: usize, mark: usize| {
+            let (dx, dy, _) = relative(truth[pose], (marks[mark].0, marks[mark].1, 0.0));
+            g.add_observation(pose as u64, 100 + mark as u64, dx, dy, [nu, 0.0, nu]).unwrap();
+        };
+        for pose in 0..30 {
+            observe(&mut g, pose, 0);
+        }
+        observe(&mut g, 5, 1);
+        let coarse = Coarse::of(&g, 10, 1).expect("coarsened");
+        let ids = coarse.graph.ids().to_vec();
+        assert_eq!(coarse.graph.landmark_ids(), &[100, 101]);
+        // One observation per junction and landmark: landmark 0 from each junction, landmark 1
+        // from the junction that starts pose 5's segment.
+        assert_eq!(coarse.graph.observations().len(), ids.len() + 1, "junctions {ids:?}");
+        for o in coarse.graph.observations() {
+            let Target::Landmark(k) = o.target else { panic!("a pose target") };
+            let a = truth[ids[o.i] as usize];
+            let (x, y, _) = relative(a, (marks[k].0, marks[k].1, 0.0));
+            assert!((o.dx - x).abs() < 1e-9 && (o.dy - y).abs() < 1e-9, "landmark {k} from {}", ids[o.i]);
+        }
+        // Landmark 1's weight: nu plus the noise of the steps from the junction to pose 5.
+        let o = coarse.graph.observations().iter().find(|o| o.target == Target::Landmark(1)).unwrap();
+        let from = ids[o.i] as usize;
+        assert!(from < 5 && !ids.contains(&5));
+        let a = truth[from];
+        let (px, py, _) = relative(a, (marks[1].0, marks[1].1, 0.0));
+        let variance: f64 = 1.0 / nu
+            + (from + 1..=5)
+                .map(|v| {
+                    let (hx, hy, _) = relative(a, truth[v]);
+                    1.0 / tau + ((px - hx).powi(2) + (py - hy).powi(2)) / kappa
+                })
+                .sum::<f64>();
+        assert!((o.nu - 1.0 / variance).abs() < 1e-12 * o.nu, "nu {} vs {}", o.nu, 1.0 / variance);
+        // Landmark 0 from a junction: its own observation (nu) plus the moved ones, each weaker.
+        let o = coarse.graph.observations().iter().find(|o| o.target == Target::Landmark(0) && o.i == 0).unwrap();
+        let moved = (1..30).take_while(|v| !ids.contains(&(*v as u64))).count();
+        assert!(o.nu > nu && o.nu < nu * (1 + moved) as f64, "merged nu {}", o.nu);
+        coarse.graph.validate().unwrap();
+        // The junctions' true rotations interpolate to the truth.
+        let x_coarse: Vec<c64> = ids.iter().map(|&id| c64::from_polar(1.0, truth[id as usize].2)).collect();
+        for (k, z) in coarse.interpolate(&x_coarse).iter().enumerate() {
             assert!((z - c64::from_polar(1.0, truth[k].2)).norm() < 1e-9, "pose {k}");
         }
     }
