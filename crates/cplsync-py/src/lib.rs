@@ -2119,6 +2119,18 @@ struct Incremental {
     inner: cplsync::Incremental,
 }
 
+
+/// The weights of an [`Incremental`] edge or pose prior: a (3, 3) information matrix, or
+/// kappa and tau, or neither (identity information).
+fn incremental_weights(information: Option<&Bound<'_, PyAny>>, kappa: Option<f64>, tau: Option<f64>) -> PyResult<Weights> {
+    match (information, kappa, tau) {
+        (Some(info), None, None) => Ok(Weights::Information(information_array(info, 1)?[0])),
+        (None, Some(kappa), Some(tau)) => Ok(Weights::KappaTau { kappa, tau }),
+        (None, None, None) => Ok(Weights::Information([1.0, 0.0, 0.0, 1.0, 0.0, 1.0])),
+        _ => Err(value_error("give information, or kappa and tau, not both")),
+    }
+}
+
 #[pymethods]
 impl Incremental {
     #[new]
@@ -2177,13 +2189,29 @@ impl Incremental {
         kappa: Option<f64>,
         tau: Option<f64>,
     ) -> PyResult<usize> {
-        let weights = match (information, kappa, tau) {
-            (Some(info), None, None) => Weights::Information(information_array(info, 1)?[0]),
-            (None, Some(kappa), Some(tau)) => Weights::KappaTau { kappa, tau },
-            (None, None, None) => Weights::Information([1.0, 0.0, 0.0, 1.0, 0.0, 1.0]),
-            _ => return Err(value_error("give information, or kappa and tau, not both")),
-        };
+        let weights = incremental_weights(information, kappa, tau)?;
         self.inner.add_edge(i, j, dx, dy, dtheta, weights).map_err(to_py_err)
+    }
+
+    /// Adds a prior ``(x, y, theta)`` on pose ``id`` (added before) in the world frame, with
+    /// weights as for :meth:`add_edge`. From then on the estimate is in the world frame.
+    ///
+    /// Raises:
+    ///     ValueError: the pose was not added; bad values or information.
+    #[pyo3(signature = (id, x, y, theta, information = None, kappa = None, tau = None))]
+    #[allow(clippy::too_many_arguments)]
+    fn add_pose_prior(
+        &mut self,
+        id: u64,
+        x: f64,
+        y: f64,
+        theta: f64,
+        information: Option<&Bound<'_, PyAny>>,
+        kappa: Option<f64>,
+        tau: Option<f64>,
+    ) -> PyResult<usize> {
+        let weights = incremental_weights(information, kappa, tau)?;
+        self.inner.add_pose_prior(id, x, y, theta, weights).map_err(to_py_err)
     }
 
     /// Adds the observation of landmark ``landmark`` (own id namespace) from pose ``pose``

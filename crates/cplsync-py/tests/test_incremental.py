@@ -105,3 +105,31 @@ def test_landmarks_and_priors_online():
     np.testing.assert_allclose(turn, 0.0, atol=1e-7)
     np.testing.assert_allclose(inc.poses[0], [10.0, 20.0, 0.0], atol=1e-7)
     np.testing.assert_allclose(inc.landmarks, [[10.5, 20.5]], atol=1e-7)
+
+
+def test_a_pose_prior_and_poses_joined_only_through_a_landmark():
+    # Exact data: a pose prior puts pose 0 at (5, -2, 0.3) in the world frame.
+    inc = cplsync.Incremental(threads=1)
+    inc.add_pose(0)
+    inc.add_pose(1)
+    inc.add_edge(0, 1, 1.0, 0.0, 0.0, kappa=10.0, tau=10.0)
+    inc.add_observation(0, 5, 2.0, 0.0)
+    inc.add_observation(1, 5, 1.0, 0.0)
+    assert inc.add_pose_prior(0, 5.0, -2.0, 0.3, information=np.eye(3) * 50.0) == 0
+    with pytest.raises(ValueError, match="not both"):
+        inc.add_pose_prior(1, 0.0, 0.0, 0.0, information=np.eye(3), kappa=1.0, tau=1.0)
+    with pytest.raises(ValueError, match="pose 9 was not added"):
+        inc.add_pose_prior(9, 0.0, 0.0, 0.0)
+    u = inc.update()
+    assert u["certified"] and u["report"]["world_frame"] and u["objective"] < 1e-20
+    np.testing.assert_allclose(inc.poses[0], [5.0, -2.0, 0.3], atol=1e-9)
+    # Pose 2 sees the landmark but has no edge: it has no estimate, so the update is cold.
+    inc.add_pose(2)
+    inc.add_observation(2, 5, 0.5, 0.0)
+    inc.add_observation(2, 6, 0.0, 1.0)
+    inc.add_observation(1, 6, 0.0, 1.0)
+    assert inc.pose(2) is None
+    u = inc.update()
+    assert u["certified"] and u["cold"] and not u["fallback"]
+    batch = cplsync.solve(inc.graph, threads=1)
+    assert abs(u["objective"] - batch.objective) <= 1e-9 * max(batch.objective, 1e-12) + 1e-15

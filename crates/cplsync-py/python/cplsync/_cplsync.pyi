@@ -322,6 +322,17 @@ class Incremental:
         """Adds the observation (dx, dy) of a landmark from a pose; returns its index."""
     def add_position_prior(self, id: int, x: float, y: float, information: Optional[_Floats] = None) -> int:
         """Adds a world-frame position prior on a pose; returns its index."""
+    def add_pose_prior(
+        self,
+        id: int,
+        x: float,
+        y: float,
+        theta: float,
+        information: Optional[_Floats] = None,
+        kappa: Optional[float] = None,
+        tau: Optional[float] = None,
+    ) -> int:
+        """Adds a world-frame prior on a pose; returns its index."""
     @property
     def landmarks(self) -> npt.NDArray[np.float64]:
         """The last update's landmark positions, (K, 2) in the order of landmark_ids."""
