@@ -36,13 +36,210 @@ pub(crate) struct Exact(pub(crate) f64);
 
 impl fmt::Display for Exact {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let magnitude = self.0.abs();
-        if magnitude == 0.0 || (1e-5..1e16).contains(&magnitude) {
-            write!(f, "{}", self.0)
-        } else {
-            write!(f, "{:e}", self.0)
+        let mut text = Vec::with_capacity(32);
+        push_exact(&mut text, self.0);
+        // Only ASCII was written.
+        f.write_str(std::str::from_utf8(&text).map_err(|_| fmt::Error)?)
+    }
+}
+
+/// Appends [`Exact`]'s text of `v` to `out`: the text of `{}` (plain) or `{:e}` (exponent) of
+/// the standard library, laid out from the shortest round-trip digits of `zmij` without going
+/// through `core::fmt` (the test `exact_matches_the_standard_formatting` checks the two agree
+/// number by number).
+pub(crate) fn push_exact(out: &mut Vec<u8>, v: f64) {
+    if !v.is_finite() {
+        out.extend_from_slice(v.to_string().as_bytes());
+        return;
+    }
+    let magnitude = v.abs();
+    let plain = magnitude == 0.0 || (1e-5..1e16).contains(&magnitude);
+    let mut buffer = zmij::Buffer::new();
+    let text = buffer.format_finite(magnitude);
+    if plain && !text.contains('e') {
+        // Most numbers: zmij's plain text is the standard library's, except for the ".0" of
+        // integers, unless the number is a tie (impossible for integers; for q fractional
+        // digits it needs the odd mantissa's binary exponent to be -q - 1).
+        if v.is_sign_negative() {
+            out.push(b'-');
+        }
+        if let Some(integer) = text.strip_suffix(".0") {
+            out.extend_from_slice(integer.as_bytes());
+            return;
+        }
+        let q = -(text.len() as i32 - text.find('.').map_or(text.len(), |dot| dot + 1) as i32);
+        if odd_mantissa_exponent(magnitude) != q - 1 {
+            out.extend_from_slice(text.as_bytes());
+            return;
+        }
+        if v.is_sign_negative() {
+            out.pop(); // the sign: written again below
         }
     }
+    let (mut digits, mut point) = shortest_digits(text);
+    if rounds_half_down(magnitude, &digits.0[..digits.1], point) {
+        // The standard library rounds an exact tie between two shortest candidates up.
+        point += round_up(&mut digits);
+    }
+    let digits = &digits.0[..digits.1];
+    let zeros = |out: &mut Vec<u8>, count: i32| out.extend(std::iter::repeat_n(b'0', count.max(0) as usize));
+    if v.is_sign_negative() {
+        out.push(b'-');
+    }
+    let k = digits.len() as i32;
+    if digits.is_empty() {
+        out.push(b'0');
+    } else if plain {
+        // The value is 0.d1d2...dk x 10^point.
+        if point <= 0 {
+            out.extend_from_slice(b"0.");
+            zeros(out, -point);
+            out.extend_from_slice(digits);
+        } else if point >= k {
+            out.extend_from_slice(digits);
+            zeros(out, point - k);
+        } else {
+            out.extend_from_slice(&digits[..point as usize]);
+            out.push(b'.');
+            out.extend_from_slice(&digits[point as usize..]);
+        }
+    } else {
+        out.push(digits[0]);
+        if k > 1 {
+            out.push(b'.');
+            out.extend_from_slice(&digits[1..]);
+        }
+        out.push(b'e');
+        let exponent = point - 1;
+        if exponent < 0 {
+            out.push(b'-');
+        }
+        let e = exponent.unsigned_abs();
+        let e_digits = [b'0' + (e / 100) as u8, b'0' + (e / 10 % 10) as u8, b'0' + (e % 10) as u8];
+        out.extend_from_slice(&e_digits[if e >= 100 { 0 } else if e >= 10 { 1 } else { 2 }..]);
+    }
+}
+
+/// One line of a g2o file, built without `core::fmt` (numbers by [`push_exact`]).
+struct Line(Vec<u8>);
+
+impl Line {
+    /// Starts the line with `record` (reusing the buffer).
+    fn start(&mut self, record: &str) -> &mut Self {
+        self.0.clear();
+        self.0.extend_from_slice(record.as_bytes());
+        self
+    }
+
+    fn id(&mut self, id: u64) -> &mut Self {
+        let mut buffer = [0u8; 20];
+        let mut at = buffer.len();
+        let mut rest = id;
+        loop {
+            at -= 1;
+            buffer[at] = b'0' + (rest % 10) as u8;
+            rest /= 10;
+            if rest == 0 {
+                break;
+            }
+        }
+        self.0.push(b' ');
+        self.0.extend_from_slice(&buffer[at..]);
+        self
+    }
+
+    fn nums(&mut self, values: &[f64]) -> &mut Self {
+        for &v in values {
+            self.0.push(b' ');
+            push_exact(&mut self.0, v);
+        }
+        self
+    }
+
+    fn write<W: Write>(&mut self, out: &mut W) -> std::io::Result<()> {
+        self.0.push(b'\n');
+        out.write_all(&self.0)
+    }
+}
+
+/// Whether `v` (positive, finite) lies exactly halfway between the decimal number
+/// $0.d_1\ldots d_k \times 10^{\text{point}}$ and the next one up at the same precision, so that
+/// another shortest candidate exists at the same distance. Writing $v = m 2^e$ with $m$ odd and
+/// $q = \text{point} - k$, $v = (2D + 1) 5^q 2^{q-1}$ holds exactly iff $e = q - 1$ and
+/// $m\,5^{\max(-q,0)} = (2D+1)\,5^{\max(q,0)}$ (both sides odd integers; beyond $5^{27}$ no
+/// 53-bit $m$ can match).
+fn rounds_half_down(v: f64, digits: &[u8], point: i32) -> bool {
+    if digits.is_empty() || digits.len() > 18 {
+        return false;
+    }
+    let (m, e) = odd_mantissa(v);
+    let q = point - digits.len() as i32;
+    if e != q - 1 || q.abs() > 27 {
+        return false;
+    }
+    let d: u128 = digits.iter().fold(0, |acc, &c| acc * 10 + u128::from(c - b'0'));
+    let five = |p: i32| 5u128.pow(p.max(0) as u32);
+    u128::from(m) * five(-q) == (2 * d + 1) * five(q)
+}
+
+/// $v = m 2^e$ with $m$ odd ($v$ positive and finite).
+fn odd_mantissa(v: f64) -> (u64, i32) {
+    let bits = v.to_bits();
+    let (exponent, fraction) = (((bits >> 52) & 0x7ff) as i32, bits & ((1u64 << 52) - 1));
+    let (m, e) = if exponent == 0 { (fraction, -1074) } else { (fraction | (1u64 << 52), exponent - 1075) };
+    let zeros = m.trailing_zeros();
+    (m >> zeros, e + zeros as i32)
+}
+
+/// The exponent $e$ of [`odd_mantissa`].
+fn odd_mantissa_exponent(v: f64) -> i32 {
+    odd_mantissa(v).1
+}
+
+/// Adds one unit in the last digit (`digits` without trailing zeros, at least one); returns
+/// 1 when that carries into a new leading digit (the exponent grows), else 0. Trailing zeros
+/// the carry leaves are dropped.
+fn round_up(digits: &mut ([u8; 32], usize)) -> i32 {
+    let (bytes, k) = digits;
+    let mut i = *k;
+    while i > 0 {
+        i -= 1;
+        if bytes[i] == b'9' {
+            *k = i; // a trailing zero: dropped
+        } else {
+            bytes[i] += 1;
+            return 0;
+        }
+    }
+    bytes[0] = b'1';
+    *k = 1;
+    1
+}
+
+/// The significant digits of a non-negative decimal number's text (`123.45`, `1e-7`,
+/// `1.5e+20`, `0.001`; at most 32 digits) without leading or trailing zeros, and the exponent
+/// `point` with value $= 0.d_1d_2\ldots d_k \times 10^{\text{point}}$; no digits for zero.
+fn shortest_digits(text: &str) -> (([u8; 32], usize), i32) {
+    let (mantissa, exponent) = match text.find(['e', 'E']) {
+        Some(at) => (&text[..at], text[at + 1..].parse::<i32>().unwrap_or(0)),
+        None => (text, 0),
+    };
+    let (whole, fraction) = mantissa.split_once('.').unwrap_or((mantissa, ""));
+    let mut digits = [0u8; 32];
+    let mut k = 0;
+    let mut point = whole.len() as i32 + exponent;
+    for d in whole.bytes().chain(fraction.bytes()) {
+        if k == 0 && d == b'0' {
+            point -= 1; // a leading zero
+        } else if k < digits.len() {
+            digits[k] = d;
+            k += 1;
+        }
+    }
+    while k > 0 && digits[k - 1] == b'0' {
+        k -= 1;
+    }
+    ((digits, k), point)
 }
 
 /// Writes `graph` as g2o with the given poses (by internal index, e.g. a solution), and its
@@ -182,9 +379,9 @@ fn write_graph<W: Write>(
     }
     let io_error = |source| Error::Io { path: PathBuf::from(OUTPUT_NAME), source };
     let mut out = BufWriter::new(out);
-    for (id, p) in ids.iter().zip(poses) {
-        writeln!(out, "VERTEX_SE2 {id} {} {} {}", Exact(p.x), Exact(p.y), Exact(p.theta))
-            .map_err(io_error)?;
+    let mut line = Line(Vec::with_capacity(256));
+    for (&id, p) in ids.iter().zip(poses) {
+        line.start("VERTEX_SE2").id(id).nums(&[p.x, p.y, p.theta]).write(&mut out).map_err(io_error)?;
     }
     let mut vertices = LandmarkVertices {
         ids: landmark_ids,
@@ -197,33 +394,16 @@ fn write_graph<W: Write>(
         writeln!(out, "FIX {}", ids[k]).map_err(io_error)?;
     }
     for e in graph.edges() {
-        let [i11, i12, i13, i22, i23, i33] = e.information.map(Exact);
-        writeln!(
-            out,
-            "EDGE_SE2 {} {} {} {} {} {i11} {i12} {i13} {i22} {i23} {i33}",
-            ids[e.i],
-            ids[e.j],
-            Exact(e.dx),
-            Exact(e.dy),
-            Exact(e.dtheta),
-        )
-        .map_err(io_error)?;
+        line.start("EDGE_SE2").id(ids[e.i]).id(ids[e.j]).nums(&[e.dx, e.dy, e.dtheta]).nums(&e.information);
+        line.write(&mut out).map_err(io_error)?;
     }
     let observation = if shared { "EDGE_SE2_XY" } else { "LANDMARK2" };
     for o in graph.observations() {
         // Pose targets are the position priors of a graph with a world pose, refused above.
         let Target::Landmark(k) = o.target else { continue };
         vertices.introduce(k, &mut out).map_err(io_error)?;
-        let [i11, i12, i22] = o.information.map(Exact);
-        writeln!(
-            out,
-            "{observation} {} {} {} {} {i11} {i12} {i22}",
-            ids[o.i],
-            landmark_ids[k],
-            Exact(o.dx),
-            Exact(o.dy),
-        )
-        .map_err(io_error)?;
+        line.start(observation).id(ids[o.i]).id(landmark_ids[k]).nums(&[o.dx, o.dy]).nums(&o.information);
+        line.write(&mut out).map_err(io_error)?;
     }
     // Landmarks with a position that no observation names (the graph is invalid, but reads back).
     for k in 0..landmarks.len() {
@@ -674,5 +854,47 @@ pub fn same_destination(a: &Path, b: &Path) -> bool {
     match (identity(a), identity(b)) {
         (Ok(x), Ok(y)) => x.is_some() && x == y,
         _ => a == b,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Exact;
+    use rand::{Rng, SeedableRng};
+
+    /// What [`Exact`] writes, from the standard library's float formatting.
+    fn standard(v: f64) -> String {
+        let magnitude = v.abs();
+        if !v.is_finite() || magnitude == 0.0 || (1e-5..1e16).contains(&magnitude) {
+            format!("{v}")
+        } else {
+            format!("{v:e}")
+        }
+    }
+
+    #[test]
+    fn exact_matches_the_standard_formatting() {
+        let mut special = vec![0.0, -0.0, 1.0, -1.0, 0.1, 1e-5, 9.99999e-6, 1e16, 9999999999999998.0, 1e15, 123.0, 1e300,
+            -1e-300, f64::MAX, f64::MIN_POSITIVE, 5e-324, -5e-324, 2.5e-308, 1.5, 100.0, 0.30000000000000004, f64::EPSILON,
+            f64::NAN, f64::INFINITY, f64::NEG_INFINITY, std::f64::consts::PI, 1e21, 1e22, 12345678901234567890.0,
+            // Exact ties between two shortest candidates (the standard library rounds up).
+            1059037869298898.25, 1059037869298898.75, 1999999999999999.75, -2251799813685247.75, 562949953421311.875];
+        for e in -330..310 {
+            let p = 10f64.powi(e);
+            special.extend([p, -p, p * 1.5, p * 0.999_999_999_999_999_9, f64::from_bits(p.to_bits() + 1), f64::from_bits(p.to_bits() - 1)]);
+        }
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(17);
+        let random_bits: Vec<f64> = (0..1_000_000).map(|_| f64::from_bits(rng.gen::<u64>())).collect();
+        let decimals: Vec<f64> = (0..100_000).map(|_| rng.gen_range(-100_000i64..100_000) as f64 / [1.0, 10.0, 1000.0, 1e6][rng.gen_range(0..4)]).collect();
+        let uniform: Vec<f64> = (0..100_000).map(|_| rng.gen_range(-50.0..50.0)).collect();
+        // Large magnitudes with short binary fractions, where ties occur.
+        let tie_prone: Vec<f64> = (0..200_000).map(|_| (rng.gen_range(1u64 << 40..1u64 << 53) as f64) / [2.0, 4.0, 8.0, 16.0, 64.0][rng.gen_range(0..5)]).collect();
+        for v in special.into_iter().chain(random_bits).chain(decimals).chain(uniform).chain(tie_prone) {
+            let ours = Exact(v).to_string();
+            assert_eq!(ours, standard(v), "bits {:#x}", v.to_bits());
+            if v.is_finite() {
+                assert_eq!(ours.parse::<f64>().unwrap().to_bits(), v.to_bits(), "{ours} reads back");
+            }
+        }
     }
 }
