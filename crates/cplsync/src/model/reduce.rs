@@ -323,14 +323,7 @@ impl Frame {
         let mut sums = (0.0, 0.0, c64::new(0.0, 0.0), 0.0);
         walk.iter().map(move |&(k, u, w)| {
             let e = &core.edges()[k];
-            if e.i == u {
-                rho += x * e.translation();
-                x *= e.rotation();
-            } else {
-                x *= e.rotation().conj();
-                rho -= x * e.translation();
-            }
-            x /= x.norm();
+            step(e, u, &mut rho, &mut x);
             sums.0 += 1.0 / e.tau;
             sums.1 += 1.0 / e.kappa;
             sums.2 += rho / e.kappa;
@@ -383,6 +376,20 @@ fn attach_observations(core: &PoseGraph, graph: &mut PoseGraph, junction: &[Opti
         let p = sum / nu;
         graph.add_observation(core.ids()[a], core.landmark_ids()[k], p.re, p.im, [nu, 0.0, nu]).is_ok()
     })
+}
+
+/// Dead reckoning: the pose $(\rho, x)$ of `u` (relative to a chain's start) moved along
+/// measurement `e` to its other end.
+fn step(e: &Edge, u: usize, rho: &mut c64, x: &mut c64) {
+    if e.i == u {
+        *rho += *x * e.translation();
+        *x *= e.rotation();
+    } else {
+        // The pose of u in the frame of the other end is (t, x_e): compose with its inverse.
+        *x *= e.rotation().conj();
+        *rho -= *x * e.translation();
+    }
+    *x /= x.norm();
 }
 
 /// The chain that leaves junction `a` by its unused measurement `k0`, walked to the next
@@ -441,15 +448,7 @@ impl Chain {
         let mut heads = Vec::with_capacity(walk.len());
         for &(k, u, _) in walk {
             let e = &core.edges()[k];
-            if e.i == u {
-                rho += x * e.translation();
-                x *= e.rotation();
-            } else {
-                // The pose of u in the frame of w is (t, x_e): w = u composed with its inverse.
-                x *= e.rotation().conj();
-                rho -= x * e.translation();
-            }
-            x /= x.norm();
+            step(e, u, &mut rho, &mut x);
             heads.push((rho, e.kappa, e.tau));
         }
         let end = rho;
