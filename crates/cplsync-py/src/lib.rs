@@ -2119,7 +2119,6 @@ struct Incremental {
     inner: cplsync::Incremental,
 }
 
-
 /// The weights of an [`Incremental`] edge or pose prior: a (3, 3) information matrix, or
 /// kappa and tau, or neither (identity information).
 fn incremental_weights(information: Option<&Bound<'_, PyAny>>, kappa: Option<f64>, tau: Option<f64>) -> PyResult<Weights> {

@@ -885,16 +885,16 @@ impl ComplexStart {
     /// the largest ones are allocated. Should $K_\theta$ fail to be positive definite
     /// (round-off only: $\Re(D^H\tilde QD) \succeq 0$), $K(\delta\mathbf 1)$ serves instead.
     fn new(graph: &PoseGraph, q: &DataMatrix, options: &Options, given: Option<(Vec<c64>, Start)>) -> Result<Self> {
+        let landmarks = !graph.observations().is_empty();
         // Auto: not on pose graphs of long chains (a coarse start was given), whose lever arms
         // the single-precision factor cannot resolve; landmark graphs' observations tie the
         // chains down (measured with their coarse start: cityTrees10000 9 tCG with it, 50
         // without; victoriaPark 22 and 43).
-        let landmark_graph = !graph.observations().is_empty();
         let use_tangent = options.initial_rank == 1
             && match options.rank1_preconditioner {
                 Rank1Preconditioner::Auto => {
                     graph.n() >= TANGENT_MIN_POSES
-                        && (landmark_graph || given.as_ref().is_none_or(|(_, s)| *s != Start::Coarse))
+                        && (landmarks || given.as_ref().is_none_or(|(_, s)| *s != Start::Coarse))
                 }
                 Rank1Preconditioner::Tangent => true,
                 Rank1Preconditioner::Complex => false,
@@ -902,7 +902,6 @@ impl ComplexStart {
         let laplacian = q.laplacian_symbolic();
         // With landmarks the start is the linear relaxation of the whole problem, which needs
         // the augmented matrix's analysis: it runs after it (below).
-        let landmarks = !graph.observations().is_empty();
         // The nested-dissection order of the translation nodes, for the chordal start of a
         // landmark graph (copied: the data matrix cannot cross threads).
         let node_order: Option<Vec<usize>> =

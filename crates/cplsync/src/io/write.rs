@@ -60,20 +60,14 @@ pub(crate) fn push_exact(out: &mut Vec<u8>, v: f64) {
         // Most numbers: zmij's plain text is the standard library's, except for the ".0" of
         // integers, unless the number is a tie (impossible for integers; for q fractional
         // digits it needs the odd mantissa's binary exponent to be -q - 1).
-        if v.is_sign_negative() {
-            out.push(b'-');
-        }
-        if let Some(integer) = text.strip_suffix(".0") {
-            out.extend_from_slice(integer.as_bytes());
-            return;
-        }
+        let integer = text.strip_suffix(".0");
         let q = -(text.len() as i32 - text.find('.').map_or(text.len(), |dot| dot + 1) as i32);
-        if odd_mantissa_exponent(magnitude) != q - 1 {
-            out.extend_from_slice(text.as_bytes());
+        if integer.is_some() || odd_mantissa(magnitude).1 != q - 1 {
+            if v.is_sign_negative() {
+                out.push(b'-');
+            }
+            out.extend_from_slice(integer.unwrap_or(text).as_bytes());
             return;
-        }
-        if v.is_sign_negative() {
-            out.pop(); // the sign: written again below
         }
     }
     let (mut digits, mut point) = shortest_digits(text);
@@ -189,11 +183,6 @@ fn odd_mantissa(v: f64) -> (u64, i32) {
     let (m, e) = if exponent == 0 { (fraction, -1074) } else { (fraction | (1u64 << 52), exponent - 1075) };
     let zeros = m.trailing_zeros();
     (m >> zeros, e + zeros as i32)
-}
-
-/// The exponent $e$ of [`odd_mantissa`].
-fn odd_mantissa_exponent(v: f64) -> i32 {
-    odd_mantissa(v).1
 }
 
 /// Adds one unit in the last digit (`digits` without trailing zeros, at least one); returns
