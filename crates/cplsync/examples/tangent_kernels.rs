@@ -16,7 +16,7 @@ fn main() {
         let t_fac = t.elapsed().as_secs_f64();
         let t = Instant::now();
         let pattern = cplsync::relaxation::tangent::TangentPattern::new(&a).unwrap();
-        let mut tp = cplsync::relaxation::tangent::TangentPreconditioner::new(pattern, &a, &x0, 1e-5 * q.mean_scale()).unwrap();
+        let mut tp = cplsync::relaxation::tangent::TangentPreconditioner::new(pattern, &a, &x0, 1e-5 * q.mean_scale(), false).unwrap();
         let t_tan = t.elapsed().as_secs_f64();
         let y = CMat::from_column(x0.clone());
         let v = CMat::from_column((0..n).map(|k| x0[k] * c64::new(0.0, (k as f64).sin())).collect());

@@ -46,6 +46,14 @@ pub enum Rank1Preconditioner {
 /// 0.0348 vs 0.0286; tCG iterations drop on every graph, e.g. M3500 34 -> 14, city10000 35 -> 6).
 pub const TANGENT_MIN_POSES: usize = 4000;
 
+/// Default of [`Options::tangent_refactor_poses`]. Measured on simulated Cities, whole solve,
+/// CPU s, one thread, without / with the refactorization (interleaved, medians of 2-3):
+/// $10^5$ poses 2.77 / 2.72, with 1000 landmarks 3.48 / 3.32; $4\cdot10^5$ 17.39 / 17.14,
+/// with 4000 landmarks 20.59 / 18.36; $10^6$ 50.7 / 49.3, with $10^4$ landmarks 59.0 / 57.4.
+/// Below, it loses: $3\cdot10^4$ poses with 300 landmarks, optimize 0.21 -> 0.33 s for
+/// 13 -> 6 tCG; city10000 0.22 -> 0.30 s whole solve.
+pub const TANGENT_REFACTOR_POSES: usize = 100_000;
+
 /// The objective [`crate::solve`] minimizes.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -124,6 +132,15 @@ pub struct Options {
     /// $\tfrac12\operatorname{proj}(\tilde Q+\delta I)^{-1}$). Default
     /// [`Rank1Preconditioner::Auto`].
     pub rank1_preconditioner: Rank1Preconditioner,
+    /// From this many poses the tangent preconditioner, factored at the starting rotations
+    /// without the multiplier term, is factored once more at the first accepted iterate
+    /// *with* it: the exact Riemannian Hessian there
+    /// ([`TangentPreconditioner::refactor_pending`]). About halves the tCG iterations
+    /// (Cities of $2\cdot10^5$ poses: 19 -> 8, with 2000 landmarks 33 -> 15), which outweighs
+    /// one more factorization only on large graphs. Not after a given start
+    /// ([`crate::solve_from`], warm incremental updates). Default [`TANGENT_REFACTOR_POSES`];
+    /// `usize::MAX` never.
+    pub tangent_refactor_poses: usize,
     /// Above this many nonzeros of the augmented matrix's Cholesky factor, the preconditioner
     /// and the certificate share one factor storage (module [`crate::relaxation::factors`]): half the
     /// memory, at the price of refactoring the preconditioner after a verification that is not
@@ -198,6 +215,7 @@ impl Default for Options {
             max_relative_bound: 1e-4,
             preconditioner_shift: 1e-7,
             rank1_preconditioner: Rank1Preconditioner::Auto,
+            tangent_refactor_poses: TANGENT_REFACTOR_POSES,
             shared_factor_nnz: 1 << 24,
             ordering: OrderingChoice::Auto,
             threads: None,
@@ -423,6 +441,9 @@ pub struct Report {
     /// Whether that preconditioner was dropped during the first level because an inner solve
     /// stalled with it ([`crate::relaxation::cost::TANGENT_STALL`]).
     pub tangent_abandoned: bool,
+    /// Whether it was refactored at the first accepted iterate with the multipliers there
+    /// ([`Options::tangent_refactor_poses`]).
+    pub tangent_refactored: bool,
     /// Where the starting rotations came from (`None` for a tree, which needs none).
     pub start: Option<Start>,
     /// `time_limit` when [`Options::time_limit`] stopped the solve early (the poses are then
@@ -496,6 +517,7 @@ impl Report {
             preconditioner_refactorizations: 0,
             tangent_preconditioner: false,
             tangent_abandoned: false,
+            tangent_refactored: false,
             start: None,
             halted: None,
             threads: crate::linalg::threads(),
@@ -813,6 +835,7 @@ fn solve_here(graph: &PoseGraph, options: &Options, start: Instant, x0: Option<(
             solution.report.start = Some(kind);
             solution.report.tangent_preconditioner = used;
             solution.report.tangent_abandoned = used && sdp.tangent_lasted.get() == Some(false);
+            solution.report.tangent_refactored = sdp.tangent_refactored.get();
             Ok(solution)
         }
         Relaxation::Matrix => {
@@ -937,7 +960,9 @@ impl ComplexStart {
         };
         // The tangent factor is single precision: a shift below its rounding is lost in it.
         let tangent_delta = delta.max(TANGENT_MIN_SHIFT * q.mean_scale());
-        let tangent = pattern.and_then(|p| TangentPreconditioner::new(p, &aug, &x0, tangent_delta).ok());
+        // Not after a given start (a warm start is near the optimum: few tCG to save).
+        let refactor = graph.n() >= options.tangent_refactor_poses && kind != Start::Given;
+        let tangent = pattern.and_then(|p| TangentPreconditioner::new(p, &aug, &x0, tangent_delta, refactor).ok());
         let factors = if tangent.is_some() {
             Factorizations::deferred(aug, delta, options.shared_factor_nnz)
         } else {
@@ -1078,6 +1103,7 @@ fn solve_relaxation(
         preconditioner_refactorizations,
         tangent_preconditioner: false,
         tangent_abandoned: false,
+        tangent_refactored: false,
         start: None,
         halted: ver.halted,
         threads: crate::linalg::threads(),

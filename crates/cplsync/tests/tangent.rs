@@ -53,7 +53,7 @@ fn setup(g: &PoseGraph) -> (DataMatrix, Vec<c64>, f64, TangentPreconditioner) {
     // one the backward errors of the mutations below stand out 100-fold from round-off.
     let delta = 1e-5 * q.mean_scale();
     let aug = Augmented::new(&q).unwrap();
-    let t = TangentPreconditioner::new(TangentPattern::new(&aug).unwrap(), &aug, &x0, delta).unwrap();
+    let t = TangentPreconditioner::new(TangentPattern::new(&aug).unwrap(), &aug, &x0, delta, false).unwrap();
     (q, x0, delta, t)
 }
 
@@ -192,4 +192,87 @@ fn higher_ranks_use_the_complex_preconditioner() {
     assert!(!from2.tangent_preconditioner);
     assert!(r.certified && from2.certified);
     assert!((r.objective - from2.objective).abs() <= 1e-9 * r.objective, "{} vs {}", r.objective, from2.objective);
+}
+
+/// Refactored at a point $x_1$ with its multipliers ([`TangentPreconditioner::refactor_pending`]),
+/// the preconditioner is $\tfrac12\Re(D_1^H(\tilde Q-\Lambda_1+\delta I)D_1)^{-1}$ with
+/// $(\Lambda_1)_{ii} = \Re(\bar x_i(\tilde Qx)_i)$, against the dense formula at the certified
+/// optimum (where $\tilde Q - \Lambda_1 \succeq 0$, so the shift is not raised): backward error
+/// below 1e-6, while leaving $\Lambda_1$ out, or another $D$, is 20 times off (CSAIL, whose
+/// multipliers are smallest: 94 times). It refactors
+/// once only, and only when asked.
+#[test]
+fn refactored_preconditioner_takes_the_multipliers() {
+    use cplsync::relaxation::cost::point_from;
+    for (g, label) in [(city(150, 8, 0.05, 3), "city"), (city(120, 6, 0.3, 5), "noisy city"), (bundled("CSAIL.g2o"), "CSAIL")] {
+        let q = DataMatrix::new(&g).unwrap();
+        let n = q.n();
+        let x0 = chordal_rotations(&g, &q).unwrap();
+        let delta = 1e-5 * q.mean_scale();
+        let aug = Augmented::new(&q).unwrap();
+        let fresh = |refactor| TangentPreconditioner::new(TangentPattern::new(&aug).unwrap(), &aug, &x0, delta, refactor).unwrap();
+        let solution = solve(&g, &Options { threads: Some(1), ..Default::default() }).unwrap();
+        assert!(solution.report.certified && solution.report.rank == 1, "{label}");
+        let x1: Vec<c64> = solution.poses.iter().map(|p| c64::from_polar(1.0, p.theta)).collect();
+        let y = CMat::from_column(x1.clone());
+        let mut qy = CMat::zeros(n, 1);
+        let cost = q.evaluate(&y, &mut qy);
+        let rel_cost = (cost - solution.report.objective).abs() / solution.report.objective;
+        assert!(rel_cost < 1e-9, "{label}: the poses' rotations are the iterate ({cost} vs {})", solution.report.objective);
+        let lambda = point_from(y.clone(), cost, qy).lambda;
+        let mut untouched = fresh(false);
+        assert!(!untouched.refactor_pending(&aug, &x1, &lambda).unwrap(), "{label}: refactors only when asked");
+        assert!(!untouched.refactored());
+        let mut t = fresh(true);
+        assert!(t.refactor_pending(&aug, &x1, &lambda).unwrap() && t.refactored());
+        assert!(!t.refactor_pending(&aug, &x1, &lambda).unwrap(), "{label}: once only");
+        assert_eq!(t.shift(), delta, "{label}: Q - Lambda is positive semidefinite at the optimum");
+        let qd = DataMatrix::dense_reference(&g);
+        let real_form = |x: &[c64], lam: Option<&[f64]>| {
+            Mat::<f64>::from_fn(n, n, |i, j| {
+                (x[i].conj() * qd[(i, j)] * x[j]).re + if i == j { delta - lam.map_or(0.0, |l| l[i]) } else { 0.0 }
+            })
+        };
+        let v = tangent_at(&y, 0.37);
+        let mut out = CMat::zeros(n, 1);
+        t.apply(&y, &v, &mut out);
+        let gamma = Mat::<f64>::from_fn(n, 1, |i, _| (y.get(i, 0).conj() * v.get(i, 0)).im);
+        let theta = Mat::<f64>::from_fn(n, 1, |i, _| 2.0 * (y.get(i, 0).conj() * out.get(i, 0)).im);
+        let backward = |p: &Mat<f64>| {
+            let res = p * &theta - &gamma;
+            res.norm_l2() / (p.norm_l2() * theta.norm_l2() + gamma.norm_l2())
+        };
+        let eta = backward(&real_form(&x1, Some(&lambda)));
+        assert!(eta < 1e-6, "{label}: backward error {eta:e}");
+        for (what, p) in [("no multipliers", real_form(&x1, None)), ("D turned", real_form(turned(&x1, 0.05).as_slice(), Some(&lambda)))] {
+            let off = backward(&p);
+            assert!(off > 20.0 * eta.max(1e-9), "{label}: the test cannot tell {what} ({off:e} vs {eta:e})");
+        }
+    }
+}
+
+/// The refactorization at the first accepted iterate changes the work, never the answer: with
+/// it (`tangent_refactor_poses: 0`) and without (`usize::MAX`), a City, a landmark graph and
+/// a noisy City reach the same certified optimum, the report says which ran, and tCG needs
+/// fewer iterations with it on the two large graphs.
+#[test]
+fn refactoring_the_tangent_preconditioner_changes_only_the_work() {
+    for (label, g, fewer) in [
+        ("city10000", bundled("city10000.g2o"), true),
+        ("cityTrees10000", bundled("cityTrees10000.g2o"), true),
+        ("noisy city", city(1500, 15, 0.1, 9), false),
+    ] {
+        let run = |poses| {
+            let options = Options { threads: Some(1), rank1_preconditioner: Tangent, tangent_refactor_poses: poses, ..Default::default() };
+            solve(&g, &options).unwrap().report
+        };
+        let (with, without) = (run(0), run(usize::MAX));
+        assert!(with.tangent_refactored && !without.tangent_refactored, "{label}");
+        assert!(with.certified && without.certified, "{label}");
+        let rel = (with.objective - without.objective).abs() / without.objective;
+        assert!(rel < 1e-9, "{label}: objectives {} vs {}", with.objective, without.objective);
+        if fewer {
+            assert!(with.inner_iterations < without.inner_iterations, "{label}: tCG {} with vs {} without", with.inner_iterations, without.inner_iterations);
+        }
+    }
 }

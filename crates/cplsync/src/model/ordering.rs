@@ -81,17 +81,25 @@ pub(crate) fn augmented_order(nodes: &[usize], n: usize, nt: usize) -> Permutati
     Permutation::from_fwd(fwd)
 }
 
-/// Nested dissection of the undirected pose graph (parallel edges merged); `fwd[new] = old`.
-/// `None` if METIS fails (then AMD is used).
+/// Nested dissection of the undirected graph of the translation nodes (poses and landmarks,
+/// parallel edges merged); `fwd[new] = old`. `None` if METIS fails (then AMD is used).
 ///
 /// Pose graphs are mostly odometry chains: about half the poses of a City have degree 2. Those
 /// (and dangling poses of degree 1) are ordered first, chain by chain from one end, which
 /// creates no fill beyond one edge between the chain's two ends; METIS then orders only the
-/// *core* (poses of degree at least 3) with the chains contracted to such edges. This is the
-/// ordering METIS would aim for on the whole graph, in about half its time.
+/// *core* (poses with at least three pose neighbours) with the chains contracted to such
+/// edges. This is the ordering METIS would aim for on the whole graph, in about half its time.
+///
+/// Landmarks are core nodes, and a chain may see them: eliminating a chain from one end then
+/// joins its two ends and the landmarks it sees in one clique (each eliminated pose's column
+/// holds the next pose, the first end and the landmarks seen so far). Chains are cut so that
+/// each sees at most [`CHAIN_LANDMARKS`] distinct landmarks (a cut pose becomes core). Without
+/// this, every pose that sees a landmark would be core: a City of $2\cdot10^5$ poses with 2000
+/// landmarks had a core of 151k nodes instead of 108k (landmark-free: 102k), for the same fill
+/// (22.6M vs 22.9M) — METIS on the core is the largest part of the ordering's time.
 pub(crate) fn nested_dissection(graph: &PoseGraph) -> Option<Vec<usize>> {
-    // The graph of the translation nodes (poses and landmarks), whose Laplacian is factored.
     let n = graph.translation_nodes();
+    let poses = graph.n();
     if n > i32::MAX as usize / 4 {
         return None;
     }
@@ -104,28 +112,153 @@ pub(crate) fn nested_dissection(graph: &PoseGraph) -> Option<Vec<usize>> {
         list.sort_unstable();
         list.dedup();
     }
-    let is_core = |v: usize| adj[v].len() >= 3;
-    let core: Vec<usize> = (0..n).filter(|&v| is_core(v)).collect();
-    let mut fwd = Vec::with_capacity(n);
-    let mut placed = vec![false; n];
-    if core.is_empty() {
-        // A path or a cycle: its own order from an end (or anywhere) has no fill.
-        let start = (0..n).find(|&v| adj[v].len() <= 1).unwrap_or(0);
-        walk(&adj, usize::MAX, start, &mut placed, &mut fwd, &is_core);
+    let chains = Chains { adj: &adj, poses };
+    let core = chains.core();
+    let (fwd, placed, core_adj) = chains.contract(&core);
+    let core_nodes: Vec<usize> = (0..n).filter(|&v| core[v]).collect();
+    if core_nodes.is_empty() {
+        // A path: its own order from an end has no fill.
         return (fwd.len() == n).then_some(fwd);
     }
-    // Chains between core poses, eliminated first; their ends become core edges.
-    let mut core_adj: Vec<Vec<usize>> = vec![Vec::new(); n];
-    for &c in &core {
-        for &w in &adj[c] {
-            let end = if is_core(w) { Some(w) } else { walk(&adj, c, w, &mut placed, &mut fwd, &is_core) };
-            if let Some(d) = end.filter(|&d| d != c) {
-                core_adj[c].push(d);
-                core_adj[d].push(c);
+    drop(adj);
+    metis_core(core_nodes, core_adj, fwd, placed)
+}
+
+/// At most this many distinct landmarks are seen along one chain of [`nested_dissection`]
+/// (clique of at most 4 nodes per chain). On that City: 3 gives a core of 105k and 1% more
+/// fill at $10^6$ poses; 1 a core of 119k.
+pub const CHAIN_LANDMARKS: usize = 2;
+
+/// The chains of [`nested_dissection`]: runs of poses with at most two pose neighbours.
+struct Chains<'a> {
+    /// Neighbours of each translation node, sorted, poses (`< poses`) first.
+    adj: &'a [Vec<usize>],
+    poses: usize,
+}
+
+impl Chains<'_> {
+    fn pose_neighbours(&self, v: usize) -> impl Iterator<Item = usize> + '_ {
+        self.adj[v].iter().copied().take_while(|&w| w < self.poses)
+    }
+
+    fn landmarks_of(&self, v: usize) -> impl Iterator<Item = usize> + '_ {
+        self.adj[v].iter().copied().filter(|&w| w >= self.poses)
+    }
+
+    /// The pose after `cur` on its chain, coming from `prev`.
+    fn next(&self, prev: usize, cur: usize) -> Option<usize> {
+        self.pose_neighbours(cur).find(|&w| w != prev)
+    }
+
+    /// Which nodes are core: landmarks, poses with three or more pose neighbours or that see
+    /// more than [`CHAIN_LANDMARKS`] landmarks, and the poses where a chain is cut (walking
+    /// each chain once from one end, greedily) so that it sees at most that many. A cycle of
+    /// chain poses is cut at one pose.
+    fn core(&self) -> Vec<bool> {
+        let n = self.adj.len();
+        let mut core: Vec<bool> = (0..n)
+            .map(|v| v >= self.poses || self.pose_neighbours(v).count() >= 3 || self.landmarks_of(v).count() > CHAIN_LANDMARKS)
+            .collect();
+        let mut seen = vec![false; self.poses];
+        let run = |core: &mut [bool], seen: &mut [bool], from: usize, start: usize| {
+            let mut set: Vec<usize> = Vec::new();
+            let (mut prev, mut cur) = (from, start);
+            while !core[cur] && !std::mem::replace(&mut seen[cur], true) {
+                let new: Vec<usize> = self.landmarks_of(cur).filter(|l| !set.contains(l)).collect();
+                if set.len() + new.len() > CHAIN_LANDMARKS {
+                    core[cur] = true;
+                    set.clear();
+                } else {
+                    set.extend(new);
+                }
+                match self.next(prev, cur) {
+                    Some(w) => (prev, cur) = (cur, w),
+                    None => break,
+                }
+            }
+        };
+        for c in 0..self.poses {
+            if core[c] {
+                for w in self.pose_neighbours(c).collect::<Vec<_>>() {
+                    run(&mut core, &mut seen, c, w);
+                }
             }
         }
+        for v in 0..self.poses {
+            if !core[v] && !seen[v] && self.pose_neighbours(v).count() <= 1 {
+                run(&mut core, &mut seen, usize::MAX, v);
+            }
+        }
+        for v in 0..self.poses {
+            if !core[v] && !seen[v] {
+                core[v] = true;
+                for w in self.pose_neighbours(v).collect::<Vec<_>>() {
+                    run(&mut core, &mut seen, v, w);
+                }
+            }
+        }
+        core
     }
-    drop(adj);
+
+    /// Orders the chain poses (chain by chain, from one end) and returns that order, the
+    /// placed flags and the core graph: core edges, plus per chain a clique on its ends and
+    /// the landmarks it sees.
+    fn contract(&self, core: &[bool]) -> (Vec<usize>, Vec<bool>, Vec<Vec<usize>>) {
+        let n = self.adj.len();
+        let mut fwd = Vec::with_capacity(n);
+        let mut placed = vec![false; n];
+        let mut core_adj: Vec<Vec<usize>> = vec![Vec::new(); n];
+        let mut walk = |from: Option<usize>, start: usize, placed: &mut [bool], core_adj: &mut [Vec<usize>]| {
+            let mut members: Vec<usize> = from.into_iter().collect();
+            let (mut prev, mut cur) = (from.unwrap_or(usize::MAX), start);
+            loop {
+                if core[cur] {
+                    members.push(cur);
+                    break;
+                }
+                if std::mem::replace(&mut placed[cur], true) {
+                    return;
+                }
+                fwd.push(cur);
+                for l in self.landmarks_of(cur) {
+                    if !members.contains(&l) {
+                        members.push(l);
+                    }
+                }
+                match self.next(prev, cur) {
+                    Some(w) => (prev, cur) = (cur, w),
+                    None => break,
+                }
+            }
+            for (a, &u) in members.iter().enumerate() {
+                for &w in members[a + 1..].iter().filter(|&&w| w != u) {
+                    core_adj[u].push(w);
+                    core_adj[w].push(u);
+                }
+            }
+        };
+        for c in (0..self.poses).filter(|&c| core[c]) {
+            for w in self.pose_neighbours(c) {
+                walk(Some(c), w, &mut placed, &mut core_adj);
+            }
+            for l in self.landmarks_of(c) {
+                core_adj[c].push(l);
+                core_adj[l].push(c);
+            }
+        }
+        for v in 0..self.poses {
+            if !core[v] && !placed[v] && self.pose_neighbours(v).count() <= 1 {
+                walk(None, v, &mut placed, &mut core_adj);
+            }
+        }
+        (fwd, placed, core_adj)
+    }
+}
+
+/// Orders the `core` nodes (graph `core_adj`, lists unsorted) by METIS after the chain nodes
+/// already in `fwd` (marked in `placed`).
+fn metis_core(core: Vec<usize>, mut core_adj: Vec<Vec<usize>>, mut fwd: Vec<usize>, mut placed: Vec<bool>) -> Option<Vec<usize>> {
+    let n = placed.len();
     let index: Vec<usize> = {
         let mut index = vec![usize::MAX; n];
         for (k, &c) in core.iter().enumerate() {
@@ -177,37 +310,62 @@ pub(crate) fn nested_dissection(graph: &PoseGraph) -> Option<Vec<usize>> {
     (fwd.len() == n).then_some(fwd)
 }
 
-/// Appends the non-core poses of the chain entered from `from` at `start` to `fwd`, in order,
-/// and returns the core pose that ends it (`None` for a dangling chain or one already placed).
-fn walk(
-    adj: &[Vec<usize>],
-    from: usize,
-    start: usize,
-    placed: &mut [bool],
-    fwd: &mut Vec<usize>,
-    is_core: &dyn Fn(usize) -> bool,
-) -> Option<usize> {
-    let (mut prev, mut cur) = (from, start);
-    loop {
-        if is_core(cur) {
-            return Some(cur);
-        }
-        if placed[cur] {
-            return None;
-        }
-        placed[cur] = true;
-        fwd.push(cur);
-        let next = adj[cur].iter().copied().find(|&w| w != prev);
-        match next {
-            Some(w) => (prev, cur) = (cur, w),
-            None => return None,
-        }
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The contraction's claim, checked by eliminating the chain poses one by one on the graph
+    /// itself: the fill they leave on the remaining nodes is exactly the core graph, every chain
+    /// sees at most [`CHAIN_LANDMARKS`] landmarks, and the whole order is a permutation.
+    #[test]
+    fn chains_with_landmarks_contract_to_small_cliques() {
+        use crate::simulate::{simulate_city_with_landmarks, CityLandmarks, CityNoise, CityOptions};
+        use std::collections::BTreeSet;
+        for (loops, seed) in [(0.0, 3), (0.3, 4)] {
+            let opts = CityOptions { grid: 20, poses: 800, loop_probability: loops, seed, ..CityOptions::default() };
+            let lm = CityLandmarks { landmarks: 20, landmark_range: 2.0 };
+            let graph = simulate_city_with_landmarks(&opts, CityNoise::default(), &lm).unwrap().graph;
+            let (n, poses) = (graph.translation_nodes(), graph.n());
+            let mut adj: Vec<BTreeSet<usize>> = vec![BTreeSet::new(); n];
+            for (i, j) in graph.edges().iter().map(|e| (e.i, e.j)).chain(graph.observations().iter().map(|o| (o.i, graph.node(o.target)))) {
+                adj[i].insert(j);
+                adj[j].insert(i);
+            }
+            let lists: Vec<Vec<usize>> = adj.iter().map(|s| s.iter().copied().collect()).collect();
+            let chains = Chains { adj: &lists, poses };
+            let core = chains.core();
+            let (fwd, placed, core_adj) = chains.contract(&core);
+            assert!(fwd.iter().all(|&v| v < poses && !core[v] && placed[v]));
+            assert_eq!(fwd.len() + core.iter().filter(|&&c| c).count(), n, "every node is a chain pose or core");
+            assert!(fwd.len() > poses / 4, "{} chain poses of {poses}", fwd.len());
+            // Eliminate the chain poses in order: each column's neighbours become a clique.
+            let mut g = adj.clone();
+            for &v in &fwd {
+                let nb: Vec<usize> = g[v].iter().copied().collect();
+                let seen = nb.iter().filter(|&&w| w >= poses).count();
+                assert!(seen <= CHAIN_LANDMARKS, "pose {v} eliminated with {seen} landmarks");
+                for &a in &nb {
+                    g[a].remove(&v);
+                    for &b in &nb {
+                        if a != b {
+                            g[a].insert(b);
+                        }
+                    }
+                }
+                g[v].clear();
+            }
+            for v in (0..n).filter(|&v| core[v]) {
+                let mut expected: Vec<usize> = core_adj[v].clone();
+                expected.sort_unstable();
+                expected.dedup();
+                assert_eq!(g[v].iter().copied().collect::<Vec<_>>(), expected, "core node {v}");
+            }
+            let order = nested_dissection(&graph).unwrap();
+            let mut sorted = order.clone();
+            sorted.sort_unstable();
+            assert_eq!(sorted, (0..n).collect::<Vec<_>>());
+        }
+    }
 
     /// From a pose order with or without the anchor: a permutation of the $2n-1$ unknowns of
     /// $K$, each pose's translation right before its rotation, poses in the given order.

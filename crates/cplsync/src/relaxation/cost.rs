@@ -9,7 +9,7 @@
 //! the tangent-coordinate preconditioner of [`crate::relaxation::tangent`] can replace it (Hessians of
 //! condition about half as large; [`crate::Options::rank1_preconditioner`]).
 
-use std::cell::RefCell;
+use std::cell::{Cell, RefCell};
 
 use crate::linalg::{re_dot, CMat};
 use crate::relaxation::manifold::{stiefel, Manifold, Oblique, Stiefel};
@@ -30,20 +30,24 @@ pub struct PgoCost<'a> {
     manifold: Oblique,
     preconditioner: &'a Factorizations<Augmented>,
     tangent: Option<&'a RefCell<Option<TangentPreconditioner>>>,
+    /// Set when the tangent preconditioner is refactored ([`Objective::after_accepted_step`]).
+    refactored: Option<&'a Cell<bool>>,
 }
 
 impl<'a> PgoCost<'a> {
     /// The cost on $\mathrm{OB}(r, n)$, preconditioned by the factorization of
     /// $K(\delta\mathbf 1)$, i.e. of $\tilde Q + \delta I$.
     pub fn new(q: &'a DataMatrix, r: usize, preconditioner: &'a Factorizations<Augmented>) -> Self {
-        PgoCost { q, manifold: Oblique::new(q.n(), r), preconditioner, tangent: None }
+        PgoCost { q, manifold: Oblique::new(q.n(), r), preconditioner, tangent: None, refactored: None }
     }
 
     /// At rank 1, preconditions with `tangent` ([`crate::relaxation::tangent`]) while it holds one
-    /// (and with $K(\delta\mathbf 1)$ once it is emptied).
-    pub fn with_tangent(mut self, tangent: &'a RefCell<Option<TangentPreconditioner>>) -> Self {
+    /// (and with $K(\delta\mathbf 1)$ once it is emptied); `refactored` is set should it be
+    /// refactored at the first accepted iterate.
+    pub fn with_tangent(mut self, tangent: &'a RefCell<Option<TangentPreconditioner>>, refactored: &'a Cell<bool>) -> Self {
         if self.manifold.rank() == 1 {
             self.tangent = Some(tangent);
+            self.refactored = Some(refactored);
         }
         self
     }
@@ -93,6 +97,27 @@ impl Objective for PgoCost<'_> {
                 true
             }
             _ => false,
+        }
+    }
+
+    /// At the first accepted iterate, refactors the tangent preconditioner there with the
+    /// multipliers, if it was asked to ([`TangentPreconditioner::refactor_pending`]); drops it
+    /// should that fail.
+    fn after_accepted_step(&self, at: &Point) {
+        if let Some(tangent) = self.tangent {
+            let mut slot = tangent.borrow_mut();
+            if let Some(t) = slot.as_mut() {
+                match t.refactor_pending(&self.preconditioner.matrix(), at.y.as_slice(), &at.lambda) {
+                    Ok(done) => {
+                        if done {
+                            self.refactored.inspect(|r| r.set(true));
+                        }
+                    }
+                    Err(_) => {
+                        slot.take();
+                    }
+                }
+            }
         }
     }
 

@@ -172,6 +172,11 @@ impl<A: ShiftableFactor> Factorizations<A> {
         }
     }
 
+    /// The matrix (whatever its factorization's state).
+    pub fn matrix(&self) -> std::cell::Ref<'_, A> {
+        self.active.borrow()
+    }
+
     /// Whether the preconditioner and the certificate share one factor storage.
     pub fn shared(&self) -> bool {
         self.verifier.is_none()

@@ -49,6 +49,9 @@ pub trait Objective {
     fn after_inner_solve(&self, _iterations: usize) -> bool {
         false
     }
+    /// Told the new iterate after each accepted step (the cost may adapt its preconditioner
+    /// to it). Default: nothing.
+    fn after_accepted_step(&self, _at: &Point) {}
 }
 
 /// Receives each outer iteration's record as soon as it is done: `(iteration, record)`,
@@ -520,6 +523,7 @@ pub fn trust_region(
             grad_ref = grad_norm;
             spare.recycle(record.take());
             x = candidate;
+            f.after_accepted_step(&x);
             grad_norm = x.grad.norm();
             if relative < opts.relative_decrease_tolerance {
                 small_decreases += 1;

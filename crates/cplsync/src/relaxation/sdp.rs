@@ -96,12 +96,15 @@ pub struct ComplexSdp<'a> {
     pub tangent: RefCell<Option<TangentPreconditioner>>,
     /// Set when the first level ends: whether the tangent preconditioner lasted until then.
     pub tangent_lasted: std::cell::Cell<Option<bool>>,
+    /// Whether the tangent preconditioner was refactored at the first accepted iterate
+    /// ([`TangentPreconditioner::refactor_pending`]).
+    pub tangent_refactored: std::cell::Cell<bool>,
 }
 
 impl<'a> ComplexSdp<'a> {
     /// The complex relaxation of `q`, with the tangent preconditioner for its first level.
     pub fn new(q: &'a DataMatrix, factors: &'a Factorizations<Augmented>, tangent: Option<TangentPreconditioner>) -> Self {
-        ComplexSdp { q, factors, tangent: RefCell::new(tangent), tangent_lasted: Default::default() }
+        ComplexSdp { q, factors, tangent: RefCell::new(tangent), tangent_lasted: Default::default(), tangent_refactored: Default::default() }
     }
 }
 
@@ -116,7 +119,7 @@ impl Sdp for ComplexSdp<'_> {
         Box::new(Oblique::new(self.q.n(), r))
     }
     fn cost(&self, r: usize) -> Box<dyn Objective + '_> {
-        Box::new(PgoCost::new(self.q, r, self.factors).with_tangent(&self.tangent))
+        Box::new(PgoCost::new(self.q, r, self.factors).with_tangent(&self.tangent, &self.tangent_refactored))
     }
     fn embed(&self, x: &[c64], r: usize) -> CMat {
         CMat::from_column(x.to_vec()).pad_columns(r - 1)

@@ -30,6 +30,13 @@
 //! 50 tCG iterations instead of 44. Should the rounded matrix not be positive definite, the
 //! shift is raised ([`factor_raising`]), and failing that the solver falls back to
 //! $(\tilde Q + \delta I)^{-1}$.
+//!
+//! On large graphs ([`crate::Options::tangent_refactor_poses`]) $K_\theta$ is filled and factored
+//! once more, at the first accepted iterate $x_1$, now with the multipliers there on its
+//! rotation diagonal: $P_\theta = \tfrac12\Re(D_1^H(\tilde Q - \Lambda_1 + \delta I)D_1)^{-1}$, the
+//! exact Riemannian Hessian at $x_1$ up to the shift ([`TangentPreconditioner::refactor_pending`]).
+//! The first step from the chordal start takes the iterate close enough to the optimum that
+//! $\tilde Q - \Lambda_1$ is nearly positive semidefinite; at $x_0$ it is not.
 
 use std::sync::Arc;
 
@@ -96,14 +103,23 @@ impl TangentPattern {
     }
 }
 
-/// $K_\theta$ of the module documentation, factored at the rotations it was built for.
+/// $K_\theta$ of the module documentation, factored at the rotations it was built for (and, if
+/// asked, once more at the first accepted iterate).
 pub struct TangentPreconditioner {
     /// Rows of the translation unknowns, $2(n_t - 1)$: the $\theta$ unknowns start here.
     th: usize,
+    /// Poses.
+    n: usize,
+    /// $K_\theta$, kept only while a refactorization is pending.
+    matrix: Option<LowerCsc<f32>>,
     llt: SparseLlt<f32>,
     delta: f64,
     rhs: Vec<f64>,
     work: Vec<f64>,
+    /// A refactorization at the first accepted iterate is due ([`Self::refactor_pending`]).
+    pending: bool,
+    /// It was done.
+    refactored: bool,
 }
 
 impl TangentPreconditioner {
@@ -113,15 +129,48 @@ impl TangentPreconditioner {
     /// $K_\theta$ is not numerically positive definite, as [`factor_raising`] does).
     ///
     /// # Errors
+    /// With `refactor`, one more factorization at the first accepted iterate is due
+    /// ([`Self::refactor_pending`]; until then $K_\theta$ is kept).
+    ///
+    /// # Errors
     /// When no shift up to $10^4\delta$ makes $K_\theta$ positive definite, or `pattern` is not
     /// `aug`'s.
-    pub fn new(pattern: TangentPattern, aug: &Augmented, x: &[c64], delta: f64) -> Result<Self> {
-        let TangentPattern { n, nt, mut matrix, symbolic } = pattern;
-        let th = 2 * nt;
-        let (k, rot_diag, base_diag) = aug.lower();
-        if aug.n() != n || aug.translation_rows() != nt || x.len() != n || matrix.n() != th + n {
+    pub fn new(pattern: TangentPattern, aug: &Augmented, x: &[c64], delta: f64, refactor: bool) -> Result<Self> {
+        let TangentPattern { n, nt, matrix, symbolic } = pattern;
+        if aug.n() != n || aug.translation_rows() != nt || x.len() != n || matrix.n() != 2 * nt + n {
             return Err(Error::Numerical("tangent preconditioner: pattern and data disagree".into()));
         }
+        let mut p = TangentPreconditioner {
+            th: 2 * nt,
+            n,
+            matrix: Some(matrix),
+            llt: SparseLlt::<f32>::with_symbolic(symbolic),
+            delta,
+            rhs: vec![0.0; 2 * nt + n],
+            work: Vec::new(),
+            pending: refactor,
+            refactored: false,
+        };
+        p.fill_and_factor(aug, x, None, delta, true)?;
+        if !refactor {
+            p.matrix = None;
+        }
+        Ok(p)
+    }
+
+    /// Refills $K_\theta$ at rotations `x` (unit modulus), with the multipliers `lambda` taken off
+    /// its rotation diagonal if given, and factors it with the shift `delta`, raised as in
+    /// [`Self::new`] (`raise`) or not at all; the pattern and symbolic analysis are kept.
+    fn fill_and_factor(&mut self, aug: &Augmented, x: &[c64], lambda: Option<&[f64]>, delta: f64, raise: bool) -> Result<()> {
+        let (n, th) = (self.n, self.th);
+        let nt = th / 2;
+        let (k, rot_diag, base_diag) = aug.lower();
+        if aug.n() != n || aug.translation_rows() != nt || x.len() != n {
+            return Err(Error::Numerical("tangent preconditioner: pattern and data disagree".into()));
+        }
+        let Some(matrix) = self.matrix.as_mut() else {
+            return Err(Error::Numerical("tangent preconditioner: its matrix was dropped".into()));
+        };
         let mut val = std::mem::take(&mut matrix.val);
         let mut out = 0;
         // Columns a_k (real parts) and b_k (imaginary parts): L_o, then
@@ -149,6 +198,7 @@ impl TangentPreconditioner {
                 let m = if p == rot_diag[j] { base_diag[j] } else { *kv };
                 let v = (x[r - nt].conj() * m * x[j]).re;
                 if p == first {
+                    let v = v - lambda.map_or(0.0, |l| l[j]);
                     diagonal.push((out, v));
                 }
                 val[out] = v as f32;
@@ -158,15 +208,45 @@ impl TangentPreconditioner {
         }
         debug_assert_eq!(out, val.len());
         matrix.val = val;
-        let mut llt = SparseLlt::<f32>::with_symbolic(symbolic);
-        let delta = factor_raising(delta, |d| {
+        let llt = &mut self.llt;
+        let mut factor = |d: f64| {
             for &(p, base) in &diagonal {
                 matrix.val[p] = (base + d) as f32;
             }
-            llt.factor(&matrix)
-        })
-        .map_err(|_| Error::Numerical("the tangent preconditioner's matrix is not positive definite".into()))?;
-        Ok(TangentPreconditioner { th, llt, delta, rhs: vec![0.0; th + n], work: Vec::new() })
+            llt.factor(matrix)
+        };
+        let not_pd = |_| Error::Numerical("the tangent preconditioner's matrix is not positive definite".into());
+        self.delta = if raise { factor_raising(delta, factor).map_err(not_pd)? } else { factor(delta).map(|()| delta).map_err(not_pd)? };
+        Ok(())
+    }
+
+    /// If asked for ([`Self::new`]'s `refactor`) and not done yet: refactors at the iterate `x`
+    /// with its multipliers $\Lambda$, i.e. with the exact Riemannian Hessian there,
+    /// $$P_\theta = \tfrac12\,\Re\big(D_1^H(\tilde Q - \Lambda + \delta I)D_1\big)^{-1},\qquad D_1 = \operatorname{diag}(x).$$
+    /// At the chordal start $\tilde Q - \Lambda$ is far from positive semidefinite (its shift
+    /// would have to be raised a hundredfold, and tCG then needs more iterations than without
+    /// $\Lambda$), hence once, after the first step. Should $K_\theta$ with $\Lambda$ not be
+    /// positive definite at the current shift, it is refactored at `x` without $\Lambda$.
+    /// Returns whether it refactored.
+    ///
+    /// # Errors
+    /// When neither factorization succeeds (the caller then drops the preconditioner).
+    pub fn refactor_pending(&mut self, aug: &Augmented, x: &[c64], lambda: &[f64]) -> Result<bool> {
+        if !std::mem::replace(&mut self.pending, false) {
+            return Ok(false);
+        }
+        let delta = self.delta;
+        if self.fill_and_factor(aug, x, Some(lambda), delta, false).is_err() {
+            self.fill_and_factor(aug, x, None, delta, true)?;
+        }
+        self.matrix = None;
+        self.refactored = true;
+        Ok(true)
+    }
+
+    /// Whether [`Self::refactor_pending`] refactored.
+    pub fn refactored(&self) -> bool {
+        self.refactored
     }
 
     /// `out` $\leftarrow iD\,P_\theta\gamma$ with $\gamma_i = \Im(\bar y_iv_i)$: the
