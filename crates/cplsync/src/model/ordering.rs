@@ -179,7 +179,7 @@ impl Chains<'_> {
         };
         for c in 0..self.poses {
             if core[c] {
-                for w in self.pose_neighbours(c).collect::<Vec<_>>() {
+                for w in self.pose_neighbours(c) {
                     run(&mut core, &mut seen, c, w);
                 }
             }
@@ -192,7 +192,7 @@ impl Chains<'_> {
         for v in 0..self.poses {
             if !core[v] && !seen[v] {
                 core[v] = true;
-                for w in self.pose_neighbours(v).collect::<Vec<_>>() {
+                for w in self.pose_neighbours(v) {
                     run(&mut core, &mut seen, v, w);
                 }
             }

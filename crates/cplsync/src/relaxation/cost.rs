@@ -108,14 +108,13 @@ impl Objective for PgoCost<'_> {
             let mut slot = tangent.borrow_mut();
             if let Some(t) = slot.as_mut() {
                 match t.refactor_pending(&self.preconditioner.matrix(), at.y.as_slice(), &at.lambda) {
-                    Ok(done) => {
-                        if done {
-                            self.refactored.inspect(|r| r.set(true));
+                    Ok(true) => {
+                        if let Some(r) = self.refactored {
+                            r.set(true);
                         }
                     }
-                    Err(_) => {
-                        slot.take();
-                    }
+                    Ok(false) => {}
+                    Err(_) => drop(slot.take()),
                 }
             }
         }

@@ -137,9 +137,7 @@ impl TangentPreconditioner {
     /// `aug`'s.
     pub fn new(pattern: TangentPattern, aug: &Augmented, x: &[c64], delta: f64, refactor: bool) -> Result<Self> {
         let TangentPattern { n, nt, matrix, symbolic } = pattern;
-        if aug.n() != n || aug.translation_rows() != nt || x.len() != n || matrix.n() != 2 * nt + n {
-            return Err(Error::Numerical("tangent preconditioner: pattern and data disagree".into()));
-        }
+        // Whether `aug` and `x` fit the pattern is checked by `fill_and_factor`.
         let mut p = TangentPreconditioner {
             th: 2 * nt,
             n,
