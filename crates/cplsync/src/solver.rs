@@ -177,6 +177,21 @@ pub struct Options {
     /// on large solves. Solves that repeat in one process ([`crate::Incremental`]) turn it
     /// off: the pages would only be faulted in again. Default `true`.
     pub release_memory: bool,
+    /// Measurements the optimizer's preconditioner leaves out, by the pose ids they join
+    /// (smaller id first; every edge between such a pair): the preconditioner factors the
+    /// problem without them, which is cheaper when they are light edges that cause most of the
+    /// fill (GNC's early steps, where every loop closure, outliers included, carries a tiny
+    /// weight: [`crate::objective::tls`]). The problem, its optimum and its certificate are
+    /// unchanged; ignored when the rest does not connect every pose. Default `None`.
+    pub preconditioner_omits: Option<std::sync::Arc<std::collections::HashSet<(u64, u64)>>>,
+    /// Only decide whether $S + \eta I \succ 0$: one factorization when it holds, and when it
+    /// fails at the last rank (below it, the escape to the next rank needs $\lambda_{\min}$'s
+    /// eigenvector); no estimate of $\lambda_{\min}$ then (reported NaN; the lower bound is
+    /// $-\eta$ when certified and $-\infty$, so only $f^* \ge 0$, when not), no bisection for it
+    /// and no pinned certificate. The certificate itself is the same test. For callers that
+    /// need only the yes/no of many intermediate solves (GNC's weighted steps and trials,
+    /// [`crate::objective::tls`]). Default `false`.
+    pub decide_only: bool,
     /// Wall-clock budget in seconds for [`solve`], counted from its start. When it runs out
     /// (polled between iterations, tCG steps and factorizations), the solver stops
     /// optimizing, skips the verification it has not done, and returns the best poses so far
@@ -224,6 +239,8 @@ impl Default for Options {
             coarse_start: true,
             prune_trees: true,
             release_memory: true,
+            preconditioner_omits: None,
+            decide_only: false,
             time_limit: None,
             interrupt: None,
             progress: None,
@@ -275,6 +292,7 @@ impl Options {
                 ..Default::default()
             },
             progress: self.progress.clone(),
+            decide_only: self.decide_only,
             release_memory: self.release_memory,
         }
     }
@@ -575,6 +593,29 @@ pub fn effective_threads(requested: Option<usize>) -> usize {
     requested.unwrap_or(cores).clamp(1, cores)
 }
 
+/// Runs `f` with `threads` threads for the sparse kernels: on this thread alone for one, else
+/// in a rayon pool of that size, or in the current one when it has that size. A caller that
+/// solves many problems in a row (GNC's weighted steps, [`crate::objective::tls`]) runs them
+/// all inside one call, so that the pool is started once: a pool per solve cost intel's robust
+/// solve 50 % more CPU than one thread (3.55 vs 2.33 s), as every new pool's idle workers spin.
+///
+/// # Errors
+/// [`Error::InvalidOptions`] when the pool cannot be started; else what `f` returns.
+pub fn with_threads<R: Send>(threads: usize, f: impl FnOnce() -> Result<R> + Send) -> Result<R> {
+    let inside = rayon::current_thread_index().is_some() && rayon::current_num_threads() == threads;
+    if threads <= 1 {
+        crate::linalg::with_parallelism(1, f)
+    } else if inside {
+        crate::linalg::with_parallelism(threads, f)
+    } else {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .map_err(|e| Error::InvalidOptions(format!("cannot start {threads} threads: {e}")))?;
+        pool.install(|| crate::linalg::with_parallelism(threads, f))
+    }
+}
+
 /// Solves `graph` to global optimality when the relaxation is tight, and says how far from
 /// optimal the returned poses can be in any case.
 ///
@@ -618,15 +659,7 @@ fn solve_with(graph: &PoseGraph, options: &Options, x0: Option<&[c64]>) -> Resul
         return solve_in_world(graph, options, x0);
     }
     let threads = effective_threads(options.threads);
-    let mut solution = if threads <= 1 {
-        crate::linalg::with_parallelism(1, || solve_pruned(graph, options, start, x0))
-    } else {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .map_err(|e| Error::InvalidOptions(format!("cannot start {threads} threads: {e}")))?;
-        pool.install(|| crate::linalg::with_parallelism(threads, || solve_pruned(graph, options, start, x0)))
-    }?;
+    let mut solution = with_threads(threads, || solve_pruned(graph, options, start, x0))?;
     solution.report.threads = threads;
     solution.report.chi2 = crate::model::chi2::chi2_with_landmarks(graph, &solution.poses, &solution.landmarks);
     Ok(solution)
@@ -962,8 +995,17 @@ impl ComplexStart {
         let tangent_delta = delta.max(TANGENT_MIN_SHIFT * q.mean_scale());
         // Not after a given start (a warm start is near the optimum: few tCG to save).
         let refactor = graph.n() >= options.tangent_refactor_poses && kind != Start::Given;
-        let tangent = pattern.and_then(|p| TangentPreconditioner::new(p, &aug, &x0, tangent_delta, refactor).ok());
-        let factors = if tangent.is_some() {
+        // The preconditioner of a problem with measurements left out of it
+        // (Options::preconditioner_omits); the tangent one is built from it too.
+        let lighter = preconditioner_without(graph, options);
+        let pattern = match &lighter {
+            Some(pre) if pattern.is_some() => TangentPattern::new(pre).ok(),
+            _ => pattern,
+        };
+        let tangent = pattern.and_then(|p| TangentPreconditioner::new(p, lighter.as_ref().unwrap_or(&aug), &x0, tangent_delta, refactor).ok());
+        let factors = if let Some(pre) = lighter {
+            Factorizations::split(pre, aug, delta)
+        } else if tangent.is_some() {
             Factorizations::deferred(aug, delta, options.shared_factor_nnz)
         } else {
             Factorizations::new(aug, delta, options.shared_factor_nnz)
@@ -971,6 +1013,28 @@ impl ComplexStart {
         };
         Ok(ComplexStart { x0, kind, init_seconds, factors, tangent })
     }
+}
+
+/// $K$ of `graph` without the measurements of [`Options::preconditioner_omits`], analysed;
+/// `None` when nothing is left out or the rest does not connect every pose.
+fn preconditioner_without(graph: &PoseGraph, options: &Options) -> Option<Augmented> {
+    let omits = options.preconditioner_omits.as_ref().filter(|o| !o.is_empty())?;
+    let ids = graph.ids();
+    let keep: Vec<bool> = graph
+        .edges()
+        .iter()
+        .map(|e| {
+            let (a, b) = (ids[e.i], ids[e.j]);
+            !omits.contains(&(a.min(b), a.max(b)))
+        })
+        .collect();
+    if keep.iter().all(|&k| k) {
+        return None;
+    }
+    let lighter = graph.with_edges(&keep).ok()?;
+    lighter.validate().ok()?;
+    let q = DataMatrix::with_ordering(&lighter, options.ordering).ok()?;
+    AugmentedPattern::of(&q).analyze().ok()
 }
 
 /// Runs the complex relaxation's staircase exactly as [`solve`] does (same data matrix `q`,
@@ -1053,7 +1117,7 @@ fn solve_relaxation(
     // accurate to about that round-off), certify the rounded rotations with one rotation pinned:
     // up to four shifts from eta when lambda_min looks like round-off, one otherwise.
     let t = Instant::now();
-    let pinned = if !plain && ver.halted.is_none() {
+    let pinned = if !plain && ver.halted.is_none() && !options.decide_only {
         let attempts = if ver.lambda_min >= -100.0 * ver.eta { 4 } else { 1 };
         sdp.certify_pinned(&x, ver.eta, attempts, &opts.trust_region.halt)
     } else {

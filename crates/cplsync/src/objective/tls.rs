@@ -66,14 +66,22 @@ use crate::solver::{Objective, Options, Solution};
 /// # Errors
 /// As [`crate::solve`]; [`crate::Error::InvalidOptions`] for bad [`TlsOptions`].
 pub fn solve_tls(graph: &PoseGraph, options: &Options, tls: &TlsOptions) -> Result<Solution> {
-    let start = Instant::now();
     options.check()?;
+    // One thread pool for every solve below (crate::solver::with_threads).
+    crate::solver::with_threads(crate::solver::effective_threads(options.threads), || solve_tls_here(graph, options, tls))
+}
+
+fn solve_tls_here(graph: &PoseGraph, options: &Options, tls: &TlsOptions) -> Result<Solution> {
+    let start = Instant::now();
     tls.check(graph)?;
     graph.validate()?;
     let c2 = tls.threshold;
     let known = tls.known(graph);
     let m = graph.m();
-    let gnc = Gnc { graph, known: &known, tls, options: Options { robust: Robust::None, objective: Objective::Isotropic, ..options.clone() }, start };
+    // Every solve of GNC and of the search only decides its certificate (Options::decide_only);
+    // the answer's problem is solved once more at the end with the caller's verification.
+    let options_gnc = Options { robust: Robust::None, objective: Objective::Isotropic, decide_only: true, ..options.clone() };
+    let gnc = Gnc { graph, known: &known, tls, options: options_gnc, start };
 
     // Two starts (module documentation): GNC at the threshold as given, and with calibration,
     // when the loop closures it accepted put the noise scale s below CALIBRATION_BELOW, a
@@ -116,11 +124,14 @@ pub fn solve_tls(graph: &PoseGraph, options: &Options, tls: &TlsOptions) -> Resu
     let detection_threshold = c2 * noise_scale;
     let gnc_seconds = start.elapsed().as_secs_f64() - chosen.seconds;
     let t = Instant::now();
-    let Accepted { inlier, mut solution, mut r2, reconnected, readmitted, local_moves, converged, mut weights, seconds } = chosen;
-    if options.objective == Objective::Chi2 {
-        solution = crate::objective::solve(&graph.with_edges(&inlier)?, &gnc.remaining(&Options { robust: Robust::None, ..options.clone() }))?;
-        r2 = residual::residuals(graph, &solution.poses);
-    }
+    let Accepted { inlier, solution, r2: _, reconnected, readmitted, local_moves, converged, mut weights, seconds } = chosen;
+    let caller = gnc.remaining(&Options { robust: Robust::None, ..options.clone() });
+    let solution = match options.objective {
+        Objective::Chi2 => crate::objective::solve(&graph.with_edges(&inlier)?, &caller)?,
+        // Warm from its optimum: the same poses, with the caller's verification.
+        Objective::Isotropic => crate::solver::solve_from(&graph.with_edges(&inlier)?, &caller, &solution.poses)?,
+    };
+    let r2 = residual::residuals(graph, &solution.poses);
     let mut final_solution = solution;
     let final_seconds = seconds + t.elapsed().as_secs_f64();
     let above = (0..m).filter(|&e| inlier[e] && !known[e] && r2[e] > acceptance_threshold).count();
@@ -295,16 +306,18 @@ impl Gnc<'_> {
             }
             let t = Instant::now();
             let weighted = weighted_graph(graph, &weights, known, &r2, tls.weight_floor)?;
-            // After a step that climbed the staircase and still was not certified, the next
-            // step does not climb (a weighted problem that still carries outliers is often not
+            // After a step that climbed the staircase and still was not certified, no later step
+            // of the pass climbs (a weighted problem that still carries outliers is often not
             // tight: city10000's first 13 steps climbed to rank 2-3 for 452 s and certified
-            // none), nor the steps after it until one is certified at the first rank.
+            // none; M3500 with 489 random outliers climbed and failed again after each step
+            // certified at rank 1, 0.8 s each, when the latch was released there).
             let mut step_options = self.remaining(&self.options);
             if climb_failed {
                 step_options.max_rank = step_options.initial_rank;
             }
+            step_options.preconditioner_omits = Some(light_edges(graph, &weights, known));
             solution = crate::solver::solve_from(&weighted, &step_options, &solution.poses)?;
-            climb_failed = !solution.report.certified && (climb_failed || solution.report.rank > step_options.initial_rank);
+            climb_failed |= !solution.report.certified && solution.report.rank > step_options.initial_rank;
             r2 = residual::residuals(graph, &solution.poses);
             steps.push(step_record(mu_k, &weights, &solution, &r2, known, c2, t.elapsed().as_secs_f64()));
             iterations += 1;
@@ -319,7 +332,7 @@ impl Gnc<'_> {
         let t = Instant::now();
         let mut inlier: Vec<bool> = pass.weights.iter().map(|&w| w >= 0.5).collect();
         let reconnected = reconnect(self.graph, &mut inlier, self.known, &pass.r2);
-        let Settled { inlier, solution, r2, readmitted } = self.settle(inlier, &pass.solution.poses, threshold)?;
+        let Settled { inlier, solution, r2, readmitted } = self.settle(inlier, &pass.solution.poses, threshold, true)?;
         let seconds = t.elapsed().as_secs_f64();
         Ok(Accepted { inlier, weights: pass.weights, solution, r2, reconnected, readmitted, local_moves: 0, converged: pass.converged, seconds })
     }
@@ -343,7 +356,10 @@ impl Gnc<'_> {
             for &e in candidates.iter().take(LOCAL_SEARCH_CANDIDATES) {
                 let mut inlier = best.inlier.clone();
                 inlier[e] = true;
-                let trial = self.settle(inlier, &best.solution.poses, threshold)?;
+                // A trial does not climb the staircase: one edge added to a certified problem is
+                // rarely tight once it is an outlier, and M3500's 489 random outliers made every
+                // such trial climb to rank 2 and fail there (0.15 s each, 0.04 s at rank 1).
+                let trial = self.settle(inlier, &best.solution.poses, threshold, false)?;
                 let value = tls(&trial.r2);
                 if value < current * (1.0 - MOVE_TOLERANCE) {
                     moved = Some((trial, value));
@@ -361,10 +377,14 @@ impl Gnc<'_> {
 
     /// Least squares on the edges `inlier`, solved warm from `poses`, then with the rejected
     /// edges below `threshold` at its optimum re-admitted, until none is left
-    /// (at most [`MAX_READMISSIONS`] solves).
-    fn settle(&self, mut inlier: Vec<bool>, poses: &[crate::Pose], threshold: f64) -> Result<Settled> {
+    /// (at most [`MAX_READMISSIONS`] solves). Without `climb`, every solve stays at the first
+    /// rank of the staircase.
+    fn settle(&self, mut inlier: Vec<bool>, poses: &[crate::Pose], threshold: f64, climb: bool) -> Result<Settled> {
         let (graph, m) = (self.graph, self.graph.m());
-        let options = self.remaining(&self.options);
+        let mut options = self.remaining(&self.options);
+        if !climb {
+            options.max_rank = options.initial_rank;
+        }
         let (mut readmitted, mut poses) = (0, poses.to_vec());
         let mut last = None;
         for _ in 0..MAX_READMISSIONS {
@@ -422,6 +442,25 @@ fn step_record(mu: f64, weights: &[f64], solution: &Solution, r2: &[f64], known:
         iterations: solution.report.iterations,
         seconds,
     }
+}
+
+/// A GNC step's preconditioner leaves out the edges of weight below this
+/// ([`Options::preconditioner_omits`]): in the first steps every loop closure, outliers
+/// included, carries a tiny weight, and random outliers make the factor nearly dense. Only the
+/// work changes: the step's problem and certificate keep every edge. M3500 with 489 random
+/// outliers, interleaved CPU (2 runs): 12.7 s without, 10.0 s at $10^{-3}$, 11.2 s at
+/// $10^{-2}$ (more tCG iterations).
+pub const PRECONDITIONER_OMITS_BELOW: f64 = 1e-3;
+
+/// The pose pairs of the edges (not known inliers) whose weight is below
+/// [`PRECONDITIONER_OMITS_BELOW`], for [`Options::preconditioner_omits`].
+fn light_edges(graph: &PoseGraph, weights: &[f64], known: &[bool]) -> std::sync::Arc<std::collections::HashSet<(u64, u64)>> {
+    let ids = graph.ids();
+    let pairs = graph.edges().iter().enumerate().filter(|&(k, _)| !known[k] && weights[k] < PRECONDITIONER_OMITS_BELOW).map(|(_, e)| {
+        let (a, b) = (ids[e.i], ids[e.j]);
+        (a.min(b), a.max(b))
+    });
+    std::sync::Arc::new(pairs.collect())
 }
 
 /// The weighted problem of one GNC step: the edges with weight above `floor`, scaled to
@@ -509,7 +548,7 @@ mod tests {
         let mut inlier = vec![true; g.m()];
         inlier[lc] = false;
         let odometry = crate::solver::solve(&g.with_edges(&inlier).unwrap(), &options).unwrap();
-        let Settled { inlier, solution, r2, readmitted } = gnc.settle(inlier, &odometry.poses, c2).unwrap();
+        let Settled { inlier, solution, r2, readmitted } = gnc.settle(inlier, &odometry.poses, c2, true).unwrap();
         let all = crate::solver::solve(&g, &options).unwrap().report.objective;
         assert!(!inlier[lc] && r2[lc] > 5.0 * c2 && readmitted == 0, "residual {} at the odometry's optimum", r2[lc]);
         assert!(all < c2, "least squares on every edge costs {all}");

@@ -104,6 +104,20 @@ pub struct Factorizations<A> {
 }
 
 impl<A: ShiftableFactor> Factorizations<A> {
+    /// A preconditioner of another matrix than the certificate's: `preconditioner` (same size,
+    /// an approximation of the problem, e.g. with its lightest edges left out: cheaper to
+    /// factor and to solve with) factored at $\delta$ when first needed, and `exact`, the
+    /// problem's own, as the certificate's storage. Only the work changes, never an answer.
+    pub fn split(preconditioner: A, exact: A, delta: f64) -> Self {
+        Factorizations {
+            active: RefCell::new(preconditioner),
+            verifier: Some(RefCell::new(exact)),
+            delta: Cell::new(delta),
+            state: Cell::new(State::Unfactored),
+            refactorizations: Cell::new(0),
+        }
+    }
+
     /// Factors $K(\delta\mathbf 1)$ in `aug` now (raising $\delta$ as [`factor_raising`] does);
     /// the certificate gets its own storage unless the factor has more than `shared_above`
     /// nonzeros.

@@ -59,6 +59,10 @@ pub struct StaircaseOptions {
     pub trust_region: TrustRegionOptions,
     /// Receives every iteration and level as it ends. Default: none.
     pub progress: Option<ProgressSink>,
+    /// Only decide the certificate ([`VerifyOptions::decide_only`]): no $\lambda_{\min}$ when it
+    /// holds, nor when it fails at the last rank ([`StaircaseOptions::max_rank`]; below it the
+    /// escape needs $\lambda_{\min}$'s eigenvector). Default `false` ([`crate::Options::decide_only`]).
+    pub decide_only: bool,
     /// Return freed memory to the operating system after each level ([`crate::Options`]'s
     /// `release_memory`).
     pub release_memory: bool,
@@ -157,6 +161,8 @@ pub fn run(sdp: &mut dyn Sdp, x0: &[c64], opts: &StaircaseOptions) -> Result<Sta
         let t1 = Instant::now();
         let mut ver_opts = VerifyOptions::for_cost(sdp.data(), point.cost, opts.eta_relative, opts.eta_floor);
         ver_opts.halt = opts.trust_region.halt.clone();
+        ver_opts.decide_only = opts.decide_only;
+        ver_opts.escape = r < opts.max_rank;
         let ver = match result.stop {
             StopReason::TimeLimit => Verification::skipped(ver_opts.eta, Halt::TimeLimit),
             _ => sdp.verify(&point, &ver_opts)?,
