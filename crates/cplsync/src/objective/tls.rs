@@ -13,9 +13,9 @@
 //! 3. The final problem: least squares on the accepted edges (weight at least 1/2), solved
 //!    warm; rejected edges whose residual at its optimum is below the threshold are
 //!    re-admitted and the problem solved again, at most [`MAX_READMISSIONS`] times.
-//! 4. The local search: a move re-admits one rejected loop closure (of the
-//!    [`LOCAL_SEARCH_CANDIDATES`] of smallest residual) and settles as in 3; a move that lowers
-//!    the TLS objective is kept. Re-admission by residual misses inliers that close long
+//! 4. The local search: a move re-admits the [`LOCAL_SEARCH_CANDIDATES`] rejected loop
+//!    closures of smallest residual together, else one of them, and settles as in 3; a move
+//!    that lowers the TLS objective is kept. Re-admission by residual misses inliers that close long
 //!    loops: at the optimum without such an edge its residual can be far above the threshold
 //!    while adding it costs far less, as the loop absorbs most of its error (MIT's came back
 //!    at residuals up to 800 times the threshold).
@@ -35,6 +35,19 @@
 //! slack: intel with 785 random outliers (seed 3) has an outlier that fits at a TLS objective
 //! of 8952.0, below the truth's 8958.1, with the clean objective 1.07 times its optimum; the
 //! local search finds it.
+//!
+//! # The work (what makes it fast; none of it changes an answer)
+//! - One thread pool for every solve ([`crate::solver::with_threads`]).
+//! - Every solve of GNC and of the search starts from the previous poses and only *decides* its
+//!   certificate ([`Options::decide_only`]: one factorization of $S + \eta I$, no estimate of
+//!   $\lambda_{\min}$); the answer's problem is solved once more at the end, warm from its
+//!   optimum, with the caller's verification, so the report's certificate, bounds and
+//!   $\lambda_{\min}$ are as from a plain solve.
+//! - A step's preconditioner leaves out the edges of weight below
+//!   [`PRECONDITIONER_OMITS_BELOW`] ([`Options::preconditioner_omits`]); its problem keeps them.
+//! - A step whose staircase climbed and still was not certified stops the climbing for the rest
+//!   of its pass; the local search's trials never climb (an outlier added to a certified problem
+//!   rarely leaves it tight).
 //!
 //! # What is certified, and what is not
 //! The returned poses are the certified global optimum of the final problem (the report's
@@ -337,10 +350,12 @@ impl Gnc<'_> {
         Ok(Accepted { inlier, weights: pass.weights, solution, r2, reconnected, readmitted, local_moves: 0, converged: pass.converged, seconds })
     }
 
-    /// The local search on a final problem: a move re-admits one rejected loop closure (of the
-    /// [`LOCAL_SEARCH_CANDIDATES`] of smallest residual, in that order) and settles; the
-    /// first move that lowers the TLS objective at `threshold` is kept, at most
-    /// [`MAX_LOCAL_MOVES`] times. Re-admission by residual misses such edges: an inlier
+    /// The local search on a final problem: a move re-admits the
+    /// [`LOCAL_SEARCH_CANDIDATES`] rejected loop closures of smallest residual together, else
+    /// one of them (in that order), and settles; the first move that lowers the TLS objective
+    /// at `threshold` is kept, at most [`MAX_LOCAL_MOVES`] times. (One edge per move, a start
+    /// that had rejected many inliers grew back by one solve per edge: the strict start of a
+    /// City of 2000 poses with 561 random outliers made the 100 moves allowed, 1.75 s of 3.0.) Re-admission by residual misses such edges: an inlier
     /// closing a long loop can have a residual far above the threshold at the optimum without
     /// it while adding it costs far less (the loop absorbs most of its error; MIT's loop
     /// closures came back at residuals up to 800 times the threshold).
@@ -352,23 +367,30 @@ impl Gnc<'_> {
         while best.local_moves < MAX_LOCAL_MOVES {
             let mut candidates: Vec<usize> = (0..graph.m()).filter(|&e| !best.inlier[e] && !known[e]).collect();
             candidates.sort_by(|&a, &b| best.r2[a].total_cmp(&best.r2[b]).then(a.cmp(&b)));
+            candidates.truncate(LOCAL_SEARCH_CANDIDATES);
+            // First all candidates at once, then each alone: a start that rejected many
+            // inliers (the strict start at a noise scale below 1) grows back by batches,
+            // one solve for up to LOCAL_SEARCH_CANDIDATES edges.
+            let batch = (candidates.len() > 1).then(|| candidates.clone());
             let mut moved = None;
-            for &e in candidates.iter().take(LOCAL_SEARCH_CANDIDATES) {
+            for trial_edges in batch.into_iter().chain(candidates.iter().map(|&e| vec![e])) {
                 let mut inlier = best.inlier.clone();
-                inlier[e] = true;
+                for &e in &trial_edges {
+                    inlier[e] = true;
+                }
                 // A trial does not climb the staircase: one edge added to a certified problem is
                 // rarely tight once it is an outlier, and M3500's 489 random outliers made every
                 // such trial climb to rank 2 and fail there (0.15 s each, 0.04 s at rank 1).
                 let trial = self.settle(inlier, &best.solution.poses, threshold, false)?;
                 let value = tls(&trial.r2);
                 if value < current * (1.0 - MOVE_TOLERANCE) {
-                    moved = Some((trial, value));
+                    moved = Some((trial, value, trial_edges.len()));
                     break;
                 }
             }
-            let Some((trial, value)) = moved else { break };
+            let Some((trial, value, added)) = moved else { break };
             current = value;
-            best.readmitted += trial.readmitted + 1;
+            best.readmitted += trial.readmitted + added;
             best = Accepted { inlier: trial.inlier, solution: trial.solution, r2: trial.r2, local_moves: best.local_moves + 1, ..best };
         }
         best.seconds += t.elapsed().as_secs_f64();
@@ -561,6 +583,39 @@ mod tests {
         assert!(after < before && (after - all).abs() <= 1e-6 * all, "TLS {before} -> {after}, least squares {all}");
         // Nothing left to add: a second search makes no move.
         assert_eq!(gnc.improve(improved, c2).unwrap().local_moves, 1);
+    }
+
+    /// Twelve loop closures from pose 0 to the far end of a bent chain (each measures the
+    /// truth), all rejected at the start and far above the threshold there: the search brings
+    /// ten back in one move (one edge per move would take ten), after which the last two are
+    /// below the threshold and re-admitted by residual; it ends at least squares on every edge.
+    #[test]
+    fn the_local_search_readmits_batches() {
+        let w = Weights::KappaTau { kappa: 100.0, tau: 100.0 };
+        let n = 40u64;
+        let mut g = PoseGraph::new("bent fan");
+        for k in 0..n - 1 {
+            g.add_edge(k, k + 1, 1.0, 0.0, 0.002, w).unwrap();
+        }
+        for k in 0..12u64 {
+            let j = n - 1 - k;
+            g.add_edge(0, j, j as f64, 0.0, 0.0, w).unwrap();
+        }
+        let tls = TlsOptions::default();
+        let (known, c2) = (tls.known(&g), tls.threshold);
+        let options = Options::default();
+        let gnc = Gnc { graph: &g, known: &known, tls: &tls, options: options.clone(), start: Instant::now() };
+        let inlier: Vec<bool> = (0..g.m()).map(|e| known[e]).collect();
+        let odometry = crate::solver::solve(&g.with_edges(&inlier).unwrap(), &options).unwrap();
+        let Settled { inlier, solution, r2, readmitted } = gnc.settle(inlier, &odometry.poses, c2, true).unwrap();
+        assert_eq!(inlier.iter().filter(|&&a| a).count(), g.m() - 12, "re-admission by residual brings none back");
+        let start = Accepted { inlier, weights: vec![1.0; g.m()], solution, r2, reconnected: Vec::new(), readmitted, local_moves: 0, converged: true, seconds: 0.0 };
+        let improved = gnc.improve(start, c2).unwrap();
+        assert!(improved.inlier.iter().all(|&a| a));
+        assert_eq!(improved.readmitted, 12);
+        assert_eq!(improved.local_moves, 1, "one batch of ten");
+        let all = crate::solver::solve(&g, &options).unwrap().report.objective;
+        assert!((gnc::tls_objective(&improved.r2, &known, c2) - all).abs() <= 1e-6 * all);
     }
 
     /// Poses 0..5 in a chain with a loop closure 0-4, and pose 9 joined to 5 by odometry (5-6 is

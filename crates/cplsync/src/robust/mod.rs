@@ -161,8 +161,9 @@ pub struct RobustReport {
     /// Rejected edges re-admitted because their residual at the final problem's optimum was
     /// below the acceptance threshold.
     pub readmitted: usize,
-    /// Moves of the local search after GNC, each re-admitting one rejected edge (with what
-    /// re-admission brought back after it; module documentation of [`crate::objective::tls`]).
+    /// Moves of the local search after GNC, each re-admitting one rejected edge or a batch of
+    /// them (with what re-admission brought back after it; module documentation of
+    /// [`crate::objective::tls`]).
     pub local_moves: usize,
     /// The TLS objective $\sum_e \min(r_e^2, \bar c^2)$ (known inliers untruncated) at the
     /// returned poses.
