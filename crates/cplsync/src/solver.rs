@@ -182,7 +182,8 @@ pub struct Options {
     /// problem without them, which is cheaper when they are light edges that cause most of the
     /// fill (GNC's early steps, where every loop closure, outliers included, carries a tiny
     /// weight: [`crate::objective::tls`]). The problem, its optimum and its certificate are
-    /// unchanged; ignored when the rest does not connect every pose. Default `None`.
+    /// unchanged; ignored when the rest does not connect every pose, and by the matrix
+    /// relaxation. The report's `factor_nnz` is then the lighter factor's. Default `None`.
     pub preconditioner_omits: Option<std::sync::Arc<std::collections::HashSet<(u64, u64)>>>,
     /// Only decide whether $S + \eta I \succ 0$: one factorization when it holds, and when it
     /// fails at the last rank (below it, the escape to the next rank needs $\lambda_{\min}$'s

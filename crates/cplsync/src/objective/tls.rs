@@ -15,7 +15,7 @@
 //!    re-admitted and the problem solved again, at most [`MAX_READMISSIONS`] times.
 //! 4. The local search: a move re-admits the [`LOCAL_SEARCH_CANDIDATES`] rejected loop
 //!    closures of smallest residual together, else one of them, and settles as in 3; a move
-//!    that lowers the TLS objective is kept. Re-admission by residual misses inliers that close long
+//!    that lowers the TLS objective and whose problem is certified is kept. Re-admission by residual misses inliers that close long
 //!    loops: at the optimum without such an edge its residual can be far above the threshold
 //!    while adding it costs far less, as the loop absorbs most of its error (MIT's came back
 //!    at residuals up to 800 times the threshold).
@@ -228,6 +228,12 @@ pub const LOCAL_SEARCH_CANDIDATES: usize = 10;
 /// A move is kept when it lowers the TLS objective by more than this (relative).
 pub const MOVE_TOLERANCE: f64 = 1e-9;
 
+/// Whether a local-search move is kept: it lowers the TLS objective `current` to `value` by
+/// more than [`MOVE_TOLERANCE`] (relative), and its least-squares problem is `certified`.
+fn move_kept(value: f64, current: f64, certified: bool) -> bool {
+    value < current * (1.0 - MOVE_TOLERANCE) && certified
+}
+
 /// A pass's final problem: least squares on its accepted edges.
 struct Accepted {
     inlier: Vec<bool>,
@@ -353,7 +359,7 @@ impl Gnc<'_> {
     /// The local search on a final problem: a move re-admits the
     /// [`LOCAL_SEARCH_CANDIDATES`] rejected loop closures of smallest residual together, else
     /// one of them (in that order), and settles; the first move that lowers the TLS objective
-    /// at `threshold` is kept, at most [`MAX_LOCAL_MOVES`] times. (One edge per move, a start
+    /// at `threshold` and whose problem is certified ([`move_kept`]) is kept, at most [`MAX_LOCAL_MOVES`] times. (One edge per move, a start
     /// that had rejected many inliers grew back by one solve per edge: the strict start of a
     /// City of 2000 poses with 561 random outliers made the 100 moves allowed, 1.75 s of 3.0.) Re-admission by residual misses such edges: an inlier
     /// closing a long loop can have a residual far above the threshold at the optimum without
@@ -383,7 +389,17 @@ impl Gnc<'_> {
                 // such trial climb to rank 2 and fail there (0.15 s each, 0.04 s at rank 1).
                 let trial = self.settle(inlier, &best.solution.poses, threshold, false)?;
                 let value = tls(&trial.r2);
-                if value < current * (1.0 - MOVE_TOLERANCE) {
+                // A move must keep the accepted set's problem certified: the answer's certificate
+                // is the product, and an accepted set whose least squares is not tight carries
+                // an outlier (M3500 with 1954 random outliers, seed 2: a batch with outliers
+                // lowered the TLS objective, left the final problem uncertified at rank 2 and
+                // the map 42 times its clean optimum).
+                // A move must keep the accepted set's problem certified: the answer's certificate
+                // is the product, and an accepted set whose least squares is not tight carries
+                // an outlier (M3500 with 1954 random outliers, seed 2: a batch with outliers
+                // lowered the TLS objective, left the final problem uncertified at rank 2 and
+                // the map 42 times its clean optimum).
+                if move_kept(value, current, trial.solution.report.certified) {
                     moved = Some((trial, value, trial_edges.len()));
                     break;
                 }
@@ -616,6 +632,17 @@ mod tests {
         assert_eq!(improved.local_moves, 1, "one batch of ten");
         let all = crate::solver::solve(&g, &options).unwrap().report.objective;
         assert!((gnc::tls_objective(&improved.r2, &known, c2) - all).abs() <= 1e-6 * all);
+    }
+
+    /// A move is kept when it lowers the TLS objective by more than the tolerance and its
+    /// problem is certified, never otherwise.
+    #[test]
+    fn a_move_needs_a_lower_objective_and_a_certificate() {
+        assert!(move_kept(99.0, 100.0, true));
+        assert!(!move_kept(99.0, 100.0, false));
+        assert!(!move_kept(100.0, 100.0, true));
+        assert!(!move_kept(100.0 * (1.0 - 0.5 * MOVE_TOLERANCE), 100.0, true));
+        assert!(!move_kept(101.0, 100.0, true));
     }
 
     /// Poses 0..5 in a chain with a loop closure 0-4, and pose 9 joined to 5 by odometry (5-6 is
