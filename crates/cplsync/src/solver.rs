@@ -975,14 +975,17 @@ impl ComplexStart {
             (x0, t.elapsed().as_secs_f64())
         };
         let pattern = AugmentedPattern::of(q);
-        let analyses = || -> Result<(Augmented, Option<TangentPattern>)> {
+        // With measurements left out of the preconditioner (Options::preconditioner_omits), its
+        // K is another matrix's, and the tangent preconditioner is built from that one too.
+        let analyses = || -> Result<(Augmented, Option<Augmented>, Option<TangentPattern>)> {
             let aug = pattern.analyze()?;
-            let pattern = if use_tangent { TangentPattern::new(&aug).ok() } else { None };
-            Ok((aug, pattern))
+            let lighter = preconditioner_without(graph, options);
+            let pattern = if use_tangent { TangentPattern::new(lighter.as_ref().unwrap_or(&aug)).ok() } else { None };
+            Ok((aug, lighter, pattern))
         };
         let ((x0, init_seconds), analysed) =
             if crate::linalg::threads() > 1 { rayon::join(chordal, analyses) } else { (chordal(), analyses()) };
-        let (x0, (mut aug, pattern)) = (x0?, analysed?);
+        let (x0, (mut aug, lighter, pattern)) = (x0?, analysed?);
         let delta = options.preconditioner_shift * q.mean_scale();
         let (x0, kind, init_seconds) = match x0 {
             Some(x0) => (x0, kind, init_seconds),
@@ -996,13 +999,6 @@ impl ComplexStart {
         let tangent_delta = delta.max(TANGENT_MIN_SHIFT * q.mean_scale());
         // Not after a given start (a warm start is near the optimum: few tCG to save).
         let refactor = graph.n() >= options.tangent_refactor_poses && kind != Start::Given;
-        // The preconditioner of a problem with measurements left out of it
-        // (Options::preconditioner_omits); the tangent one is built from it too.
-        let lighter = preconditioner_without(graph, options);
-        let pattern = match &lighter {
-            Some(pre) if pattern.is_some() => TangentPattern::new(pre).ok(),
-            _ => pattern,
-        };
         let tangent = pattern.and_then(|p| TangentPreconditioner::new(p, lighter.as_ref().unwrap_or(&aug), &x0, tangent_delta, refactor).ok());
         let factors = if let Some(pre) = lighter {
             Factorizations::split(pre, aug, delta)
@@ -1034,7 +1030,7 @@ fn preconditioner_without(graph: &PoseGraph, options: &Options) -> Option<Augmen
     }
     let lighter = graph.with_edges(&keep).ok()?;
     lighter.validate().ok()?;
-    let q = DataMatrix::with_ordering(&lighter, options.ordering).ok()?;
+    let q = DataMatrix::build(&lighter, options.ordering, true).ok()?;
     AugmentedPattern::of(&q).analyze().ok()
 }
 

@@ -15,10 +15,10 @@
 //!    re-admitted and the problem solved again, at most [`MAX_READMISSIONS`] times.
 //! 4. The local search: a move re-admits the [`LOCAL_SEARCH_CANDIDATES`] rejected loop
 //!    closures of smallest residual together, else one of them, and settles as in 3; a move
-//!    that lowers the TLS objective and whose problem is certified is kept. Re-admission by residual misses inliers that close long
-//!    loops: at the optimum without such an edge its residual can be far above the threshold
-//!    while adding it costs far less, as the loop absorbs most of its error (MIT's came back
-//!    at residuals up to 800 times the threshold).
+//!    that lowers the TLS objective and whose problem is certified is kept. Re-admission by
+//!    residual misses inliers that close long loops: at the optimum without such an edge its
+//!    residual can be far above the threshold while adding it costs far less, as the loop
+//!    absorbs most of its error (MIT's came back at residuals up to 800 times the threshold).
 //!
 //! # Two starts ([`TlsOptions::calibrate`])
 //! Real files' information matrices are rarely right (intel's residuals sit at about 1/45 of
@@ -359,9 +359,11 @@ impl Gnc<'_> {
     /// The local search on a final problem: a move re-admits the
     /// [`LOCAL_SEARCH_CANDIDATES`] rejected loop closures of smallest residual together, else
     /// one of them (in that order), and settles; the first move that lowers the TLS objective
-    /// at `threshold` and whose problem is certified ([`move_kept`]) is kept, at most [`MAX_LOCAL_MOVES`] times. (One edge per move, a start
-    /// that had rejected many inliers grew back by one solve per edge: the strict start of a
-    /// City of 2000 poses with 561 random outliers made the 100 moves allowed, 1.75 s of 3.0.) Re-admission by residual misses such edges: an inlier
+    /// at `threshold` and whose problem is certified ([`move_kept`]) is kept, at most
+    /// [`MAX_LOCAL_MOVES`] times. (One edge per move, a start that had rejected many inliers
+    /// grew back by one solve per edge: the strict start of a City of 2000 poses with 561
+    /// random outliers made the 100 moves allowed, 1.75 s of 3.0.) Re-admission by residual
+    /// misses such edges: an inlier
     /// closing a long loop can have a residual far above the threshold at the optimum without
     /// it while adding it costs far less (the loop absorbs most of its error; MIT's loop
     /// closures came back at residuals up to 800 times the threshold).
@@ -389,11 +391,6 @@ impl Gnc<'_> {
                 // such trial climb to rank 2 and fail there (0.15 s each, 0.04 s at rank 1).
                 let trial = self.settle(inlier, &best.solution.poses, threshold, false)?;
                 let value = tls(&trial.r2);
-                // A move must keep the accepted set's problem certified: the answer's certificate
-                // is the product, and an accepted set whose least squares is not tight carries
-                // an outlier (M3500 with 1954 random outliers, seed 2: a batch with outliers
-                // lowered the TLS objective, left the final problem uncertified at rank 2 and
-                // the map 42 times its clean optimum).
                 // A move must keep the accepted set's problem certified: the answer's certificate
                 // is the product, and an accepted set whose least squares is not tight carries
                 // an outlier (M3500 with 1954 random outliers, seed 2: a batch with outliers

@@ -128,7 +128,6 @@ impl TangentPreconditioner {
     /// $M_{ij} = K_{n-1+i,n-1+j}$), and factors it with the shift `delta` (raised tenfold while
     /// $K_\theta$ is not numerically positive definite, as [`factor_raising`] does).
     ///
-    /// # Errors
     /// With `refactor`, one more factorization at the first accepted iterate is due
     /// ([`Self::refactor_pending`]; until then $K_\theta$ is kept).
     ///
