@@ -71,6 +71,15 @@ pub struct Config {
     /// [`TlsOptions::weight_floor`] of the robust solves (checked by the CLI, and again by
     /// [`TlsOptions::check`] in every solve).
     pub weight_floor: f64,
+    /// [`TlsOptions::always_climb`] of the robust solves.
+    pub always_climb: bool,
+}
+
+impl Config {
+    /// The robust solves' options.
+    fn tls(&self) -> TlsOptions {
+        TlsOptions { weight_floor: self.weight_floor, always_climb: self.always_climb, ..TlsOptions::default() }
+    }
 }
 
 /// One trial (`error` set, and the figures NaN, when a step failed).
@@ -150,7 +159,7 @@ fn clean(source: &Source) -> Result<Clean, Error> {
     Ok(Clean { objective: solution.report.objective, optimum: solution.poses, truth, graph, seconds })
 }
 
-fn trial(source: &Source, clean: &Clean, kind: OutlierKind, rate: f64, seed: u64, weight_floor: f64) -> Row {
+fn trial(source: &Source, clean: &Clean, kind: OutlierKind, rate: f64, seed: u64, tls: &TlsOptions) -> Row {
     let mut row = Row {
         graph: source.name().to_string(),
         kind: kind.name(),
@@ -175,17 +184,17 @@ fn trial(source: &Source, clean: &Clean, kind: OutlierKind, rate: f64, seed: u64
         plain_seconds: clean.seconds,
         error: String::new(),
     };
-    if let Err(e) = run_trial(clean, kind, rate, seed, weight_floor, &mut row) {
+    if let Err(e) = run_trial(clean, kind, rate, seed, tls, &mut row) {
         row.error = e.to_string();
     }
     row
 }
 
-fn run_trial(clean: &Clean, kind: OutlierKind, rate: f64, seed: u64, weight_floor: f64, row: &mut Row) -> Result<(), Error> {
+fn run_trial(clean: &Clean, kind: OutlierKind, rate: f64, seed: u64, tls: &TlsOptions, row: &mut Row) -> Result<(), Error> {
     let corrupted = add_outliers(&clean.graph, &clean.optimum, &OutlierOptions { rate, kind, seed, ..OutlierOptions::default() })?;
     row.m = corrupted.graph.m();
     row.outliers = corrupted.outliers;
-    let tls = TlsOptions { weight_floor, ..TlsOptions::default() };
+    let tls = tls.clone();
     let known = tls.known(&corrupted.graph);
     let truth_tls = tls_objective(&residuals(&corrupted.graph, &clean.optimum), &known, tls.threshold);
     let options = Options { robust: Robust::Tls(tls), ..Options::default() };
@@ -221,7 +230,7 @@ pub fn run(config: &Config, progress: bool) -> Result<Vec<Row>, Error> {
         for &kind in &config.kinds {
             for &rate in &config.rates {
                 for k in 0..config.seeds {
-                    let row = trial(source, &clean, kind, rate, config.seed + k as u64, config.weight_floor);
+                    let row = trial(source, &clean, kind, rate, config.seed + k as u64, &config.tls());
                     if let Some(bar) = &bar {
                         bar.finish_one(&format!(
                             "{} {} {:.1} seed {}: precision {:.4} recall {:.4} clean ratio {:.6} certified {} {:.2} s{}",
@@ -406,7 +415,7 @@ pub fn summary_markdown(config: &Config, summary: &[Summary], wall_seconds: f64)
         "# Robust solve against wrong loop closures\n\n\
          Graphs: {}; kinds: {}; rates: {:?}; {} seeds per (graph, kind, rate) (seed {} + k). \
          `cplsync solve --robust tls` with its defaults (threshold: the chi-square(3) quantile at \
-         0.99, odometry known, calibration on), weight floor {:e}. {:.1} s in all.\n\n\
+         0.99, odometry known, calibration on), weight floor {:e}{}. {:.1} s in all.\n\n\
          {}\n\
          A trial succeeds when every outlier is rejected and the clean graph's objective at the \
          returned poses is at most {SUCCESS_RATIO} times its certified optimum (clean ratio). \
@@ -424,6 +433,7 @@ pub fn summary_markdown(config: &Config, summary: &[Summary], wall_seconds: f64)
         config.seeds,
         config.seed,
         config.weight_floor,
+        if config.always_climb { ", every GNC step may climb (--always-climb)" } else { "" },
         wall_seconds,
         summary_table(summary),
         breakdown_table,

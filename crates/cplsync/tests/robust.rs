@@ -168,3 +168,34 @@ fn bad_robust_options_are_rejected() {
     assert!(matches!(cplsync::solver::solve(&g, &robust(TlsOptions::default())), Err(Error::InvalidOptions(_))));
 }
 
+
+/// The climbing latch and `TlsOptions::always_climb`. A noisy City (0.2 rad angular RMSE,
+/// tau 20) with random wrong loop closures at rate 0.3: many of GNC's weighted problems are not
+/// tight at rank 1. By default a pass stops climbing after its first failed climb, so at most one
+/// uncertified step per pass (two passes: the nominal and the strict start) is of rank above 1;
+/// with `always_climb` every uncertified step climbs. Both answers are certified.
+#[test]
+fn always_climb_lifts_the_latch_on_the_staircase() {
+    let clean = simulate_city(&CityOptions {
+        grid: 10,
+        poses: 800,
+        seed: 1,
+        tau: 20.0,
+        kappa: cplsync::simulate::kappa_from_angular_rmse(0.2),
+        ..CityOptions::default()
+    })
+    .unwrap()
+    .graph;
+    let optimum = cplsync::solve(&clean, &Options::default()).unwrap().poses;
+    let corrupted = add_outliers(&clean, &optimum, &OutlierOptions { rate: 0.3, kind: OutlierKind::Random, seed: 1, ..OutlierOptions::default() }).unwrap().graph;
+    let failed_climbs = |always_climb: bool| {
+        let solution = cplsync::solve(&corrupted, &robust(TlsOptions { always_climb, ..TlsOptions::default() })).unwrap();
+        assert!(solution.report.certified, "always_climb {always_climb}: final problem not certified");
+        let robust = solution.report.robust.unwrap();
+        robust.steps.iter().filter(|s| s.rank > 1 && !s.certified).count()
+    };
+    let latched = failed_climbs(false);
+    let climbing = failed_climbs(true);
+    assert!(latched <= 2, "{latched} failed climbs with the latch");
+    assert!(climbing > 2, "{climbing} failed climbs with always_climb");
+}

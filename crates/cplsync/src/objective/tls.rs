@@ -36,7 +36,7 @@
 //! of 8952.0, below the truth's 8958.1, with the clean objective 1.07 times its optimum; the
 //! local search finds it.
 //!
-//! # The work (what makes it fast; none of it changes an answer)
+//! # The work (what makes it fast; only the last item is known to change answers)
 //! - One thread pool for every solve ([`crate::solver::with_threads`]).
 //! - Every solve of GNC and of the search starts from the previous poses and only *decides* its
 //!   certificate ([`Options::decide_only`]: one factorization of $S + \eta I$, no estimate of
@@ -47,7 +47,11 @@
 //!   [`PRECONDITIONER_OMITS_BELOW`] ([`Options::preconditioner_omits`]); its problem keeps them.
 //! - A step whose staircase climbed and still was not certified stops the climbing for the rest
 //!   of its pass; the local search's trials never climb (an outlier added to a certified problem
-//!   rarely leaves it tight).
+//!   rarely leaves it tight). These two *can* change the answer: the poses a step hands on are
+//!   then a rank-1 point, not the rounded optimum of a higher rank. [`TlsOptions::always_climb`]
+//!   lifts the first (M3500 with 1954 random outliers, seed 2: exact climbing, 103 times the
+//!   clean optimum with the latch; the robust study's other 29 random-outlier trials the same,
+//!   at 2.3 times the time).
 //!
 //! # What is certified, and what is not
 //! The returned poses are the certified global optimum of the final problem (the report's
@@ -326,12 +330,12 @@ impl Gnc<'_> {
             let t = Instant::now();
             let weighted = weighted_graph(graph, &weights, known, &r2, tls.weight_floor)?;
             // After a step that climbed the staircase and still was not certified, no later step
-            // of the pass climbs (a weighted problem that still carries outliers is often not
+            // of the pass climbs, unless TlsOptions::always_climb (a weighted problem that still carries outliers is often not
             // tight: city10000's first 13 steps climbed to rank 2-3 for 452 s and certified
             // none; M3500 with 489 random outliers climbed and failed again after each step
             // certified at rank 1, 0.8 s each, when the latch was released there).
             let mut step_options = self.remaining(&self.options);
-            if climb_failed {
+            if climb_failed && !tls.always_climb {
                 step_options.max_rank = step_options.initial_rank;
             }
             step_options.preconditioner_omits = Some(light_edges(graph, &weights, known));

@@ -52,6 +52,16 @@ pub struct TlsOptions {
     /// A second, strict start at the threshold scaled to the noise of the accepted loop
     /// closures (module documentation of [`crate::objective::tls`]). Default `true`.
     pub calibrate: bool,
+    /// Let every GNC step climb the staircase. When `false`, once a step's staircase climbed
+    /// and still was not certified, the later steps of its pass stay at the first rank (the
+    /// weighted problems of a pass that still carries outliers are often not tight at any rank,
+    /// and each failed climb costs an estimate of $\lambda_{\min}$: city10000 with random
+    /// outliers at rate 0.2 took 514 s climbing, 286 s without). Climbing moves the poses off a
+    /// rank-1 point that is not the step's optimum, and the path of GNC with them: M3500 with
+    /// 1954 random outliers (seed 2) is exact when every step climbs, and with the latch ends
+    /// with 22 inliers rejected, 2 outliers accepted and the map 103 times its clean optimum, in
+    /// a third of the time. Default `false`.
+    pub always_climb: bool,
 }
 
 impl Default for TlsOptions {
@@ -62,6 +72,7 @@ impl Default for TlsOptions {
             max_iterations: 100,
             weight_floor: 1e-9,
             calibrate: true,
+            always_climb: false,
         }
     }
 }
