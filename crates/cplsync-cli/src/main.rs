@@ -150,9 +150,9 @@ struct RobustStudyArgs {
     /// The robust solves' --weight-floor [default: the solve's, 1e-9].
     #[arg(long, value_name = "W", allow_hyphen_values = true)]
     weight_floor: Option<f64>,
-    /// The robust solves' --always-climb.
+    /// The robust solves' --latch-climbing.
     #[arg(long)]
-    always_climb: bool,
+    latch_climbing: bool,
     /// Output directory (created if missing).
     #[arg(short = 'o', long = "output", value_name = "DIR")]
     output: PathBuf,
@@ -472,11 +472,11 @@ struct SolveArgs {
     /// long loops' inliers early (README: measured 1e-3 on the robust study) [default: 1e-9].
     #[arg(long, value_name = "W", allow_hyphen_values = true)]
     weight_floor: Option<f64>,
-    /// With --robust tls: every GNC step may climb the staircase (by default, after a step
-    /// climbed and still was not certified, the rest of its pass stays at rank 1: faster, and
-    /// can end in a worse answer; README: measured on M3500).
+    /// With --robust tls: after a GNC step climbed the staircase and still was not certified,
+    /// the rest of its pass stays at rank 1 (about twice as fast on M3500 with many outliers,
+    /// and it can end in a wrong map; README: measured).
     #[arg(long)]
-    always_climb: bool,
+    latch_climbing: bool,
     /// With --robust tls: write per-edge labels as TSV (edge, from, to, inlier, weight).
     #[arg(long, value_name = "LABELS.tsv")]
     labels: Option<PathBuf>,
@@ -640,7 +640,7 @@ fn robust_options(args: &SolveArgs) -> Result<cplsync::Robust, Error> {
         ("--known-inliers", args.known_inliers != "odometry"),
         ("--no-calibrate", args.no_calibrate),
         ("--weight-floor", args.weight_floor.is_some()),
-        ("--always-climb", args.always_climb),
+        ("--latch-climbing", args.latch_climbing),
         ("--labels", args.labels.is_some()),
         ("--drop-outliers", args.drop_outliers),
     ];
@@ -668,7 +668,7 @@ fn robust_options(args: &SolveArgs) -> Result<cplsync::Robust, Error> {
         _ => cplsync::KnownInliers::Edges(Vec::new()),
     };
     let weight_floor = weight_floor(args.weight_floor)?;
-    Ok(cplsync::Robust::Tls(cplsync::TlsOptions { threshold, known_inliers, calibrate: !args.no_calibrate, weight_floor, always_climb: args.always_climb, ..Default::default() }))
+    Ok(cplsync::Robust::Tls(cplsync::TlsOptions { threshold, known_inliers, calibrate: !args.no_calibrate, weight_floor, latch_climbing: args.latch_climbing, ..Default::default() }))
 }
 
 /// `--weight-floor` of `solve` and `study robust`: the given value, checked to be in (0, 1),
@@ -1107,7 +1107,7 @@ fn run_robust_study(args: &RobustStudyArgs) -> Result<ExitCode, Error> {
     };
     let rates = args.rates.clone().unwrap_or_else(|| if q { vec![0.2, 0.5] } else { (1..=9).map(|k| k as f64 / 10.0).collect() });
     let weight_floor = weight_floor(args.weight_floor)?;
-    let config = study_robust::Config { sources, kinds, rates, seeds: args.seeds.unwrap_or(if q { 1 } else { 10 }), seed: args.seed, weight_floor, always_climb: args.always_climb };
+    let config = study_robust::Config { sources, kinds, rates, seeds: args.seeds.unwrap_or(if q { 1 } else { 10 }), seed: args.seed, weight_floor, latch_climbing: args.latch_climbing };
     study_robust::check(&config)?;
     study::prepare_output(&args.output, "summary.md")?;
     let clock = Instant::now();

@@ -71,14 +71,14 @@ pub struct Config {
     /// [`TlsOptions::weight_floor`] of the robust solves (checked by the CLI, and again by
     /// [`TlsOptions::check`] in every solve).
     pub weight_floor: f64,
-    /// [`TlsOptions::always_climb`] of the robust solves.
-    pub always_climb: bool,
+    /// [`TlsOptions::latch_climbing`] of the robust solves.
+    pub latch_climbing: bool,
 }
 
 impl Config {
     /// The robust solves' options.
     fn tls(&self) -> TlsOptions {
-        TlsOptions { weight_floor: self.weight_floor, always_climb: self.always_climb, ..TlsOptions::default() }
+        TlsOptions { weight_floor: self.weight_floor, latch_climbing: self.latch_climbing, ..TlsOptions::default() }
     }
 }
 
@@ -433,7 +433,7 @@ pub fn summary_markdown(config: &Config, summary: &[Summary], wall_seconds: f64)
         config.seeds,
         config.seed,
         config.weight_floor,
-        if config.always_climb { ", every GNC step may climb (--always-climb)" } else { "" },
+        if config.latch_climbing { ", climbing latched after a failed climb (--latch-climbing)" } else { "" },
         wall_seconds,
         summary_table(summary),
         breakdown_table,

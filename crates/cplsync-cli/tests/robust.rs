@@ -1,5 +1,5 @@
 //! `cplsync solve --robust tls` as a user runs it: labels, `--drop-outliers`, the report, the
-//! summary, `--known-inliers FILE`, `--weight-floor`, `--always-climb`, bad options (exit 2, a message, no
+//! summary, `--known-inliers FILE`, `--weight-floor`, `--latch-climbing`, bad options (exit 2, a message, no
 //! output), and `study robust` on a small grid.
 
 mod common;
@@ -59,13 +59,13 @@ fn a_weight_floor_keeps_the_labels_on_csail() {
     assert_eq!(inlier_column(&labels), inlier_column(&truth));
 }
 
-/// Every GNC step climbing (`--always-climb`) finds the same labels on CSAIL.
+/// Climbing latched after a failed climb (`--latch-climbing`) finds the same labels on CSAIL.
 #[test]
-fn always_climbing_keeps_the_labels_on_csail() {
+fn latched_climbing_keeps_the_labels_on_csail() {
     let dir = tmpdir("robust-climb");
     let (g, truth) = corrupted(&dir);
     let labels = dir.join("labels.tsv");
-    let o = run(&[&"solve", &g, &"--robust", &"tls", &"--always-climb", &"--labels", &labels]);
+    let o = run(&[&"solve", &g, &"--robust", &"tls", &"--latch-climbing", &"--labels", &labels]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert_eq!(inlier_column(&labels), inlier_column(&truth));
 }
@@ -100,7 +100,7 @@ fn bad_robust_options_exit_2_with_a_message_and_no_output() {
         (vec![&"--robust", &"huber"], "invalid value 'huber'".into()),
         (vec![&"--inlier-threshold", &"3"], "needs --robust tls".into()),
         (vec![&"--weight-floor", &"1e-3"], "--weight-floor needs --robust tls".into()),
-        (vec![&"--always-climb"], "--always-climb needs --robust tls".into()),
+        (vec![&"--latch-climbing"], "--latch-climbing needs --robust tls".into()),
         (vec![&"--robust", &"tls", &"--weight-floor", &"0"], "--weight-floor must be strictly between 0 and 1".into()),
         (vec![&"--robust", &"tls", &"--weight-floor", &"1"], "--weight-floor must be strictly between 0 and 1".into()),
         (vec![&"--robust", &"tls", &"--weight-floor", &"nan"], "--weight-floor must be strictly between 0 and 1".into()),

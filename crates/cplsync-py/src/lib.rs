@@ -3034,9 +3034,10 @@ fn positive(value: i64, name: &str) -> PyResult<usize> {
 ///     weight_floor: with ``robust="tls"``, edges whose GNC weight is at most this leave each
 ///         weighted step's problem (default 1e-9). Larger (1e-3) is faster on graphs with many
 ///         loop closures and can lose long loops' inliers (the README's measurements).
-///     always_climb: with ``robust="tls"``, every GNC step may climb the staircase (default
-///         False: after a step climbed and still was not certified, the rest of its pass stays
-///         at rank 1, faster, and it can end in a worse answer; the README's measurements).
+///     latch_climbing: with ``robust="tls"``, after a GNC step climbed the staircase and still
+///         was not certified, the rest of its pass stays at rank 1 (default False; about twice
+///         as fast on M3500 with many outliers, and it can end in a wrong map: the README's
+///         measurements).
 ///     time_limit: wall-clock budget in seconds (>= 0), or None (the default) for none. When it
 ///         runs out, the solve stops and returns the best poses so far, uncertified, with
 ///         :attr:`Result.halted` ``== "time_limit"`` (the only lower bound is then f* >= 0,
@@ -3052,7 +3053,7 @@ fn positive(value: i64, name: &str) -> PyResult<usize> {
 ///     RuntimeError: a numerical failure.
 ///     KeyboardInterrupt: Ctrl-C while solving (or whatever a signal handler raised).
 #[pyfunction]
-#[pyo3(signature = (graph, *, objective="isotropic", robust=None, inlier_threshold=None, inlier_probability=None, known_inliers=None, calibrate=true, weight_floor=None, always_climb=false, rank=1, max_rank=10, tolerance=1e-7, gradient_tolerance=1e-7, threads=None, verbose=false, relaxation="complex", preconditioner="auto", ordering="auto", time_limit=None))]
+#[pyo3(signature = (graph, *, objective="isotropic", robust=None, inlier_threshold=None, inlier_probability=None, known_inliers=None, calibrate=true, weight_floor=None, latch_climbing=false, rank=1, max_rank=10, tolerance=1e-7, gradient_tolerance=1e-7, threads=None, verbose=false, relaxation="complex", preconditioner="auto", ordering="auto", time_limit=None))]
 #[allow(clippy::too_many_arguments)]
 fn solve(
     py: Python<'_>,
@@ -3064,7 +3065,7 @@ fn solve(
     known_inliers: Option<&Bound<'_, PyAny>>,
     calibrate: bool,
     weight_floor: Option<f64>,
-    always_climb: bool,
+    latch_climbing: bool,
     rank: i64,
     max_rank: i64,
     tolerance: f64,
@@ -3108,7 +3109,7 @@ fn solve(
         }
     };
     let threads = threads.map(|t| positive(t, "threads")).transpose()?;
-    let robust = robust_options(&g.graph, robust, inlier_threshold, inlier_probability, known_inliers, calibrate, weight_floor, always_climb)?;
+    let robust = robust_options(&g.graph, robust, inlier_threshold, inlier_probability, known_inliers, calibrate, weight_floor, latch_climbing)?;
     let options = Options {
         objective,
         robust,
@@ -3152,13 +3153,13 @@ fn robust_options(
     known: Option<&Bound<'_, PyAny>>,
     calibrate: bool,
     weight_floor: Option<f64>,
-    always_climb: bool,
+    latch_climbing: bool,
 ) -> PyResult<cplsync::Robust> {
     match robust {
         None | Some("none") => {
-            if threshold.is_some() || probability.is_some() || known.is_some() || !calibrate || weight_floor.is_some() || always_climb {
+            if threshold.is_some() || probability.is_some() || known.is_some() || !calibrate || weight_floor.is_some() || latch_climbing {
                 return Err(PyValueError::new_err(
-                    "inlier_threshold, inlier_probability, known_inliers, calibrate, weight_floor and always_climb need robust=\"tls\"",
+                    "inlier_threshold, inlier_probability, known_inliers, calibrate, weight_floor and latch_climbing need robust=\"tls\"",
                 ));
             }
             return Ok(cplsync::Robust::None);
@@ -3205,7 +3206,7 @@ fn robust_options(
     };
     let defaults = cplsync::TlsOptions::default();
     let weight_floor = weight_floor.unwrap_or(defaults.weight_floor);
-    let tls = cplsync::TlsOptions { threshold, known_inliers, calibrate, weight_floor, always_climb, ..defaults };
+    let tls = cplsync::TlsOptions { threshold, known_inliers, calibrate, weight_floor, latch_climbing, ..defaults };
     tls.check(graph).map_err(to_py_err)?;
     Ok(cplsync::Robust::Tls(tls))
 }

@@ -1230,9 +1230,9 @@ def test_robust_weight_floor_keeps_the_labels(corrupted_intel):
     np.testing.assert_array_equal(r.inliers, truth)
 
 
-def test_robust_always_climb_keeps_the_labels(corrupted_intel):
+def test_robust_latched_climbing_keeps_the_labels(corrupted_intel):
     graph, truth = corrupted_intel
-    r = cplsync.solve(graph, robust="tls", always_climb=True)
+    r = cplsync.solve(graph, robust="tls", latch_climbing=True)
     np.testing.assert_array_equal(r.inliers, truth)
     assert r.certified
 
@@ -1257,7 +1257,7 @@ def test_robust_bad_options(corrupted_intel):
         (dict(robust="tls", known_inliers=[-1]), "out of range"),
         (dict(inlier_threshold=3.0), "need robust"),
         (dict(weight_floor=1e-3), "need robust"),
-        (dict(always_climb=True), "need robust"),
+        (dict(latch_climbing=True), "need robust"),
         (dict(robust="tls", weight_floor=0.0), "weight_floor"),
         (dict(robust="tls", weight_floor=1.5), "weight_floor"),
     ]:

@@ -169,13 +169,13 @@ fn bad_robust_options_are_rejected() {
 }
 
 
-/// The climbing latch and `TlsOptions::always_climb`. A noisy City (0.2 rad angular RMSE,
-/// tau 20) with random wrong loop closures at rate 0.3: many of GNC's weighted problems are not
-/// tight at rank 1. By default a pass stops climbing after its first failed climb, so at most one
-/// uncertified step per pass (two passes: the nominal and the strict start) is of rank above 1;
-/// with `always_climb` every uncertified step climbs. Both answers are certified.
+/// `TlsOptions::latch_climbing`. A noisy City (0.2 rad angular RMSE, tau 20) with random wrong
+/// loop closures at rate 0.3: many of GNC's weighted problems are not tight at rank 1. By
+/// default every uncertified step climbs the staircase; latched, a pass stops climbing after
+/// its first failed climb, so at most one uncertified step per pass (two passes: the nominal
+/// and the strict start) is of rank above 1. Both answers are certified.
 #[test]
-fn always_climb_lifts_the_latch_on_the_staircase() {
+fn latch_climbing_stops_a_pass_climbing_after_a_failed_climb() {
     let clean = simulate_city(&CityOptions {
         grid: 10,
         poses: 800,
@@ -188,14 +188,14 @@ fn always_climb_lifts_the_latch_on_the_staircase() {
     .graph;
     let optimum = cplsync::solve(&clean, &Options::default()).unwrap().poses;
     let corrupted = add_outliers(&clean, &optimum, &OutlierOptions { rate: 0.3, kind: OutlierKind::Random, seed: 1, ..OutlierOptions::default() }).unwrap().graph;
-    let failed_climbs = |always_climb: bool| {
-        let solution = cplsync::solve(&corrupted, &robust(TlsOptions { always_climb, ..TlsOptions::default() })).unwrap();
-        assert!(solution.report.certified, "always_climb {always_climb}: final problem not certified");
+    let failed_climbs = |latch_climbing: bool| {
+        let solution = cplsync::solve(&corrupted, &robust(TlsOptions { latch_climbing, ..TlsOptions::default() })).unwrap();
+        assert!(solution.report.certified, "latch_climbing {latch_climbing}: final problem not certified");
         let robust = solution.report.robust.unwrap();
         robust.steps.iter().filter(|s| s.rank > 1 && !s.certified).count()
     };
-    let latched = failed_climbs(false);
-    let climbing = failed_climbs(true);
-    assert!(latched <= 2, "{latched} failed climbs with the latch");
-    assert!(climbing > 2, "{climbing} failed climbs with always_climb");
+    let climbing = failed_climbs(false);
+    let latched = failed_climbs(true);
+    assert!(latched <= 2, "{latched} failed climbs latched");
+    assert!(climbing > 2, "{climbing} failed climbs by default");
 }

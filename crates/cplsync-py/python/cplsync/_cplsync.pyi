@@ -457,7 +457,7 @@ def solve(
     known_inliers: Union[Literal["odometry", "none"], Sequence[int], None] = None,
     calibrate: bool = True,
     weight_floor: Optional[float] = None,
-    always_climb: bool = False,
+    latch_climbing: bool = False,
     rank: int = 1,
     max_rank: int = 10,
     tolerance: float = 1e-7,
@@ -480,8 +480,8 @@ def solve(
     edges, ``Result.inliers``; ``inlier_threshold`` on the whitened r^2 or ``inlier_probability``
     (default 0.99, chi-square 3 dof), ``known_inliers`` "odometry" (default), "none" or edge
     indices, ``calibrate`` the strict second start, ``weight_floor`` the GNC weight at or below which an
-    edge leaves a step, default 1e-9; ``always_climb`` lets every GNC step climb the staircase,
-    slower and sometimes better, default False). ``gradient_tolerance``: relative gradient tolerance of each
+    edge leaves a step, default 1e-9; ``latch_climbing`` stops a pass's climbing of the staircase
+    after a failed climb, faster and sometimes wrong, default False). ``gradient_tolerance``: relative gradient tolerance of each
     trust-region solve. ``threads``: threads for the sparse linear algebra (None = all cores;
     more than the cores are clamped, with a RuntimeWarning). ``verbose``: print the CLI's ``-v``
     summary to sys.stderr. ``relaxation``: "complex" (CPL-Sync, default) or "matrix" (SE-Sync's

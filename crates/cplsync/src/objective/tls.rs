@@ -45,13 +45,12 @@
 //!   $\lambda_{\min}$ are as from a plain solve.
 //! - A step's preconditioner leaves out the edges of weight below
 //!   [`PRECONDITIONER_OMITS_BELOW`] ([`Options::preconditioner_omits`]); its problem keeps them.
-//! - A step whose staircase climbed and still was not certified stops the climbing for the rest
-//!   of its pass; the local search's trials never climb (an outlier added to a certified problem
-//!   rarely leaves it tight). These two *can* change the answer: the poses a step hands on are
-//!   then a rank-1 point, not the rounded optimum of a higher rank. [`TlsOptions::always_climb`]
-//!   lifts the first (M3500 with 1954 random outliers, seed 2: exact climbing, 103 times the
-//!   clean optimum with the latch; the robust study's other 29 random-outlier trials the same,
-//!   at 2.3 times the time).
+//! - The local search's trials never climb the staircase (an outlier added to a certified
+//!   problem rarely leaves it tight). With [`TlsOptions::latch_climbing`] (not the default),
+//!   neither do a pass's steps after one climbed and still was not certified. Both *can* change
+//!   the answer: the poses a step hands on are then a rank-1 point, not the rounded optimum of
+//!   a higher rank (M3500 with random outliers at rate 0.5, 10 seeds: latched, three maps
+//!   103-359 times their clean optimum; climbing, none, at twice the time).
 //!
 //! # What is certified, and what is not
 //! The returned poses are the certified global optimum of the final problem (the report's
@@ -329,13 +328,12 @@ impl Gnc<'_> {
             }
             let t = Instant::now();
             let weighted = weighted_graph(graph, &weights, known, &r2, tls.weight_floor)?;
-            // After a step that climbed the staircase and still was not certified, no later step
-            // of the pass climbs, unless TlsOptions::always_climb (a weighted problem that still carries outliers is often not
-            // tight: city10000's first 13 steps climbed to rank 2-3 for 452 s and certified
-            // none; M3500 with 489 random outliers climbed and failed again after each step
-            // certified at rank 1, 0.8 s each, when the latch was released there).
+            // With TlsOptions::latch_climbing, after a step that climbed the staircase and still
+            // was not certified, no later step of the pass climbs (a weighted problem that still
+            // carries outliers is often not tight: city10000's first 13 steps climbed to rank 2-3
+            // for 452 s and certified none).
             let mut step_options = self.remaining(&self.options);
-            if climb_failed && !tls.always_climb {
+            if climb_failed && tls.latch_climbing {
                 step_options.max_rank = step_options.initial_rank;
             }
             step_options.preconditioner_omits = Some(light_edges(graph, &weights, known));

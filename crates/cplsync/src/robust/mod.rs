@@ -52,16 +52,16 @@ pub struct TlsOptions {
     /// A second, strict start at the threshold scaled to the noise of the accepted loop
     /// closures (module documentation of [`crate::objective::tls`]). Default `true`.
     pub calibrate: bool,
-    /// Let every GNC step climb the staircase. When `false`, once a step's staircase climbed
-    /// and still was not certified, the later steps of its pass stay at the first rank (the
-    /// weighted problems of a pass that still carries outliers are often not tight at any rank,
-    /// and each failed climb costs an estimate of $\lambda_{\min}$: city10000 with random
-    /// outliers at rate 0.2 took 514 s climbing, 286 s without). Climbing moves the poses off a
-    /// rank-1 point that is not the step's optimum, and the path of GNC with them: M3500 with
-    /// 1954 random outliers (seed 2) is exact when every step climbs, and with the latch ends
-    /// with 22 inliers rejected, 2 outliers accepted and the map 103 times its clean optimum, in
-    /// a third of the time. Default `false`.
-    pub always_climb: bool,
+    /// A speed knob: once a GNC step's staircase climbed and still was not certified, the later
+    /// steps of its pass stay at the first rank. The weighted problems of a pass that still
+    /// carries outliers are often not tight at any rank, and each failed climb costs an
+    /// estimate of $\lambda_{\min}$ and a rank-2 solve (city10000 with random outliers at rate
+    /// 0.2: 514 s climbing, 286 s latched, session 13). But climbing moves a step's poses off a
+    /// rank-1 point that is not its problem's optimum, and GNC's path with them: M3500 with
+    /// random outliers at rate 0.5, 10 seeds, latched: three answers with 22-24 inliers
+    /// rejected and the map 103-359 times its clean optimum (TLS objectives 1.6 % above the
+    /// truth's: search failures), in half the time; climbing: none. Default `false`.
+    pub latch_climbing: bool,
 }
 
 impl Default for TlsOptions {
@@ -72,7 +72,7 @@ impl Default for TlsOptions {
             max_iterations: 100,
             weight_floor: 1e-9,
             calibrate: true,
-            always_climb: false,
+            latch_climbing: false,
         }
     }
 }
