@@ -185,9 +185,10 @@ pub struct Options {
     /// unchanged; ignored when the rest does not connect every pose, and by the matrix
     /// relaxation. The report's `factor_nnz` is then the lighter factor's. Default `None`.
     pub preconditioner_omits: Option<std::sync::Arc<std::collections::HashSet<(u64, u64)>>>,
-    /// Only decide whether $S + \eta I \succ 0$: one factorization when it holds, and when it
-    /// fails at the last rank (below it, the escape to the next rank needs $\lambda_{\min}$'s
-    /// eigenvector); no estimate of $\lambda_{\min}$ then (reported NaN; the lower bound is
+    /// Only decide whether $S + \eta I \succ 0$: one factorization per staircase level (below
+    /// the last rank a failed test climbs from a fixed perturbation instead of along
+    /// $\lambda_{\min}$'s eigenvector: [`StaircaseOptions::decide_only`]); no estimate of
+    /// $\lambda_{\min}$ (reported NaN; the lower bound is
     /// $-\eta$ when certified and $-\infty$, so only $f^* \ge 0$, when not), no bisection for it
     /// and no pinned certificate. The certificate itself is the same test. For callers that
     /// need only the yes/no of many intermediate solves (GNC's weighted steps and trials,

@@ -105,6 +105,36 @@ fn deciding_only_refuses_the_same_uncertified_point_with_one_factorization() {
 /// Leaving measurements out of the preconditioner changes the work, not the problem: the same
 /// certified objective (to the solver's tolerance), other tCG counts. A set that would
 /// disconnect the poses is ignored.
+/// Not certified below the last rank: deciding only, the staircase climbs without
+/// $\lambda_{\min}$ (one factorization per level, no bisection, no Lanczos) from a perturbation
+/// of the saddle, and each level's certificate is still decided; the full verification
+/// estimates $\lambda_{\min}$ at every level and escapes along its eigenvector. Both end at a
+/// rank above 1.
+#[test]
+fn deciding_only_climbs_without_the_eigenvector() {
+    let g = corrupted(400, 4);
+    let climbing = Options {
+        max_rank: 3,
+        ..Options::default()
+    };
+    let full = cplsync::solve(&g, &climbing).unwrap().report;
+    let lean = cplsync::solve(
+        &g,
+        &Options {
+            decide_only: true,
+            ..climbing
+        },
+    )
+    .unwrap()
+    .report;
+    assert!(lean.rank > 1 && full.rank > 1, "ranks {} and {}", lean.rank, full.rank);
+    assert_eq!(lean.verify_factorizations, lean.levels.len(), "one factorization per level");
+    assert!(full.levels.iter().all(|l| l.lambda_min.is_finite()), "the full verification estimates lambda_min at every level");
+    assert!(lean.levels.iter().all(|l| l.lambda_min.is_nan()));
+    // A level whose certificate held ends the climb.
+    assert!(lean.levels[..lean.levels.len() - 1].iter().all(|l| !l.psd));
+}
+
 #[test]
 fn a_lighter_preconditioner_changes_only_the_work() {
     let g = corrupted(600, 5);

@@ -59,9 +59,12 @@ pub struct StaircaseOptions {
     pub trust_region: TrustRegionOptions,
     /// Receives every iteration and level as it ends. Default: none.
     pub progress: Option<ProgressSink>,
-    /// Only decide the certificate ([`VerifyOptions::decide_only`]): no $\lambda_{\min}$ when it
-    /// holds, nor when it fails at the last rank ([`StaircaseOptions::max_rank`]; below it the
-    /// escape needs $\lambda_{\min}$'s eigenvector). Default `false` ([`crate::Options::decide_only`]).
+    /// Only decide the certificate ([`VerifyOptions::decide_only`]): no $\lambda_{\min}$, nor its
+    /// eigenvector. When the certificate fails below [`StaircaseOptions::max_rank`], the next
+    /// rank starts from a fixed small perturbation in the new column ([`lift_without_escape`])
+    /// instead of the escape along the eigenvector: the certificate at every rank is decided
+    /// as before; only the rank-$(r+1)$ start differs. Default `false`
+    /// ([`crate::Options::decide_only`]).
     pub decide_only: bool,
     /// Return freed memory to the operating system after each level ([`crate::Options`]'s
     /// `release_memory`).
@@ -162,7 +165,6 @@ pub fn run(sdp: &mut dyn Sdp, x0: &[c64], opts: &StaircaseOptions) -> Result<Sta
         let mut ver_opts = VerifyOptions::for_cost(sdp.data(), point.cost, opts.eta_relative, opts.eta_floor);
         ver_opts.halt = opts.trust_region.halt.clone();
         ver_opts.decide_only = opts.decide_only;
-        ver_opts.escape = r < opts.max_rank;
         let ver = match result.stop {
             StopReason::TimeLimit => Verification::skipped(ver_opts.eta, Halt::TimeLimit),
             _ => sdp.verify(&point, &ver_opts)?,
@@ -193,6 +195,14 @@ pub fn run(sdp: &mut dyn Sdp, x0: &[c64], opts: &StaircaseOptions) -> Result<Sta
         // An eigenvalue above -eta is round-off, not a saddle: escaping along it gains at most
         // n eta (the plain test can fail there on long loops; the solver's pinned certificate
         // takes over).
+        // Deciding only, there is no eigenvector to escape along: the next rank starts from a
+        // perturbation (M3500 with 1954 random outliers, GNC steps: a failed climb 1-2 s instead
+        // of 3.5-5.9 s with lambda_min's bisection and Lanczos, the same answer).
+        if opts.decide_only && !ver.psd && r < opts.max_rank && ver.halted.is_none() {
+            y = lift_without_escape(sdp, &point, r);
+            r += 1;
+            continue;
+        }
         if ver.psd || r >= opts.max_rank || ver.lambda_min >= -ver.eta || ver.halted.is_some() {
             return Ok(StaircaseResult { point, verification: ver, levels, optimize_seconds: t_opt, verify_seconds: t_ver });
         }
@@ -224,6 +234,23 @@ pub fn gradient_floor(q: &DataMatrix) -> f64 {
 /// The certificate tolerance $\eta$ for cost `f`.
 pub fn eta(q: &DataMatrix, f: f64, opts: &StaircaseOptions) -> f64 {
     VerifyOptions::for_cost(q, f, opts.eta_relative, opts.eta_floor).eta
+}
+
+/// The point of rank `r + 1` that [`StaircaseOptions::decide_only`] climbs to from `at`:
+/// $[Y, \epsilon z]$ retracted, with $z$ a fixed pseudo-random column (entries of modulus at most
+/// $\sqrt 2$) and $\epsilon = 10^{-2}$ (entries of $Y$ have modulus 1). Without the eigenvector of
+/// $\lambda_{\min}$ the cost need not fall; the trust-region solver at rank $r + 1$ finds the
+/// negative curvature from there.
+fn lift_without_escape(sdp: &dyn Sdp, at: &Point, r: usize) -> CMat {
+    let n = sdp.data().n();
+    let manifold = sdp.manifold(r + 1);
+    let lifted = manifold.lift(&at.y, 1);
+    let mut direction = CMat::zeros(n, r + 1);
+    for i in 0..n {
+        let t = (i as f64 + 1.0) * 0.618_033_988_749_895;
+        direction.row_mut(i)[r] = crate::linalg::c64::new((t * 12.9898).sin(), (t * 78.233).cos()) * 1e-2;
+    }
+    manifold.retract(&lifted, &direction)
 }
 
 /// Moves from the saddle `at` of rank `r` to a point of rank `r + 1` with lower cost, along

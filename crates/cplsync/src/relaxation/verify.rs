@@ -97,14 +97,10 @@ pub struct VerifyOptions {
     /// Smallest shift worth testing: below it the backward error of the factorization is not
     /// negligible. Default 0 (the solver sets $\epsilon_{\text{floor}}$ times the data scale).
     pub min_shift: f64,
-    /// Only decide the certificate: stop after the factorization at $\eta$ when it succeeds
-    /// (`lambda_min` NaN, the proven bound $-\eta$), and when it fails unless
-    /// [`VerifyOptions::escape`] (NaN, $-\infty$). For solves whose caller needs only the yes/no.
-    /// Default `false`.
+    /// Only decide the certificate: stop after the factorization at $\eta$ (`lambda_min` NaN;
+    /// the proven bound $-\eta$ when it succeeds, $-\infty$ when it fails; no eigenvector). For
+    /// solves whose caller needs only the yes/no. Default `false`.
     pub decide_only: bool,
-    /// Whether a failed test is followed by a saddle escape, which needs $\lambda_{\min}$'s
-    /// eigenvector (so [`VerifyOptions::decide_only`] does not stop there). Default `true`.
-    pub escape: bool,
     /// Polled before every factorization after the first: when it asks to halt, the
     /// verification stops with nothing proven beyond what the first test showed
     /// ([`Verification::halted`]). Default: never.
@@ -131,7 +127,6 @@ impl VerifyOptions {
             tightening_steps: 0,
             min_shift: 0.0,
             decide_only: false,
-            escape: true,
             halt: HaltCheck::default(),
         }
     }
@@ -298,7 +293,7 @@ pub fn verify_schur(
     let eta = opts.eta;
     let mut factorizations = 1;
     let psd = op.factor(lambda, eta).is_ok();
-    if opts.decide_only && (psd || !opts.escape) {
+    if opts.decide_only {
         return Ok(Verification {
             psd,
             eta,
