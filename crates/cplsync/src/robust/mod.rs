@@ -55,7 +55,7 @@ pub struct TlsOptions {
     /// A speed knob: once a GNC step's staircase climbed and still was not certified, the later
     /// steps of its pass stay at the first rank. The weighted problems of a pass that still
     /// carries outliers are often not tight at any rank, and each failed climb costs a rank-2
-    /// solve (city10000 with random outliers at rate 0.2: 499 s climbing along
+    /// solve (city10000 with random outliers at rate 0.2: 282 s climbing, 499 s along
     /// $\lambda_{\min}$'s eigenvector (session 15), 140 s latched (session 14); GNC's steps climb from a
     /// perturbation instead, without $\lambda_{\min}$). But climbing moves a step's poses off a
     /// rank-1 point that is not its problem's optimum, and GNC's path with them: M3500 with
