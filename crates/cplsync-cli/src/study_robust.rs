@@ -225,12 +225,13 @@ pub fn run(config: &Config, progress: bool) -> Result<Vec<Row>, Error> {
     let mut rows = Vec::new();
     let total = config.sources.len() * config.kinds.len() * config.rates.len() * config.seeds;
     let bar = progress.then(|| crate::progress::Progress::new(total, "trials"));
+    let tls = config.tls();
     for source in &config.sources {
         let clean = clean(source)?;
         for &kind in &config.kinds {
             for &rate in &config.rates {
                 for k in 0..config.seeds {
-                    let row = trial(source, &clean, kind, rate, config.seed + k as u64, &config.tls());
+                    let row = trial(source, &clean, kind, rate, config.seed + k as u64, &tls);
                     if let Some(bar) = &bar {
                         bar.finish_one(&format!(
                             "{} {} {:.1} seed {}: precision {:.4} recall {:.4} clean ratio {:.6} certified {} {:.2} s{}",

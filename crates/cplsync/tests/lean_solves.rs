@@ -34,6 +34,13 @@ fn corrupted(poses: usize, seed: u64) -> PoseGraph {
     add_outliers(&clean, &optimum, &options).unwrap().graph
 }
 
+/// The same solve with the full verification and deciding only (`Options::decide_only`).
+fn full_and_lean(g: &PoseGraph, options: &Options) -> (cplsync::Report, cplsync::Report) {
+    let full = cplsync::solve(g, options).unwrap().report;
+    let lean = cplsync::solve(g, &Options { decide_only: true, ..options.clone() }).unwrap().report;
+    (full, lean)
+}
+
 fn relative(a: f64, b: f64) -> f64 {
     (a - b).abs() / b.abs().max(f64::MIN_POSITIVE)
 }
@@ -43,16 +50,7 @@ fn relative(a: f64, b: f64) -> f64 {
 #[test]
 fn deciding_only_certifies_the_same_optimum_with_one_factorization() {
     let g = city(400, 3);
-    let full = cplsync::solve(&g, &Options::default()).unwrap().report;
-    let lean = cplsync::solve(
-        &g,
-        &Options {
-            decide_only: true,
-            ..Options::default()
-        },
-    )
-    .unwrap()
-    .report;
+    let (full, lean) = full_and_lean(&g, &Options::default());
     assert!(full.certified && lean.certified);
     assert!(
         relative(lean.objective, full.objective) < 1e-12,
@@ -75,16 +73,7 @@ fn deciding_only_refuses_the_same_uncertified_point_with_one_factorization() {
         max_rank: 1,
         ..Options::default()
     };
-    let full = cplsync::solve(&g, &at_rank_one).unwrap().report;
-    let lean = cplsync::solve(
-        &g,
-        &Options {
-            decide_only: true,
-            ..at_rank_one
-        },
-    )
-    .unwrap()
-    .report;
+    let (full, lean) = full_and_lean(&g, &at_rank_one);
     assert!(
         !full.certified && !lean.certified,
         "the corrupted City is not tight at rank 1"
@@ -102,9 +91,6 @@ fn deciding_only_refuses_the_same_uncertified_point_with_one_factorization() {
     assert!(relative(lean.objective, full.objective) < 1e-12);
 }
 
-/// Leaving measurements out of the preconditioner changes the work, not the problem: the same
-/// certified objective (to the solver's tolerance), other tCG counts. A set that would
-/// disconnect the poses is ignored.
 /// Not certified below the last rank: deciding only, the staircase climbs without
 /// $\lambda_{\min}$ (one factorization per level, no bisection, no Lanczos) from a perturbation
 /// of the saddle, and each level's certificate is still decided; the full verification
@@ -117,16 +103,7 @@ fn deciding_only_climbs_without_the_eigenvector() {
         max_rank: 3,
         ..Options::default()
     };
-    let full = cplsync::solve(&g, &climbing).unwrap().report;
-    let lean = cplsync::solve(
-        &g,
-        &Options {
-            decide_only: true,
-            ..climbing
-        },
-    )
-    .unwrap()
-    .report;
+    let (full, lean) = full_and_lean(&g, &climbing);
     assert!(lean.rank > 1 && full.rank > 1, "ranks {} and {}", lean.rank, full.rank);
     assert_eq!(lean.verify_factorizations, lean.levels.len(), "one factorization per level");
     assert!(full.levels.iter().all(|l| l.lambda_min.is_finite()), "the full verification estimates lambda_min at every level");
@@ -135,6 +112,9 @@ fn deciding_only_climbs_without_the_eigenvector() {
     assert!(lean.levels[..lean.levels.len() - 1].iter().all(|l| !l.psd));
 }
 
+/// Leaving measurements out of the preconditioner changes the work, not the problem: the same
+/// certified objective (to the solver's tolerance), other tCG counts. A set that would
+/// disconnect the poses is ignored.
 #[test]
 fn a_lighter_preconditioner_changes_only_the_work() {
     let g = corrupted(600, 5);

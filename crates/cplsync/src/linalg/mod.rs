@@ -258,6 +258,14 @@ impl CMat {
     }
 }
 
+/// A fixed pseudo-random complex number for index `i` (entries of modulus at most $\sqrt 2$),
+/// for deterministic perturbations: the Lanczos start of the verification and the decide-only
+/// climb of the staircase.
+pub(crate) fn jitter(i: usize) -> c64 {
+    let t = (i as f64 + 1.0) * 0.618_033_988_749_895;
+    c64::new((t * 12.9898).sin(), (t * 78.233).cos())
+}
+
 /// Real part of $\bar a b$, i.e. the real inner product of two complex scalars.
 #[inline]
 pub fn re_dot(a: &[c64], b: &[c64]) -> f64 {

@@ -192,9 +192,6 @@ pub fn run(sdp: &mut dyn Sdp, x0: &[c64], opts: &StaircaseOptions) -> Result<Sta
         if let (Some(sink), Some(level)) = (&opts.progress, levels.last()) {
             (sink.0)(&Progress::Level(level));
         }
-        // An eigenvalue above -eta is round-off, not a saddle: escaping along it gains at most
-        // n eta (the plain test can fail there on long loops; the solver's pinned certificate
-        // takes over).
         // Deciding only, there is no eigenvector to escape along: the next rank starts from a
         // perturbation (M3500 with 1954 random outliers, GNC steps: a failed climb 1-2 s instead
         // of 3.5-5.9 s with lambda_min's bisection and Lanczos, the same answer).
@@ -203,6 +200,9 @@ pub fn run(sdp: &mut dyn Sdp, x0: &[c64], opts: &StaircaseOptions) -> Result<Sta
             r += 1;
             continue;
         }
+        // An eigenvalue above -eta is round-off, not a saddle: escaping along it gains at most
+        // n eta (the plain test can fail there on long loops; the solver's pinned certificate
+        // takes over).
         if ver.psd || r >= opts.max_rank || ver.lambda_min >= -ver.eta || ver.halted.is_some() {
             return Ok(StaircaseResult { point, verification: ver, levels, optimize_seconds: t_opt, verify_seconds: t_ver });
         }
@@ -247,8 +247,7 @@ fn lift_without_escape(sdp: &dyn Sdp, at: &Point, r: usize) -> CMat {
     let lifted = manifold.lift(&at.y, 1);
     let mut direction = CMat::zeros(n, r + 1);
     for i in 0..n {
-        let t = (i as f64 + 1.0) * 0.618_033_988_749_895;
-        direction.row_mut(i)[r] = crate::linalg::c64::new((t * 12.9898).sin(), (t * 78.233).cos()) * 1e-2;
+        direction.row_mut(i)[r] = crate::linalg::jitter(i) * 1e-2;
     }
     manifold.retract(&lifted, &direction)
 }

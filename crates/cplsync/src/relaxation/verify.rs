@@ -392,10 +392,7 @@ fn shift_invert_lanczos(
     let mut v0: Vec<c64> = start
         .iter()
         .enumerate()
-        .map(|(i, z)| {
-            let t = (i as f64 + 1.0) * 0.618_033_988_749_895;
-            *z + c64::new((t * 12.9898).sin(), (t * 78.233).cos()) * 1e-3
-        })
+        .map(|(i, z)| *z + crate::linalg::jitter(i) * 1e-3)
         .collect();
     normalize(&mut v0);
     let mut total = 0;
