@@ -76,6 +76,9 @@ def parse_args():
     ap.add_argument("--rates", default=None)
     ap.add_argument("--seeds", default="1,2,3")
     ap.add_argument("--timeout", type=float, default=600.0, help="seconds per solve (ours and GTSAM)")
+    ap.add_argument("--threads", type=int, default=None,
+                    help="ours: `solve --threads N` (default: its own default, every core); GTSAM's PyPI wheel is "
+                         "single-threaded, so --threads 1 compares CPU time at one thread each")
     ap.add_argument("--venv", default="/tmp/gtsam-venv")
     ap.add_argument("--workdir", default=None)
     ap.add_argument("--out", default=os.path.join(HERE, "results", "robust_gtsam.md"))
@@ -396,6 +399,8 @@ def main():
             ours_g2o, ours_tsv, ours_json = base + ".ours.g2o", base + ".ours.tsv", base + ".ours.json"
             cmd = [cpl, "solve", corrupted, "--robust", "tls", "-o", ours_g2o, "--labels", ours_tsv,
                    "--report", ours_json]
+            if args.threads is not None:
+                cmd += ["--threads", str(args.threads)]
             rc, cpu, wall = run_timed(cmd, base + ".ours.log", args.timeout)
             row.update(ours_rc=rc, ours_cpu=cpu, ours_wall=wall, ours_timeout=rc is None)
             # --- GTSAM (timed child, right after ours)
@@ -588,7 +593,8 @@ def render(args, grid, seeds, trials, clean, gt_ref, verify, wd, started, finish
              "the isotropic model's whitened residual (kappa = 2 I33, tau = 2/tr(I_xy^-1)), known inliers = "
              "the odometry, and a noise-scale calibration pass (GNC at the threshold times the median "
              "accepted r^2 over the chi-square(3) median); it does not use the file's vertices (chordal "
-             "initialization).")
+             "initialization). Threads: " + (f"`--threads {args.threads}`" if args.threads is not None
+                                              else "its default (every core)") + ".")
     L.append("")
     L.append("Initial values and references per dataset:")
     L.append("")

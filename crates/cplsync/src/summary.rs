@@ -212,10 +212,11 @@ impl crate::robust::RobustReport {
         };
         let _ = writeln!(
             s,
-            "  threshold r^2 <= {:.4}{calibration}; {} GNC solves, {} local-search moves, {}; TLS objective {:.10}",
+            "  threshold r^2 <= {:.4}{calibration}; {} GNC solves, {} local-search moves, {} swaps, {}; TLS objective {:.10}",
             self.acceptance_threshold,
             self.iterations,
             self.local_moves,
+            self.swap_moves,
             if self.steps_certified { "every step certified" } else { "NOT every step certified" },
             self.tls_objective
         );

@@ -199,3 +199,24 @@ fn latch_climbing_stops_a_pass_climbing_after_a_failed_climb() {
     assert!(latched <= 2, "{latched} failed climbs latched");
     assert!(climbing > 2, "{climbing} failed climbs by default");
 }
+
+/// MIT with 9 random outliers (rate 0.3, seed 7, the protocol of `simulate outliers`): one
+/// outlier closes a long loop at a residual near 0 and keeps five inliers out, which no
+/// addition of the local search brings back; the swap search rejects it, and the answer is
+/// exact: the true labels, the clean graph's certified optimum.
+#[test]
+fn the_swap_search_recovers_mit_from_an_outlier_that_fits_a_long_loop() {
+    let path = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/MIT.g2o"));
+    let (clean, _) = cplsync::io::read_graph(path).unwrap();
+    let plain = cplsync::solve(&clean, &Options::default()).unwrap();
+    let opts = OutlierOptions { rate: 0.3, kind: OutlierKind::Random, seed: 7, ..OutlierOptions::default() };
+    let c = add_outliers(&clean, &plain.poses, &opts).unwrap();
+    assert_eq!(c.outliers, 9);
+    let s = cplsync::solve(&c.graph, &robust(TlsOptions::default())).unwrap();
+    let r = s.report.robust.as_ref().unwrap();
+    assert!(r.swap_moves >= 1, "the swap search made no move");
+    assert_eq!(r.inlier, c.inlier, "labels");
+    assert!(s.report.certified);
+    let rel = (s.report.objective - plain.report.objective).abs() / plain.report.objective;
+    assert!(rel < 1e-6, "objective {} against the clean optimum {}", s.report.objective, plain.report.objective);
+}

@@ -19,6 +19,11 @@
 //!    residual misses inliers that close long loops: at the optimum without such an edge its
 //!    residual can be far above the threshold while adding it costs far less, as the loop
 //!    absorbs most of its error (MIT's came back at residuals up to 800 times the threshold).
+//! 5. The swap search ([`Gnc::swap`]), on the answer of the two starts when it accepts at
+//!    most [`SWAP_MAX_ACCEPTED`] loop closures: a move rejects one accepted loop closure and
+//!    runs the local search without it; kept as in 4. An outlier that closes a long loop can
+//!    fit at a residual near 0 and block the inliers it contradicts, which no single addition
+//!    brings back.
 //!
 //! # Two starts ([`TlsOptions::calibrate`])
 //! Real files' information matrices are rarely right (intel's residuals sit at about 1/45 of
@@ -97,7 +102,7 @@ fn solve_tls_here(graph: &PoseGraph, options: &Options, tls: &TlsOptions) -> Res
     // Every solve of GNC and of the search only decides its certificate (Options::decide_only);
     // the answer's problem is solved once more at the end with the caller's verification.
     let options_gnc = Options { robust: Robust::None, objective: Objective::Isotropic, decide_only: true, ..options.clone() };
-    let gnc = Gnc { graph, known: &known, tls, options: options_gnc, start };
+    let gnc = Gnc { graph, known: &known, tls, options: options_gnc, start, solves: std::cell::Cell::new(0) };
 
     // Two starts (module documentation): GNC at the threshold as given, and with calibration,
     // when the loop closures it accepted put the noise scale s below CALIBRATION_BELOW, a
@@ -136,11 +141,15 @@ fn solve_tls_here(graph: &PoseGraph, options: &Options, tls: &TlsOptions) -> Res
         }
     }
     let (chosen, noise_scale) = best.expect("the nominal start");
+    // The swap search, on the answer only (from the other start it would mostly repeat it).
+    let t = Instant::now();
+    let chosen = gnc.swap(chosen, c2, SWAP_SOLVES_PER_GNC_SOLVE * iterations.max(1))?;
+    search_seconds += t.elapsed().as_secs_f64();
     let acceptance_threshold = c2;
     let detection_threshold = c2 * noise_scale;
     let gnc_seconds = start.elapsed().as_secs_f64() - chosen.seconds;
     let t = Instant::now();
-    let Accepted { inlier, solution, r2: _, reconnected, readmitted, local_moves, converged, mut weights, seconds } = chosen;
+    let Accepted { inlier, solution, r2: _, reconnected, readmitted, local_moves, swap_moves, converged, mut weights, seconds } = chosen;
     let caller = gnc.remaining(&Options { robust: Robust::None, ..options.clone() });
     let solution = match options.objective {
         Objective::Chi2 => crate::objective::solve(&graph.with_edges(&inlier)?, &caller)?,
@@ -175,6 +184,7 @@ fn solve_tls_here(graph: &PoseGraph, options: &Options, tls: &TlsOptions) -> Res
         reconnected,
         readmitted,
         local_moves,
+        swap_moves,
         iterations,
         converged,
         steps_certified: steps.iter().all(|s| s.certified),
@@ -228,6 +238,16 @@ pub const MAX_LOCAL_MOVES: usize = 100;
 /// step 4).
 pub const LOCAL_SEARCH_CANDIDATES: usize = 10;
 
+/// The swap search ([`Gnc::swap`]) runs when at most this many loop closures are accepted.
+pub const SWAP_MAX_ACCEPTED: usize = 32;
+
+/// At most this many moves of the swap search ([`Gnc::swap`]).
+pub const MAX_SWAP_MOVES: usize = 10;
+
+/// The swap search ([`Gnc::swap`]) makes at most this many least-squares solves per GNC solve
+/// of the two passes (each move it tries: a settle and a local search, about 12 solves).
+pub const SWAP_SOLVES_PER_GNC_SOLVE: usize = 4;
+
 /// A move is kept when it lowers the TLS objective by more than this (relative).
 pub const MOVE_TOLERANCE: f64 = 1e-9;
 
@@ -238,6 +258,7 @@ fn move_kept(value: f64, current: f64, certified: bool) -> bool {
 }
 
 /// A pass's final problem: least squares on its accepted edges.
+#[derive(Clone)]
 struct Accepted {
     inlier: Vec<bool>,
     weights: Vec<f64>,
@@ -248,6 +269,8 @@ struct Accepted {
     readmitted: usize,
     /// Moves the local search made ([`Gnc::improve`]).
     local_moves: usize,
+    /// Moves the swap search made ([`Gnc::swap`]).
+    swap_moves: usize,
     converged: bool,
     /// Seconds of the final solves.
     seconds: f64,
@@ -261,6 +284,8 @@ struct Gnc<'a> {
     /// The weighted problems' options (least squares, isotropic).
     options: Options,
     start: Instant,
+    /// Least-squares solves of the searches so far ([`Gnc::settle_without`]).
+    solves: std::cell::Cell<usize>,
 }
 
 impl Gnc<'_> {
@@ -355,7 +380,7 @@ impl Gnc<'_> {
         let reconnected = reconnect(self.graph, &mut inlier, self.known, &pass.r2);
         let Settled { inlier, solution, r2, readmitted } = self.settle(inlier, &pass.solution.poses, threshold, true)?;
         let seconds = t.elapsed().as_secs_f64();
-        Ok(Accepted { inlier, weights: pass.weights, solution, r2, reconnected, readmitted, local_moves: 0, converged: pass.converged, seconds })
+        Ok(Accepted { inlier, weights: pass.weights, solution, r2, reconnected, readmitted, local_moves: 0, swap_moves: 0, converged: pass.converged, seconds })
     }
 
     /// The local search on a final problem: a move re-admits the
@@ -369,13 +394,19 @@ impl Gnc<'_> {
     /// closing a long loop can have a residual far above the threshold at the optimum without
     /// it while adding it costs far less (the loop absorbs most of its error; MIT's loop
     /// closures came back at residuals up to 800 times the threshold).
-    fn improve(&self, mut best: Accepted, threshold: f64) -> Result<Accepted> {
+    fn improve(&self, best: Accepted, threshold: f64) -> Result<Accepted> {
+        self.improve_without(best, threshold, None, usize::MAX)
+    }
+
+    /// [`Gnc::improve`], never re-admitting the edge `tabu`, and making no move once the
+    /// searches' solves reach `until` ([`Gnc::solves`]).
+    fn improve_without(&self, mut best: Accepted, threshold: f64, tabu: Option<usize>, until: usize) -> Result<Accepted> {
         let t = Instant::now();
         let (graph, known) = (self.graph, self.known);
         let tls = |r2: &[f64]| gnc::tls_objective(r2, known, threshold);
         let mut current = tls(&best.r2);
-        while best.local_moves < MAX_LOCAL_MOVES {
-            let mut candidates: Vec<usize> = (0..graph.m()).filter(|&e| !best.inlier[e] && !known[e]).collect();
+        while best.local_moves < MAX_LOCAL_MOVES && self.solves.get() < until {
+            let mut candidates: Vec<usize> = (0..graph.m()).filter(|&e| !best.inlier[e] && !known[e] && Some(e) != tabu).collect();
             candidates.sort_by(|&a, &b| best.r2[a].total_cmp(&best.r2[b]).then(a.cmp(&b)));
             candidates.truncate(LOCAL_SEARCH_CANDIDATES);
             // First all candidates at once, then each alone: a start that rejected many
@@ -391,7 +422,7 @@ impl Gnc<'_> {
                 // A trial does not climb the staircase: one edge added to a certified problem is
                 // rarely tight once it is an outlier, and M3500's 489 random outliers made every
                 // such trial climb to rank 2 and fail there (0.15 s each, 0.04 s at rank 1).
-                let trial = self.settle(inlier, &best.solution.poses, threshold, false)?;
+                let trial = self.settle_without(inlier, &best.solution.poses, threshold, false, tabu)?;
                 let value = tls(&trial.r2);
                 // A move must keep the accepted set's problem certified: the answer's certificate
                 // is the product, and an accepted set whose least squares is not tight carries
@@ -412,11 +443,79 @@ impl Gnc<'_> {
         Ok(best)
     }
 
+    /// The swap search after [`Gnc::improve`], on graphs whose accepted loop closures (edges
+    /// not known to be inliers) number at most [`SWAP_MAX_ACCEPTED`]: a move rejects one
+    /// accepted loop closure $f$, settles without it, and runs the local search with $f$ barred
+    /// ([`Gnc::improve_without`]); it is kept when the TLS objective at `threshold` falls and
+    /// the problem is certified ([`move_kept`]), at most [`MAX_SWAP_MOVES`] times and while the
+    /// search has made fewer than `budget` solves. The accepted loop closures are tried by
+    /// increasing residual: one that fits at $r^2 \approx 0$ is one the map bent to, that no
+    /// other measurement checks. This is the move GNC and re-admission cannot make on a graph
+    /// of few, long loops: an outlier that closes a long, soft loop fits at a residual near 0
+    /// (the chain bends to it), so no residual or weight singles it out, while the inliers it
+    /// contradicts stay rejected, each too expensive to add alone (MIT with
+    /// 9 random outliers, seed 7: one outlier accepted at $r^2 \approx 0$, five inliers rejected;
+    /// rejecting it and then re-admitting them reaches the truth's TLS objective, 163.26
+    /// against 183.75). A graph with few loop closures is also where trying each is cheap.
+    fn swap(&self, mut best: Accepted, threshold: f64, budget: usize) -> Result<Accepted> {
+        let t = Instant::now();
+        let (graph, known) = (self.graph, self.known);
+        let tls = |r2: &[f64]| gnc::tls_objective(r2, known, threshold);
+        let accepted = |a: &Accepted| {
+            let mut edges: Vec<usize> = (0..graph.m()).filter(|&e| a.inlier[e] && !known[e]).collect();
+            edges.sort_by(|&x, &y| a.r2[x].total_cmp(&a.r2[y]).then(x.cmp(&y)));
+            edges
+        };
+        if accepted(&best).len() > SWAP_MAX_ACCEPTED {
+            return Ok(best);
+        }
+        let until = self.solves.get().saturating_add(budget);
+        let mut current = tls(&best.r2);
+        'moves: while best.swap_moves < MAX_SWAP_MOVES {
+            for f in accepted(&best) {
+                if self.solves.get() >= until {
+                    break 'moves;
+                }
+                let mut inlier = best.inlier.clone();
+                inlier[f] = false;
+                // Not connected without f (a loop closure that reconnected the graph): skipped.
+                if graph.with_edges(&inlier)?.validate().is_err() {
+                    continue;
+                }
+                let Settled { inlier, solution, r2, readmitted } = self.settle_without(inlier, &best.solution.poses, threshold, false, Some(f))?;
+                let dropped = Accepted { inlier, solution, r2, readmitted: 0, local_moves: 0, swap_moves: 0, seconds: 0.0, ..best.clone() };
+                let trial = self.improve_without(dropped, threshold, Some(f), until)?;
+                let value = tls(&trial.r2);
+                if move_kept(value, current, trial.solution.report.certified) {
+                    current = value;
+                    best = Accepted {
+                        inlier: trial.inlier,
+                        solution: trial.solution,
+                        r2: trial.r2,
+                        readmitted: best.readmitted + readmitted + trial.readmitted,
+                        local_moves: best.local_moves + trial.local_moves,
+                        swap_moves: best.swap_moves + 1,
+                        ..best
+                    };
+                    continue 'moves;
+                }
+            }
+            break;
+        }
+        best.seconds += t.elapsed().as_secs_f64();
+        Ok(best)
+    }
+
     /// Least squares on the edges `inlier`, solved warm from `poses`, then with the rejected
     /// edges below `threshold` at its optimum re-admitted, until none is left
     /// (at most [`MAX_READMISSIONS`] solves). Without `climb`, every solve stays at the first
     /// rank of the staircase.
-    fn settle(&self, mut inlier: Vec<bool>, poses: &[crate::Pose], threshold: f64, climb: bool) -> Result<Settled> {
+    fn settle(&self, inlier: Vec<bool>, poses: &[crate::Pose], threshold: f64, climb: bool) -> Result<Settled> {
+        self.settle_without(inlier, poses, threshold, climb, None)
+    }
+
+    /// [`Gnc::settle`], never re-admitting the edge `tabu`.
+    fn settle_without(&self, mut inlier: Vec<bool>, poses: &[crate::Pose], threshold: f64, climb: bool, tabu: Option<usize>) -> Result<Settled> {
         let (graph, m) = (self.graph, self.graph.m());
         let mut options = self.remaining(&self.options);
         if !climb {
@@ -426,8 +525,9 @@ impl Gnc<'_> {
         let mut last = None;
         for _ in 0..MAX_READMISSIONS {
             let solution = crate::solver::solve_from(&graph.with_edges(&inlier)?, &options, &poses)?;
+            self.solves.set(self.solves.get() + 1);
             let r2 = residual::residuals(graph, &solution.poses);
-            let back: Vec<usize> = (0..m).filter(|&e| !inlier[e] && r2[e] <= threshold).collect();
+            let back: Vec<usize> = (0..m).filter(|&e| !inlier[e] && r2[e] <= threshold && Some(e) != tabu).collect();
             poses.clone_from(&solution.poses);
             last = Some((solution, r2));
             if back.is_empty() {
@@ -580,7 +680,7 @@ mod tests {
         let tls = TlsOptions::default();
         let (known, c2) = (tls.known(&g), tls.threshold);
         let options = Options::default();
-        let gnc = Gnc { graph: &g, known: &known, tls: &tls, options: options.clone(), start: Instant::now() };
+        let gnc = Gnc { graph: &g, known: &known, tls: &tls, options: options.clone(), start: Instant::now(), solves: std::cell::Cell::new(0) };
         let lc = g.m() - 1;
         let mut inlier = vec![true; g.m()];
         inlier[lc] = false;
@@ -590,7 +690,7 @@ mod tests {
         assert!(!inlier[lc] && r2[lc] > 5.0 * c2 && readmitted == 0, "residual {} at the odometry's optimum", r2[lc]);
         assert!(all < c2, "least squares on every edge costs {all}");
         let before = gnc::tls_objective(&r2, &known, c2);
-        let start = Accepted { inlier, weights: vec![1.0; g.m()], solution, r2, reconnected: Vec::new(), readmitted, local_moves: 0, converged: true, seconds: 0.0 };
+        let start = Accepted { inlier, weights: vec![1.0; g.m()], solution, r2, reconnected: Vec::new(), readmitted, local_moves: 0, swap_moves: 0, converged: true, seconds: 0.0 };
         let improved = gnc.improve(start, c2).unwrap();
         assert!(improved.inlier[lc]);
         assert_eq!((improved.local_moves, improved.readmitted), (1, 1));
@@ -619,18 +719,56 @@ mod tests {
         let tls = TlsOptions::default();
         let (known, c2) = (tls.known(&g), tls.threshold);
         let options = Options::default();
-        let gnc = Gnc { graph: &g, known: &known, tls: &tls, options: options.clone(), start: Instant::now() };
+        let gnc = Gnc { graph: &g, known: &known, tls: &tls, options: options.clone(), start: Instant::now(), solves: std::cell::Cell::new(0) };
         let inlier: Vec<bool> = (0..g.m()).map(|e| known[e]).collect();
         let odometry = crate::solver::solve(&g.with_edges(&inlier).unwrap(), &options).unwrap();
         let Settled { inlier, solution, r2, readmitted } = gnc.settle(inlier, &odometry.poses, c2, true).unwrap();
         assert_eq!(inlier.iter().filter(|&&a| a).count(), g.m() - 12, "re-admission by residual brings none back");
-        let start = Accepted { inlier, weights: vec![1.0; g.m()], solution, r2, reconnected: Vec::new(), readmitted, local_moves: 0, converged: true, seconds: 0.0 };
+        let start = Accepted { inlier, weights: vec![1.0; g.m()], solution, r2, reconnected: Vec::new(), readmitted, local_moves: 0, swap_moves: 0, converged: true, seconds: 0.0 };
         let improved = gnc.improve(start, c2).unwrap();
         assert!(improved.inlier.iter().all(|&a| a));
         assert_eq!(improved.readmitted, 12);
         assert_eq!(improved.local_moves, 1, "one batch of ten");
         let all = crate::solver::solve(&g, &options).unwrap().report.objective;
         assert!((gnc::tls_objective(&improved.r2, &known, c2) - all).abs() <= 1e-6 * all);
+    }
+
+    /// A straight 60-pose chain (exact odometry), four loop closures from poses 50..53 back to
+    /// 0..3 that measure the truth, and one outlier from 5 to 45 (2 rad and 25 m off) that the
+    /// chain bends to (its residual there: 0.05). Started from the outlier accepted and the four rejected (far above the
+    /// threshold at that bent optimum), the local search cannot move (each addition fights the
+    /// outlier); the swap search rejects the outlier, after which the four fit again, and ends
+    /// at least squares on the truth's edges (TLS objective: the outlier's $\bar c^2$ alone).
+    #[test]
+    fn the_swap_search_rejects_an_outlier_that_blocks_a_group_of_inliers() {
+        let w = Weights::KappaTau { kappa: 100.0, tau: 100.0 };
+        let mut g = PoseGraph::new("blocked group");
+        for k in 0..59u64 {
+            g.add_edge(k, k + 1, 1.0, 0.0, 0.0, w).unwrap();
+        }
+        let group: Vec<usize> = (0..4u64).map(|k| g.add_edge(k, 50 + k, 50.0, 0.0, 0.0, w).unwrap()).collect();
+        let outlier = g.add_edge(5, 45, 20.0, 15.0, 2.0, w).unwrap();
+        let tls = TlsOptions::default();
+        let (known, c2) = (tls.known(&g), tls.threshold);
+        let options = Options::default();
+        let gnc = Gnc { graph: &g, known: &known, tls: &tls, options: options.clone(), start: Instant::now(), solves: std::cell::Cell::new(0) };
+        let mut inlier = vec![true; g.m()];
+        for &e in &group {
+            inlier[e] = false;
+        }
+        let bent = crate::solver::solve(&g.with_edges(&inlier).unwrap(), &options).unwrap();
+        let Settled { inlier, solution, r2, readmitted } = gnc.settle(inlier, &bent.poses, c2, true).unwrap();
+        assert!(inlier[outlier] && group.iter().all(|&e| !inlier[e] && r2[e] > c2), "the bent start: {:?}", group.iter().map(|&e| r2[e]).collect::<Vec<_>>());
+        let before = gnc::tls_objective(&r2, &known, c2);
+        let start = Accepted { inlier, weights: vec![1.0; g.m()], solution, r2, reconnected: Vec::new(), readmitted, local_moves: 0, swap_moves: 0, converged: true, seconds: 0.0 };
+        let improved = gnc.improve(start, c2).unwrap();
+        assert_eq!(improved.local_moves, 0, "adding inliers alone or together never pays while the outlier is accepted");
+        let swapped = gnc.swap(improved, c2, usize::MAX).unwrap();
+        assert_eq!(swapped.swap_moves, 1);
+        assert!(!swapped.inlier[outlier] && group.iter().all(|&e| swapped.inlier[e]));
+        assert!(swapped.solution.report.certified);
+        let after = gnc::tls_objective(&swapped.r2, &known, c2);
+        assert!(after < before && (after - c2).abs() <= 1e-6 * c2, "TLS {before} -> {after}");
     }
 
     /// A move is kept when it lowers the TLS objective by more than the tolerance and its

@@ -177,6 +177,10 @@ pub struct RobustReport {
     /// them (with what re-admission brought back after it; module documentation of
     /// [`crate::objective::tls`]).
     pub local_moves: usize,
+    /// Moves of the swap search after it, each rejecting one accepted loop closure and
+    /// searching again without it (on graphs with few loop closures; module documentation of
+    /// [`crate::objective::tls`]).
+    pub swap_moves: usize,
     /// The TLS objective $\sum_e \min(r_e^2, \bar c^2)$ (known inliers untruncated) at the
     /// returned poses.
     pub tls_objective: f64,
