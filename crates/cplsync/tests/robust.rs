@@ -216,6 +216,9 @@ fn the_swap_search_recovers_mit_from_an_outlier_that_fits_a_long_loop() {
     let r = s.report.robust.as_ref().unwrap();
     assert!(r.swap_moves >= 1, "the swap search made no move");
     assert_eq!(r.inlier, c.inlier, "labels");
+    for (w, &a) in r.weights.iter().zip(&r.inlier) {
+        assert!(if a { *w >= 0.5 } else { *w < 0.5 }, "weight {w} against label {a}");
+    }
     assert!(s.report.certified);
     let rel = (s.report.objective - plain.report.objective).abs() / plain.report.objective;
     assert!(rel < 1e-6, "objective {} against the clean optimum {}", s.report.objective, plain.report.objective);

@@ -161,9 +161,13 @@ fn solve_tls_here(graph: &PoseGraph, options: &Options, tls: &TlsOptions) -> Res
     let final_seconds = seconds + t.elapsed().as_secs_f64();
     let above = (0..m).filter(|&e| inlier[e] && !known[e] && r2[e] > acceptance_threshold).count();
     let below = (0..m).filter(|&e| !inlier[e] && r2[e] <= acceptance_threshold).count();
+    // The searches change labels after GNC: a re-admitted edge gets weight 1, an edge the swap
+    // search rejected weight 0, so that weight >= 1/2 is the label.
     for (w, (&k, &a)) in weights.iter_mut().zip(known.iter().zip(&inlier)) {
         if k || (a && *w < 0.5) {
             *w = 1.0;
+        } else if !a && *w >= 0.5 {
+            *w = 0.0;
         }
     }
     let accepted = inlier.iter().filter(|&&a| a).count();

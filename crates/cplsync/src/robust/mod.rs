@@ -160,7 +160,9 @@ pub struct RobustReport {
     pub acceptance_threshold: f64,
     /// Per edge: used in the final least-squares problem.
     pub inlier: Vec<bool>,
-    /// Per edge: the final GNC weight in $[0, 1]$ (1 for known inliers).
+    /// Per edge: the final GNC weight in $[0, 1]$ (1 for known inliers; 1 for an edge the
+    /// local search re-admitted, 0 for one the swap search rejected: at least 1/2 exactly for
+    /// the edges in `inlier`).
     pub weights: Vec<f64>,
     /// Edges known to be inliers.
     pub known_inliers: usize,
