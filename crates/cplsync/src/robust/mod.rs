@@ -202,7 +202,7 @@ pub struct RobustReport {
     pub gnc_seconds: f64,
     /// Seconds of the final solve on the accepted edges.
     pub final_seconds: f64,
-    /// Seconds of the local searches (every start's, each included in `gnc_seconds` or
-    /// `final_seconds`).
+    /// Seconds of the local searches (every start's) and of the swap search, each included in
+    /// `gnc_seconds` or `final_seconds`.
     pub search_seconds: f64,
 }
