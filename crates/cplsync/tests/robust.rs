@@ -223,3 +223,25 @@ fn the_swap_search_recovers_mit_from_an_outlier_that_fits_a_long_loop() {
     let rel = (s.report.objective - plain.report.objective).abs() / plain.report.objective;
     assert!(rel < 1e-6, "objective {} against the clean optimum {}", s.report.objective, plain.report.objective);
 }
+
+/// MIT with 80 random outliers (rate 0.8, seed 1): the inliers GNC lost close long loops, so
+/// at the answer without them their residuals are 1e4-5e4 (ranked 6th-25th of 88 rejected
+/// loop closures by residual, behind outliers), while their innovation (the predicted cost of
+/// adding one, `robust::innovation`) after the swap search rejects the one outlier kept ranks
+/// them first. Ranked by residual the answer lost 9 inliers (clean objective 6300 times its
+/// optimum); by innovation it is exact.
+#[test]
+fn the_innovation_ranking_recovers_mit_at_rate_0_8() {
+    let path = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/MIT.g2o"));
+    let (clean, _) = cplsync::io::read_graph(path).unwrap();
+    let plain = cplsync::solve(&clean, &Options::default()).unwrap();
+    let opts = OutlierOptions { rate: 0.8, kind: OutlierKind::Random, seed: 1, ..OutlierOptions::default() };
+    let c = add_outliers(&clean, &plain.poses, &opts).unwrap();
+    assert_eq!(c.outliers, 80);
+    let s = cplsync::solve(&c.graph, &robust(TlsOptions::default())).unwrap();
+    let r = s.report.robust.as_ref().unwrap();
+    assert_eq!(r.inlier, c.inlier, "labels");
+    assert!(s.report.certified);
+    let rel = (s.report.objective - plain.report.objective).abs() / plain.report.objective;
+    assert!(rel < 1e-6, "objective {} against the clean optimum {}", s.report.objective, plain.report.objective);
+}

@@ -19,6 +19,11 @@
 //!    residual misses inliers that close long loops: at the optimum without such an edge its
 //!    residual can be far above the threshold while adding it costs far less, as the loop
 //!    absorbs most of its error (MIT's came back at residuals up to 800 times the threshold).
+//!    So on a problem of few loop closures ([`INNOVATION_MAX_ACCEPTED`]) the candidates are
+//!    ranked by their innovation instead, the predicted cost of adding each
+//!    ([`crate::robust::innovation`]: the residual against its noise plus the poses' relative
+//!    uncertainty), and those predicted above [`INNOVATION_MARGIN`] times the threshold are
+//!    not tried ([`Gnc::rank`]).
 //! 5. The swap search ([`Gnc::swap`]), on the answer of the two starts when it accepts at
 //!    most [`SWAP_MAX_ACCEPTED`] loop closures: a move rejects one accepted loop closure and
 //!    runs the local search without it; kept as in 4. An outlier that closes a long loop can
@@ -76,7 +81,7 @@ use std::time::Instant;
 
 use crate::error::Result;
 use crate::model::graph::{component_labels, find, PoseGraph};
-use crate::robust::{gnc, residual, GncStep, Robust, RobustReport, TlsOptions};
+use crate::robust::{gnc, innovation, residual, GncStep, Robust, RobustReport, TlsOptions};
 use crate::solver::{Objective, Options, Solution};
 
 /// Truncated least squares by GNC with certified steps (module documentation). The returned
@@ -241,6 +246,20 @@ pub const MAX_LOCAL_MOVES: usize = 100;
 /// A move of the local search tries this many rejected loop closures (module documentation,
 /// step 4).
 pub const LOCAL_SEARCH_CANDIDATES: usize = 10;
+
+/// The local search ranks its candidates by innovation ([`Gnc::rank`]) when the problem it
+/// moves from accepts at most this many loop closures (a graph of few, long loops, where a
+/// residual says little about the cost of adding an edge; with many short loops the poses'
+/// relative uncertainty is small and the two rankings nearly agree).
+pub const INNOVATION_MAX_ACCEPTED: usize = 32;
+
+/// ... and when the number of candidates times the number of unknowns is at most this (the
+/// ranking makes four solves per candidate: MIT's 88 candidates at 2424 unknowns are 2e5).
+pub const INNOVATION_MAX_WORK: usize = 20_000_000;
+
+/// Ranked by innovation, the local search tries only candidates predicted to cost at most
+/// this many times the threshold ([`Gnc::rank`]).
+pub const INNOVATION_MARGIN: f64 = 2.0;
 
 /// The swap search ([`Gnc::swap`]) runs when at most this many loop closures are accepted.
 pub const SWAP_MAX_ACCEPTED: usize = 32;
@@ -411,7 +430,7 @@ impl Gnc<'_> {
         let mut current = tls(&best.r2);
         while best.local_moves < MAX_LOCAL_MOVES && self.solves.get() < until {
             let mut candidates: Vec<usize> = (0..graph.m()).filter(|&e| !best.inlier[e] && !known[e] && Some(e) != tabu).collect();
-            candidates.sort_by(|&a, &b| best.r2[a].total_cmp(&best.r2[b]).then(a.cmp(&b)));
+            self.rank(&best, &mut candidates, threshold)?;
             candidates.truncate(LOCAL_SEARCH_CANDIDATES);
             // First all candidates at once, then each alone: a start that rejected many
             // inliers (the strict start at a noise scale below 1) grows back by batches,
@@ -445,6 +464,33 @@ impl Gnc<'_> {
         }
         best.seconds += t.elapsed().as_secs_f64();
         Ok(best)
+    }
+
+    /// Orders the local search's `candidates` (rejected loop closures) by their innovation,
+    /// the predicted cost of adding each alone to `best`'s problem
+    /// ([`crate::robust::innovation`]), when that problem accepts at most
+    /// [`INNOVATION_MAX_ACCEPTED`] loop closures and the ranking's work (candidates times
+    /// unknowns) is at most [`INNOVATION_MAX_WORK`]; else (or when the information at `best`
+    /// is not positive definite) by residual. Ties by index. Ranked by innovation, a candidate
+    /// predicted to cost more than [`INNOVATION_MARGIN`] times `threshold` is left out: adding
+    /// it alone would not lower the TLS objective (it saves `threshold`), by a margin for the
+    /// first-order prediction.
+    fn rank(&self, best: &Accepted, candidates: &mut Vec<usize>, threshold: f64) -> Result<()> {
+        let (graph, known) = (self.graph, self.known);
+        let accepted = (0..graph.m()).filter(|&e| best.inlier[e] && !known[e]).count();
+        let work = candidates.len().saturating_mul(3 * (graph.n() + graph.landmark_count()));
+        let innovations = if accepted <= INNOVATION_MAX_ACCEPTED && work <= INNOVATION_MAX_WORK {
+            let problem = graph.with_edges(&best.inlier)?;
+            innovation::innovations(graph, &problem, &best.solution.poses, &best.solution.landmarks, candidates)
+        } else {
+            None
+        };
+        let limit = if innovations.is_some() { INNOVATION_MARGIN * threshold } else { f64::INFINITY };
+        let key = innovations.unwrap_or_else(|| candidates.iter().map(|&e| best.r2[e]).collect());
+        let mut order: Vec<(f64, usize)> = key.into_iter().zip(candidates.iter().copied()).filter(|&(k, _)| k <= limit).collect();
+        order.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        *candidates = order.into_iter().map(|(_, e)| e).collect();
+        Ok(())
     }
 
     /// The swap search after [`Gnc::improve`], on graphs whose accepted loop closures (edges

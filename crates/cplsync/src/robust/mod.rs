@@ -6,8 +6,10 @@
 //! |---|---|
 //! | [`residual`] | each edge's whitened residual $r_e^2$, the $\chi^2_3$ inlier threshold |
 //! | [`gnc`] | the TLS weight update and the $\mu$ schedule of Yang et al. (RA-L 2020) |
+//! | [`innovation`] | the predicted cost of adding an edge to a least-squares optimum |
 
 pub mod gnc;
+pub mod innovation;
 pub mod residual;
 
 use crate::error::{Error, Result};
