@@ -16,7 +16,9 @@
 //!   GNC step was, the number of GNC solves, and the seconds against the plain solve's.
 //!
 //! A trial *succeeds* when every outlier is rejected and `clean_ratio` $\le 1.01$. The
-//! breakdown rate of a (graph, kind) is the first rate at which some trial fails.
+//! breakdown rate of a (graph, kind) is the first rate at which some trial fails; the search's
+//! breakdown rate the first at which some trial's TLS objective is above the true inliers'
+//! (below it, every failure is the objective's: TLS prefers the wrong answer).
 //!
 //! # Outputs
 //! `results.tsv` (one row per trial), `summary.md` (per graph, kind and rate: medians over
@@ -317,16 +319,34 @@ pub fn summarize(rows: &[Row]) -> Vec<Summary> {
         .collect()
 }
 
-/// Per (graph, kind): the first rate at which a trial failed (`None`: none failed).
-pub fn breakdown(summary: &[Summary]) -> Vec<(String, &'static str, Option<f64>, f64)> {
-    let mut out: Vec<(String, &'static str, Option<f64>, f64)> = Vec::new();
+/// Where a (graph, kind) breaks down over the rates studied.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Breakdown {
+    pub graph: String,
+    pub kind: &'static str,
+    /// The first rate at which some trial failed (`None`: none did).
+    pub first_failure: Option<f64>,
+    /// The first rate at which some trial's TLS objective was above the true inliers' (or the
+    /// solve failed): the search's failure, not the objective's (`None`: none).
+    pub first_search_failure: Option<f64>,
+    /// The highest rate studied.
+    pub highest: f64,
+}
+
+/// Per (graph, kind), in the order of `summary`: its [`Breakdown`].
+pub fn breakdown(summary: &[Summary]) -> Vec<Breakdown> {
+    let mut out: Vec<Breakdown> = Vec::new();
     for s in summary {
-        if !out.iter().any(|o| o.0 == s.graph && o.1 == s.kind) {
+        if !out.iter().any(|o| o.graph == s.graph && o.kind == s.kind) {
             let mut rates: Vec<&Summary> = summary.iter().filter(|t| t.graph == s.graph && t.kind == s.kind).collect();
             rates.sort_by(|a, b| a.rate.total_cmp(&b.rate));
-            let first = rates.iter().find(|t| t.successes < t.trials).map(|t| t.rate);
-            let highest = rates.last().map_or(0.0, |t| t.rate);
-            out.push((s.graph.clone(), s.kind, first, highest));
+            out.push(Breakdown {
+                graph: s.graph.clone(),
+                kind: s.kind,
+                first_failure: rates.iter().find(|t| t.successes < t.trials).map(|t| t.rate),
+                first_search_failure: rates.iter().find(|t| t.tls_at_most_truth < t.trials).map(|t| t.rate),
+                highest: rates.last().map_or(0.0, |t| t.rate),
+            });
         }
     }
     out
@@ -404,13 +424,14 @@ pub fn summary_table(rows: &[Summary]) -> String {
 }
 
 pub fn summary_markdown(config: &Config, summary: &[Summary], wall_seconds: f64) -> String {
-    let mut breakdown_table = String::from("| graph | kind | first failing rate |\n|---|---|---|\n");
-    for (graph, kind, first, highest) in breakdown(summary) {
-        let text = match first {
+    let mut breakdown_table =
+        String::from("| graph | kind | first failing rate | first rate with TLS above the truth's |\n|---|---|---|---|\n");
+    for b in breakdown(summary) {
+        let text = |rate: Option<f64>| match rate {
             Some(r) => format!("{r}"),
-            None => format!("none up to {highest}"),
+            None => format!("none up to {}", b.highest),
         };
-        breakdown_table.push_str(&format!("| {graph} | {kind} | {text} |\n"));
+        breakdown_table.push_str(&format!("| {} | {} | {} | {} |\n", b.graph, b.kind, text(b.first_failure), text(b.first_search_failure)));
     }
     format!(
         "# Robust solve against wrong loop closures\n\n\
@@ -508,4 +529,51 @@ pub fn write_outputs(dir: &Path, config: &Config, rows: &[Row], wall_seconds: f6
         files.push(path);
     }
     Ok(Outputs { files, table: summary_table(&summary) })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn summary(graph: &str, rate: f64, successes: usize, tls_at_most_truth: usize) -> Summary {
+        Summary {
+            graph: graph.into(),
+            kind: "random",
+            rate,
+            trials: 3,
+            errors: 0,
+            outliers: 0.0,
+            precision: 1.0,
+            recall: 1.0,
+            successes,
+            clean_ratio: 1.0,
+            clean_ratio_max: 1.0,
+            tls_at_most_truth,
+            ate_t: 0.0,
+            ate_t_truth: f64::NAN,
+            certified: 3,
+            steps_certified: 3,
+            gnc_solves: 0.0,
+            seconds: 0.0,
+            time_ratio: 0.0,
+        }
+    }
+
+    #[test]
+    fn breakdown_separates_the_objectives_failures_from_the_searchs() {
+        // Rates out of order: the first failure is at 0.3 (the objective's: TLS <= truth in
+        // every trial), the search's first at 0.7; a graph without failures says none.
+        let rows = [
+            summary("a", 0.7, 1, 2),
+            summary("a", 0.1, 3, 3),
+            summary("a", 0.5, 2, 3),
+            summary("a", 0.3, 2, 3),
+            summary("b", 0.1, 3, 3),
+            summary("b", 0.9, 3, 3),
+        ];
+        let b = breakdown(&rows);
+        assert_eq!(b.len(), 2);
+        assert_eq!((b[0].graph.as_str(), b[0].first_failure, b[0].first_search_failure, b[0].highest), ("a", Some(0.3), Some(0.7), 0.7));
+        assert_eq!((b[1].graph.as_str(), b[1].first_failure, b[1].first_search_failure, b[1].highest), ("b", None, None, 0.9));
+    }
 }
