@@ -245,3 +245,24 @@ fn the_innovation_ranking_recovers_mit_at_rate_0_8() {
     let rel = (s.report.objective - plain.report.objective).abs() / plain.report.objective;
     assert!(rel < 1e-6, "objective {} against the clean optimum {}", s.report.objective, plain.report.objective);
 }
+
+/// intel with 7065 random outliers (rate 0.9, seed 1): GNC and the local search keep five
+/// outliers that bend the map (11.7 times its clean optimum, TLS 0.3 % above the truth's), at
+/// residuals 0.15-1.2, among 785 accepted loop closures. By deletion cost (`robust::innovation`)
+/// they are the 2nd-6th costliest; the swap search's batch move rejects the ten costliest
+/// together, re-admission brings back the inliers among them, and the answer is exact.
+#[test]
+fn the_batch_swap_recovers_intel_at_rate_0_9() {
+    let path = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/intel.g2o"));
+    let (clean, _) = cplsync::io::read_graph(path).unwrap();
+    let plain = cplsync::solve(&clean, &Options::default()).unwrap();
+    let opts = OutlierOptions { rate: 0.9, kind: OutlierKind::Random, seed: 1, ..OutlierOptions::default() };
+    let c = add_outliers(&clean, &plain.poses, &opts).unwrap();
+    let s = cplsync::solve(&c.graph, &robust(TlsOptions::default())).unwrap();
+    let r = s.report.robust.as_ref().unwrap();
+    assert!(r.swap_moves >= 1, "the swap search made no move");
+    assert_eq!(r.inlier, c.inlier, "labels");
+    assert!(s.report.certified);
+    let rel = (s.report.objective - plain.report.objective).abs() / plain.report.objective;
+    assert!(rel < 1e-6, "objective {} against the clean optimum {}", s.report.objective, plain.report.objective);
+}

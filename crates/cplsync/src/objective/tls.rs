@@ -24,11 +24,14 @@
 //!    ([`crate::robust::innovation`]: the residual against its noise plus the poses' relative
 //!    uncertainty), and those predicted above [`INNOVATION_MARGIN`] times the threshold are
 //!    not tried ([`Gnc::rank`]).
-//! 5. The swap search ([`Gnc::swap`]), on the answer of the two starts when it accepts at
-//!    most [`SWAP_MAX_ACCEPTED`] loop closures: a move rejects one accepted loop closure and
-//!    runs the local search without it; kept as in 4. An outlier that closes a long loop can
-//!    fit at a residual near 0 and block the inliers it contradicts, which no single addition
-//!    brings back.
+//! 5. The swap search ([`Gnc::swap`]), on the answer of the two starts: a move rejects
+//!    accepted loop closures and runs the local search without them; kept as in 4. The
+//!    accepted loop closures are ranked by their deletion cost, the predicted fall of the
+//!    objective without each ([`crate::robust::innovation::deletion_costs`]); a move first
+//!    rejects the [`SWAP_BATCH`] costliest together, then, on a problem of at most
+//!    [`SWAP_MAX_ACCEPTED`] loop closures, each alone. An outlier that the map bends to fits
+//!    at a small residual and blocks the inliers it contradicts, which no single addition
+//!    brings back; what it costs the rest of the map gives it away.
 //!
 //! # Two starts ([`TlsOptions::calibrate`])
 //! Real files' information matrices are rarely right (intel's residuals sit at about 1/45 of
@@ -56,7 +59,8 @@
 //! - A step's preconditioner leaves out the edges of weight below
 //!   [`PRECONDITIONER_OMITS_BELOW`] ([`Options::preconditioner_omits`]); its problem keeps them.
 //! - The local search's trials never climb the staircase (an outlier added to a certified
-//!   problem rarely leaves it tight). With [`TlsOptions::latch_climbing`] (not the default),
+//!   problem rarely leaves it tight), nor do the swap search's single rejections (its batch
+//!   rejection does: the map moves far). With [`TlsOptions::latch_climbing`] (not the default),
 //!   neither do a pass's steps after one climbed and still was not certified. Both *can* change
 //!   the answer: the poses a step hands on are then a rank-1 point, not the rounded optimum of
 //!   a higher rank (M3500 with random outliers at rate 0.5, 10 seeds: latched, three maps
@@ -261,8 +265,13 @@ pub const INNOVATION_MAX_WORK: usize = 20_000_000;
 /// this many times the threshold ([`Gnc::rank`]).
 pub const INNOVATION_MARGIN: f64 = 2.0;
 
-/// The swap search ([`Gnc::swap`]) runs when at most this many loop closures are accepted.
+/// The swap search ([`Gnc::swap`]) also tries rejecting each accepted loop closure alone when
+/// at most this many are accepted.
 pub const SWAP_MAX_ACCEPTED: usize = 32;
+
+/// A move of the swap search first rejects this many accepted loop closures together, the
+/// costliest by deletion cost ([`Gnc::swap`]).
+pub const SWAP_BATCH: usize = 10;
 
 /// At most this many moves of the swap search ([`Gnc::swap`]).
 pub const MAX_SWAP_MOVES: usize = 10;
@@ -493,48 +502,57 @@ impl Gnc<'_> {
         Ok(())
     }
 
-    /// The swap search after [`Gnc::improve`], on graphs whose accepted loop closures (edges
-    /// not known to be inliers) number at most [`SWAP_MAX_ACCEPTED`]: a move rejects one
-    /// accepted loop closure $f$, settles without it, and runs the local search with $f$ barred
-    /// ([`Gnc::improve_without`]); it is kept when the TLS objective at `threshold` falls and
-    /// the problem is certified ([`move_kept`]), at most [`MAX_SWAP_MOVES`] times and while the
-    /// search has made fewer than `budget` solves. The accepted loop closures are tried by
-    /// increasing residual: one that fits at $r^2 \approx 0$ is one the map bent to, that no
-    /// other measurement checks. This is the move GNC and re-admission cannot make on a graph
-    /// of few, long loops: an outlier that closes a long, soft loop fits at a residual near 0
-    /// (the chain bends to it), so no residual or weight singles it out, while the inliers it
-    /// contradicts stay rejected, each too expensive to add alone (MIT with
-    /// 9 random outliers, seed 7: one outlier accepted at $r^2 \approx 0$, five inliers rejected;
-    /// rejecting it and then re-admitting them reaches the truth's TLS objective, 163.26
-    /// against 183.75). A graph with few loop closures is also where trying each is cheap.
+    /// The swap search after [`Gnc::improve`]: a move rejects accepted loop closures, settles
+    /// without them and runs the local search ([`Gnc::improve_without`]); it is kept when the
+    /// TLS objective at `threshold` falls and the problem is certified ([`move_kept`]), at most
+    /// [`MAX_SWAP_MOVES`] times and while the search has made fewer than `budget` solves. The
+    /// accepted loop closures are ranked by deletion cost ([`Gnc::swap_order`]: what the rest
+    /// of the map pays for each); a move first rejects the [`SWAP_BATCH`] costliest together
+    /// (settled with the staircase allowed to climb, as the map then moves far; re-admission
+    /// brings back those that fit), then, when at most [`SWAP_MAX_ACCEPTED`] are accepted, each
+    /// alone (barred from coming back). This is the move GNC and re-admission cannot make: an
+    /// outlier the map bent to fits at a small residual, so no residual or weight singles it
+    /// out, while the inliers it contradicts stay rejected, each too expensive to add alone
+    /// (MIT with 9 random outliers, seed 7: one outlier accepted at $r^2 \approx 0$, five
+    /// inliers rejected; rejecting it and then re-admitting them reaches the truth's TLS
+    /// objective, 163.26 against 183.75; intel with 7065, seed 1: five outliers kept, the
+    /// 2nd-6th costliest of 785 accepted loop closures; the batch move reaches the truth's
+    /// TLS objective, 80203.8 against 80438.5).
     fn swap(&self, mut best: Accepted, threshold: f64, budget: usize) -> Result<Accepted> {
         let t = Instant::now();
         let (graph, known) = (self.graph, self.known);
         let tls = |r2: &[f64]| gnc::tls_objective(r2, known, threshold);
-        let accepted = |a: &Accepted| {
-            let mut edges: Vec<usize> = (0..graph.m()).filter(|&e| a.inlier[e] && !known[e]).collect();
-            edges.sort_by(|&x, &y| a.r2[x].total_cmp(&a.r2[y]).then(x.cmp(&y)));
-            edges
-        };
-        if accepted(&best).len() > SWAP_MAX_ACCEPTED {
-            return Ok(best);
-        }
+        let accepted = |a: &Accepted| (0..graph.m()).filter(|&e| a.inlier[e] && !known[e]).collect::<Vec<usize>>();
         let until = self.solves.get().saturating_add(budget);
         let mut current = tls(&best.r2);
         'moves: while best.swap_moves < MAX_SWAP_MOVES {
-            for f in accepted(&best) {
+            let edges = accepted(&best);
+            let few = edges.len() <= SWAP_MAX_ACCEPTED;
+            let (order, by_cost) = self.swap_order(&best, edges)?;
+            // The SWAP_BATCH costliest together (ranked by deletion cost), then, on a problem of
+            // few loop closures, each alone (barred from coming back).
+            let batch = (by_cost && order.len() > 1).then(|| order[..SWAP_BATCH.min(order.len())].to_vec());
+            let singles = if few { order } else { Vec::new() };
+            let trials = batch.into_iter().map(|b| (b, None)).chain(singles.into_iter().map(|f| (vec![f], Some(f))));
+            for (dropped_edges, tabu) in trials {
                 if self.solves.get() >= until {
                     break 'moves;
                 }
                 let mut inlier = best.inlier.clone();
-                inlier[f] = false;
-                // Not connected without f (a loop closure that reconnected the graph): skipped.
+                for &f in &dropped_edges {
+                    inlier[f] = false;
+                }
+                // Not connected without them (a loop closure that reconnected the graph): skipped.
                 if graph.with_edges(&inlier)?.validate().is_err() {
                     continue;
                 }
-                let Settled { inlier, solution, r2, readmitted } = self.settle_without(inlier, &best.solution.poses, threshold, false, Some(f))?;
+                // A batch leaves the map far from the new optimum: its first solve may climb the
+                // staircase (intel with 7065 random outliers, seed 1: at rank 1 the warm solve
+                // stopped in a local minimum, uncertified, 267 above the true inliers' TLS).
+                let climb = tabu.is_none();
+                let Settled { inlier, solution, r2, readmitted } = self.settle_without(inlier, &best.solution.poses, threshold, climb, tabu)?;
                 let dropped = Accepted { inlier, solution, r2, readmitted: 0, local_moves: 0, swap_moves: 0, seconds: 0.0, ..best.clone() };
-                let trial = self.improve_without(dropped, threshold, Some(f), until)?;
+                let trial = self.improve_without(dropped, threshold, tabu, until)?;
                 let value = tls(&trial.r2);
                 if move_kept(value, current, trial.solution.report.certified) {
                     current = value;
@@ -554,6 +572,29 @@ impl Gnc<'_> {
         }
         best.seconds += t.elapsed().as_secs_f64();
         Ok(best)
+    }
+
+    /// The order in which the swap search tries rejecting the accepted loop closures `edges`,
+    /// and whether it is by cost: by decreasing deletion cost ([`innovation::deletion_costs`]:
+    /// what the rest of the map pays for each, its own residual included) when the information
+    /// at `best` is positive definite; else by increasing residual. Ties by index. An outlier
+    /// the map bent to fits at a small residual and costs the rest much (intel with 7065
+    /// random outliers, seed 1: the five kept are the 2nd-6th costliest of 785 accepted loop
+    /// closures; MIT with 180, seed 2: outliers 877 and 895 at residuals 0.42 and 1.74, the 12th
+    /// and 17th of 18 by residual).
+    fn swap_order(&self, best: &Accepted, mut edges: Vec<usize>) -> Result<(Vec<usize>, bool)> {
+        let problem = self.graph.with_edges(&best.inlier)?;
+        match innovation::deletion_costs(self.graph, &problem, &best.solution.poses, &best.solution.landmarks, &edges) {
+            Some(costs) => {
+                let mut order: Vec<(f64, usize)> = costs.into_iter().zip(edges.iter().copied()).collect();
+                order.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+                Ok((order.into_iter().map(|(_, e)| e).collect(), true))
+            }
+            None => {
+                edges.sort_by(|&x, &y| best.r2[x].total_cmp(&best.r2[y]).then(x.cmp(&y)));
+                Ok((edges, false))
+            }
+        }
     }
 
     /// Least squares on the edges `inlier`, solved warm from `poses`, then with the rejected

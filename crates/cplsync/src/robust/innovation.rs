@@ -19,10 +19,12 @@
 //! it ranks candidates; the exact cost is always measured by a solve.
 //!
 //! Cost: one sparse factorization of $\Lambda$ and four solves per candidate
-//! ($\Lambda^{-1}J^{\mathsf T}$, in blocks of [`BLOCK`] candidates).
+//! ($\Lambda^{-1}J^{\mathsf T}$, in blocks of [`BLOCK`] candidates); for the edges of the
+//! problem ([`deletion_costs`]) one factorization and a selected inversion.
 
 use crate::base::c64;
-use crate::linalg::SparseLlt;
+use crate::linalg::selinv::SelectedInverse;
+use crate::linalg::{LowerCsc, SparseLlt};
 use crate::model::graph::{Edge, Pose, PoseGraph};
 use crate::relaxation::rounding::{complex_unknowns, gauge_pose};
 use crate::uncertainty::information::{information_matrix, Unknowns};
@@ -71,6 +73,68 @@ pub fn innovations(graph: &PoseGraph, accepted: &PoseGraph, poses: &[Pose], land
     Some(out)
 }
 
+/// The predicted fall of the objective of `problem` (at its optimum `poses`, `landmarks`) when
+/// each edge `members` (indices into `graph.edges()`, edges *of* `problem`) leaves it:
+/// $r^{\mathsf T}(I - J\Lambda^{-1}J^{\mathsf T})^{-1}r$ with $\Lambda$ the information of `problem`,
+/// which includes the edge (the deletion formula: what the other measurements pay for it,
+/// its own residual included). An edge the map bends to fits at a small residual but costs
+/// the rest of the map: this is large for it. The edge joins two poses of the problem, so its
+/// $6\times6$ block of $\Lambda^{-1}$ lies on the factor's pattern: one factorization and a
+/// selected inversion ([`crate::linalg::selinv`]) serve every edge. `None` as for
+/// [`innovations`]; an edge whose removal would leave a pose unconstrained (a bridge) gets
+/// `f64::INFINITY`.
+pub fn deletion_costs(graph: &PoseGraph, problem: &PoseGraph, poses: &[Pose], landmarks: &[(f64, f64)], members: &[usize]) -> Option<Vec<f64>> {
+    let extended = problem.with_world();
+    let (rho, x) = complex_unknowns(&extended, poses, landmarks);
+    let unknowns = Unknowns::new(&extended, gauge_pose(&extended));
+    let lambda = with_edge_blocks(&information_matrix(&extended, &rho, &x, &unknowns), graph, members, &unknowns);
+    let sigma = SelectedInverse::of(&lambda, None).ok()?;
+    let mut out = Vec::with_capacity(members.len());
+    for &e in members {
+        let lin = Linearized::new(&graph.edges()[e], &rho, &x, &unknowns);
+        let vars: Vec<(usize, usize)> = lin.vars.iter().enumerate().filter_map(|(c, v)| v.map(|v| (c, v))).collect();
+        let block = sigma.block(&vars.iter().map(|&(_, v)| v).collect::<Vec<_>>())?;
+        let k = vars.len();
+        // M = I - J Sigma J^T over the edge's unknowns: positive semidefinite (Sigma contains
+        // the edge), singular for a bridge.
+        let mut m = [[0.0; 4]; 4];
+        for (a, row_a) in lin.jacobian.iter().enumerate() {
+            for (b, row_b) in lin.jacobian.iter().enumerate() {
+                let mut jsj = 0.0;
+                for (p, &(cp, _)) in vars.iter().enumerate() {
+                    for (q, &(cq, _)) in vars.iter().enumerate() {
+                        jsj += row_a[cp] * block[p * k + q] * row_b[cq];
+                    }
+                }
+                m[a][b] = f64::from(u8::from(a == b)) - jsj;
+            }
+        }
+        out.push(quadratic_inverse(&m, &lin.residual).unwrap_or(f64::INFINITY));
+    }
+    Some(out)
+}
+
+
+/// `lambda` with explicit zeros on the whole $6\times6$ block of each edge `members`' two poses
+/// (the rotation term couples only the angles, so a pose's position and the other pose's angle
+/// need not share an entry), so that selected inversion computes every entry the deletion
+/// formula reads.
+fn with_edge_blocks(lambda: &LowerCsc<f64>, graph: &PoseGraph, members: &[usize], unknowns: &Unknowns) -> LowerCsc<f64> {
+    let f = lambda.as_faer();
+    let mut triplets: Vec<(usize, usize, f64)> = Vec::with_capacity(f.compute_nnz() + 21 * members.len());
+    for j in 0..lambda.n() {
+        triplets.extend(f.row_idx_of_col(j).zip(f.val_of_col(j)).map(|(i, &v)| (i, j, v)));
+    }
+    for &e in members {
+        let edge = &graph.edges()[e];
+        let vars: Vec<usize> = [edge.i, edge.j].iter().filter_map(|&p| unknowns.pose[p]).flat_map(|v| v..v + 3).collect();
+        for &a in &vars {
+            triplets.extend(vars.iter().filter(|&&b| b <= a).map(|&b| (a, b, 0.0)));
+        }
+    }
+    LowerCsc::from_triplets(lambda.n(), triplets)
+}
+
 /// An edge's whitened residual and its Jacobian in the unknowns of its two poses.
 struct Linearized {
     residual: [f64; 4],
@@ -112,12 +176,13 @@ impl Linearized {
 }
 
 /// $r^{\mathsf T}M^{-1}r$ for a symmetric positive definite $4\times4$ $M$ (dense Cholesky);
-/// `None` if a pivot is not positive.
+/// `None` if a pivot is not positive (relative to its diagonal entry, beyond round-off).
 fn quadratic_inverse(m: &[[f64; 4]; 4], r: &[f64; 4]) -> Option<f64> {
     let mut l = [[0.0; 4]; 4];
     for j in 0..4 {
         let d = m[j][j] - (0..j).map(|k| l[j][k] * l[j][k]).sum::<f64>();
-        if !(d > 0.0) {
+        // Relative to the diagonal: a pivot at round-off is a singular matrix (a bridge).
+        if !(d > 1e-9 * m[j][j]) {
             return None;
         }
         l[j][j] = d.sqrt();
@@ -255,6 +320,28 @@ mod tests {
             }
         }
         (0..n).map(|r| m[r][n] / m[r][r]).collect()
+    }
+
+    #[test]
+    fn the_deletion_cost_is_the_exact_fall_of_the_objective() {
+        // The ring with its closing edge in the problem: removing it lets the chain relax to
+        // its odometry (objective 0), so the fall is the whole optimum's objective.
+        let n = 12;
+        let graph = ring(n, (1.0 + 0.3, 0.2, std::f64::consts::TAU / n as f64 + 0.01));
+        let m = graph.m();
+        let full = crate::solve(&graph, &crate::Options::default()).unwrap();
+        let f: f64 = crate::robust::residual::residuals(&graph, &full.poses).iter().sum();
+        let costs = deletion_costs(&graph, &graph, &full.poses, &[], &[m - 1, 0]).unwrap();
+        assert!((costs[0] - f).abs() < 0.02 * f, "predicted {}, exact {f}", costs[0]);
+        // An odometry edge of the ring is no bridge either: removing it also frees the ring.
+        assert!((costs[1] - f).abs() < 0.02 * f, "predicted {}, exact {f}", costs[1]);
+        // A bridge: a pose hanging off the ring by one edge.
+        let mut g = graph.clone();
+        g.add_vertex(99, Pose { x: 5.0, y: 5.0, theta: 0.3 }).unwrap();
+        g.add_edge(3, 99, 1.0, 0.0, 0.0, Weights::KappaTau { kappa: 50.0, tau: 20.0 }).unwrap();
+        let s = crate::solve(&g, &crate::Options::default()).unwrap();
+        let bridge = deletion_costs(&g, &g, &s.poses, &[], &[g.m() - 1]).unwrap();
+        assert_eq!(bridge[0], f64::INFINITY);
     }
 
     #[test]
