@@ -200,21 +200,18 @@ fn latch_climbing_stops_a_pass_climbing_after_a_failed_climb() {
     assert!(climbing > 2, "{climbing} failed climbs by default");
 }
 
-/// MIT with 9 random outliers (rate 0.3, seed 7, the protocol of `simulate outliers`): one
-/// outlier closes a long loop at a residual near 0 and keeps five inliers out, which no
-/// addition of the local search brings back; the swap search rejects it, and the answer is
-/// exact: the true labels, the clean graph's certified optimum.
-#[test]
-fn the_swap_search_recovers_mit_from_an_outlier_that_fits_a_long_loop() {
-    let path = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/MIT.g2o"));
-    let (clean, _) = cplsync::io::read_graph(path).unwrap();
+/// A bundled graph `name` with random outliers at `rate` (seed `seed`, the protocol of
+/// `simulate outliers`), solved with `--robust tls`: asserts an exact answer (the true labels,
+/// weights that agree with them, the clean graph's certified optimum) and returns the robust
+/// report and the number of outliers.
+fn exact_recovery(name: &str, rate: f64, seed: u64) -> (cplsync::RobustReport, usize) {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data").join(format!("{name}.g2o"));
+    let (clean, _) = cplsync::io::read_graph(&path).unwrap();
     let plain = cplsync::solve(&clean, &Options::default()).unwrap();
-    let opts = OutlierOptions { rate: 0.3, kind: OutlierKind::Random, seed: 7, ..OutlierOptions::default() };
+    let opts = OutlierOptions { rate, kind: OutlierKind::Random, seed, ..OutlierOptions::default() };
     let c = add_outliers(&clean, &plain.poses, &opts).unwrap();
-    assert_eq!(c.outliers, 9);
     let s = cplsync::solve(&c.graph, &robust(TlsOptions::default())).unwrap();
-    let r = s.report.robust.as_ref().unwrap();
-    assert!(r.swap_moves >= 1, "the swap search made no move");
+    let r = s.report.robust.clone().unwrap();
     assert_eq!(r.inlier, c.inlier, "labels");
     for (w, &a) in r.weights.iter().zip(&r.inlier) {
         assert!(if a { *w >= 0.5 } else { *w < 0.5 }, "weight {w} against label {a}");
@@ -222,6 +219,17 @@ fn the_swap_search_recovers_mit_from_an_outlier_that_fits_a_long_loop() {
     assert!(s.report.certified);
     let rel = (s.report.objective - plain.report.objective).abs() / plain.report.objective;
     assert!(rel < 1e-6, "objective {} against the clean optimum {}", s.report.objective, plain.report.objective);
+    (r, c.outliers)
+}
+
+/// MIT with 9 random outliers (rate 0.3, seed 7): one outlier closes a long loop at a residual
+/// near 0 and keeps five inliers out, which no addition of the local search brings back; the
+/// swap search rejects it, and the answer is exact.
+#[test]
+fn the_swap_search_recovers_mit_from_an_outlier_that_fits_a_long_loop() {
+    let (r, outliers) = exact_recovery("MIT", 0.3, 7);
+    assert_eq!(outliers, 9);
+    assert!(r.swap_moves >= 1, "the swap search made no move");
 }
 
 /// MIT with 80 random outliers (rate 0.8, seed 1): the inliers GNC lost close long loops, so
@@ -232,18 +240,8 @@ fn the_swap_search_recovers_mit_from_an_outlier_that_fits_a_long_loop() {
 /// optimum); by innovation it is exact.
 #[test]
 fn the_innovation_ranking_recovers_mit_at_rate_0_8() {
-    let path = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/MIT.g2o"));
-    let (clean, _) = cplsync::io::read_graph(path).unwrap();
-    let plain = cplsync::solve(&clean, &Options::default()).unwrap();
-    let opts = OutlierOptions { rate: 0.8, kind: OutlierKind::Random, seed: 1, ..OutlierOptions::default() };
-    let c = add_outliers(&clean, &plain.poses, &opts).unwrap();
-    assert_eq!(c.outliers, 80);
-    let s = cplsync::solve(&c.graph, &robust(TlsOptions::default())).unwrap();
-    let r = s.report.robust.as_ref().unwrap();
-    assert_eq!(r.inlier, c.inlier, "labels");
-    assert!(s.report.certified);
-    let rel = (s.report.objective - plain.report.objective).abs() / plain.report.objective;
-    assert!(rel < 1e-6, "objective {} against the clean optimum {}", s.report.objective, plain.report.objective);
+    let (_, outliers) = exact_recovery("MIT", 0.8, 1);
+    assert_eq!(outliers, 80);
 }
 
 /// intel with 7065 random outliers (rate 0.9, seed 1): GNC and the local search keep five
@@ -253,16 +251,6 @@ fn the_innovation_ranking_recovers_mit_at_rate_0_8() {
 /// together, re-admission brings back the inliers among them, and the answer is exact.
 #[test]
 fn the_batch_swap_recovers_intel_at_rate_0_9() {
-    let path = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/intel.g2o"));
-    let (clean, _) = cplsync::io::read_graph(path).unwrap();
-    let plain = cplsync::solve(&clean, &Options::default()).unwrap();
-    let opts = OutlierOptions { rate: 0.9, kind: OutlierKind::Random, seed: 1, ..OutlierOptions::default() };
-    let c = add_outliers(&clean, &plain.poses, &opts).unwrap();
-    let s = cplsync::solve(&c.graph, &robust(TlsOptions::default())).unwrap();
-    let r = s.report.robust.as_ref().unwrap();
+    let (r, _) = exact_recovery("intel", 0.9, 1);
     assert!(r.swap_moves >= 1, "the swap search made no move");
-    assert_eq!(r.inlier, c.inlier, "labels");
-    assert!(s.report.certified);
-    let rel = (s.report.objective - plain.report.objective).abs() / plain.report.objective;
-    assert!(rel < 1e-6, "objective {} against the clean optimum {}", s.report.objective, plain.report.objective);
 }
