@@ -254,3 +254,13 @@ fn the_batch_swap_recovers_intel_at_rate_0_9() {
     let (r, _) = exact_recovery("intel", 0.9, 1);
     assert!(r.swap_moves >= 1, "the swap search made no move");
 }
+
+/// MIT with 180 random outliers (rate 0.9, seed 1): on a problem of at most 32 accepted loop
+/// closures the swap search tries single rejections before the batch; with the batch first,
+/// it was the first improving move and led to a map 4198 times its clean optimum.
+#[test]
+fn the_swap_search_tries_singles_before_the_batch_on_few_loop_closures() {
+    let (r, outliers) = exact_recovery("MIT", 0.9, 1);
+    assert_eq!(outliers, 180);
+    assert!(r.swap_moves >= 1, "the swap search made no move");
+}

@@ -27,9 +27,9 @@
 //! 5. The swap search ([`Gnc::swap`]), on the answer of the two starts: a move rejects
 //!    accepted loop closures and runs the local search without them; kept as in 4. The
 //!    accepted loop closures are ranked by their deletion cost, the predicted fall of the
-//!    objective without each ([`crate::robust::innovation::deletion_costs`]); a move first
-//!    rejects the [`SWAP_BATCH`] costliest together, then, on a problem of at most
-//!    [`SWAP_MAX_ACCEPTED`] loop closures, each alone. An outlier that the map bends to fits
+//!    objective without each ([`crate::robust::innovation::deletion_costs`]); on a problem of
+//!    at most [`SWAP_MAX_ACCEPTED`] loop closures a move first rejects each alone, then (on
+//!    every problem) the [`SWAP_BATCH`] costliest together. An outlier that the map bends to fits
 //!    at a small residual and blocks the inliers it contradicts, which no single addition
 //!    brings back; what it costs the rest of the map gives it away.
 //!
@@ -269,7 +269,7 @@ pub const INNOVATION_MARGIN: f64 = 2.0;
 /// at most this many are accepted.
 pub const SWAP_MAX_ACCEPTED: usize = 32;
 
-/// A move of the swap search first rejects this many accepted loop closures together, the
+/// The swap search's batch move rejects this many accepted loop closures together, the
 /// costliest by deletion cost ([`Gnc::swap`]).
 pub const SWAP_BATCH: usize = 10;
 
@@ -507,10 +507,10 @@ impl Gnc<'_> {
     /// TLS objective at `threshold` falls and the problem is certified ([`move_kept`]), at most
     /// [`MAX_SWAP_MOVES`] times and while the search has made fewer than `budget` solves. The
     /// accepted loop closures are ranked by deletion cost ([`Gnc::swap_order`]: what the rest
-    /// of the map pays for each); a move first rejects the [`SWAP_BATCH`] costliest together
+    /// of the map pays for each); when at most [`SWAP_MAX_ACCEPTED`] are accepted a move first
+    /// rejects each alone (barred from coming back), then the [`SWAP_BATCH`] costliest together
     /// (settled with the staircase allowed to climb, as the map then moves far; re-admission
-    /// brings back those that fit), then, when at most [`SWAP_MAX_ACCEPTED`] are accepted, each
-    /// alone (barred from coming back). This is the move GNC and re-admission cannot make: an
+    /// brings back those that fit). This is the move GNC and re-admission cannot make: an
     /// outlier the map bent to fits at a small residual, so no residual or weight singles it
     /// out, while the inliers it contradicts stay rejected, each too expensive to add alone
     /// (MIT with 9 random outliers, seed 7: one outlier accepted at $r^2 \approx 0$, five
@@ -529,11 +529,13 @@ impl Gnc<'_> {
             let edges = accepted(&best);
             let few = edges.len() <= SWAP_MAX_ACCEPTED;
             let (order, by_cost) = self.swap_order(&best, edges)?;
-            // The SWAP_BATCH costliest together (ranked by deletion cost), then, on a problem of
-            // few loop closures, each alone (barred from coming back).
+            // On a problem of few loop closures each alone first (barred from coming back), then
+            // the SWAP_BATCH costliest together (ranked by deletion cost): a batch that is the
+            // first improving move can lead elsewhere (MIT with 180 random outliers, seed 1:
+            // exact with singles first, 4198x its clean optimum with the batch first).
             let batch = (by_cost && order.len() > 1).then(|| order[..SWAP_BATCH.min(order.len())].to_vec());
             let singles = if few { order } else { Vec::new() };
-            let trials = batch.into_iter().map(|b| (b, None)).chain(singles.into_iter().map(|f| (vec![f], Some(f))));
+            let trials = singles.into_iter().map(|f| (vec![f], Some(f))).chain(batch.into_iter().map(|b| (b, None)));
             for (dropped_edges, tabu) in trials {
                 if self.solves.get() >= until {
                     break 'moves;
