@@ -233,7 +233,7 @@ fn the_swap_search_recovers_mit_from_an_outlier_that_fits_a_long_loop() {
 }
 
 /// MIT with 80 random outliers (rate 0.8, seed 1): the inliers GNC lost close long loops, so
-/// at the answer without them their residuals are 1e4-5e4 (ranked 6th-25th of 88 rejected
+/// at the answer without them their residuals are 9e3-9e4 (ranked 24th-75th of 88 rejected
 /// loop closures by residual, behind outliers), while their innovation (the predicted cost of
 /// adding one, `robust::innovation`) after the swap search rejects the one outlier kept ranks
 /// them first. Ranked by residual the answer lost 9 inliers (clean objective 6300 times its

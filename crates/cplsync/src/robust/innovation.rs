@@ -114,7 +114,6 @@ pub fn deletion_costs(graph: &PoseGraph, problem: &PoseGraph, poses: &[Pose], la
     Some(out)
 }
 
-
 /// `lambda` with explicit zeros on the whole $6\times6$ block of each edge `members`' two poses
 /// (the rotation term couples only the angles, so a pose's position and the other pose's angle
 /// need not share an entry), so that selected inversion computes every entry the deletion
