@@ -290,7 +290,6 @@ fn move_kept(value: f64, current: f64, certified: bool) -> bool {
 }
 
 /// A pass's final problem: least squares on its accepted edges.
-#[derive(Clone)]
 struct Accepted {
     inlier: Vec<bool>,
     weights: Vec<f64>,
@@ -415,9 +414,10 @@ impl Gnc<'_> {
         Ok(Accepted { inlier, weights: pass.weights, solution, r2, reconnected, readmitted, local_moves: 0, swap_moves: 0, converged: pass.converged, seconds })
     }
 
-    /// The local search on a final problem: a move re-admits the
-    /// [`LOCAL_SEARCH_CANDIDATES`] rejected loop closures of smallest residual together, else
-    /// one of them (in that order), and settles; the first move that lowers the TLS objective
+    /// The local search on a final problem: a move re-admits the first
+    /// [`LOCAL_SEARCH_CANDIDATES`] rejected loop closures of [`Gnc::rank`] (smallest residual,
+    /// or smallest innovation on a problem of few loop closures) together, else one of them
+    /// (in that order), and settles; the first move that lowers the TLS objective
     /// at `threshold` and whose problem is certified ([`move_kept`]) is kept, at most
     /// [`MAX_LOCAL_MOVES`] times. (One edge per move, a start that had rejected many inliers
     /// grew back by one solve per edge: the strict start of a City of 2000 poses with 561
@@ -553,7 +553,18 @@ impl Gnc<'_> {
                 // stopped in a local minimum, uncertified, 267 above the true inliers' TLS).
                 let climb = tabu.is_none();
                 let Settled { inlier, solution, r2, readmitted } = self.settle_without(inlier, &best.solution.poses, threshold, climb, tabu)?;
-                let dropped = Accepted { inlier, solution, r2, readmitted: 0, local_moves: 0, swap_moves: 0, seconds: 0.0, ..best.clone() };
+                let dropped = Accepted {
+                    inlier,
+                    solution,
+                    r2,
+                    weights: best.weights.clone(),
+                    reconnected: best.reconnected.clone(),
+                    readmitted: 0,
+                    local_moves: 0,
+                    swap_moves: 0,
+                    converged: best.converged,
+                    seconds: 0.0,
+                };
                 let trial = self.improve_without(dropped, threshold, tabu, until)?;
                 let value = tls(&trial.r2);
                 if move_kept(value, current, trial.solution.report.certified) {

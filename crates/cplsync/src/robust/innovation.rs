@@ -37,10 +37,7 @@ pub const BLOCK: usize = 32;
 /// [`PoseGraph::with_edges`]) at its optimum `poses`, `landmarks`. `None` when $\Lambda$ is not
 /// positive definite there (the poses are not a strict minimum of `accepted`).
 pub fn innovations(graph: &PoseGraph, accepted: &PoseGraph, poses: &[Pose], landmarks: &[(f64, f64)], candidates: &[usize]) -> Option<Vec<f64>> {
-    let extended = accepted.with_world();
-    let (rho, x) = complex_unknowns(&extended, poses, landmarks);
-    let unknowns = Unknowns::new(&extended, gauge_pose(&extended));
-    let lambda = information_matrix(&extended, &rho, &x, &unknowns);
+    let Linearization { rho, x, unknowns, lambda } = Linearization::at(accepted, poses, landmarks);
     let mut llt = SparseLlt::<f64>::with_symbolic(SparseLlt::<f64>::analyze(&lambda, None).ok()?);
     llt.factor(&lambda).ok()?;
     let n = unknowns.count;
@@ -84,10 +81,8 @@ pub fn innovations(graph: &PoseGraph, accepted: &PoseGraph, poses: &[Pose], land
 /// [`innovations`]; an edge whose removal would leave a pose unconstrained (a bridge) gets
 /// `f64::INFINITY`.
 pub fn deletion_costs(graph: &PoseGraph, problem: &PoseGraph, poses: &[Pose], landmarks: &[(f64, f64)], members: &[usize]) -> Option<Vec<f64>> {
-    let extended = problem.with_world();
-    let (rho, x) = complex_unknowns(&extended, poses, landmarks);
-    let unknowns = Unknowns::new(&extended, gauge_pose(&extended));
-    let lambda = with_edge_blocks(&information_matrix(&extended, &rho, &x, &unknowns), graph, members, &unknowns);
+    let Linearization { rho, x, unknowns, lambda } = Linearization::at(problem, poses, landmarks);
+    let lambda = with_edge_blocks(&lambda, graph, members, &unknowns);
     let sigma = SelectedInverse::of(&lambda, None).ok()?;
     let mut out = Vec::with_capacity(members.len());
     for &e in members {
@@ -112,6 +107,28 @@ pub fn deletion_costs(graph: &PoseGraph, problem: &PoseGraph, poses: &[Pose], la
         out.push(quadratic_inverse(&m, &lin.residual).unwrap_or(f64::INFINITY));
     }
     Some(out)
+}
+
+/// A least-squares problem's unknowns at given poses and its information there.
+struct Linearization {
+    /// Every translation node (poses, the world pose of a graph with priors, landmarks).
+    rho: Vec<c64>,
+    x: Vec<c64>,
+    unknowns: Unknowns,
+    /// $\Lambda$ (lower triangle, [`information_matrix`]).
+    lambda: LowerCsc<f64>,
+}
+
+impl Linearization {
+    /// `problem` (with its world pose when it has priors) at `poses`, `landmarks`, the gauge
+    /// pose held fixed.
+    fn at(problem: &PoseGraph, poses: &[Pose], landmarks: &[(f64, f64)]) -> Self {
+        let extended = problem.with_world();
+        let (rho, x) = complex_unknowns(&extended, poses, landmarks);
+        let unknowns = Unknowns::new(&extended, gauge_pose(&extended));
+        let lambda = information_matrix(&extended, &rho, &x, &unknowns);
+        Linearization { rho, x, unknowns, lambda }
+    }
 }
 
 /// `lambda` with explicit zeros on the whole $6\times6$ block of each edge `members`' two poses
@@ -260,9 +277,8 @@ mod tests {
         keep[m - 1] = false;
         let accepted = graph.with_edges(&keep).unwrap();
         let poses = chain_poses(5);
-        let (rho, x) = complex_unknowns(&accepted, &poses, &[]);
-        let unknowns = Unknowns::new(&accepted, 0);
-        let lambda = dense(&information_matrix(&accepted, &rho, &x, &unknowns));
+        let Linearization { rho, x, unknowns, lambda } = Linearization::at(&accepted, &poses, &[]);
+        let lambda = dense(&lambda);
         let lin = Linearized::new(&graph.edges()[m - 1], &rho, &x, &unknowns);
         let d = unknowns.count;
         let mut jd = vec![vec![0.0; d]; 4];
