@@ -439,16 +439,11 @@ impl Gnc<'_> {
         let mut current = tls(&best.r2);
         while best.local_moves < MAX_LOCAL_MOVES && self.solves.get() < until {
             let mut candidates: Vec<usize> = (0..graph.m()).filter(|&e| !best.inlier[e] && !known[e] && Some(e) != tabu).collect();
-            self.rank(&best, &mut candidates, threshold)?;
+            let predicted = self.rank(&best, &mut candidates, threshold)?;
             candidates.truncate(LOCAL_SEARCH_CANDIDATES);
-            // First all candidates at once, then each alone: a start that rejected many
-            // inliers (the strict start at a noise scale below 1) grows back by batches,
-            // one solve for up to LOCAL_SEARCH_CANDIDATES edges.
-            let batch = (candidates.len() > 1).then(|| candidates.clone());
-            let mut moved = None;
-            for trial_edges in batch.into_iter().chain(candidates.iter().map(|&e| vec![e])) {
+            let try_move = |trial_edges: &[usize]| -> Result<Option<(Settled, f64)>> {
                 let mut inlier = best.inlier.clone();
-                for &e in &trial_edges {
+                for &e in trial_edges {
                     inlier[e] = true;
                 }
                 // A trial does not climb the staircase: one edge added to a certified problem is
@@ -461,9 +456,22 @@ impl Gnc<'_> {
                 // an outlier (M3500 with 1954 random outliers, seed 2: a batch with outliers
                 // lowered the TLS objective, left the final problem uncertified at rank 2 and
                 // the map 42 times its clean optimum).
-                if move_kept(value, current, trial.solution.report.certified) {
-                    moved = Some((trial, value, trial_edges.len()));
-                    break;
+                Ok(move_kept(value, current, trial.solution.report.certified).then_some((trial, value)))
+            };
+            // First all candidates at once, then each alone: a start that rejected many
+            // inliers (the strict start at a noise scale below 1) grows back by batches,
+            // one solve for up to LOCAL_SEARCH_CANDIDATES edges.
+            let mut moved = None;
+            if candidates.len() > 1 {
+                moved = try_move(&candidates)?.map(|(trial, value)| (trial, value, candidates.len()));
+            }
+            if moved.is_none() {
+                let singles = if predicted { candidates.clone() } else { self.paying_alone(&best, &candidates, threshold)? };
+                for &e in &singles {
+                    if let Some((trial, value)) = try_move(&[e])? {
+                        moved = Some((trial, value, 1));
+                        break;
+                    }
                 }
             }
             let Some((trial, value, added)) = moved else { break };
@@ -475,31 +483,51 @@ impl Gnc<'_> {
         Ok(best)
     }
 
-    /// Orders the local search's `candidates` (rejected loop closures) by their innovation,
-    /// the predicted cost of adding each alone to `best`'s problem
-    /// ([`crate::robust::innovation`]), when that problem accepts at most
-    /// [`INNOVATION_MAX_ACCEPTED`] loop closures and the ranking's work (candidates times
-    /// unknowns) is at most [`INNOVATION_MAX_WORK`]; else (or when the information at `best`
-    /// is not positive definite) by residual. Ties by index. Ranked by innovation, a candidate
-    /// predicted to cost more than [`INNOVATION_MARGIN`] times `threshold` is left out: adding
-    /// it alone would not lower the TLS objective (it saves `threshold`), by a margin for the
-    /// first-order prediction.
-    fn rank(&self, best: &Accepted, candidates: &mut Vec<usize>, threshold: f64) -> Result<()> {
+    /// Orders the local search's `candidates` (rejected loop closures); returns whether they
+    /// were predicted. When `best`'s problem accepts at most [`INNOVATION_MAX_ACCEPTED`] loop
+    /// closures and the ranking's work (candidates times unknowns) is at most
+    /// [`INNOVATION_MAX_WORK`], by their innovation, the predicted cost of adding each alone to
+    /// `best`'s problem ([`crate::robust::innovation`]), and a candidate predicted to cost more
+    /// than [`INNOVATION_MARGIN`] times `threshold` is left out: adding it alone would not
+    /// lower the TLS objective (it saves `threshold`), by a margin for the first-order
+    /// prediction. Else (or when the information at `best` is not positive definite) by
+    /// residual, none left out. Ties by index.
+    fn rank(&self, best: &Accepted, candidates: &mut Vec<usize>, threshold: f64) -> Result<bool> {
         let (graph, known) = (self.graph, self.known);
+        candidates.sort_by(|&x, &y| best.r2[x].total_cmp(&best.r2[y]).then(x.cmp(&y)));
         let accepted = (0..graph.m()).filter(|&e| best.inlier[e] && !known[e]).count();
         let work = candidates.len().saturating_mul(3 * (graph.n() + graph.landmark_count()));
-        let innovations = if accepted <= INNOVATION_MAX_ACCEPTED && work <= INNOVATION_MAX_WORK {
-            let problem = graph.with_edges(&best.inlier)?;
-            innovation::innovations(graph, &problem, &best.solution.poses, &best.solution.landmarks, candidates)
-        } else {
-            None
-        };
-        let limit = if innovations.is_some() { INNOVATION_MARGIN * threshold } else { f64::INFINITY };
-        let key = innovations.unwrap_or_else(|| candidates.iter().map(|&e| best.r2[e]).collect());
-        let mut order: Vec<(f64, usize)> = key.into_iter().zip(candidates.iter().copied()).filter(|&(k, _)| k <= limit).collect();
+        if accepted > INNOVATION_MAX_ACCEPTED || work > INNOVATION_MAX_WORK {
+            return Ok(false);
+        }
+        let Some(innovations) = self.innovations(best, candidates)? else { return Ok(false) };
+        let limit = INNOVATION_MARGIN * threshold;
+        let mut order: Vec<(f64, usize)> = innovations.into_iter().zip(candidates.iter().copied()).filter(|&(k, _)| k <= limit).collect();
         order.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
         *candidates = order.into_iter().map(|(_, e)| e).collect();
-        Ok(())
+        Ok(true)
+    }
+
+    /// The local search's `candidates` ranked by residual ([`Gnc::rank`] did not predict
+    /// them) that are worth a trial alone, in their order: those whose innovation is at most
+    /// [`INNOVATION_MARGIN`] times `threshold` (all when the information at `best` is not
+    /// positive definite). Predicted only once the move's batch failed: most moves on graphs
+    /// of many loop closures are batches (a start that rejected many inliers grows back), and
+    /// on those graphs a move that finds nothing tried every candidate alone (CSAIL with 128
+    /// random outliers: 10 solves per failed move, none of which could pay).
+    fn paying_alone(&self, best: &Accepted, candidates: &[usize], threshold: f64) -> Result<Vec<usize>> {
+        let limit = INNOVATION_MARGIN * threshold;
+        Ok(match self.innovations(best, candidates)? {
+            Some(innovations) => candidates.iter().zip(&innovations).filter(|&(_, &k)| k <= limit).map(|(&e, _)| e).collect(),
+            None => candidates.to_vec(),
+        })
+    }
+
+    /// The innovations of `candidates` against `best`'s problem at its optimum
+    /// ([`innovation::innovations`]).
+    fn innovations(&self, best: &Accepted, candidates: &[usize]) -> Result<Option<Vec<f64>>> {
+        let problem = self.graph.with_edges(&best.inlier)?;
+        Ok(innovation::innovations(self.graph, &problem, &best.solution.poses, &best.solution.landmarks, candidates))
     }
 
     /// The swap search after [`Gnc::improve`]: a move rejects accepted loop closures, settles
