@@ -865,6 +865,67 @@ mod tests {
         assert!((gnc::tls_objective(&improved.r2, &known, c2) - all).abs() <= 1e-6 * all);
     }
 
+    /// A chain like [`bent_loop`]'s with more than [`INNOVATION_MAX_ACCEPTED`] short loop
+    /// closures that agree with its odometry, its long loop closure (the truth, far above the
+    /// threshold at the odometry's optimum, cheap to add) and `outliers` loop closures 25 m
+    /// off, those two kinds rejected at the start. Returns the graph, the long loop closure
+    /// and the start.
+    fn many_loops_with_outliers(outliers: u64) -> (PoseGraph, usize, Vec<bool>) {
+        let w = Weights::KappaTau { kappa: 100.0, tau: 100.0 };
+        let (n, delta) = (40u64, 0.002);
+        let mut g = PoseGraph::new("many loops");
+        for k in 0..n - 1 {
+            g.add_edge(k, k + 1, 1.0, 0.0, delta, w).unwrap();
+        }
+        // Two odometry steps composed: they agree with the chain and make it no stiffer in bending
+        // than a weight of 100 per step (their own weight is small).
+        let short = Weights::KappaTau { kappa: 1.0, tau: 1.0 };
+        for k in 0..n - 2 {
+            g.add_edge(k, k + 2, 1.0 + delta.cos(), delta.sin(), 2.0 * delta, short).unwrap();
+        }
+        let long = g.add_edge(0, n - 1, (n - 1) as f64, 0.0, 0.0, w).unwrap();
+        let bad: Vec<usize> = (0..outliers).map(|k| g.add_edge(k, k + 20, 20.0, 25.0, 1.0, w).unwrap()).collect();
+        let mut inlier = vec![true; g.m()];
+        inlier[long] = false;
+        for e in bad {
+            inlier[e] = false;
+        }
+        (g, long, inlier)
+    }
+
+    /// On a problem of many loop closures the candidates are ranked by residual and a failed
+    /// batch is followed by single trials only of candidates whose innovation pays
+    /// ([`Gnc::paying_alone`]): with only outliers rejected, a move tries the batch and stops
+    /// (one solve instead of one per candidate), and a cheap long loop closure among them is
+    /// still tried alone and brought back.
+    #[test]
+    fn the_local_search_tries_alone_only_the_candidates_that_can_pay() {
+        let tls = TlsOptions::default();
+        let options = Options::default();
+        for with_long in [false, true] {
+            let (g, long, mut inlier) = many_loops_with_outliers(4);
+            if !with_long {
+                inlier[long] = true;
+            }
+            let (known, c2) = (tls.known(&g), tls.threshold);
+            let gnc = Gnc { graph: &g, known: &known, tls: &tls, options: options.clone(), start: Instant::now(), solves: std::cell::Cell::new(0) };
+            let first = crate::solver::solve(&g.with_edges(&inlier).unwrap(), &options).unwrap();
+            let Settled { inlier, solution, r2, readmitted } = gnc.settle(inlier, &first.poses, c2, true).unwrap();
+            let accepted = (0..g.m()).filter(|&e| inlier[e] && !known[e]).count();
+            assert!(accepted > INNOVATION_MAX_ACCEPTED, "{accepted} accepted loop closures");
+            assert_eq!(inlier[long], !with_long, "residual {}", r2[long]);
+            let start = Accepted { inlier, weights: vec![1.0; g.m()], solution, r2, reconnected: Vec::new(), readmitted, local_moves: 0, swap_moves: 0, converged: true, seconds: 0.0 };
+            let before = gnc.solves.get();
+            let improved = gnc.improve(start, c2).unwrap();
+            if with_long {
+                assert!(improved.inlier[long] && improved.local_moves == 1, "the long loop closure comes back alone");
+            } else {
+                assert_eq!(improved.local_moves, 0);
+                assert_eq!(gnc.solves.get() - before, 1, "the batch only: no outlier is tried alone");
+            }
+        }
+    }
+
     /// A straight 60-pose chain (exact odometry), four loop closures from poses 50..53 back to
     /// 0..3 that measure the truth, and one outlier from 5 to 45 (2 rad and 25 m off) that the
     /// chain bends to (its residual there: 0.05). Started from the outlier accepted and the four rejected (far above the
