@@ -877,8 +877,8 @@ mod tests {
         for k in 0..n - 1 {
             g.add_edge(k, k + 1, 1.0, 0.0, delta, w).unwrap();
         }
-        // Two odometry steps composed: they agree with the chain and make it no stiffer in bending
-        // than a weight of 100 per step (their own weight is small).
+        // Two odometry steps composed, at weight 1: loop closures that agree with the chain (they
+        // fit at the start) and barely stiffen it.
         let short = Weights::KappaTau { kappa: 1.0, tau: 1.0 };
         for k in 0..n - 2 {
             g.add_edge(k, k + 2, 1.0 + delta.cos(), delta.sin(), 2.0 * delta, short).unwrap();
@@ -919,6 +919,7 @@ mod tests {
             let improved = gnc.improve(start, c2).unwrap();
             if with_long {
                 assert!(improved.inlier[long] && improved.local_moves == 1, "the long loop closure comes back alone");
+                assert_eq!(improved.inlier.iter().filter(|&&a| a).count(), g.m() - 4, "the outliers stay out");
             } else {
                 assert_eq!(improved.local_moves, 0);
                 assert_eq!(gnc.solves.get() - before, 1, "the batch only: no outlier is tried alone");
