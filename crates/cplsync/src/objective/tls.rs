@@ -23,7 +23,8 @@
 //!    ranked by their innovation instead, the predicted cost of adding each
 //!    ([`crate::robust::innovation`]: the residual against its noise plus the poses' relative
 //!    uncertainty), and those predicted above [`INNOVATION_MARGIN`] times the threshold are
-//!    not tried ([`Gnc::rank`]).
+//!    not tried ([`Gnc::rank`]); on larger problems, after a failed batch, only the
+//!    candidates so predicted to pay are tried alone ([`Gnc::paying_alone`]).
 //! 5. The swap search ([`Gnc::swap`]), on the answer of the two starts: a move rejects
 //!    accepted loop closures and runs the local search without them; kept as in 4. The
 //!    accepted loop closures are ranked by their deletion cost, the predicted fall of the
