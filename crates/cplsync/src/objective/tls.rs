@@ -284,6 +284,12 @@ pub const SWAP_SOLVES_PER_GNC_SOLVE: usize = 4;
 /// A move is kept when it lowers the TLS objective by more than this (relative).
 pub const MOVE_TOLERANCE: f64 = 1e-9;
 
+/// Sorts `edges` by increasing residual `r2`, ties by index (the searches' order when nothing
+/// is predicted).
+fn by_residual(edges: &mut [usize], r2: &[f64]) {
+    edges.sort_by(|&x, &y| r2[x].total_cmp(&r2[y]).then(x.cmp(&y)));
+}
+
 /// Whether a local-search move is kept: it lowers the TLS objective `current` to `value` by
 /// more than [`MOVE_TOLERANCE`] (relative), and its least-squares problem is `certified`.
 fn move_kept(value: f64, current: f64, certified: bool) -> bool {
@@ -495,7 +501,7 @@ impl Gnc<'_> {
     /// residual, none left out. Ties by index.
     fn rank(&self, best: &Accepted, candidates: &mut Vec<usize>, threshold: f64) -> Result<bool> {
         let (graph, known) = (self.graph, self.known);
-        candidates.sort_by(|&x, &y| best.r2[x].total_cmp(&best.r2[y]).then(x.cmp(&y)));
+        by_residual(candidates, &best.r2);
         let accepted = (0..graph.m()).filter(|&e| best.inlier[e] && !known[e]).count();
         let work = candidates.len().saturating_mul(3 * (graph.n() + graph.landmark_count()));
         if accepted > INNOVATION_MAX_ACCEPTED || work > INNOVATION_MAX_WORK {
@@ -633,7 +639,7 @@ impl Gnc<'_> {
                 Ok((order.into_iter().map(|(_, e)| e).collect(), true))
             }
             None => {
-                edges.sort_by(|&x, &y| best.r2[x].total_cmp(&best.r2[y]).then(x.cmp(&y)));
+                by_residual(&mut edges, &best.r2);
                 Ok((edges, false))
             }
         }
@@ -904,7 +910,8 @@ mod tests {
         let tls = TlsOptions::default();
         let options = Options::default();
         for with_long in [false, true] {
-            let (g, long, mut inlier) = many_loops_with_outliers(4);
+            let outliers = 4;
+            let (g, long, mut inlier) = many_loops_with_outliers(outliers);
             if !with_long {
                 inlier[long] = true;
             }
@@ -920,7 +927,7 @@ mod tests {
             let improved = gnc.improve(start, c2).unwrap();
             if with_long {
                 assert!(improved.inlier[long] && improved.local_moves == 1, "the long loop closure comes back alone");
-                assert_eq!(improved.inlier.iter().filter(|&&a| a).count(), g.m() - 4, "the outliers stay out");
+                assert_eq!(improved.inlier.iter().filter(|&&a| a).count(), g.m() - outliers as usize, "the outliers stay out");
             } else {
                 assert_eq!(improved.local_moves, 0);
                 assert_eq!(gnc.solves.get() - before, 1, "the batch only: no outlier is tried alone");
