@@ -227,6 +227,39 @@ fn a_landmark_seen_once_and_poses_joined_only_by_landmarks_work() {
     assert!((s.landmarks[3].0 - want.0).abs() < 1e-9 && (s.landmarks[3].1 - want.1).abs() < 1e-9);
 }
 
+/// The chordal rotations of a landmark graph come from its pose-to-pose edges alone (the data
+/// matrix's symbolic analysis is of the larger translational Laplacian, which once made
+/// `chordal_rotations` panic); a graph whose poses meet only through landmarks, or an analysis of
+/// the wrong size, is an error.
+#[test]
+fn the_chordal_rotations_of_a_landmark_graph_are_those_of_its_pose_edges() {
+    use cplsync::relaxation::chordal::{chordal_rotations, chordal_rotations_of_edges, chordal_rotations_with};
+    let c = make_case(3, 12, 4, 3, 3, 0, 0.05, true);
+    c.graph.validate().unwrap();
+    let q = DataMatrix::new(&c.graph).unwrap();
+    assert!(q.translation_nodes() > c.graph.n());
+    let x = chordal_rotations(&c.graph, &q).unwrap();
+    let want = chordal_rotations_of_edges(&c.graph, None).unwrap().unwrap();
+    assert_eq!(x.len(), c.graph.n());
+    for (a, b) in x.iter().zip(&want) {
+        assert!((a - b).norm() < 1e-9 && (a.norm() - 1.0).abs() < 1e-12);
+    }
+    let wrong = chordal_rotations_with(&c.graph, q.laplacian_symbolic());
+    assert!(matches!(wrong, Err(cplsync::Error::InvalidOptions(_))), "{wrong:?}");
+
+    // Two poses joined only through landmarks: no pose edges to take rotations from.
+    let mut g = PoseGraph::new("joined by landmarks");
+    for (k, l) in [(1.0, 3.0), (-2.0, 1.0), (3.0, -1.0)].iter().enumerate() {
+        for (i, p) in [Pose { x: 0.0, y: 0.0, theta: 0.3 }, Pose { x: 2.0, y: 1.0, theta: -0.7 }].iter().enumerate() {
+            let (dx, dy) = in_frame(p, *l);
+            g.add_observation(i as u64, k as u64, dx, dy, [1.0, 0.0, 1.0]).unwrap();
+        }
+    }
+    let q = DataMatrix::new(&g).unwrap();
+    let none = chordal_rotations(&g, &q);
+    assert!(matches!(none, Err(cplsync::Error::InvalidGraph { .. })), "{none:?}");
+}
+
 #[test]
 fn graphs_that_cannot_be_solved_are_rejected_with_a_reason() {
     let mut g = PoseGraph::new("lm");

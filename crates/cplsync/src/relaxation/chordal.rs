@@ -14,15 +14,45 @@ use crate::model::graph::PoseGraph;
 use crate::linalg::{c64, CMat, LowerCsc, SparseLlt};
 use crate::model::problem::{Augmented, DataMatrix};
 
-/// Chordal estimate of the rotations, as unit complex numbers by internal index.
+/// Chordal estimate of the rotations, as unit complex numbers by internal index. With
+/// landmarks, the rotational Laplacian of the pose-to-pose edges is analysed on its own
+/// ([`chordal_rotations_of_edges`]).
+///
+/// # Errors
+/// [`Error::InvalidGraph`] for a landmark graph whose pose-to-pose edges do not connect its
+/// poses (its start is [`linear_rotations`]); [`Error::Numerical`] for data beyond double
+/// precision.
 pub fn chordal_rotations(graph: &PoseGraph, data: &DataMatrix) -> Result<Vec<c64>> {
-    chordal_rotations_with(graph, data.laplacian_symbolic())
+    if data.translation_nodes() == graph.n() {
+        return chordal_rotations_with(graph, data.laplacian_symbolic());
+    }
+    let nodes = data.orderings().laplacian.as_ref().map(|p| &p.fwd[..]);
+    chordal_rotations_of_edges(graph, nodes)?.ok_or_else(|| Error::InvalidGraph {
+        source_name: "<graph>".into(),
+        message: "the pose-to-pose edges do not connect the poses (they are joined through landmarks or priors): \
+                  no chordal rotations; use linear_rotations"
+            .into(),
+    })
 }
 
-/// As [`chordal_rotations`], with the symbolic analysis of the reduced Laplacian pattern
-/// ([`DataMatrix::laplacian_symbolic`]) given directly.
+/// As [`chordal_rotations`], with the symbolic analysis of the reduced rotational Laplacian
+/// pattern given directly ([`DataMatrix::laplacian_symbolic`] for a graph without landmarks).
+///
+/// # Errors
+/// [`Error::InvalidOptions`] when the analysis is not of size $n - 1$ (a landmark graph's
+/// translational Laplacian); [`Error::Numerical`] as [`chordal_rotations`].
 pub fn chordal_rotations_with(graph: &PoseGraph, laplacian_symbolic: Arc<SymbolicCholesky<usize>>) -> Result<Vec<c64>> {
     let n = graph.n();
+    if n == 0 {
+        return Ok(Vec::new());
+    }
+    if laplacian_symbolic.nrows() != n - 1 {
+        return Err(Error::InvalidOptions(format!(
+            "chordal rotations: a symbolic analysis of size {} for a rotational Laplacian of size {}",
+            laplacian_symbolic.nrows(),
+            n - 1
+        )));
+    }
     let anchor = n - 1;
     let mut trip: Vec<(usize, usize, c64)> = Vec::with_capacity(n + graph.m() * 3);
     let mut rhs = vec![c64::new(0.0, 0.0); n - 1];
