@@ -284,10 +284,26 @@ fn graphs_that_cannot_be_solved_are_rejected_with_a_reason() {
     g.add_position_prior(0, 0.0, 0.0, [1.0, 0.0, 1.0]).unwrap();
     g.fix(1);
     assert!(g.validate().unwrap_err().to_string().contains("priors"));
-    // The chi-square objective and robust mode refuse landmarks.
+    // The chi-square objective and robust mode refuse landmarks and priors, through the
+    // dispatcher and called directly (solve_chi2 once returned a "certified" chi-square below
+    // its own lower bound on such a graph: its minorants have no landmark terms).
     let c = make_case(3, 5, 2, 0, 2, 0, 0.1, true);
-    let o = Options { objective: cplsync::Objective::Chi2, ..Options::default() };
-    assert!(cplsync::solve(&c.graph, &o).unwrap_err().to_string().contains("landmarks"));
+    let mut p = PoseGraph::new("prior");
+    p.add_edge(0, 1, 1.0, 0.0, 0.0, Weights::KappaTau { kappa: 1.0, tau: 1.0 }).unwrap();
+    p.add_position_prior(1, 5.0, 5.0, [1.0, 0.0, 1.0]).unwrap();
+    let chi2 = Options { objective: cplsync::Objective::Chi2, ..Options::default() };
+    let tls = cplsync::TlsOptions::default();
+    let robust = Options { robust: cplsync::Robust::Tls(tls.clone()), ..Options::default() };
+    for g in [&c.graph, &p] {
+        for e in [
+            cplsync::solve(g, &chi2).unwrap_err(),
+            cplsync::solve(g, &robust).unwrap_err(),
+            cplsync::objective::solve_chi2(g, &chi2).unwrap_err(),
+            cplsync::objective::tls::solve_tls(g, &Options::default(), &tls).unwrap_err(),
+        ] {
+            assert!(matches!(e, cplsync::Error::InvalidOptions(_)) && e.to_string().contains("landmarks or priors"), "{e}");
+        }
+    }
 }
 
 /// Soundness: on many small random landmark problems (some with priors, some with poses joined

@@ -67,9 +67,6 @@ pub const MINORANT_MODEL: &str = "isotropic minorant of the file's chi-square: \
 /// # Errors
 /// As [`crate::solver::solve`].
 pub fn solve(graph: &PoseGraph, options: &Options) -> Result<Solution> {
-    if extended(graph) && (options.robust != crate::robust::Robust::None || options.objective != Objective::Isotropic) {
-        return Err(pose_edges_only());
-    }
     if let crate::robust::Robust::Tls(tls) = &options.robust {
         return tls::solve_tls(graph, options, tls);
     }
@@ -80,13 +77,13 @@ pub fn solve(graph: &PoseGraph, options: &Options) -> Result<Solution> {
 }
 
 /// Whether the graph has landmarks, observations or priors (beyond pose-to-pose edges).
-fn extended(graph: &PoseGraph) -> bool {
+pub(crate) fn extended(graph: &PoseGraph) -> bool {
     graph.landmark_count() > 0 || !graph.observations().is_empty() || graph.has_priors()
 }
 
 /// The error for the chi-square objective or the robust solve on a graph with landmarks or
 /// priors (not supported: their models are of pose-to-pose edges).
-fn pose_edges_only() -> crate::error::Error {
+pub(crate) fn pose_edges_only() -> crate::error::Error {
     crate::error::Error::InvalidOptions(
         "graphs with landmarks or priors are solved in the isotropic model by least squares only: \
          the chi-square objective and the robust solve support pose-to-pose edges alone"
@@ -139,10 +136,14 @@ impl Minorant {
 /// then returns its best poses so far, and the report's `halted` says so; the bound stands).
 ///
 /// # Errors
-/// As [`crate::solver::solve`].
+/// As [`crate::solver::solve`]; [`crate::Error::InvalidOptions`] for a graph with landmarks or
+/// priors (the chi-square and its minorants are of pose-to-pose edges).
 pub fn solve_chi2(graph: &PoseGraph, options: &Options) -> Result<Solution> {
     let start = Instant::now();
     options.check()?;
+    if extended(graph) {
+        return Err(pose_edges_only());
+    }
     graph.validate()?;
     // Coupled information: the weights adapted at the chordal start's residuals (uncoupled
     // edges keep the scaled corner), solved warm from that start; otherwise the scaled

@@ -95,9 +95,13 @@ use crate::solver::{Objective, Options, Solution};
 /// problem's, with [`crate::Report::robust`] filled in and `m` the number of all edges.
 ///
 /// # Errors
-/// As [`crate::solve`]; [`crate::Error::InvalidOptions`] for bad [`TlsOptions`].
+/// As [`crate::solve`]; [`crate::Error::InvalidOptions`] for bad [`TlsOptions`] and for a graph
+/// with landmarks or priors (the robust model is of pose-to-pose edges).
 pub fn solve_tls(graph: &PoseGraph, options: &Options, tls: &TlsOptions) -> Result<Solution> {
     options.check()?;
+    if super::extended(graph) {
+        return Err(super::pose_edges_only());
+    }
     // One thread pool for every solve below (crate::solver::with_threads).
     crate::solver::with_threads(crate::solver::effective_threads(options.threads), || solve_tls_here(graph, options, tls))
 }
