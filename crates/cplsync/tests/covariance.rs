@@ -197,6 +197,9 @@ fn a_point_that_is_not_a_minimum_is_refused() {
     assert!(err.to_string().contains("not positive definite"), "{err}");
     let err = cplsync::covariances(&g, &turned[..1], &[]).unwrap_err();
     assert!(err.to_string().contains("1 poses"), "{err}");
+    // A graph that cannot be solved is refused before anything is indexed (an empty one panicked).
+    let err = cplsync::covariances(&PoseGraph::new("empty"), &[], &[]).unwrap_err();
+    assert!(matches!(err, cplsync::Error::InvalidGraph { .. }), "{err}");
 }
 
 #[test]

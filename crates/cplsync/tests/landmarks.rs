@@ -294,6 +294,15 @@ fn graphs_that_cannot_be_solved_are_rejected_with_a_reason() {
     let chi2 = Options { objective: cplsync::Objective::Chi2, ..Options::default() };
     let tls = cplsync::TlsOptions::default();
     let robust = Options { robust: cplsync::Robust::Tls(tls.clone()), ..Options::default() };
+    // The data matrix of a graph with priors is that of its world-pose graph (it silently
+    // dropped the priors, or panicked on a single pose with a prior).
+    let mut one = PoseGraph::new("one prior");
+    one.add_position_prior(0, 1.0, 2.0, [1.0, 0.0, 1.0]).unwrap();
+    for g in [&p, &one] {
+        let e = DataMatrix::new(g).map(|_| ()).unwrap_err();
+        assert!(matches!(e, cplsync::Error::InvalidGraph { .. }) && e.to_string().contains("with_world"), "{e}");
+    }
+    assert_eq!(DataMatrix::new(&p.with_world()).unwrap().n(), 3);
     for g in [&c.graph, &p] {
         for e in [
             cplsync::solve(g, &chi2).unwrap_err(),

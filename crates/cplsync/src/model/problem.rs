@@ -153,7 +153,8 @@ struct Scratch {
 
 impl DataMatrix {
     /// Assembles $M$, $\tilde V$ and factors $L_\circ$, with the ordering chosen automatically
-    /// ([`OrderingChoice::Auto`]). Fails if the graph does not pass [`PoseGraph::validate`].
+    /// ([`OrderingChoice::Auto`]). Fails if the graph does not pass [`PoseGraph::validate`] or
+    /// has priors not yet turned into a world pose ([`PoseGraph::with_world`]).
     pub fn new(graph: &PoseGraph) -> Result<Self> {
         Self::with_ordering(graph, OrderingChoice::Auto)
     }
@@ -170,6 +171,13 @@ impl DataMatrix {
     /// the same time.
     pub(crate) fn build(graph: &PoseGraph, choice: OrderingChoice, augmented: bool) -> Result<Self> {
         graph.validate()?;
+        if graph.has_priors() {
+            // Priors are terms from the world pose, which [`PoseGraph::with_world`] adds.
+            return Err(Error::InvalidGraph {
+                source_name: graph.name().to_string(),
+                message: "a graph with priors: its data matrix is that of graph.with_world()".into(),
+            });
+        }
         let assemble = || {
             let parts = Parts::assemble(graph);
             let k = augmented.then(|| Augmented::assemble_blocks(&parts.laplacian, &parts.v, &parts.m_rot));

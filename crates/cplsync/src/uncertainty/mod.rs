@@ -78,11 +78,13 @@ pub fn to_world_frame(pose: &Pose, body: &[[f64; 3]; 3]) -> [[f64; 3]; 3] {
 /// `graph` ([module docs](self)): normally a solution's poses and landmarks.
 ///
 /// # Errors
-/// [`Error::InvalidOptions`] when the numbers of poses or landmarks do not match the graph;
-/// [`Error::Numerical`] when $\Lambda$ is not positive definite at these poses (they are not
+/// [`Error::InvalidGraph`] for a graph that cannot be solved ([`PoseGraph::validate`]: empty,
+/// disconnected, ...); [`Error::InvalidOptions`] when the numbers of poses or landmarks do not
+/// match the graph; [`Error::Numerical`] when $\Lambda$ is not positive definite at these poses (they are not
 /// a strict local minimum of the model, e.g. not the optimum, or a pose is not pinned down by
 /// its measurements).
 pub fn covariances(graph: &PoseGraph, poses: &[Pose], landmarks: &[(f64, f64)]) -> Result<Covariances> {
+    graph.validate()?;
     if poses.len() != graph.n() || landmarks.len() != graph.landmark_count() {
         return Err(Error::InvalidOptions(format!(
             "covariances: {} poses and {} landmarks given for a graph of {} poses and {} landmarks",
