@@ -208,6 +208,10 @@ pub fn certify_with_landmarks(
 /// for each landmark the $\nu$-weighted mean of $\rho_i + x_i\tilde l$ over its observations, the
 /// closed-form minimizer of its terms. With priors, `poses` are in the world frame (the
 /// observations do not involve the world pose).
+///
+/// # Panics
+/// When `poses` has fewer entries than `graph` has poses (a caller's error, as an index out of
+/// range; [`certify`] checks user-given poses first).
 pub fn best_landmarks(graph: &PoseGraph, poses: &[Pose]) -> Vec<(f64, f64)> {
     let k = graph.landmark_count();
     let mut sum = vec![c64::new(0.0, 0.0); k];
@@ -225,6 +229,9 @@ pub fn best_landmarks(graph: &PoseGraph, poses: &[Pose]) -> Vec<(f64, f64)> {
 /// The objective of `poses` and `landmarks` (by internal landmark index; `None`: the
 /// [`best_landmarks`]) on the graph as given: with priors, the poses are in the world frame and
 /// the priors are measured from the world pose at the identity.
+///
+/// # Panics
+/// When `poses` or `landmarks` has fewer entries than `graph` has poses or landmarks.
 pub fn objective_of(graph: &PoseGraph, poses: &[Pose], landmarks: Option<&[(f64, f64)]>) -> f64 {
     let best;
     let landmarks = match landmarks {

@@ -236,7 +236,19 @@ fn the_refinement_never_increases_chi_square_and_reaches_a_stationary_point() {
         let norm: f64 = g.iter().skip(1).flat_map(|v| v.iter()).map(|v| v * v).sum::<f64>().sqrt();
         let scale: f64 = graph.edges().iter().map(|e| e.information[0] + e.information[3] + e.information[5]).sum();
         assert!(norm <= 1e-4 * scale.sqrt() * (1.0 + r.chi2.sqrt()), "seed {seed}: |grad| {norm}");
+        // A start that does not fit the graph is refused (a short one was indexed out of range).
+        let err = levenberg_marquardt(graph, &start[..2], &RefineOptions::default()).map(|_| ()).unwrap_err();
+        assert!(err.to_string().contains("2 poses given"), "{err}");
+        let mut nan = start.clone();
+        nan[3].theta = f64::NAN;
+        assert!(levenberg_marquardt(graph, &nan, &RefineOptions::default()).is_err());
     }
+    // Its chi-square is of pose-to-pose edges: a graph with landmarks is refused.
+    let mut g = PoseGraph::new("landmark");
+    g.add_edge(0, 1, 1.0, 0.0, 0.0, Weights::KappaTau { kappa: 1.0, tau: 1.0 }).unwrap();
+    g.add_observation(1, 0, 1.0, 1.0, [1.0, 0.0, 1.0]).unwrap();
+    let err = levenberg_marquardt(&g, &[Pose::IDENTITY; 2], &RefineOptions::default()).map(|_| ()).unwrap_err();
+    assert!(matches!(err, cplsync::Error::InvalidOptions(_)), "{err}");
 }
 
 #[test]

@@ -227,6 +227,33 @@ fn a_landmark_seen_once_and_poses_joined_only_by_landmarks_work() {
     assert!((s.landmarks[3].0 - want.0).abs() < 1e-9 && (s.landmarks[3].1 - want.1).abs() < 1e-9);
 }
 
+/// Graphs in which no measurement constrains a rotation (no pose edges, every observation and
+/// prior at offset zero) have $\tilde Q = 0$: every rotation is optimal at $f^* = 0$, and the
+/// certificate $S = 0 \succeq 0$ holds. (Their zero scale once made every shift zero: "not
+/// positive definite".)
+#[test]
+fn graphs_without_rotational_information_solve_at_zero() {
+    let mut seen = PoseGraph::new("one pose sees a landmark where it stands");
+    seen.add_observation(0, 0, 0.0, 0.0, [1.0, 0.0, 1.0]).unwrap();
+    let mut priors = PoseGraph::new("two position priors at the origin");
+    priors.add_position_prior(0, 0.0, 0.0, [1.0, 0.0, 1.0]).unwrap();
+    priors.add_position_prior(1, 0.0, 0.0, [1.0, 0.0, 1.0]).unwrap();
+    let mut three = PoseGraph::new("three poses at one landmark");
+    for i in [0, 2, 3] {
+        three.add_observation(i, 1, 0.0, 0.0, [1.0, 0.0, 1.0]).unwrap();
+    }
+    for g in [&seen, &priors, &three] {
+        for relaxation in [cplsync::Relaxation::Complex, cplsync::Relaxation::Matrix] {
+            let s = cplsync::solve(g, &Options { relaxation, ..Options::default() }).unwrap();
+            assert!(s.report.certified && s.report.objective.abs() < 1e-20, "{}: {:?}", g.name(), s.report.objective);
+            // Every position coincides with the landmark (or the prior's origin).
+            assert!(s.poses.iter().all(|p| p.x.abs() < 1e-12 && p.y.abs() < 1e-12), "{}", g.name());
+            let c = cplsync::certify(g, &s.poses, &Options::default()).unwrap();
+            assert!(c.certified, "{}", g.name());
+        }
+    }
+}
+
 /// The chordal rotations of a landmark graph come from its pose-to-pose edges alone (the data
 /// matrix's symbolic analysis is of the larger translational Laplacian, which once made
 /// `chordal_rotations` panic); a graph whose poses meet only through landmarks, or an analysis of

@@ -103,6 +103,10 @@ pub fn edge_chi2(edge: &Edge, pi: &Pose, pj: &Pose) -> f64 {
 }
 
 /// $\chi^2$ of `poses` (by internal index) on `graph`.
+///
+/// # Panics
+/// When `poses` has fewer entries than `graph` has poses (a caller's error, as an index out of
+/// range; [`crate::certify`] checks user-given poses first).
 pub fn chi2(graph: &PoseGraph, poses: &[Pose]) -> f64 {
     graph.edges().iter().map(|e| edge_chi2(e, &poses[e.i], &poses[e.j])).sum::<f64>() + priors_chi2(graph, poses)
 }
@@ -142,6 +146,9 @@ fn quadratic_form_2([a, b, d]: [f64; 3], e: [f64; 2]) -> f64 {
 /// [`chi2`] plus the landmark observations at `landmarks` (by internal landmark index): g2o's
 /// `EdgeSE2PointXY`, $e = R_i^\top(l_k - t_i) - \tilde l$, the landmark's position in the pose's
 /// frame minus the measurement.
+///
+/// # Panics
+/// When `poses` or `landmarks` has fewer entries than `graph` has poses or landmarks.
 pub fn chi2_with_landmarks(graph: &PoseGraph, poses: &[Pose], landmarks: &[(f64, f64)]) -> f64 {
     let observations: f64 = graph
         .observations()

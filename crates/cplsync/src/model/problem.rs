@@ -214,8 +214,12 @@ impl DataMatrix {
                 cols.iter().zip(vals).find(|(&c, _)| c == i).map_or(0.0, |(_, v)| v.re)
             })
             .collect();
+        // M = 0 when no measurement constrains a rotation (no pose edges, every observation at
+        // offset zero): then Q = 0, every rotation is optimal, and any positive scale serves
+        // the relative shifts and tolerances (1: the data's units).
         let max_diag = diagonal.iter().cloned().fold(0.0, f64::max);
         let mean_diag = diagonal.iter().sum::<f64>() / n as f64;
+        let (max_diag, mean_diag) = if max_diag > 0.0 { (max_diag, mean_diag) } else { (1.0, 1.0) };
         Ok(DataMatrix {
             n,
             nt,

@@ -318,8 +318,14 @@ impl System {
 /// documentation), keeping the gauge pose (the fixed pose, else the first) where it is.
 ///
 /// # Errors
-/// [`Error::Numerical`] if the symbolic analysis fails (a bug).
+/// [`Error::InvalidGraph`] when `start` does not have one finite pose per pose of `graph`;
+/// [`Error::InvalidOptions`] for a graph with landmarks or priors (the chi-square here is of
+/// pose-to-pose edges); [`Error::Numerical`] if the symbolic analysis fails (a bug).
 pub fn levenberg_marquardt(graph: &PoseGraph, start: &[Pose], options: &RefineOptions) -> Result<Refined> {
+    if super::extended(graph) {
+        return Err(super::pose_edges_only());
+    }
+    crate::certify::check_poses(graph, start)?;
     let kernel = Chi2Kernel::new(graph);
     let mut poses = start.to_vec();
     let mut f = kernel.chi2(&poses);

@@ -32,11 +32,26 @@ use crate::uncertainty::information::{information_matrix, Unknowns};
 /// Candidates whose $\Lambda^{-1}J^{\mathsf T}$ is solved at once (4 right-hand sides each).
 pub const BLOCK: usize = 32;
 
+/// Whether the arguments of [`innovations`] and [`deletion_costs`] fit together: `problem` on
+/// the poses and landmarks of `graph`, one pose per pose and one position per landmark, every
+/// edge index within `graph.edges()`.
+fn fits(graph: &PoseGraph, problem: &PoseGraph, poses: &[Pose], landmarks: &[(f64, f64)], edges: &[usize]) -> bool {
+    problem.n() == graph.n()
+        && problem.landmark_count() == graph.landmark_count()
+        && poses.len() == problem.n()
+        && landmarks.len() == problem.landmark_count()
+        && edges.iter().all(|&e| e < graph.edges().len())
+}
+
 /// The innovation of each edge `candidates` (indices into `graph.edges()`) against the
 /// least-squares problem `accepted` (a graph on the same poses and landmarks, e.g.
 /// [`PoseGraph::with_edges`]) at its optimum `poses`, `landmarks`. `None` when $\Lambda$ is not
-/// positive definite there (the poses are not a strict minimum of `accepted`).
+/// positive definite there (the poses are not a strict minimum of `accepted`), and when the
+/// arguments do not fit together ([`fits`]).
 pub fn innovations(graph: &PoseGraph, accepted: &PoseGraph, poses: &[Pose], landmarks: &[(f64, f64)], candidates: &[usize]) -> Option<Vec<f64>> {
+    if !fits(graph, accepted, poses, landmarks, candidates) {
+        return None;
+    }
     let Linearization { rho, x, unknowns, lambda } = Linearization::at(accepted, poses, landmarks);
     let mut llt = SparseLlt::<f64>::with_symbolic(SparseLlt::<f64>::analyze(&lambda, None).ok()?);
     llt.factor(&lambda).ok()?;
@@ -81,6 +96,9 @@ pub fn innovations(graph: &PoseGraph, accepted: &PoseGraph, poses: &[Pose], land
 /// [`innovations`]; an edge whose removal would leave a pose unconstrained (a bridge) gets
 /// `f64::INFINITY`.
 pub fn deletion_costs(graph: &PoseGraph, problem: &PoseGraph, poses: &[Pose], landmarks: &[(f64, f64)], members: &[usize]) -> Option<Vec<f64>> {
+    if !fits(graph, problem, poses, landmarks, members) {
+        return None;
+    }
     let Linearization { rho, x, unknowns, lambda } = Linearization::at(problem, poses, landmarks);
     let lambda = with_edge_blocks(&lambda, graph, members, &unknowns);
     let sigma = SelectedInverse::of(&lambda, None).ok()?;
@@ -265,6 +283,11 @@ mod tests {
         assert!(exact.report.certified);
         assert!((predicted - f_exact).abs() < 0.02 * f_exact, "predicted {predicted}, exact {f_exact}");
         assert!(predicted < 0.5 * r2, "predicted {predicted} vs residual {r2}");
+        // Arguments that do not fit together are refused, not indexed out of range.
+        assert!(innovations(&graph, &accepted, &poses, &[], &[m]).is_none());
+        assert!(innovations(&graph, &accepted, &poses[..2], &[], &[m - 1]).is_none());
+        assert!(deletion_costs(&graph, &graph, &poses, &[], &[m]).is_none());
+        assert!(deletion_costs(&graph, &graph, &poses[..2], &[], &[0]).is_none());
     }
 
     #[test]

@@ -23,6 +23,10 @@ use crate::model::graph::{Pose, PoseGraph};
 pub const DEFAULT_INLIER_PROBABILITY: f64 = 0.99;
 
 /// $r_e^2$ of every edge at `poses` (by internal index), module documentation.
+///
+/// # Panics
+/// When `poses` has fewer entries than `graph` has poses (a caller's error, as an index out of
+/// range).
 pub fn residuals(graph: &PoseGraph, poses: &[Pose]) -> Vec<f64> {
     let rotation: Vec<_> = poses.iter().map(|p| p.rotation()).collect();
     graph
