@@ -502,6 +502,9 @@ fn bad_fields_of_each_new_record_are_errors_on_their_line() {
         ("EDGE_PRIOR_SE2_XY 1 0 0 1 0 +inf", &["field 'I22'", "not a finite number"]),
         ("EDGE_PRIOR_SE2_XY 1 0 0 1 2 1", &["not positive definite", "[1e0 2e0; 2e0 1e0]"]),
         ("EDGE_PRIOR_SE2_XY 1 0 0 -1 0 -1", &["not positive definite"]),
+        // Beyond double precision: named by the observation's own weight nu (it has no kappa).
+        ("LANDMARK2 1 7 1e200 2 1 0 1", &["too large for double precision", "nu*|t|^2 = inf (limit"]),
+        ("EDGE_PRIOR_SE2_XY 1 0 0 1e-160 0 1e-160", &["too small for double precision", "nu = 1e-160 (limit"]),
     ];
     for (bad, needles) in cases {
         // as line 4 after a valid head, and as the first line

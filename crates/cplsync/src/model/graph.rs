@@ -230,7 +230,7 @@ pub(crate) fn observation_weight(dx: f64, dy: f64, information: [f64; 3]) -> std
     let (lo, hi) = (a.min(d), a.max(d));
     let nu = 2.0 * p2 * (lo / (1.0 + lo / hi));
     // The rotational weight plays no part: check the translational magnitudes only.
-    check_magnitude(dx, dy, MIN_WEIGHT, nu)?;
+    check_magnitude(dx, dy, None, nu)?;
     Ok(nu)
 }
 
@@ -250,14 +250,14 @@ pub(crate) fn edge_weights(
     match weights {
         Weights::Information(info) => {
             let (kappa, tau) = information_weights(info)?;
-            check_magnitude(dx, dy, kappa, tau)?;
+            check_magnitude(dx, dy, Some(kappa), tau)?;
             Ok((info, kappa, tau))
         }
         Weights::KappaTau { kappa, tau } => {
             if !(kappa.is_finite() && kappa > 0.0 && tau.is_finite() && tau > 0.0) {
                 return Err(format!("weights must be finite and positive: kappa={kappa:e} tau={tau:e}"));
             }
-            check_magnitude(dx, dy, kappa, tau)?;
+            check_magnitude(dx, dy, Some(kappa), tau)?;
             Ok(([tau, 0.0, 0.0, tau, 0.0, 0.5 * kappa], kappa, tau))
         }
     }
@@ -312,19 +312,22 @@ pub const MIN_WEIGHT: f64 = 1e-150;
 
 /// Rejects measurements whose terms of the objective overflow double precision
 /// ($\tau|t|^2$ or $\kappa$ beyond [`MAX_TERM`]) or whose weights are so small that
-/// their products underflow ($\kappa$ or $\tau$ below [`MIN_WEIGHT`]).
-fn check_magnitude(dx: f64, dy: f64, kappa: f64, tau: f64) -> std::result::Result<(), String> {
+/// their products underflow ($\kappa$ or $\tau$ below [`MIN_WEIGHT`]). `kappa`: `None` for a
+/// landmark observation or position prior, whose weight $\tau$ is its $\nu$.
+fn check_magnitude(dx: f64, dy: f64, kappa: Option<f64>, tau: f64) -> std::result::Result<(), String> {
     let term = tau * (dx * dx + dy * dy);
-    if !(term.is_finite() && term < MAX_TERM && kappa < MAX_TERM) {
+    let (weight, rotational) = match kappa {
+        Some(kappa) => ("tau", format!(", kappa = {kappa:e}")),
+        None => ("nu", String::new()),
+    };
+    if !(term.is_finite() && term < MAX_TERM && kappa.is_none_or(|k| k < MAX_TERM)) {
         return Err(format!(
-            "measurement too large for double precision: tau*|t|^2 = {term:e}, kappa = {kappa:e} \
-             (limit {MAX_TERM:e})"
+            "measurement too large for double precision: {weight}*|t|^2 = {term:e}{rotational} (limit {MAX_TERM:e})"
         ));
     }
-    if !(kappa >= MIN_WEIGHT && tau >= MIN_WEIGHT) {
+    if !(kappa.is_none_or(|k| k >= MIN_WEIGHT) && tau >= MIN_WEIGHT) {
         return Err(format!(
-            "measurement weights too small for double precision: kappa = {kappa:e}, tau = {tau:e} \
-             (limit {MIN_WEIGHT:e})"
+            "measurement weights too small for double precision: {weight} = {tau:e}{rotational} (limit {MIN_WEIGHT:e})"
         ));
     }
     Ok(())
