@@ -268,3 +268,15 @@ fn poses_joined_only_through_landmarks_get_a_cold_update() {
     // Updates at poses 49, 99, 149 warm; at 199 cold (poses 150.. had no estimate); then warm.
     assert_eq!(kinds, [false, false, false, true, false, false]);
 }
+
+#[test]
+fn a_single_pose_with_a_prior_at_the_origin_updates_certified() {
+    // No measurement constrains its rotation (Q = 0): every rotation is optimal at f = 0.
+    let mut inc = Incremental::new("one", IncrementalOptions::default());
+    inc.add_pose(0, None).unwrap();
+    inc.add_position_prior(0, 0.0, 0.0, [1.0, 0.0, 1.0]).unwrap();
+    let update = inc.update().unwrap();
+    assert!(update.report.certified && update.report.objective.abs() < 1e-20, "{:?}", update.report.objective);
+    let p = inc.estimate()[0].unwrap();
+    assert!(p.x.abs() < 1e-12 && p.y.abs() < 1e-12);
+}
