@@ -28,7 +28,7 @@ pub fn chordal_rotations(graph: &PoseGraph, data: &DataMatrix) -> Result<Vec<c64
     }
     let nodes = data.orderings().laplacian.as_ref().map(|p| &p.fwd[..]);
     chordal_rotations_of_edges(graph, nodes)?.ok_or_else(|| Error::InvalidGraph {
-        source_name: "<graph>".into(),
+        source_name: graph.name().to_string(),
         message: "the pose-to-pose edges do not connect the poses (they are joined through landmarks or priors): \
                   no chordal rotations; use linear_rotations"
             .into(),
