@@ -665,3 +665,37 @@ fn thread_count_changes_only_round_off_on_a_large_city() {
 
 
 
+
+/// A triangle whose rotations do not close (1.5 + 1.5 rad against 0): at rank 1 the staircase
+/// meets a saddle and climbs. Started above rank 1 (up to the top rank itself) it must not stay
+/// on the rank-one subspace of $[x_0, 0]$ (it once ended there, uncertified, when no rank was
+/// left); ranks above $n + 1$ are clamped, and a rank whose iterate cannot be allocated is an
+/// error, not an abort.
+#[test]
+fn any_starting_rank_certifies_and_huge_ranks_are_clamped_or_refused() {
+    let mut g = PoseGraph::new("triangle");
+    let w = cplsync::Weights::KappaTau { kappa: 2.0, tau: 1.0 };
+    g.add_edge(0, 1, 1.0, 0.0, 0.0, w).unwrap();
+    g.add_edge(1, 2, 1.0, 0.0, 1.5, w).unwrap();
+    g.add_edge(2, 0, 1.0, 0.0, 1.5, w).unwrap();
+    let reference = cplsync::solve(&g, &Options::default()).unwrap();
+    assert!(reference.report.certified && reference.report.rank > 1, "{:?}", reference.report.rank);
+    for (rank, max_rank, ends) in [(2, 2, 2), (3, 3, 3), (3, 10, 3), (4, 4, 4), (100_000, 100_000, 4)] {
+        let o = Options { initial_rank: rank, max_rank, ..Options::default() };
+        let s = cplsync::solve(&g, &o).unwrap();
+        assert!(s.report.certified, "rank {rank}..{max_rank}: not certified");
+        assert_eq!(s.report.rank, ends, "rank {rank}..{max_rank}");
+        let f = reference.report.objective;
+        assert!((s.report.objective - f).abs() <= 1e-9 * f, "rank {rank}: {} vs {f}", s.report.objective);
+    }
+    // At most 2^30 entries: a ring of 40 001 poses at rank 30 000 (below n + 1, so not clamped:
+    // 1.2e9 entries, 19 GB per iterate) is refused.
+    let mut chain = PoseGraph::new("chain");
+    for i in 0..40_000u64 {
+        chain.add_edge(i, i + 1, 1.0, 0.0, 0.01, w).unwrap();
+    }
+    chain.add_edge(40_000, 0, 1.0, 0.0, 0.0, w).unwrap();
+    let o = Options { initial_rank: 30_000, max_rank: 30_000, prune_trees: false, coarse_start: false, ..Options::default() };
+    let e = cplsync::solve(&chain, &o).map(|_| ()).unwrap_err();
+    assert!(matches!(e, cplsync::Error::InvalidOptions(_)) && e.to_string().contains("GB"), "{e}");
+}

@@ -50,6 +50,11 @@ pub trait Sdp {
     fn data(&self) -> &DataMatrix;
     /// Smallest rank of the factorization.
     fn min_rank(&self) -> usize;
+    /// One more than the size of the relaxation's matrix $X$ ($n + 1$; $2n + 1$ for the matrix
+    /// relaxation): at that rank every factor $Y$ is rank-deficient, so every second-order
+    /// critical point is optimal (Burer and Monteiro; Boumal, Voroninski and Bandeira), and no
+    /// higher rank is ever needed.
+    fn full_rank(&self) -> usize;
     /// The search space at rank `r`.
     fn manifold(&self, r: usize) -> Box<dyn Manifold>;
     /// The cost at rank `r`.
@@ -115,6 +120,9 @@ impl Sdp for ComplexSdp<'_> {
     fn min_rank(&self) -> usize {
         1
     }
+    fn full_rank(&self) -> usize {
+        self.q.n() + 1
+    }
     fn manifold(&self, r: usize) -> Box<dyn Manifold> {
         Box::new(Oblique::new(self.q.n(), r))
     }
@@ -179,6 +187,9 @@ impl Sdp for RealSdp<'_> {
     }
     fn min_rank(&self) -> usize {
         2
+    }
+    fn full_rank(&self) -> usize {
+        2 * self.data().n() + 1
     }
     fn manifold(&self, r: usize) -> Box<dyn Manifold> {
         Box::new(Stiefel::new(self.q.n(), r))

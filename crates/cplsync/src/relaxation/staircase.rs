@@ -37,12 +37,17 @@ pub enum Progress<'a> {
 /// Receives [`Progress`] events as they happen.
 pub type ProgressSink = Callback<dyn Fn(&Progress) + Send + Sync>;
 
+/// The most entries of an iterate $Y$ ($n \times r$ complex numbers, 16 bytes each: about 17 GB) that
+/// [`run`] accepts: a larger rank is refused rather than left to abort the process when its
+/// allocation fails.
+pub const MAX_FACTOR_ENTRIES: usize = 1 << 30;
+
 /// Tolerances of the staircase, all relative to the problem's scale.
 #[derive(Clone, Debug)]
 pub struct StaircaseOptions {
-    /// First rank $r_0$.
+    /// First rank $r_0$ (at most [`Sdp::full_rank`]: larger ranks are clamped to it).
     pub initial_rank: usize,
-    /// Last rank tried.
+    /// Last rank tried (likewise clamped to [`Sdp::full_rank`]).
     pub max_rank: usize,
     /// Relative gradient tolerance: stop a level when
     /// $\|\operatorname{grad}F\|_F \le \max(\epsilon_g F/\sqrt n,\ 100\varepsilon\, s\sqrt n)$ at the
@@ -128,8 +133,19 @@ pub fn staircase(
 /// Runs Algorithm 1 for any relaxation from rotations `x0` (embedded at the first rank, at least
 /// [`Sdp::min_rank`]).
 pub fn run(sdp: &mut dyn Sdp, x0: &[c64], opts: &StaircaseOptions) -> Result<StaircaseResult> {
-    let mut r = opts.initial_rank.max(sdp.min_rank());
-    let mut y = sdp.embed(x0, r);
+    // Above the full rank the factorization gains nothing but memory (an r x r Gram matrix
+    // in the rounding).
+    let full = sdp.full_rank().max(sdp.min_rank());
+    let max_rank = opts.max_rank.min(full).max(sdp.min_rank());
+    let mut r = opts.initial_rank.max(sdp.min_rank()).min(full);
+    let rows = sdp.data().n();
+    if max_rank.saturating_mul(rows) > MAX_FACTOR_ENTRIES {
+        return Err(Error::InvalidOptions(format!(
+            "max rank {max_rank} for {rows} poses: an iterate of {:.0} GB (at most {MAX_FACTOR_ENTRIES} entries)",
+            (max_rank as f64) * (rows as f64) * 16e-9
+        )));
+    }
+    let mut y = start_at(sdp, x0, r);
     let mut levels = Vec::new();
     let (mut t_opt, mut t_ver) = (0.0, 0.0);
     loop {
@@ -195,7 +211,7 @@ pub fn run(sdp: &mut dyn Sdp, x0: &[c64], opts: &StaircaseOptions) -> Result<Sta
         // Deciding only, there is no eigenvector to escape along: the next rank starts from a
         // perturbation (M3500 with 1954 random outliers, GNC steps: a failed climb 1-2 s instead
         // of 3.5-5.9 s with lambda_min's bisection and Lanczos, the same answer).
-        if opts.decide_only && !ver.psd && r < opts.max_rank && ver.halted.is_none() {
+        if opts.decide_only && !ver.psd && r < max_rank && ver.halted.is_none() {
             y = lift_without_escape(sdp, &point, r);
             r += 1;
             continue;
@@ -203,7 +219,7 @@ pub fn run(sdp: &mut dyn Sdp, x0: &[c64], opts: &StaircaseOptions) -> Result<Sta
         // An eigenvalue above -eta is round-off, not a saddle: escaping along it gains at most
         // n eta (the plain test can fail there on long loops; the solver's pinned certificate
         // takes over).
-        if ver.psd || r >= opts.max_rank || ver.lambda_min >= -ver.eta || ver.halted.is_some() {
+        if ver.psd || r >= max_rank || ver.lambda_min >= -ver.eta || ver.halted.is_some() {
             return Ok(StaircaseResult { point, verification: ver, levels, optimize_seconds: t_opt, verify_seconds: t_ver });
         }
         let t2 = Instant::now();
@@ -241,6 +257,28 @@ pub fn eta(q: &DataMatrix, f: f64, opts: &StaircaseOptions) -> f64 {
 /// $\sqrt 2$) and $\epsilon = 10^{-2}$ (entries of $Y$ have modulus 1). Without the eigenvector of
 /// $\lambda_{\min}$ the cost need not fall; the trust-region solver at rank $r + 1$ finds the
 /// negative curvature from there.
+/// The first iterate at rank `r`: `x0` embedded, and above the smallest rank moved off the
+/// rank-one subspace by a small perturbation of the extra (zero) columns. From $[x_0, 0]$ itself
+/// the gradient and every Hessian product keep those columns zero, so the level would end at
+/// the best rank-one critical point, a saddle when the relaxation is not tight, with no rank
+/// left to escape to when `r` is the last one.
+fn start_at(sdp: &dyn Sdp, x0: &[c64], r: usize) -> CMat {
+    let y = sdp.embed(x0, r);
+    let first = sdp.min_rank();
+    if r <= first {
+        return y;
+    }
+    let n = sdp.data().n();
+    // Tangent: each row's perturbation lies in columns where that row of Y is zero.
+    let mut direction = CMat::zeros(n, r);
+    for i in 0..n {
+        for c in first..r {
+            direction.row_mut(i)[c] = crate::linalg::jitter(i * r + c) * 1e-2;
+        }
+    }
+    sdp.manifold(r).retract(&y, &direction)
+}
+
 fn lift_without_escape(sdp: &dyn Sdp, at: &Point, r: usize) -> CMat {
     let n = sdp.data().n();
     let manifold = sdp.manifold(r + 1);
