@@ -1517,7 +1517,7 @@ fn check_order<'a>(
 /// "edge"); other errors as they are.
 fn item_error(arg: &str, e: Error) -> Result<String, Error> {
     match e {
-        Error::InvalidEdge { index, message } => Ok(format!("{arg}[{index}]: {message}")),
+        Error::InvalidEdge { index, message, .. } => Ok(format!("{arg}[{index}]: {message}")),
         other => Err(other),
     }
 }

@@ -98,6 +98,11 @@ pub(crate) fn check_poses(graph: &PoseGraph, poses: &[Pose]) -> Result<()> {
 /// their positions are the best ones for these poses (each the weighted mean of where its
 /// observations place it); [`certify_with_landmarks`] takes them given. With priors, `poses`
 /// are in the world frame.
+///
+/// # Errors
+/// [`Error::InvalidGraph`] for a graph that cannot be solved, poses of the wrong count or not
+/// finite, or an objective beyond double precision at these poses; [`Error::InvalidOptions`]
+/// for bad options; [`Error::Numerical`] for data beyond double precision.
 pub fn certify(graph: &PoseGraph, poses: &[Pose], options: &Options) -> Result<CertifyReport> {
     certify_with_landmarks(graph, poses, None, options)
 }
@@ -130,6 +135,15 @@ pub fn certify_with_landmarks(
     let (user_n, user_m, user_observations) = (graph.n(), graph.m(), graph.observations().len());
     let user_priors = graph.pose_priors().len() + graph.position_priors().len();
     let objective = objective_of(graph, poses, landmarks);
+    if !objective.is_finite() {
+        return Err(Error::InvalidGraph {
+            source_name: graph.name().to_string(),
+            message: format!(
+                "the objective of the poses{} given is {objective}: coordinates beyond double precision",
+                if graph.landmark_count() > 0 { " and landmarks" } else { "" }
+            ),
+        });
+    }
     // The certificate is of the rotations, the world pose's (the identity) included.
     let extended = graph.with_world();
     let graph = &extended;

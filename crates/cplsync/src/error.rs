@@ -15,11 +15,14 @@ pub enum Error {
         /// What is wrong with the line.
         message: String,
     },
-    /// A measurement handed to [`crate::PoseGraph::add_edge`] is unusable
-    /// (non-finite value, self-loop, information not positive definite, ...).
-    #[error("edge {index}: {message}")]
+    /// A measurement handed to [`crate::PoseGraph::add_edge`] (or `add_observation`,
+    /// `add_pose_prior`, `add_position_prior`) is unusable (non-finite value, self-loop,
+    /// information not positive definite, ...).
+    #[error("{kind} {index}: {message}")]
     InvalidEdge {
-        /// 0-based index of the edge in insertion order.
+        /// What was added: `"edge"`, `"observation"`, `"pose prior"` or `"position prior"`.
+        kind: &'static str,
+        /// 0-based index of the measurement among those of its kind, in insertion order.
         index: usize,
         /// What is wrong with it.
         message: String,

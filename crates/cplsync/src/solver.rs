@@ -1184,7 +1184,8 @@ fn solve_relaxation(
 /// Whether a proven bound is tight enough to call the poses globally optimal (see
 /// [`Options::max_relative_bound`]); `round_off` is [`round_off_level`].
 pub(crate) fn meaningful(bound: f64, objective: f64, round_off: f64, options: &Options) -> bool {
-    bound <= options.max_relative_bound * objective.abs() + round_off
+    // An objective beyond double precision bounds nothing (inf <= inf would pass).
+    objective.is_finite() && bound <= options.max_relative_bound * objective.abs() + round_off
 }
 
 /// $10^3\varepsilon\, n s$: the round-off level of the certificate's test for $n$ poses and data

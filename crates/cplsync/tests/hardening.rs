@@ -256,3 +256,29 @@ fn a_long_loop_whose_relaxation_is_not_tight_is_not_certified() {
     assert!(r.dual_bound <= r.lower_bound && r.suboptimality_bound >= r.objective - r.lower_bound);
     assert!(r.summary("cycle", false).contains("NOT certified"));
 }
+
+/// Poses so far out that the objective overflows are refused by `certify` and `certify_chi2`
+/// (a certificate was once claimed at an infinite objective, and a zero chi-square gap at a
+/// NaN chi-square: `inf <= inf`, and `max` drops NaN).
+#[test]
+fn poses_whose_objective_overflows_are_refused_not_certified() {
+    let mut g = PoseGraph::new("square");
+    for k in 0..4u64 {
+        g.add_edge(k, (k + 1) % 4, 1.0, 0.0, std::f64::consts::FRAC_PI_2, Weights::Information([1.0, 0.0, 0.0, 1.0, 0.0, 1.0])).unwrap();
+    }
+    let s = solve(&g, &Options::default()).unwrap();
+    assert!(s.report.certified);
+    for x in [1e160, 1e300] {
+        let mut far = s.poses.clone();
+        far[1].x = x;
+        let e = cplsync::certify(&g, &far, &Options::default()).map(|_| ()).unwrap_err();
+        assert!(matches!(e, Error::InvalidGraph { .. }) && e.to_string().contains("beyond double precision"), "{e}");
+        let e = cplsync::certify_chi2(&g, &far, &Options::default()).map(|_| ()).unwrap_err();
+        assert!(e.to_string().contains("beyond double precision"), "{e}");
+    }
+    // Far but finite: answered, and not certified.
+    let mut far = s.poses.clone();
+    far[1].x = 1e150;
+    let c = cplsync::certify(&g, &far, &Options::default()).unwrap();
+    assert!(!c.certified && c.objective.is_finite());
+}

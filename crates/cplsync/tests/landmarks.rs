@@ -305,6 +305,13 @@ fn graphs_that_cannot_be_solved_are_rejected_with_a_reason() {
     assert!(g.add_observation(0, 1, 1.0, 0.0, [1.0, 2.0, 1.0]).unwrap_err().to_string().contains("not positive definite"));
     assert!(g.add_observation(0, 1, f64::NAN, 0.0, [1.0, 0.0, 1.0]).is_err());
     assert!(g.add_position_prior(0, 0.0, 0.0, [0.0, 0.0, 1.0]).is_err());
+    // Each error names the kind of measurement (they all said "edge").
+    let named = |r: cplsync::Result<usize>| r.unwrap_err().to_string();
+    assert!(named(g.add_observation(0, 1, f64::NAN, 0.0, [1.0, 0.0, 1.0])).starts_with("observation 0: "));
+    assert!(named(g.add_position_prior(0, f64::NAN, 0.0, [1.0, 0.0, 1.0])).starts_with("position prior 0: "));
+    let w = Weights::KappaTau { kappa: 1.0, tau: 1.0 };
+    assert!(named(g.add_pose_prior(0, 0.0, 0.0, f64::NAN, w)).starts_with("pose prior 0: "));
+    assert!(named(g.add_edge(0, 0, 1.0, 0.0, 0.0, w)).starts_with("edge 0: self-loop"));
     // FIX with priors.
     let mut g = PoseGraph::new("lm");
     g.add_edge(0, 1, 1.0, 0.0, 0.0, Weights::KappaTau { kappa: 1.0, tau: 1.0 }).unwrap();

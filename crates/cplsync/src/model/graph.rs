@@ -485,12 +485,13 @@ impl PoseGraph {
         let index = self.edges.len();
         if from == to {
             return Err(Error::InvalidEdge {
+                kind: "edge",
                 index,
                 message: format!("self-loop on pose {from}"),
             });
         }
         let (information, kappa, tau) = edge_weights(dx, dy, dtheta, weights)
-            .map_err(|message| Error::InvalidEdge { index, message })?;
+            .map_err(|message| Error::InvalidEdge { kind: "edge", index, message })?;
         let i = self.add_id(from);
         let j = self.add_id(to);
         self.edges.push(Edge { i, j, dx, dy, dtheta, information, kappa, tau });
@@ -506,12 +507,12 @@ impl PoseGraph {
     /// `weights` of the wrong length.
     pub fn reweighted(&self, weights: &[(f64, f64)]) -> Result<PoseGraph> {
         if weights.len() != self.m() {
-            return Err(Error::InvalidEdge { index: self.m(), message: format!("{} weights for {} edges", weights.len(), self.m()) });
+            return Err(Error::InvalidEdge { kind: "edge", index: self.m(), message: format!("{} weights for {} edges", weights.len(), self.m()) });
         }
         let mut out = self.clone();
         for (index, (e, &(kappa, tau))) in out.edges.iter_mut().zip(weights).enumerate() {
             let (information, kappa, tau) = edge_weights(e.dx, e.dy, e.dtheta, Weights::KappaTau { kappa, tau })
-                .map_err(|message| Error::InvalidEdge { index, message })?;
+                .map_err(|message| Error::InvalidEdge { kind: "edge", index, message })?;
             (e.information, e.kappa, e.tau) = (information, kappa, tau);
         }
         Ok(out)
@@ -536,7 +537,7 @@ impl PoseGraph {
     /// [`Error::InvalidEdge`] for a `keep` of the wrong length.
     pub fn with_edges(&self, keep: &[bool]) -> Result<PoseGraph> {
         if keep.len() != self.m() {
-            return Err(Error::InvalidEdge { index: self.m(), message: format!("{} flags for {} edges", keep.len(), self.m()) });
+            return Err(Error::InvalidEdge { kind: "edge", index: self.m(), message: format!("{} flags for {} edges", keep.len(), self.m()) });
         }
         let mut out = self.clone();
         out.edges = self.edges.iter().zip(keep).filter(|(_, &k)| k).map(|(e, _)| *e).collect();
@@ -656,7 +657,7 @@ impl PoseGraph {
     /// matrix that is not positive definite, or magnitudes beyond double precision.
     pub fn add_observation(&mut self, pose: u64, landmark: u64, dx: f64, dy: f64, information: [f64; 3]) -> Result<usize> {
         let index = self.observations.len();
-        let nu = observation_weight(dx, dy, information).map_err(|message| Error::InvalidEdge { index, message })?;
+        let nu = observation_weight(dx, dy, information).map_err(|message| Error::InvalidEdge { kind: "observation", index, message })?;
         let i = self.add_id(pose);
         let k = self.add_landmark_id(landmark);
         self.observations.push(Observation { i, target: Target::Landmark(k), dx, dy, information, nu });
@@ -671,7 +672,7 @@ impl PoseGraph {
     pub fn add_pose_prior(&mut self, id: u64, x: f64, y: f64, theta: f64, weights: Weights) -> Result<usize> {
         let index = self.pose_priors.len();
         let (information, kappa, tau) =
-            edge_weights(x, y, theta, weights).map_err(|message| Error::InvalidEdge { index, message })?;
+            edge_weights(x, y, theta, weights).map_err(|message| Error::InvalidEdge { kind: "pose prior", index, message })?;
         let pose = self.add_id(id);
         self.pose_priors.push(PosePrior { pose, x, y, theta, information, kappa, tau });
         Ok(index)
@@ -683,7 +684,7 @@ impl PoseGraph {
     /// [`Error::InvalidEdge`] (index: the prior's) as for [`PoseGraph::add_observation`].
     pub fn add_position_prior(&mut self, id: u64, x: f64, y: f64, information: [f64; 3]) -> Result<usize> {
         let index = self.position_priors.len();
-        let nu = observation_weight(x, y, information).map_err(|message| Error::InvalidEdge { index, message })?;
+        let nu = observation_weight(x, y, information).map_err(|message| Error::InvalidEdge { kind: "position prior", index, message })?;
         let pose = self.add_id(id);
         self.position_priors.push(PositionPrior { pose, x, y, information, nu });
         Ok(index)

@@ -199,7 +199,8 @@ fn interrupted(options: &Options) -> Result<()> {
 fn gap_of(graph: &PoseGraph, poses: &[Pose], minorant: &Minorant, lower_bounds: Vec<(MinorantRule, f64)>) -> Chi2Gap {
     let (chi, f_m, angle_term, dropped_information) = minorant_split(graph, poses, &minorant.weights);
     let lower_bound = minorant.bound();
-    let gap = (chi - lower_bound).max(0.0);
+    // Not `max`, which would turn a NaN chi-square into a zero gap.
+    let gap = if chi >= lower_bound { chi - lower_bound } else if chi < lower_bound { 0.0 } else { f64::NAN };
     Chi2Gap {
         chi2: chi,
         lower_bound,
@@ -223,7 +224,7 @@ fn gap_of(graph: &PoseGraph, poses: &[Pose], minorant: &Minorant, lower_bounds: 
 ///
 /// # Errors
 /// As [`crate::solver::solve`]; [`crate::Error::InvalidGraph`] for poses that do not match the
-/// graph or are not finite.
+/// graph, are not finite, or whose chi-square overflows double precision.
 pub fn certify_chi2(graph: &PoseGraph, poses: &[Pose], options: &Options) -> Result<Chi2Gap> {
     options.check()?;
     if extended(graph) {
@@ -231,6 +232,13 @@ pub fn certify_chi2(graph: &PoseGraph, poses: &[Pose], options: &Options) -> Res
     }
     graph.validate()?;
     crate::certify::check_poses(graph, poses)?;
+    let chi = crate::model::chi2::chi2(graph, poses);
+    if !chi.is_finite() {
+        return Err(crate::error::Error::InvalidGraph {
+            source_name: graph.name().to_string(),
+            message: format!("the chi-square of the poses given is {chi}: coordinates beyond double precision"),
+        });
+    }
     let t = Instant::now();
     let mut minorants = vec![Minorant::solve(graph, MinorantRule::Scaled, None, options, t)?];
     if coupled(graph) {

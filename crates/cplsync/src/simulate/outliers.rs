@@ -282,7 +282,7 @@ pub fn add_outliers(graph: &PoseGraph, clean_poses: &[Pose], opts: &OutlierOptio
             let Some(members) = candidate else { continue };
             let mut all_wrong = true;
             for &(i, j, z) in &members {
-                let r2 = residual(clean_poses[i], clean_poses[j], z, info).map_err(|message| Error::InvalidEdge { index: out.m(), message })?;
+                let r2 = residual(clean_poses[i], clean_poses[j], z, info).map_err(|message| Error::InvalidEdge { kind: "edge", index: out.m(), message })?;
                 if r2.is_nan() || r2 <= opts.threshold {
                     all_wrong = false;
                     break;
