@@ -39,13 +39,18 @@ use pyo3::types::{PyDict, PyList, PyMapping, PyModule, PyString, PyTuple};
 // Errors and the panic boundary
 // ---------------------------------------------------------------------------------------------
 
-/// Maps a library error to the Python exception documented in the package.
+/// Maps a library error to the Python exception documented in the package. Option errors name
+/// the Python arguments (the library names its fields: `eta_relative` is `tolerance=`,
+/// `initial_rank` is `rank=`).
 fn to_py_err(e: Error) -> PyErr {
     match e {
-        Error::Parse { .. }
-        | Error::InvalidEdge { .. }
-        | Error::InvalidGraph { .. }
-        | Error::InvalidOptions(_) => PyValueError::new_err(e.to_string()),
+        Error::InvalidOptions(message) => PyValueError::new_err(format!(
+            "invalid option: {}",
+            message.replace("eta_relative", "tolerance").replace("initial_rank", "rank")
+        )),
+        Error::Parse { .. } | Error::InvalidEdge { .. } | Error::InvalidGraph { .. } => {
+            PyValueError::new_err(e.to_string())
+        }
         Error::Io { path, source } => io_error(&path, &source),
         Error::Numerical(_) => PyRuntimeError::new_err(e.to_string()),
         // Only `solve` and `certify_chi2` set an interrupt check, and they raise the exception

@@ -130,6 +130,10 @@ def test_return_exceptions(tmp_path, one_by_one):
 def test_bad_arguments():
     with pytest.raises(TypeError, match="item 1 is a int"):
         cplsync.solve_many([DATA / "MIT.g2o", 3])
+    # A single path or graph is not iterated (a str by its characters).
+    for single in [str(DATA / "MIT.g2o"), DATA / "MIT.g2o", cplsync.read(DATA / "MIT.g2o")]:
+        with pytest.raises(TypeError, match=r"not a single .*pass \[item\]"):
+            cplsync.solve_many(single)
     with pytest.raises(TypeError, match="progress"):
         cplsync.solve_many([DATA / "MIT.g2o"], progress="yes")
     with pytest.raises(ValueError, match="max_workers"), ThreadPoolExecutor(1) as pool:

@@ -237,10 +237,15 @@ def test_bad_options_and_pose_arrays(tmp_path):
     graph = square()
     with pytest.raises(ValueError, match="rank must be a positive integer"):
         cplsync.solve(graph, rank=0)
-    with pytest.raises(ValueError, match="max_rank must be at least initial_rank"):
+    # Option errors name the Python arguments, not the library's fields.
+    with pytest.raises(ValueError, match="max_rank must be at least rank$"):
         cplsync.solve(graph, rank=5, max_rank=3)
-    with pytest.raises(ValueError, match="eta_relative must be finite and positive"):
+    with pytest.raises(ValueError, match=r"^invalid option: tolerance must be finite and positive \(got -1\)"):
         cplsync.solve(graph, tolerance=-1.0)
+    with pytest.raises(ValueError, match="tolerance must be finite and positive"):
+        cplsync.Incremental(tolerance=float("nan"))
+    # A rank beyond any use is clamped (n + 1), not allocated.
+    assert cplsync.solve(graph, rank=100000, max_rank=100000).certified
     with pytest.raises(ValueError, match="threads must be a positive integer"):
         cplsync.solve(graph, threads=0)
     with pytest.raises(TypeError):

@@ -151,10 +151,17 @@ def solve_many(
         ``return_exceptions=True``, an exception instead of the result of a failed item).
 
     Raises:
-        TypeError: an item that is neither a PoseGraph nor a path, or a bad ``progress``.
+        TypeError: a single graph or path instead of an iterable of them, an item that is
+            neither a PoseGraph nor a path, or a bad ``progress``.
         ValueError, OSError, RuntimeError: the first failure, as described above.
         KeyboardInterrupt: Ctrl-C while waiting (items not started are cancelled).
     """
+    if isinstance(graphs_or_paths, (str, bytes, os.PathLike, PoseGraph)):
+        # A single item would be iterated (a path by its characters): ask for a list.
+        raise TypeError(
+            "solve_many: graphs_or_paths must be an iterable of PoseGraphs or paths, "
+            f"not a single {type(graphs_or_paths).__name__} (pass [item])"
+        )
     items: List[_Item] = []
     for index, item in enumerate(graphs_or_paths):
         if isinstance(item, PoseGraph):
