@@ -88,7 +88,13 @@ pub(crate) fn check_poses(graph: &PoseGraph, poses: &[Pose]) -> Result<()> {
     if let Some(k) = poses.iter().position(|p| !(p.x.is_finite() && p.y.is_finite() && p.theta.is_finite())) {
         return Err(Error::InvalidGraph {
             source_name: graph.name().to_string(),
-            message: format!("pose {} is not finite", graph.ids()[k]),
+            message: format!(
+                "the poses given: pose {} is not finite ({}, {}, {})",
+                graph.ids()[k],
+                poses[k].x,
+                poses[k].y,
+                poses[k].theta
+            ),
         });
     }
     Ok(())

@@ -102,8 +102,10 @@ pub fn covariances(graph: &PoseGraph, poses: &[Pose], landmarks: &[(f64, f64)]) 
     let order = unknowns_order(&extended, &unknowns);
     let sigma = SelectedInverse::of(&lambda, order.as_ref()).map_err(|_| {
         Error::Numerical(
-            "covariances: the information matrix at these poses is not positive definite (they \
-             are not a strict local minimum of the model: pass the optimum)"
+            "covariances: the information matrix at these poses is not positive definite: they \
+             are not a strict local minimum of the model (not the optimum, or a pose or landmark \
+             that its measurements do not determine, e.g. a pose whose heading only one landmark \
+             observation constrains, so that its covariance is unbounded)"
                 .into(),
         )
     })?;
