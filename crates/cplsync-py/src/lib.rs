@@ -59,6 +59,30 @@ fn to_py_err(e: Error) -> PyErr {
     }
 }
 
+/// A pose or landmark id argument: a Python int in $0 .. 2^{64}-1$. A negative or larger one is
+/// a ValueError naming it (PyO3's own conversion raises OverflowError), and a bool is refused
+/// (it is an int to Python).
+#[derive(Clone, Copy)]
+struct Id(u64);
+
+impl<'a, 'py> FromPyObject<'a, 'py> for Id {
+    type Error = PyErr;
+
+    fn extract(obj: Borrowed<'a, 'py, PyAny>) -> PyResult<Self> {
+        let text = || obj.repr().map(|r| r.to_string()).unwrap_or_default();
+        if obj.is_instance_of::<pyo3::types::PyBool>() {
+            return Err(pyo3::exceptions::PyTypeError::new_err(format!("an id must be an integer, not a bool ({})", text())));
+        }
+        match obj.extract::<u64>() {
+            Ok(id) => Ok(Id(id)),
+            Err(e) if e.is_instance_of::<pyo3::exceptions::PyOverflowError>(obj.py()) => {
+                Err(value_error(format!("id {} is out of range: ids are integers from 0 to 2**64 - 1", text())))
+            }
+            Err(e) => Err(e),
+        }
+    }
+}
+
 /// An `OSError` for `path`. With an OS error number, Python's `OSError(errno, strerror,
 /// filename)` picks the subclass itself (FileNotFoundError for ENOENT, PermissionError, ...) and
 /// fills `errno`, `strerror` and `filename`; otherwise the subclass follows the error kind.
@@ -2055,7 +2079,8 @@ impl Covariances {
     ///     KeyError: no pose has this id.
     ///     ValueError: frame is not "body" or "world".
     #[pyo3(signature = (id, frame = "body"))]
-    fn pose<'py>(&self, py: Python<'py>, id: u64, frame: &str) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    fn pose<'py>(&self, py: Python<'py>, id: Id, frame: &str) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let id = id.0;
         let k = self.index(id)?;
         let c = match frame {
             "body" => self.cov.poses[k],
@@ -2069,7 +2094,8 @@ impl Covariances {
     ///
     /// Raises:
     ///     KeyError: no landmark has this id.
-    fn landmark<'py>(&self, py: Python<'py>, id: u64) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    fn landmark<'py>(&self, py: Python<'py>, id: Id) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let id = id.0;
         let c = self.cov.landmark(id).ok_or_else(|| PyKeyError::new_err(id))?;
         Ok(matrix(py, 2, c.iter().flatten().copied().collect()))
     }
@@ -2168,7 +2194,8 @@ impl Incremental {
     /// Raises:
     ///     ValueError: the id was added before, or the guess is not finite.
     #[pyo3(signature = (id, guess = None))]
-    fn add_pose(&mut self, id: u64, guess: Option<(f64, f64, f64)>) -> PyResult<()> {
+    fn add_pose(&mut self, id: Id, guess: Option<(f64, f64, f64)>) -> PyResult<()> {
+        let id = id.0;
         let guess = guess.map(|(x, y, theta)| Pose { x, y, theta });
         self.inner.add_pose(id, guess).map(|_| ()).map_err(to_py_err)
     }
@@ -2184,8 +2211,8 @@ impl Incremental {
     #[allow(clippy::too_many_arguments)]
     fn add_edge(
         &mut self,
-        i: u64,
-        j: u64,
+        i: Id,
+        j: Id,
         dx: f64,
         dy: f64,
         dtheta: f64,
@@ -2193,6 +2220,7 @@ impl Incremental {
         kappa: Option<f64>,
         tau: Option<f64>,
     ) -> PyResult<usize> {
+        let (i, j) = (i.0, j.0);
         let weights = incremental_weights(information, kappa, tau)?;
         self.inner.add_edge(i, j, dx, dy, dtheta, weights).map_err(to_py_err)
     }
@@ -2206,7 +2234,7 @@ impl Incremental {
     #[allow(clippy::too_many_arguments)]
     fn add_pose_prior(
         &mut self,
-        id: u64,
+        id: Id,
         x: f64,
         y: f64,
         theta: f64,
@@ -2215,7 +2243,7 @@ impl Incremental {
         tau: Option<f64>,
     ) -> PyResult<usize> {
         let weights = incremental_weights(information, kappa, tau)?;
-        self.inner.add_pose_prior(id, x, y, theta, weights).map_err(to_py_err)
+        self.inner.add_pose_prior(id.0, x, y, theta, weights).map_err(to_py_err)
     }
 
     /// Adds the observation of landmark ``landmark`` (own id namespace) from pose ``pose``
@@ -2226,7 +2254,8 @@ impl Incremental {
     ///     ValueError: the pose was not added; non-finite values; information not positive
     ///         definite.
     #[pyo3(signature = (pose, landmark, dx, dy, information = None))]
-    fn add_observation(&mut self, pose: u64, landmark: u64, dx: f64, dy: f64, information: Option<&Bound<'_, PyAny>>) -> PyResult<usize> {
+    fn add_observation(&mut self, pose: Id, landmark: Id, dx: f64, dy: f64, information: Option<&Bound<'_, PyAny>>) -> PyResult<usize> {
+        let (pose, landmark) = (pose.0, landmark.0);
         let info = upper_2x2(information, "add_observation")?;
         self.inner.add_observation(pose, landmark, dx, dy, info).map_err(to_py_err)
     }
@@ -2238,7 +2267,8 @@ impl Incremental {
     /// Raises:
     ///     ValueError: the pose was not added; bad values.
     #[pyo3(signature = (id, x, y, information = None))]
-    fn add_position_prior(&mut self, id: u64, x: f64, y: f64, information: Option<&Bound<'_, PyAny>>) -> PyResult<usize> {
+    fn add_position_prior(&mut self, id: Id, x: f64, y: f64, information: Option<&Bound<'_, PyAny>>) -> PyResult<usize> {
+        let id = id.0;
         let info = upper_2x2(information, "add_position_prior")?;
         self.inner.add_position_prior(id, x, y, info).map_err(to_py_err)
     }
@@ -2310,7 +2340,8 @@ impl Incremental {
     ///
     /// Raises:
     ///     KeyError: no pose has this id.
-    fn pose(&self, id: u64) -> PyResult<Option<(f64, f64, f64)>> {
+    fn pose(&self, id: Id) -> PyResult<Option<(f64, f64, f64)>> {
+        let id = id.0;
         if self.inner.graph().index_of(id).is_none() {
             return Err(PyKeyError::new_err(id));
         }
@@ -2509,7 +2540,8 @@ impl SolveResult {
     ///
     /// Raises:
     ///     KeyError: no landmark has this id.
-    fn landmark(&self, id: u64) -> PyResult<(f64, f64)> {
+    fn landmark(&self, id: Id) -> PyResult<(f64, f64)> {
+        let id = id.0;
         match self.graph.get().graph.landmark_index_of(id) {
             Some(k) => Ok(self.landmarks[k]),
             None => Err(PyKeyError::new_err(id)),
@@ -2709,7 +2741,7 @@ impl SolveResult {
     ///     KeyError: no pose has this id.
     ///     ValueError: an unknown frame, or as :meth:`covariances`.
     #[pyo3(signature = (id, frame = "body"))]
-    fn covariance<'py>(&self, py: Python<'py>, id: u64, frame: &str) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    fn covariance<'py>(&self, py: Python<'py>, id: Id, frame: &str) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let c = self.covariances(py)?;
         let c = c.bind(py).get();
         c.pose(py, id, frame)

@@ -1268,3 +1268,21 @@ def test_robust_bad_options(corrupted_intel):
     ]:
         with pytest.raises(ValueError, match=message):
             cplsync.solve(graph, **kwargs)
+
+
+def test_ids_out_of_range_are_value_errors():
+    # PyO3's own conversion would raise OverflowError for a negative or too large id.
+    result = cplsync.solve(square())
+    inc = cplsync.Incremental()
+    for call in [
+        lambda: result.covariance(-1),
+        lambda: result.covariances().pose(2**64),
+        lambda: inc.add_pose(-1),
+        lambda: inc.add_observation(0, -3, 1.0, 0.0),
+    ]:
+        with pytest.raises(ValueError, match=r"is out of range: ids are integers from 0 to 2\*\*64 - 1"):
+            call()
+    with pytest.raises(TypeError, match="not a bool"):
+        inc.add_pose(True)
+    with pytest.raises(KeyError):
+        result.covariance(99)
