@@ -412,7 +412,8 @@ struct SolveArgs {
     /// First rank of the Riemannian staircase (at least 1).
     #[arg(long, default_value_t = Options::default().initial_rank, allow_hyphen_values = true)]
     rank: usize,
-    /// Highest rank of the staircase (at least --rank).
+    /// Highest rank of the staircase (at least --rank; ranks above n + 1, 2n + 1 for the matrix
+    /// relaxation, are clamped: at that rank every second-order critical point is optimal).
     #[arg(long, default_value_t = Options::default().max_rank, allow_hyphen_values = true)]
     max_rank: usize,
     /// Relative certificate tolerance (eta = max(TOL * f / n, floor)); finite and positive.

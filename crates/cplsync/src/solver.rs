@@ -88,10 +88,14 @@ pub struct Options {
     /// [`Relaxation::Matrix`] the staircase starts at its smallest rank, 2). The paper starts
     /// at 2 from $[x_0, 0]$, but from such a point every trust-region iterate keeps a zero
     /// second column (the gradient, every tCG direction and the retraction preserve it), so
-    /// rank 2 retraces rank 1 at twice the cost per iteration; a saddle escape from rank 1
-    /// reaches rank 2 as the paper's staircase would.
+    /// rank 2 would retrace rank 1 at twice the cost per iteration; a saddle escape from rank 1
+    /// reaches rank 2 as the paper's staircase would. A first rank above the smallest starts
+    /// from $[x_0, 0]$ perturbed in its zero columns. Ranks above $n + 1$ ($2n + 1$ for the
+    /// matrix relaxation) are clamped to it.
     pub initial_rank: usize,
-    /// Highest rank tried before giving up on a certificate. Default 10.
+    /// Highest rank tried before giving up on a certificate (clamped as `initial_rank`; a rank
+    /// whose iterate would exceed [`crate::relaxation::staircase::MAX_FACTOR_ENTRIES`] entries
+    /// is an error). Default 10.
     pub max_rank: usize,
     /// Relative gradient tolerance $\epsilon_g$ of each trust-region solve: stop when
     /// $\|\operatorname{grad}F(Y)\|_F \le \max(\epsilon_g\, F(Y)/\sqrt n,\ 100\varepsilon\, s\sqrt n)$
