@@ -1724,7 +1724,8 @@ fn build_graph(
 
 /// The `fixed=` argument: one pose id.
 fn fixed_id(obj: &Bound<'_, PyAny>) -> PyResult<u64> {
-    if let Ok(id) = obj.extract::<u64>() {
+    // Not a bool: `fixed=True` would be pose 1.
+    if let (false, Ok(id)) = (obj.is_instance_of::<pyo3::types::PyBool>(), obj.extract::<u64>()) {
         return Ok(id);
     }
     let several = match asarray(obj, "fixed") {

@@ -1284,5 +1284,7 @@ def test_ids_out_of_range_are_value_errors():
             call()
     with pytest.raises(TypeError, match="not a bool"):
         inc.add_pose(True)
+    with pytest.raises(ValueError, match="fixed: expected one pose id"):
+        square(fixed=True)
     with pytest.raises(KeyError):
         result.covariance(99)
