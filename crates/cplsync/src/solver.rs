@@ -1093,9 +1093,25 @@ fn solve_relaxation(
                 relative_gradient_tolerance: opts.gradient_tolerance,
                 ..opts.trust_region.clone()
             };
-            let refined = trust_region(cost.as_ref(), manifold.as_ref(), start, &tr);
+            let mut refined = trust_region(cost.as_ref(), manifold.as_ref(), start, &tr);
             if refined.stop == crate::relaxation::optimizer::StopReason::Interrupted {
                 return Err(Error::Interrupted);
+            }
+            // The rounded point itself critical (no step taken: a symmetric problem with two
+            // optima whose rank-2 mixture rounds to the saddle between them): once more from a
+            // small deterministic perturbation, which leaves a saddle and returns to a minimum.
+            if refined.iterations == 0 {
+                let at = &refined.point.y;
+                let (rows, cols) = (at.nrows(), at.ncols());
+                let mut direction = CMat::from_rows(rows, cols, (0..rows * cols).map(|k| crate::linalg::jitter(k) * 1e-2).collect());
+                manifold.project(at, &mut direction);
+                let again = trust_region(cost.as_ref(), manifold.as_ref(), cost.evaluate(manifold.retract(at, &direction)), &tr);
+                if again.stop == crate::relaxation::optimizer::StopReason::Interrupted {
+                    return Err(Error::Interrupted);
+                }
+                if again.point.cost < refined.point.cost {
+                    refined = again;
+                }
             }
             if refined.point.cost < rounded_cost {
                 x = sdp.round(&refined.point.y);

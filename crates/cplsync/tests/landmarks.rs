@@ -254,6 +254,24 @@ fn graphs_without_rotational_information_solve_at_zero() {
     }
 }
 
+/// Two poses held by position priors see one landmark: the headings that place it consistently
+/// come in two mirror-image pairs, both at $f = 0$; the rank-2 optimum mixes them and its
+/// rounding is the saddle between them. The refinement at rank 1 starts there with a zero
+/// gradient and, from a small perturbation, reaches one of the optima (it once returned the
+/// saddle, f = 0.0858, uncertified).
+#[test]
+fn two_optima_mixed_at_rank_two_round_to_one_of_them() {
+    let mut g = PoseGraph::new("mirror");
+    g.add_position_prior(0, 0.0, 0.0, [1.0, 0.0, 1.0]).unwrap();
+    g.add_position_prior(1, 1.0, 0.0, [1.0, 0.0, 1.0]).unwrap();
+    g.add_observation(0, 0, 1.0, 1.0, [1.0, 0.0, 1.0]).unwrap();
+    g.add_observation(1, 0, 0.0, 1.0, [1.0, 0.0, 1.0]).unwrap();
+    let s = cplsync::solve(&g, &Options::default()).unwrap();
+    assert!(s.report.certified && s.report.objective < 1e-20, "objective {}", s.report.objective);
+    assert!(s.report.rank == 2 && s.report.polished);
+    assert!((s.poses[1].x - 1.0).abs() < 1e-9 && s.poses[1].y.abs() < 1e-9 && s.poses[0].x.abs() < 1e-9);
+}
+
 /// The chordal rotations of a landmark graph come from its pose-to-pose edges alone (the data
 /// matrix's symbolic analysis is of the larger translational Laplacian, which once made
 /// `chordal_rotations` panic); a graph whose poses meet only through landmarks, or an analysis of
