@@ -1101,11 +1101,9 @@ fn solve_relaxation(
             // optima whose rank-2 mixture rounds to the saddle between them): once more from a
             // small deterministic perturbation, which leaves a saddle and returns to a minimum.
             if refined.iterations == 0 {
-                let at = &refined.point.y;
-                let (rows, cols) = (at.nrows(), at.ncols());
-                let mut direction = CMat::from_rows(rows, cols, (0..rows * cols).map(|k| crate::linalg::jitter(k) * 1e-2).collect());
-                manifold.project(at, &mut direction);
-                let again = trust_region(cost.as_ref(), manifold.as_ref(), cost.evaluate(manifold.retract(at, &direction)), &tr);
+                let (at, cols) = (&refined.point.y, refined.point.y.ncols());
+                let moved = crate::relaxation::staircase::perturbed(manifold.as_ref(), at, 0..cols, |i, c| i * cols + c);
+                let again = trust_region(cost.as_ref(), manifold.as_ref(), cost.evaluate(moved), &tr);
                 if again.stop == crate::relaxation::optimizer::StopReason::Interrupted {
                     return Err(Error::Interrupted);
                 }

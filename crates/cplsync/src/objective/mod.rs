@@ -199,8 +199,9 @@ fn interrupted(options: &Options) -> Result<()> {
 fn gap_of(graph: &PoseGraph, poses: &[Pose], minorant: &Minorant, lower_bounds: Vec<(MinorantRule, f64)>) -> Chi2Gap {
     let (chi, f_m, angle_term, dropped_information) = minorant_split(graph, poses, &minorant.weights);
     let lower_bound = minorant.bound();
-    // Not `max`, which would turn a NaN chi-square into a zero gap.
-    let gap = if chi >= lower_bound { chi - lower_bound } else if chi < lower_bound { 0.0 } else { f64::NAN };
+    // Not `max(0.0)`, which would turn a NaN chi-square into a zero gap.
+    let gap = chi - lower_bound;
+    let gap = if gap < 0.0 { 0.0 } else { gap };
     Chi2Gap {
         chi2: chi,
         lower_bound,

@@ -6,12 +6,14 @@
 //!
 //! Written once for both relaxations through [`Sdp`] ([`run`]); [`staircase`] is the complex one.
 
+use std::ops::Range;
 use std::sync::Arc;
 use std::time::Instant;
 
 use crate::base::{Callback, Halt};
 use crate::error::{Error, Result};
 use crate::relaxation::factors::Factorizations;
+use crate::relaxation::manifold::Manifold;
 use crate::linalg::{c64, CMat};
 use crate::relaxation::optimizer::{trust_region, IterationRecord, Point, StopReason, TrustRegionOptions};
 use crate::model::problem::{Augmented, DataMatrix};
@@ -252,42 +254,45 @@ pub fn eta(q: &DataMatrix, f: f64, opts: &StaircaseOptions) -> f64 {
     VerifyOptions::for_cost(q, f, opts.eta_relative, opts.eta_floor).eta
 }
 
-/// The point of rank `r + 1` that [`StaircaseOptions::decide_only`] climbs to from `at`:
-/// $[Y, \epsilon z]$ retracted, with $z$ a fixed pseudo-random column (entries of modulus at most
-/// $\sqrt 2$) and $\epsilon = 10^{-2}$ (entries of $Y$ have modulus 1). Without the eigenvector of
-/// $\lambda_{\min}$ the cost need not fall; the trust-region solver at rank $r + 1$ finds the
-/// negative curvature from there.
+/// $Y$ moved by $\epsilon z$ retracted, $\epsilon = 10^{-2}$ (entries of $Y$ have modulus 1), with
+/// $z$ zero outside `columns` and the fixed pseudo-random [`crate::linalg::jitter`]`(index(i, c))`
+/// at row $i$, column $c$ in them (entries of modulus at most $\sqrt 2$), projected onto the
+/// tangent space (which leaves it as it is where those columns of $Y$ are zero). The
+/// deterministic perturbation of the decide-only climb, of a first level above the smallest
+/// rank, and of the solver's refinement from a critical rounded point.
+pub(crate) fn perturbed(manifold: &dyn Manifold, y: &CMat, columns: Range<usize>, index: impl Fn(usize, usize) -> usize) -> CMat {
+    let mut direction = CMat::zeros(y.nrows(), y.ncols());
+    for i in 0..y.nrows() {
+        let row = direction.row_mut(i);
+        for c in columns.clone() {
+            row[c] = crate::linalg::jitter(index(i, c)) * 1e-2;
+        }
+    }
+    manifold.project(y, &mut direction);
+    manifold.retract(y, &direction)
+}
+
 /// The first iterate at rank `r`: `x0` embedded, and above the smallest rank moved off the
-/// rank-one subspace by a small perturbation of the extra (zero) columns. From $[x_0, 0]$ itself
-/// the gradient and every Hessian product keep those columns zero, so the level would end at
-/// the best rank-one critical point, a saddle when the relaxation is not tight, with no rank
-/// left to escape to when `r` is the last one.
+/// rank-one subspace by a small perturbation of the extra (zero) columns ([`perturbed`]). From
+/// $[x_0, 0]$ itself the gradient and every Hessian product keep those columns zero, so the
+/// level would end at the best rank-one critical point, a saddle when the relaxation is not
+/// tight, with no rank left to escape to when `r` is the last one.
 fn start_at(sdp: &dyn Sdp, x0: &[c64], r: usize) -> CMat {
     let y = sdp.embed(x0, r);
     let first = sdp.min_rank();
     if r <= first {
         return y;
     }
-    let n = sdp.data().n();
-    // Tangent: each row's perturbation lies in columns where that row of Y is zero.
-    let mut direction = CMat::zeros(n, r);
-    for i in 0..n {
-        for c in first..r {
-            direction.row_mut(i)[c] = crate::linalg::jitter(i * r + c) * 1e-2;
-        }
-    }
-    sdp.manifold(r).retract(&y, &direction)
+    perturbed(sdp.manifold(r).as_ref(), &y, first..r, |i, c| i * r + c)
 }
 
+/// The point of rank `r + 1` that [`StaircaseOptions::decide_only`] climbs to from `at`:
+/// $[Y, 0]$ perturbed in its new column ([`perturbed`]). Without the eigenvector of
+/// $\lambda_{\min}$ the cost need not fall; the trust-region solver at rank $r + 1$ finds the
+/// negative curvature from there.
 fn lift_without_escape(sdp: &dyn Sdp, at: &Point, r: usize) -> CMat {
-    let n = sdp.data().n();
     let manifold = sdp.manifold(r + 1);
-    let lifted = manifold.lift(&at.y, 1);
-    let mut direction = CMat::zeros(n, r + 1);
-    for i in 0..n {
-        direction.row_mut(i)[r] = crate::linalg::jitter(i) * 1e-2;
-    }
-    manifold.retract(&lifted, &direction)
+    perturbed(manifold.as_ref(), &manifold.lift(&at.y, 1), r..r + 1, |i, _| i)
 }
 
 /// Moves from the saddle `at` of rank `r` to a point of rank `r + 1` with lower cost, along
